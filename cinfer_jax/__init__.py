@@ -1,0 +1,28 @@
+"""cinfer_jax: infer geometric constraints from pose and wrench demonstrations, in JAX.
+
+Implements Subramani et al., "A Method for Constraint Inference Using Pose and Wrench
+Measurements": eight constraint models, wrench-aware robust fitting, model selection and
+segmentation.
+
+**float64.**  Importing cinfer_jax enables JAX's 64-bit mode (``jax_enable_x64``): the
+kinematic residuals are ~1e-4 m on coordinates of ~1 m, their squares ~1e-8, and BFGS
+with a line search on such objectives is unreliable in float32.
+
+Quaternions are scalar-first ``(w, x, y, z)``, world-from-body, everywhere.
+"""
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+from cinfer_jax.data import Demonstration, DemonstrationError  # noqa: E402
+from cinfer_jax.fitting import FitConfig, FitError, FitResult, fit  # noqa: E402
+from cinfer_jax.io import load_csv, save_csv  # noqa: E402
+from cinfer_jax.models import (  # noqa: E402
+    ConstraintModel, Param, UnknownModelError, get_model, list_models, register_model)
+
+__version__ = "0.1.0"
+
+__all__ = ["Demonstration", "DemonstrationError", "FitConfig", "FitError", "FitResult", "fit", "load_csv",
+           "save_csv", "ConstraintModel", "Param", "UnknownModelError", "get_model", "list_models",
+           "register_model", "__version__"]

@@ -1,0 +1,138 @@
+"""Demonstrations: validated pose and wrench recordings, with estimated velocities.
+
+A :class:`Demonstration` holds N samples, all **world frame**, SI units:
+
+=================  ========  ====================================================
+``time``           (N,)      seconds, strictly increasing
+``position``       (N, 3)    body (measurement-frame) origin, metres
+``quat``           (N, 4)    scalar-first ``(w, x, y, z)`` unit quaternion, world-from-body
+``force``          (N, 3)    measured force on the body, N
+``moment``         (N, 3)    measured moment about the body origin, N m
+``velocity``       (N, 3)    estimated linear velocity of the body origin, m/s
+``angular_velocity`` (N, 3)  estimated angular velocity, rad/s
+=================  ========  ====================================================
+
+Velocities are estimated once, on the whole recording, so a slice ``demo[i0:i1]`` keeps
+the well-estimated velocities of its samples instead of re-estimating at new edges.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from cinfer_jax.velocity import DEFAULT_WINDOW_S, continuous_quaternions, estimate_velocities
+
+QUAT_NORM_TOLERANCE = 1e-3  # |q| within this of 1 is renormalised; beyond, refused
+
+
+class DemonstrationError(ValueError):
+    """A recording that cannot be used, with a one-line reason."""
+
+
+def _as_array(name: str, value, shape_tail: tuple[int, ...]) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise DemonstrationError(f"{name}: not numeric") from None
+    if arr.ndim != 1 + len(shape_tail) or arr.shape[1:] != shape_tail:
+        raise DemonstrationError(f"{name}: expected shape (N, {', '.join(map(str, shape_tail))}), got {arr.shape}"
+                                 if shape_tail else f"{name}: expected shape (N,), got {arr.shape}")
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        row = int(np.argwhere(bad)[0][0])
+        raise DemonstrationError(f"{name}: non-finite value (NaN or inf) at sample {row}")
+    return arr
+
+
+def _check_quaternions(quat: np.ndarray) -> np.ndarray:
+    norms = np.linalg.norm(quat, axis=1)
+    zero = norms < 1e-12
+    if zero.any():
+        raise DemonstrationError(f"quaternion is zero at sample {int(np.argmax(zero))}")
+    off = np.abs(norms - 1.0) > QUAT_NORM_TOLERANCE
+    if off.any():
+        i = int(np.argmax(off))
+        raise DemonstrationError(
+            f"quaternion at sample {i} has norm {norms[i]:.6g}; expected a unit quaternion (within {QUAT_NORM_TOLERANCE:g})")
+    return continuous_quaternions(quat / norms[:, None])
+
+
+def _world_wrench(quat, force, moment, wrench_frame):
+    if wrench_frame == "world":
+        return force, moment
+    if wrench_frame == "body":
+        from cinfer_jax.geometry import rotation_matrix  # noqa: PLC0415  (jax import kept lazy)
+        import jax
+
+        rot = np.asarray(jax.vmap(rotation_matrix)(quat))
+        return np.einsum("nij,nj->ni", rot, force), np.einsum("nij,nj->ni", rot, moment)
+    raise DemonstrationError(f"wrench_frame must be 'world' or 'body', got {wrench_frame!r}")
+
+
+@dataclass(frozen=True, eq=False)
+class Demonstration:
+    """A validated recording; build it with :meth:`from_arrays` or :func:`cinfer_jax.load_csv`."""
+
+    time: np.ndarray
+    position: np.ndarray
+    quat: np.ndarray
+    force: np.ndarray
+    moment: np.ndarray
+    velocity: np.ndarray
+    angular_velocity: np.ndarray
+
+    @classmethod
+    def from_arrays(cls, time, position, quat, force, moment, *, wrench_frame: str = "world",
+                    velocity=None, angular_velocity=None, velocity_window_s: float = DEFAULT_WINDOW_S,
+                    min_samples: int = 3) -> "Demonstration":
+        """Validate raw arrays and estimate velocities.
+
+        ``wrench_frame="body"`` means force and moment are in the sensor (body) axes, as
+        a force/torque sensor reports them; they are rotated to world axes with ``quat``.
+        Either way the moment is about the body origin.  Pass ``velocity`` and
+        ``angular_velocity`` to skip estimation (e.g. from a robot's joint encoders).
+        """
+        time = _as_array("time", time, ())
+        n = len(time)
+        if n < min_samples:
+            raise DemonstrationError(f"too few samples: {n} (need at least {min_samples})")
+        dt = np.diff(time)
+        if (dt <= 0).any():
+            i = int(np.argmax(dt <= 0)) + 1
+            raise DemonstrationError(f"time is not strictly increasing at sample {i} ({time[i - 1]:g} -> {time[i]:g})")
+        arrays = {name: _as_array(name, value, (d,)) for name, value, d in
+                  [("position", position, 3), ("quat", quat, 4), ("force", force, 3), ("moment", moment, 3)]}
+        for name, arr in arrays.items():
+            if len(arr) != n:
+                raise DemonstrationError(f"{name} has {len(arr)} samples but time has {n}")
+        quat = _check_quaternions(arrays["quat"])
+        force, moment = _world_wrench(quat, arrays["force"], arrays["moment"], wrench_frame)
+        if velocity is None or angular_velocity is None:
+            velocity, angular_velocity = estimate_velocities(time, arrays["position"], quat, velocity_window_s)
+        else:
+            velocity = _as_array("velocity", velocity, (3,))
+            angular_velocity = _as_array("angular_velocity", angular_velocity, (3,))
+        return cls(time, arrays["position"], quat, force, moment, velocity, angular_velocity)
+
+    def __len__(self) -> int:
+        return len(self.time)
+
+    def __getitem__(self, index) -> "Demonstration":
+        """Slice (or index with an array/mask) the samples: ``demo[i0:i1]``."""
+        if isinstance(index, (int, np.integer)):
+            index = slice(int(index), int(index) + 1 if int(index) != -1 else None)
+        return Demonstration(**{f.name: getattr(self, f.name)[index] for f in fields(self)})
+
+    @property
+    def duration(self) -> float:
+        return float(self.time[-1] - self.time[0]) if len(self) else 0.0
+
+    @property
+    def sample_rate(self) -> float:
+        """Median sampling rate in Hz."""
+        return float(1.0 / np.median(np.diff(self.time))) if len(self) > 1 else float("nan")
+
+    def __repr__(self) -> str:
+        return f"Demonstration({len(self)} samples, {self.duration:.2f} s)"

@@ -1,0 +1,59 @@
+"""Helpers shared by the built-in models: plane and line parameterisations, initial guesses.
+
+Planes and lines follow the paper: a rotation ``e^{skew([wx, wy, 0])}`` of the world x-y
+plane / z axis (:func:`~cinfer_jax.geometry.plane_frame`), plus an offset along the normal
+(plane, ``d``) or within the rotated x-y plane (line, ``(dx, dy)``).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from cinfer_jax.geometry import plane_frame, rotation_matrix, rotvec_xy_from_direction, safe_normalize
+from cinfer_jax.models.base import DataStats, Param
+
+NORMAL_ROTVEC = Param((2,), init="rotvec_xy", doc="exponential coordinates (wx, wy) of the plane normal")
+PLANE_OFFSET = Param((), init="scalar", doc="d: the plane is normal . x = d")
+LINE_ROTVEC = Param((2,), init="rotvec_xy", doc="exponential coordinates (wx, wy) of the line direction")
+LINE_OFFSET = Param((2,), init="scalar", doc="(dx, dy): the line passes through e^w [dx, dy, 0]")
+CONTACT_BODY = Param((3,), init="body_vector", doc="s_bar: contact point in the body frame (m)")
+
+
+def plane_params(normal: jnp.ndarray, point: jnp.ndarray) -> dict:
+    """``{normal_rotvec, offset}`` of the plane through ``point`` with normal ``+-normal``."""
+    w = rotvec_xy_from_direction(normal)
+    return {"normal_rotvec": w, "offset": plane_frame(w)[:, 2] @ point}
+
+
+def line_params(direction: jnp.ndarray, point: jnp.ndarray) -> dict:
+    """``{line_rotvec, line_offset}`` of the line through ``point`` along ``+-direction``."""
+    w = rotvec_xy_from_direction(direction)
+    frame = plane_frame(w)
+    return {"line_rotvec": w, "line_offset": frame[:, :2].T @ point}
+
+
+def plane_geometry(alpha: dict) -> dict:
+    return {"normal": plane_frame(alpha["normal_rotvec"])[:, 2], "offset": alpha["offset"]}
+
+
+def line_geometry(alpha: dict) -> dict:
+    """The line's direction and its point closest to the world origin."""
+    frame = plane_frame(alpha["line_rotvec"])
+    return {"point": frame[:, :2] @ alpha["line_offset"], "direction": frame[:, 2]}
+
+
+def random_direction(key: jax.Array) -> jnp.ndarray:
+    return safe_normalize(jax.random.normal(key, (3,)))
+
+
+def guess_normal(stats: DataStats) -> jnp.ndarray:
+    """Plane normal guess: the force direction when wrench data may be used, else the
+    direction of least positional variance."""
+    has_force = stats.force_axis @ stats.force_axis > 0.5
+    return jnp.where(has_force, stats.force_axis, stats.axes[:, 0])
+
+
+def body_vector(stats: DataStats, world_vector: jnp.ndarray) -> jnp.ndarray:
+    """A world vector expressed in the body frame of the reference sample."""
+    return rotation_matrix(stats.quat_ref).T @ world_vector

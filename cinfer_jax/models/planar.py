@@ -1,0 +1,59 @@
+r"""Planar: the body origin slides on a plane and the body only turns about the normal
+(an eraser on a whiteboard).  3 DOF.
+
+Paper Appendix A::
+
+    Phi_1 = (e^w [0 0 d]^T - r)^T e^w [0 0 1]^T = d - n . r
+    Phi_2 = (A(q) t_bar)^T e^w [1 0 0]^T
+    Phi_3 = (A(q) t_bar)^T e^w [0 1 0]^T
+    Phi_p1 = t_bar^T t_bar - 1 = 0            (kept by normalisation)
+
+``t_bar`` is the body-frame vector that stays along the plane normal.  Parameters
+``alpha = (t_bar, d, wx, wy)`` (paper count 6).  Friction: force along ``v^``, moment
+along ``omega^`` (:func:`cinfer_jax.friction.sliding_and_spinning`).
+Geometry: ``normal``, ``offset``, ``body_normal`` (``t_bar``).
+"""
+
+import jax
+
+from cinfer_jax import friction
+from cinfer_jax.geometry import plane_frame, rotation_matrix
+from cinfer_jax.models._common import (
+    NORMAL_ROTVEC, PLANE_OFFSET, body_vector, guess_normal, plane_geometry, plane_params, random_direction)
+from cinfer_jax.models.base import Param, register_model
+
+
+def _geometry(alpha):
+    return {**plane_geometry(alpha), "body_normal": alpha["body_normal"]}
+
+
+def _guess(stats):
+    normal = guess_normal(stats)
+    return {"body_normal": body_vector(stats, normal), **plane_params(normal, stats.centroid)}
+
+
+def _init(key, stats):
+    normal = random_direction(key)
+    return {"body_normal": body_vector(stats, normal), **plane_params(normal, stats.centroid)}
+
+
+@register_model(
+    "planar",
+    params={
+        "body_normal": Param((3,), unit=True, init="direction", doc="t_bar: body vector kept along the normal"),
+        "normal_rotvec": NORMAL_ROTVEC,
+        "offset": PLANE_OFFSET,
+    },
+    dof=3,
+    paper_param_count=6,
+    friction=friction.sliding_and_spinning,
+    geometry=_geometry,
+    init=_init,
+    guess=_guess,
+)
+def planar(r, q, alpha):
+    """Planar: origin on the plane, A(q) t_bar along its normal."""
+    frame = plane_frame(alpha["normal_rotvec"])
+    t_world = rotation_matrix(q) @ alpha["body_normal"]
+    on_plane = (alpha["offset"] * frame[:, 2] - r) @ frame[:, 2:3]
+    return jax.numpy.concatenate([on_plane, t_world @ frame[:, :2]])

@@ -1,0 +1,53 @@
+r"""Point-on-line: a point on the body slides along a line (a pen along a straight edge).
+4 DOF.
+
+Paper Appendix A, Eqs. (lp1), (lp2)::
+
+    Phi_1 = (e^w [dx dy 0]^T - r - A(q) s_bar)^T e^w [1 0 0]^T = 0
+    Phi_2 = (e^w [dx dy 0]^T - r - A(q) s_bar)^T e^w [0 1 0]^T = 0
+
+The line runs along ``e^w [0 0 1]`` through ``e^w [dx dy 0]``; the two equations are the
+contact point's offsets from it along the two perpendicular directions (metres).
+Parameters ``alpha = (s_bar, dx, dy, wx, wy)`` (paper count 7).  Friction: point contact.
+Geometry: ``point`` (the line's point closest to the world origin), ``direction``,
+``contact_point_body``.
+"""
+
+import jax
+
+from cinfer_jax import friction
+from cinfer_jax.geometry import plane_frame, rotation_matrix
+from cinfer_jax.models._common import CONTACT_BODY, LINE_OFFSET, LINE_ROTVEC, line_geometry, line_params, random_direction
+from cinfer_jax.models.base import register_model
+
+
+def _geometry(alpha):
+    return {**line_geometry(alpha), "contact_point_body": alpha["contact_body"]}
+
+
+def _guess(stats):
+    return {"contact_body": 0.0 * stats.centroid, **line_params(stats.axes[:, 2], stats.centroid)}
+
+
+def _init(key, stats):
+    k1, k2 = jax.random.split(key)
+    contact = 0.5 * stats.scale * jax.random.normal(k1, (3,))
+    contact_world = stats.centroid + rotation_matrix(stats.quat_ref) @ contact
+    return {"contact_body": contact, **line_params(random_direction(k2), contact_world)}
+
+
+@register_model(
+    "point_on_line",
+    params={"contact_body": CONTACT_BODY, "line_rotvec": LINE_ROTVEC, "line_offset": LINE_OFFSET},
+    dof=4,
+    paper_param_count=7,
+    friction=friction.point_contact("contact_body"),
+    geometry=_geometry,
+    init=_init,
+    guess=_guess,
+)
+def point_on_line(r, q, alpha):
+    """Point-on-line: offsets of r + A(q) s_bar from the line, perpendicular to it."""
+    frame = plane_frame(alpha["line_rotvec"])
+    gap = frame[:, :2] @ alpha["line_offset"] - r - rotation_matrix(q) @ alpha["contact_body"]
+    return gap @ frame[:, :2]

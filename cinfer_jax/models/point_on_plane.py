@@ -1,0 +1,55 @@
+r"""Point-on-plane: a point on the body slides on a plane (a pen on paper).  5 DOF.
+
+Paper Section III-A-1, Eq. (pplanephi)::
+
+    Phi_1 = (e^w [0 0 d]^T - r - A(q) s_bar)^T e^w [0 0 1]^T = 0
+
+with ``w = (wx, wy, 0)``.  ``e^w [0 0 1]`` is the unit normal ``n`` and
+``e^w [0 0 d] = d n``, so ``Phi_1 = d - n . (r + A s_bar)``: the signed distance of the
+contact point ``s* = r + A(q) s_bar`` from the plane ``n . x = d`` (metres).
+
+Parameters ``alpha = (s_bar, d, wx, wy)`` (paper count 6).  Friction: point contact at
+``s*`` (:func:`cinfer_jax.friction.point_contact`).
+Geometry: ``normal``, ``offset`` (``normal . x = offset`` on the plane),
+``contact_point_body`` (``s_bar``).
+"""
+
+import jax
+
+from cinfer_jax import friction
+from cinfer_jax.geometry import plane_frame, rotation_matrix
+from cinfer_jax.models._common import (
+    CONTACT_BODY, NORMAL_ROTVEC, PLANE_OFFSET, guess_normal, plane_geometry, plane_params, random_direction)
+from cinfer_jax.models.base import register_model
+
+
+def _geometry(alpha):
+    return {**plane_geometry(alpha), "contact_point_body": alpha["contact_body"]}
+
+
+def _guess(stats):
+    return {"contact_body": 0.0 * stats.centroid, **plane_params(guess_normal(stats), stats.centroid)}
+
+
+def _init(key, stats):
+    k1, k2 = jax.random.split(key)
+    contact = 0.5 * stats.scale * jax.random.normal(k1, (3,))
+    contact_world = stats.centroid + rotation_matrix(stats.quat_ref) @ contact
+    return {"contact_body": contact, **plane_params(random_direction(k2), contact_world)}
+
+
+@register_model(
+    "point_on_plane",
+    params={"contact_body": CONTACT_BODY, "normal_rotvec": NORMAL_ROTVEC, "offset": PLANE_OFFSET},
+    dof=5,
+    paper_param_count=6,
+    friction=friction.point_contact("contact_body"),
+    geometry=_geometry,
+    init=_init,
+    guess=_guess,
+)
+def point_on_plane(r, q, alpha):
+    """Point-on-plane: d - n . (r + A(q) s_bar)."""
+    frame = plane_frame(alpha["normal_rotvec"])
+    contact = r + rotation_matrix(q) @ alpha["contact_body"]
+    return (alpha["offset"] * frame[:, 2] - contact) @ frame[:, 2:3]

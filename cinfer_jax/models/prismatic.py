@@ -1,0 +1,65 @@
+r"""Prismatic: pure translation along a line (a drawer).  1 DOF.
+
+Paper Appendix A, Eqs. (l1)-(l5)::
+
+    Phi_1 = (e^w [dx dy 0]^T - r)^T e^w [1 0 0]^T = 0
+    Phi_2 = (e^w [dx dy 0]^T - r)^T e^w [0 1 0]^T = 0
+    Phi_3 = (A(q) s_bar)^T e^w [1 0 0]^T = 0
+    Phi_4 = (A(q) s_bar)^T e^w [0 1 0]^T = 0
+    Phi_5 = (A(q) t_bar)^T e^w [1 0 0]^T = 0
+    Phi_p1 = s_bar^T s_bar - 1 = 0,  Phi_p2 = s_bar^T t_bar = 0,  t_bar^T t_bar = 1
+
+``s_bar`` is the body vector kept along the line, ``t_bar`` (perpendicular to it) stops
+the roll about the line.  The parameter constraints are kept by retraction (``s_bar``
+normalised, ``t_bar`` Gram-Schmidted against ``s_bar`` and normalised).  Parameters
+``alpha = (t_bar, s_bar, dx, dy, wx, wy)`` (paper count 10).  Friction: force along
+``v^``, no friction moment (:func:`cinfer_jax.friction.sliding`).
+Geometry: ``point`` (closest to the world origin), ``direction``.
+"""
+
+import jax.numpy as jnp
+
+from cinfer_jax import friction
+from cinfer_jax.geometry import plane_frame, rotation_matrix
+from cinfer_jax.models._common import LINE_OFFSET, LINE_ROTVEC, body_vector, line_geometry, line_params, random_direction
+from cinfer_jax.models.base import Param, register_model
+
+
+def _from_direction(stats, direction):
+    line = line_params(direction, stats.centroid)
+    frame = plane_frame(line["line_rotvec"])
+    return {"body_axis": body_vector(stats, frame[:, 2]), "body_perp": body_vector(stats, frame[:, 1]), **line}
+
+
+def _guess(stats):
+    return _from_direction(stats, stats.axes[:, 2])
+
+
+def _init(key, stats):
+    return _from_direction(stats, random_direction(key))
+
+
+@register_model(
+    "prismatic",
+    params={
+        "body_axis": Param((3,), unit=True, init="direction", doc="s_bar: body vector kept along the line"),
+        "body_perp": Param((3,), unit=True, orthogonal_to="body_axis", init="direction",
+                           doc="t_bar: body vector perpendicular to s_bar that stops the roll"),
+        "line_rotvec": LINE_ROTVEC,
+        "line_offset": LINE_OFFSET,
+    },
+    dof=1,
+    paper_param_count=10,
+    friction=friction.sliding,
+    geometry=line_geometry,
+    init=_init,
+    guess=_guess,
+)
+def prismatic(r, q, alpha):
+    """Prismatic: origin on the line, body axes locked to the line's frame."""
+    frame = plane_frame(alpha["line_rotvec"])
+    rot = rotation_matrix(q)
+    on_line = (frame[:, :2] @ alpha["line_offset"] - r) @ frame[:, :2]
+    axis_locked = (rot @ alpha["body_axis"]) @ frame[:, :2]
+    roll_locked = (rot @ alpha["body_perp"]) @ frame[:, 0:1]
+    return jnp.concatenate([on_line, axis_locked, roll_locked])

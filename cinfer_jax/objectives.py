@@ -1,0 +1,136 @@
+"""Kinematic and wrench objectives (paper Section IV), written for one sample and vmapped.
+
+**Least-squares reading.**  The paper writes ``K_error = sum_i w_i |Phi_i|`` and
+``W_error = sum_i w_i LSQ(A_i, b_i)`` and calls the fit least squares.  We use squares
+throughout: ``K_error = sum_i w_i |Phi_i|^2`` (m^2) and ``W_error = sum_i w_i
+min_lam |A_i lam + [F_r; N_r]_i|^2`` (N^2), the maximum-likelihood objective under
+Gaussian noise and smooth at a perfect fit (``|Phi|`` has a kink at zero).
+
+**Scales.**  Summed in SI units, ``W_error`` (~(0.05 N)^2 per sample) would outweigh
+``K_error`` (~(0.3 mm)^2) a thousandfold, and both are too small for a gradient
+tolerance to mean anything.  The fitted objective is therefore
+
+    J(alpha) = sum_i w_i E_i,    E_i = |Phi_i|^2 / length^2 + LSQ_i / force^2
+
+with :class:`ObjectiveScales` ``length = 1 mm`` and ``force = 0.3 N`` by default, i.e.
+each term in units of its typical residual: motion-capture noise for ``Phi``, and for the
+friction-resolved wrench the sensor noise (~0.05 N) *plus* the error of removing
+friction along an estimated, noisy direction of motion (a 5 deg direction error on a
+4 N contact force leaves 0.35 N).  With ``force = 0.1 N`` the wrench term was
+over-trusted and biased point-on-line contact points by up to 3 mm on clean 10 s
+synthetic demonstrations; 0.3 N brought them under 0.3 mm.  ``ObjectiveScales(1.0, 1.0)`` gives the paper's literal ``K + W``.  The method
+``"kinematic"`` drops the wrench term.  ``E_i`` is also the IRLS error (Algorithm 1), so
+the reweighting is consistent with what is minimised.
+
+Sample batches are padded to a few fixed sizes and carry a ``mask``; padded samples
+have weight zero everywhere.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from cinfer_jax.models.base import ConstraintModel
+from cinfer_jax.wrench import MultiplierFit, constraint_jacobians, multiplier_lsq
+
+METHODS = ("wrench", "kinematic")
+
+
+class SampleBatch(NamedTuple):
+    """N samples as arrays (world frame, SI units), possibly padded (``mask == 0``)."""
+
+    position: jnp.ndarray  # (N, 3)
+    quat: jnp.ndarray  # (N, 4) scalar-first, world-from-body
+    velocity: jnp.ndarray  # (N, 3)
+    angular_velocity: jnp.ndarray  # (N, 3)
+    force: jnp.ndarray  # (N, 3)
+    moment: jnp.ndarray  # (N, 3) about the body origin
+    mask: jnp.ndarray  # (N,) 1 for real samples, 0 for padding
+
+
+@dataclass(frozen=True)
+class ObjectiveScales:
+    """Noise scales that make the objective terms dimensionless (see module docstring)."""
+
+    length: float = 1e-3  # m
+    force: float = 0.3  # N (moments enter in N m, as in the paper's LSQ rows)
+
+
+def check_method(method: str) -> str:
+    if method not in METHODS:
+        raise ValueError(f"unknown method {method!r}; expected one of {', '.join(METHODS)}")
+    return method
+
+
+def sample_wrench_fit(model: ConstraintModel, alpha, r, q, v, omega, force, moment) -> MultiplierFit:
+    """Friction removal and multiplier least squares for one sample (``alpha`` constrained)."""
+    phi_r, phi_pi = constraint_jacobians(model.phi, r, q, alpha)
+    force_r, moment_r = model.friction(r, q, v, omega, force, moment, alpha)
+    return multiplier_lsq(phi_r, phi_pi, force_r, moment_r)
+
+
+def sample_errors(model: ConstraintModel, method: str, alpha, batch: SampleBatch,
+                  scales: ObjectiveScales) -> tuple[jnp.ndarray, jnp.ndarray]:
+    """Per-sample ``(|Phi_i|^2, LSQ_i)`` in SI units, (N,) each; ``alpha`` constrained.
+
+    For the kinematic method the wrench part is zeros (and not computed).
+    """
+    def one(r, q, v, omega, force, moment):
+        phi = model.phi(r, q, alpha)
+        kin = phi @ phi
+        if method == "kinematic":
+            return kin, jnp.zeros_like(kin)
+        return kin, sample_wrench_fit(model, alpha, r, q, v, omega, force, moment).squared_error
+
+    return jax.vmap(one)(batch.position, batch.quat, batch.velocity, batch.angular_velocity, batch.force, batch.moment)
+
+
+def combined_errors(model, method, alpha, batch, scales) -> jnp.ndarray:
+    """``E_i`` (N,): the dimensionless per-sample error that is minimised and reweighted."""
+    kin, wre = sample_errors(model, method, alpha, batch, scales)
+    return kin / scales.length**2 + wre / scales.force**2
+
+
+def objective(alpha_raw, batch: SampleBatch, weights: jnp.ndarray, model: ConstraintModel, method: str,
+              scales: ObjectiveScales) -> jnp.ndarray:
+    """``J = sum_i w_i E_i`` for raw (unconstrained) parameters."""
+    alpha = model.constrain(alpha_raw)
+    return jnp.sum(weights * combined_errors(model, method, alpha, batch, scales))
+
+
+def residuals(alpha_raw, batch: SampleBatch, weights: jnp.ndarray, model: ConstraintModel, method: str,
+              scales: ObjectiveScales) -> jnp.ndarray:
+    """A vector whose squared norm is :func:`objective`, for Gauss-Newton solvers.
+
+    Rows per sample: ``sqrt(w_i) Phi_i / length`` and, for the wrench method,
+    ``sqrt(w_i) (Phi_r^T lam + F_r; Phi_pi^T lam + N_r) / force`` with the per-sample
+    optimal ``lam`` held fixed (``stop_gradient``).  By variable projection the gradient
+    of the minimum over ``lam`` equals the gradient at fixed optimal ``lam``, so this
+    residual's ``J^T r`` is the exact gradient of the objective.
+    """
+    alpha = model.constrain(alpha_raw)
+    root_w = jnp.sqrt(weights)
+
+    def one(r, q, v, omega, force, moment, rw):
+        kin = model.phi(r, q, alpha) * (rw / scales.length)
+        if method == "kinematic":
+            return kin
+        phi_r, phi_pi = constraint_jacobians(model.phi, r, q, alpha)
+        force_r, moment_r = model.friction(r, q, v, omega, force, moment, alpha)
+        lam = jax.lax.stop_gradient(multiplier_lsq(phi_r, phi_pi, force_r, moment_r).multipliers)
+        wrench = jnp.concatenate([phi_r.T @ lam + force_r, phi_pi.T @ lam + moment_r]) * (rw / scales.force)
+        return jnp.concatenate([kin, wrench])
+
+    rows = jax.vmap(one)(batch.position, batch.quat, batch.velocity, batch.angular_velocity, batch.force,
+                         batch.moment, root_w)
+    return rows.reshape(-1)
+
+
+def paper_errors(model, method, alpha, batch, weights, scales) -> tuple[jnp.ndarray, jnp.ndarray]:
+    """``(K_error, W_error)`` in SI units (m^2, N^2) with the given sample weights."""
+    kin, wre = sample_errors(model, method, alpha, batch, scales)
+    return jnp.sum(weights * kin), jnp.sum(weights * wre)

@@ -1,0 +1,75 @@
+"""Velocities from recorded poses (NumPy; runs once per recording, outside jit).
+
+Recordings carry no velocities, and finite differences of 120 Hz motion capture are
+mostly noise (0.3 mm at 120 Hz is ~50 mm/s).  We fit a local quadratic to each window of
+``window`` samples (a Savitzky-Golay filter on the actual time stamps, so uneven sampling
+is handled) and take its slope; windows are shifted inward at the ends.  The default
+window of 0.2 s (25 samples at 120 Hz) reduces 0.3 mm / 0.3 deg noise to about 1 mm/s
+and 0.02 rad/s while keeping hand motions of a few hertz.
+
+Angular velocity (world frame) is ``omega = 2 (q_dot (x) conj(q))_vec`` after the quaternion
+signs have been made continuous (``q`` and ``-q`` are one rotation; a recording may flip
+between them).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+DEFAULT_WINDOW_S = 0.2
+
+
+def continuous_quaternions(quat: np.ndarray) -> np.ndarray:
+    """Flip signs so consecutive quaternions have a non-negative dot product (N, 4)."""
+    quat = np.array(quat, dtype=float, copy=True)
+    if len(quat) == 0:
+        return quat
+    dots = np.einsum("ij,ij->i", quat[1:], quat[:-1])
+    flips = np.concatenate([[1.0], np.cumprod(np.where(dots < 0.0, -1.0, 1.0))])
+    return quat * flips[:, None]
+
+
+def window_samples(time: np.ndarray, window_s: float = DEFAULT_WINDOW_S) -> int:
+    """Odd window length in samples for a window of ``window_s`` seconds."""
+    if len(time) < 2:
+        return 1
+    dt = float(np.median(np.diff(time)))
+    n = int(round(window_s / dt)) if dt > 0 else 3
+    n = max(3, n | 1)  # odd, at least 3
+    return min(n, len(time) if len(time) % 2 else len(time) - 1)
+
+
+def savgol_derivative(time: np.ndarray, values: np.ndarray, window: int, order: int = 2) -> np.ndarray:
+    """Slope of a local polynomial fit at every sample: (N,), (N, D) -> (N, D)."""
+    n = len(time)
+    values = np.asarray(values, dtype=float).reshape(n, -1)
+    if n < 2:
+        return np.zeros_like(values)
+    window = max(2, min(window, n))
+    order = min(order, window - 1)
+    half = window // 2
+    starts = np.clip(np.arange(n) - half, 0, n - window)
+    idx = starts[:, None] + np.arange(window)[None, :]  # (N, W)
+    dt = time[idx] - time[:, None]  # (N, W), centred on the evaluation sample
+    scale = np.maximum(np.abs(dt).max(axis=1, keepdims=True), 1e-12)
+    x = dt / scale  # conditioned design
+    design = x[:, :, None] ** np.arange(order + 1)[None, None, :]  # (N, W, P)
+    gram = np.einsum("nwp,nwq->npq", design, design)
+    rhs = np.einsum("nwp,nwd->npd", design, values[idx])
+    coef = np.linalg.solve(gram, rhs)  # (N, P, D)
+    return coef[:, 1, :] / scale
+
+
+def estimate_velocities(time: np.ndarray, position: np.ndarray, quat: np.ndarray,
+                        window_s: float = DEFAULT_WINDOW_S) -> tuple[np.ndarray, np.ndarray]:
+    """``(v, omega)`` (N, 3) world frame from positions (N, 3) and scalar-first unit
+    quaternions (N, 4)."""
+    window = window_samples(time, window_s)
+    quat = continuous_quaternions(quat)
+    velocity = savgol_derivative(time, position, window)
+    qdot = savgol_derivative(time, quat, window)
+    # omega_world = 2 vec(q_dot (x) conj(q)) = 2 (w q_dot_vec - qdot_w q_vec - q_dot_vec x q_vec)
+    w, e = quat[:, :1], quat[:, 1:]
+    wd, ed = qdot[:, :1], qdot[:, 1:]
+    omega = 2.0 * (w * ed - wd * e - np.cross(ed, e))
+    return velocity, omega

@@ -1,0 +1,64 @@
+"""Virtual work: constraint Jacobians and the per-sample Lagrange-multiplier least squares.
+
+Paper Section III-B and Appendix B.  For one sample, with ``k`` constraint equations:
+
+* ``Phi_r`` (k, 3) is ``jax.jacfwd`` of ``phi`` with respect to ``r``;
+* ``Phi_pi`` (k, 3), the Jacobian with respect to a world-frame virtual rotation, is
+  ``jax.jacfwd`` with respect to ``q`` mapped by ``Phi_pi = Phi_q (1/2) G^T A^T``;
+* admissible reaction wrenches satisfy ``Phi_r^T lam + F_r = 0`` and
+  ``Phi_pi^T lam + N_r = 0``; :func:`multiplier_lsq` finds the best ``lam`` and the
+  squared residual ``LSQ(A, b) = min_lam |A lam - b|^2``.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from cinfer_jax.geometry import g_matrix, rotation_matrix
+
+# Relative ridge on the k x k normal equations: keeps rank-deficient Jacobians (a
+# degenerate parameter guess, a constraint equation that vanishes) finite without
+# measurably biasing well-posed ones.
+_RIDGE = 1e-10
+
+
+def constraint_jacobians(phi: Callable, r: jnp.ndarray, q: jnp.ndarray, alpha) -> tuple[jnp.ndarray, jnp.ndarray]:
+    """``(Phi_r, Phi_pi)``, each (k, 3), for one sample."""
+    phi_r = jax.jacfwd(phi, argnums=0)(r, q, alpha)
+    phi_q = jax.jacfwd(phi, argnums=1)(r, q, alpha)
+    phi_pi = phi_q @ (0.5 * g_matrix(q).T @ rotation_matrix(q).T)
+    return phi_r, phi_pi
+
+
+class MultiplierFit(NamedTuple):
+    """Per-sample solution of the virtual-work least squares.
+
+    multipliers: (k,) lam.
+    force_residual, moment_residual: (3,) ``Phi_r^T lam + F_r`` and ``Phi_pi^T lam + N_r``.
+    """
+
+    multipliers: jnp.ndarray
+    force_residual: jnp.ndarray
+    moment_residual: jnp.ndarray
+
+    @property
+    def squared_error(self) -> jnp.ndarray:
+        return self.force_residual @ self.force_residual + self.moment_residual @ self.moment_residual
+
+
+def multiplier_lsq(phi_r: jnp.ndarray, phi_pi: jnp.ndarray, force: jnp.ndarray, moment: jnp.ndarray) -> MultiplierFit:
+    """Solve ``min_lam |[Phi_r^T; Phi_pi^T] lam + [F; N]|^2`` for one sample.
+
+    Closed form through the k x k normal equations (k <= 5 for the built-in models),
+    which is far cheaper under ``vmap`` than a batched SVD.
+    """
+    a = jnp.concatenate([phi_r.T, phi_pi.T], axis=0)  # (6, k)
+    b = -jnp.concatenate([force, moment])
+    ata = a.T @ a
+    k = ata.shape[0]
+    ridge = _RIDGE * (jnp.trace(ata) / k + 1e-12)
+    lam = jnp.linalg.solve(ata + ridge * jnp.eye(k, dtype=ata.dtype), a.T @ b)
+    return MultiplierFit(lam, phi_r.T @ lam + force, phi_pi.T @ lam + moment)
