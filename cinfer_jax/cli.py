@@ -127,7 +127,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", required=True)
     p.add_argument("--method", default="wrench")
     p.add_argument("--restarts", type=int, default=8)
-    p.add_argument("--irls-iterations", type=int, default=5)
+    p.add_argument("--irls-iterations", type=int, default=10)
     p.add_argument("--wrench-frame", default="world")
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=cmd_fit)

@@ -2,9 +2,10 @@
 
 Structure (each level written for one item, ``vmap`` applied outside):
 
-* :func:`irls` fits one initial guess: ``w <- w / sum(w)``; BFGS on ``J = sum w_i E_i``
-  warm-started from the previous solution; ``E_i`` per-sample errors;
-  ``w_i <- 1 / (1 + E_i^0.1)``; repeated ``irls_iterations`` times.
+* :func:`irls` fits one initial guess: ``w <- w / sum(w)``; minimise ``J = sum w_i E_i``
+  (Levenberg-Marquardt by default, jaxopt BFGS on request) warm-started from the previous
+  solution; ``E_i`` per-sample errors; ``w_i <- 1 / (1 + E_i^a)``; repeated
+  ``irls_iterations`` times (see :class:`FitConfig` for ``a``).
 * :func:`fit_program` builds, once per ``(model, config)``, a jitted program that draws
   the initial guesses (restart 0 the model's data-driven ``guess`` if it has one, the
   rest random) and runs :func:`irls` on all of them under ``vmap``.  The data are
@@ -44,7 +45,12 @@ class FitConfig:
     method: ``"wrench"`` (kinematic + wrench, the paper's method) or ``"kinematic"``.
     restarts: initial guesses fitted in parallel (restart 0 is data-driven).
     irls_iterations: Algorithm 1's N (1 = plain weighted least squares).
-    irls_exponent: the 0.1 in ``w = 1 / (1 + E^0.1)``.
+    irls_exponent: ``a`` in the reweighting ``w = 1 / (1 + E^a)``.  The paper uses 0.1 on
+        its error in SI units; our ``E`` is the squared, noise-normalised error, for which
+        ``a = 1`` is exactly the IRLS weight of the Cauchy M-estimator.  Measured on the
+        chess-style test (30 % free-space samples in a planar-relaxed segment): with
+        ``a = 0.1`` ten iterations left the plane 34 mm off (no better than one), with
+        ``a = 1`` 0.3 mm and 0.02 deg.  ``a = 0.1`` remains available.
     solver: a minimiser from :mod:`cinfer_jax.solvers` (default Levenberg-Marquardt;
         ``solvers.BFGS()`` is the paper's BFGS).
     scales: objective noise scales, see :mod:`cinfer_jax.objectives`.
@@ -52,8 +58,8 @@ class FitConfig:
 
     method: str = "wrench"
     restarts: int = 8
-    irls_iterations: int = 5
-    irls_exponent: float = 0.1
+    irls_iterations: int = 10
+    irls_exponent: float = 1.0
     solver: object = field(default_factory=solvers.LevenbergMarquardt)
     scales: ObjectiveScales = field(default_factory=ObjectiveScales)
 
@@ -262,7 +268,7 @@ def check_fittable(demo: Demonstration, model: ConstraintModel) -> None:
 
 
 def fit(demo: Demonstration, model: str | ConstraintModel = "planar", method: str = "wrench", *,
-        restarts: int = 8, irls_iterations: int = 5, seed: int = 0, config: FitConfig | None = None) -> FitResult:
+        restarts: int = 8, irls_iterations: int = 10, seed: int = 0, config: FitConfig | None = None) -> FitResult:
     """Fit one constraint model to a demonstration.
 
     ``config`` overrides ``method``, ``restarts`` and ``irls_iterations`` when given.

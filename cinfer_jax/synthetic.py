@@ -73,6 +73,8 @@ class SyntheticTruth:
     params: dict
     geometry: dict
     multipliers: np.ndarray  # (N, k)
+    velocity: np.ndarray  # (N, 3) noise-free linear velocity of the body origin
+    angular_velocity: np.ndarray  # (N, 3) noise-free angular velocity
 
 
 # -- smooth random signals -----------------------------------------------------------------
@@ -330,7 +332,7 @@ def _assemble(m, rng, t, position, quat, params, alpha, cfg, wrench_frame):
     moment_r = -np.einsum("nkj,nk->nj", phi_pi, lam)
     f_mu, n_mu = friction_wrench(m.name, force_r, position, quat, velocity, omega, params, cfg)
     demo = noisy_demonstration(rng, t, position, quat, force_r + f_mu, moment_r + n_mu, cfg.noise, wrench_frame)
-    truth = SyntheticTruth(m.name, params, {k: np.asarray(v) for k, v in m.geometry(alpha).items()}, lam)
+    truth = SyntheticTruth(m.name, params, {k: np.asarray(v) for k, v in m.geometry(alpha).items()}, lam, velocity, omega)
     return demo, truth
 
 

@@ -1,0 +1,143 @@
+"""Fitting: recovery of every model by both methods, IRLS robustness, batched restarts,
+a user-defined ninth model, and clear errors."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import cinfer_jax as cj
+from cinfer_jax import evaluation, fitting, friction, solvers, synthetic
+from cinfer_jax.geometry import rotation_matrix
+from cinfer_jax.models import BUILTIN_MODELS, Param
+from conftest import demo_and_truth
+
+DIRECTIONS = evaluation.DIRECTION_KEYS
+
+
+@pytest.mark.parametrize("method", ["wrench", "kinematic"])
+@pytest.mark.parametrize("name", BUILTIN_MODELS)
+def test_recovers_every_model(name, method):
+    """Clean 10 s at 120 Hz, noise 0.3 mm / 0.3 deg / 0.05 N: directions within 1 deg,
+    offsets and points within 2 mm."""
+    demo, truth = demo_and_truth(name, seed=11)
+    result = cj.fit(demo, name, method)
+    errors = evaluation.geometry_errors(truth.geometry, result.geometry)
+    for key, err in errors.items():
+        limit = 1.0 if key in DIRECTIONS else 2e-3
+        assert err < limit, (key, err, errors)
+    assert result.model == name and result.method == method
+    assert np.isfinite(result.objective) and result.status_name in ("success", "max_iterations")
+    assert set(result.geometry) == set(truth.geometry)
+
+
+def chess_demo(seed=0, outlier_fraction=0.3):
+    """The paper's chess example: a planar(-relaxed) slide whose last 30 % is really the
+    piece lifted off into free space (no contact force), mislabelled into the segment."""
+    demo, truth = demo_and_truth("planar_relaxed", seed=seed)
+    n = len(demo)
+    n_out = int(outlier_fraction * n)
+    n_in = n - n_out
+    rng = np.random.default_rng(seed + 100)
+    tau = demo.time[n_in:] - demo.time[n_in - 1]
+    lift = 0.06 * np.sin(0.5 * np.pi * tau / tau[-1])[:, None] * truth.geometry["normal"]
+    pos = demo.position.copy()
+    pos[n_in:] = demo.position[n_in - 1] + lift + 0.5 * (demo.position[n_in:] - demo.position[n_in - 1])
+    pos[n_in:] += rng.normal(scale=3e-4, size=(n_out, 3))
+    force, moment = demo.force.copy(), demo.moment.copy()
+    force[n_in:] = rng.normal(scale=0.05, size=(n_out, 3))
+    moment[n_in:] = rng.normal(scale=0.005, size=(n_out, 3))
+    return cj.Demonstration.from_arrays(demo.time, pos, demo.quat, force, moment), truth
+
+
+@pytest.mark.parametrize("method", ["wrench", "kinematic"])
+def test_irls_rejects_mislabelled_free_space_samples(method):
+    demo, truth = chess_demo()
+    robust = cj.fit(demo, "planar_relaxed", method, irls_iterations=10)
+    plain = cj.fit(demo, "planar_relaxed", method, irls_iterations=1)
+    e_robust = evaluation.geometry_errors(truth.geometry, robust.geometry)
+    e_plain = evaluation.geometry_errors(truth.geometry, plain.geometry)
+    assert e_robust["normal"] < 2.0 and e_robust["offset"] < 2e-3, e_robust
+    assert e_plain["normal"] > 3 * e_robust["normal"] and e_plain["offset"] > 5e-3, e_plain
+    # the free-space samples end with far less weight than the contact samples
+    n_in = int(0.7 * len(demo))
+    assert robust.weights[n_in + 50:].mean() < 0.1 * robust.weights[:n_in].mean()
+
+
+def test_batched_restarts_equal_individual_fits():
+    demo, _ = demo_and_truth("point_on_plane", seed=11)
+    model = cj.get_model("point_on_plane")
+    config = fitting.FitConfig(restarts=4, irls_iterations=2)
+    batch = fitting.batch_from_demo(demo)
+    stats = fitting.data_stats(batch, use_wrench=True)
+    guesses = fitting.initial_guesses(model, jax.random.PRNGKey(3), stats, 4)
+    batched = fitting.restarts_program(model, config)(guesses, batch)
+    single = fitting.single_program(model, config)
+    for i in range(4):
+        one = single(jax.tree_util.tree_map(lambda x: x[i], guesses), batch)
+        np.testing.assert_allclose(batched.objective[i], one.objective, rtol=1e-9)
+        for key in one.params:
+            np.testing.assert_allclose(batched.params[key][i], one.params[key], rtol=1e-7, atol=1e-9)
+
+
+def test_best_restart_is_returned():
+    demo, _ = demo_and_truth("axial_relaxed", seed=11)
+    result = cj.fit(demo, "axial_relaxed", "wrench")
+    assert result.objective == pytest.approx(np.nanmin(result.restart_objectives))
+    assert len(result.restart_objectives) == 8
+
+
+def test_short_segment_pads_and_fits():
+    demo, truth = demo_and_truth("planar_relaxed", seed=11)
+    result = cj.fit(demo[:90], "planar_relaxed", "wrench")
+    assert len(result.weights) == 90
+    assert evaluation.geometry_errors(truth.geometry, result.geometry)["normal"] < 2.0
+
+
+def test_too_few_samples_is_a_clear_error():
+    demo, _ = demo_and_truth("prismatic", seed=11)
+    with pytest.raises(cj.FitError, match="too few samples to fit prismatic: 2"):
+        cj.fit(demo[:2], "prismatic")
+
+
+def test_unknown_model_and_method_are_clear_errors():
+    demo, _ = demo_and_truth("planar", seed=11)
+    with pytest.raises(cj.UnknownModelError, match="unknown model 'sphere'"):
+        cj.fit(demo, "sphere")
+    with pytest.raises(ValueError, match="unknown method 'force'"):
+        cj.fit(demo, "planar", "force")
+
+
+def test_jaxopt_bfgs_solver_behind_our_interface():
+    demo, truth = demo_and_truth("planar_relaxed", seed=11)
+    config = fitting.FitConfig(restarts=2, irls_iterations=2, solver=solvers.BFGS(maxiter=60, linesearch="zoom", maxls=15))
+    result = cj.fit(demo, "planar_relaxed", config=config)
+    errors = evaluation.geometry_errors(truth.geometry, result.geometry)
+    assert errors["normal"] < 1.0 and errors["offset"] < 2e-3, errors
+
+
+def test_a_ninth_model_defined_outside_the_package():
+    """A ball joint (a body point pinned in space), in a few lines, with no library change."""
+    name = "test_ball_joint"
+    try:
+        @cj.register_model(name, dof=3, friction=friction.spinning,
+                           params={"contact_body": Param((3,), init="body_vector"), "center": Param((3,), init="position")},
+                           geometry=lambda a: {"center": a["center"], "contact_point_body": a["contact_body"]})
+        def ball_joint(r, q, alpha):
+            return r + rotation_matrix(q) @ alpha["contact_body"] - alpha["center"]
+
+        @synthetic.register_sampler(name)
+        def _sample(rng, t, cfg):
+            center, contact = np.array([0.2, -0.1, 0.6]), np.array([0.05, -0.12, 0.02])
+            quat = synthetic.free_orientation(rng, t, synthetic.random_quat(rng), 0.4)
+            rot = np.asarray(jax.vmap(rotation_matrix)(jnp.asarray(quat)))
+            return center - rot @ contact, quat, {"contact_body": contact, "center": center}
+
+        demo, truth = synthetic.generate(name, seed=5)
+        for method in ("wrench", "kinematic"):
+            result = cj.fit(demo, name, method)
+            errors = evaluation.geometry_errors(truth.geometry, result.geometry)
+            assert max(errors.values()) < 2e-3, errors
+    finally:
+        cj.models.unregister_model(name)
+        synthetic.SAMPLERS.pop(name, None)

@@ -1,0 +1,130 @@
+"""Every built-in model: equations, Jacobians (three ways), degenerate inputs, registry."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import cinfer_jax as cj
+from cinfer_jax import geometry as g
+from cinfer_jax.models import BUILTIN_MODELS, get_model
+from cinfer_jax.wrench import constraint_jacobians
+from conftest import clean_demo_and_truth
+
+# The paper's Appendix table (DOF, number of model parameters).
+PAPER_TABLE = {"point_on_plane": (5, 6), "point_on_line": (4, 7), "planar": (3, 6), "planar_relaxed": (5, 3),
+               "prismatic": (1, 10), "prismatic_relaxed": (4, 4), "axial": (1, 11), "axial_relaxed": (4, 8)}
+EQUATIONS = {"point_on_plane": 1, "point_on_line": 2, "planar": 3, "planar_relaxed": 1, "prismatic": 5,
+             "prismatic_relaxed": 2, "axial": 5, "axial_relaxed": 2}
+
+
+def test_all_eight_models_registered_with_paper_table():
+    assert set(BUILTIN_MODELS) == set(PAPER_TABLE)
+    for name, (dof, count) in PAPER_TABLE.items():
+        m = get_model(name)
+        assert (m.dof, m.paper_param_count) == (dof, count)
+        assert m.num_equations == EQUATIONS[name]
+        # 6 = DOF + independent equations for the rigid-orientation models; relaxed ones
+        # leave orientation free (3) and constrain position with k equations.
+        assert m.dof + m.num_equations == 6
+
+
+def test_unknown_model_is_a_clear_error():
+    with pytest.raises(cj.UnknownModelError, match="unknown model 'hinge'.*known models: point_on_plane"):
+        get_model("hinge")
+
+
+@pytest.mark.parametrize("name", BUILTIN_MODELS)
+def test_phi_vanishes_on_generated_trajectory(name):
+    demo, truth = clean_demo_and_truth(name)
+    m = get_model(name)
+    alpha = m.constrain(jax.tree_util.tree_map(jnp.asarray, truth.params))
+    phi = jax.vmap(m.phi, in_axes=(0, 0, None))(jnp.asarray(demo.position), jnp.asarray(demo.quat), alpha)
+    assert phi.shape == (len(demo), m.num_equations)
+    assert float(jnp.max(jnp.abs(phi))) < 1e-9
+
+
+def _random_sample(name, seed=0):
+    demo, truth = clean_demo_and_truth(name)
+    m = get_model(name)
+    rng = np.random.default_rng(seed)
+    raw = {k: jnp.asarray(v + 0.05 * rng.normal(size=np.shape(v))) for k, v in truth.params.items()}
+    i = int(rng.integers(len(demo)))
+    return m, m.constrain(raw), jnp.asarray(demo.position[i]), jnp.asarray(demo.quat[i])
+
+
+@pytest.mark.parametrize("name", BUILTIN_MODELS)
+def test_phi_pi_three_ways(name):
+    """Phi_pi from jacfwd(q) and Appendix B equals jacfwd of Phi(r, exp(dpi) (x) q) at 0
+    and central finite differences of the same."""
+    m, alpha, r, q = _random_sample(name)
+    phi_r, phi_pi = constraint_jacobians(m.phi, r, q, alpha)
+
+    def perturbed(dpi):
+        return m.phi(r, g.quat_multiply(g.quat_exp(dpi), q), alpha)
+
+    direct = jax.jacfwd(perturbed)(jnp.zeros(3))
+    np.testing.assert_allclose(phi_pi, direct, atol=1e-10)
+    h = 1e-6
+    fd = np.stack([(perturbed(h * e) - perturbed(-h * e)) / (2 * h) for e in jnp.eye(3)], axis=1)
+    np.testing.assert_allclose(phi_pi, fd, atol=1e-7)
+    fd_r = np.stack([(m.phi(r + h * e, q, alpha) - m.phi(r - h * e, q, alpha)) / (2 * h) for e in jnp.eye(3)], axis=1)
+    np.testing.assert_allclose(phi_r, fd_r, atol=1e-7)
+
+
+@pytest.mark.parametrize("name", BUILTIN_MODELS)
+def test_degenerate_geometry_is_finite_with_finite_gradients(name):
+    """Plane through the origin / axis along z (w = 0, offsets 0), zero body vectors,
+    identity orientation, body at the origin."""
+    m = get_model(name)
+    alpha = {k: jnp.zeros(p.shape) for k, p in m.params.items()}
+    r, q = jnp.zeros(3), jnp.array([1.0, 0.0, 0.0, 0.0])
+
+    def total(alpha, r, q):
+        a = m.constrain(alpha)
+        phi_r, phi_pi = constraint_jacobians(m.phi, r, q, a)
+        return jnp.sum(m.phi(r, q, a) ** 2) + jnp.sum(phi_r) + jnp.sum(phi_pi)
+
+    value, grads = jax.value_and_grad(total, argnums=(0, 1, 2))(alpha, r, q)
+    assert np.isfinite(value)
+    for leaf in jax.tree_util.tree_leaves(grads):
+        assert np.all(np.isfinite(leaf)), name
+
+
+def test_constrain_keeps_unit_and_orthogonality_constraints():
+    m = get_model("prismatic")
+    raw = {"body_axis": jnp.array([2.0, 0.0, 0.0]), "body_perp": jnp.array([1.0, 3.0, 0.0]),
+           "line_rotvec": jnp.zeros(2), "line_offset": jnp.zeros(2)}
+    a = m.constrain(raw)
+    assert abs(float(jnp.linalg.norm(a["body_axis"])) - 1) < 1e-14
+    assert abs(float(jnp.linalg.norm(a["body_perp"])) - 1) < 1e-14
+    assert abs(float(a["body_axis"] @ a["body_perp"])) < 1e-14
+    assert m.num_params == 10 and m.num_effective_params == 7
+
+
+def test_axial_relaxed_uses_physical_sphere_reading():
+    """Phi_2 = |r - d| - l (the paper prints |r - d| - l^2): zero on the circle of radius l
+    for any l, and the reaction force it admits is radial."""
+    m = get_model("axial_relaxed")
+    for radius in (0.05, 0.3, 2.0):
+        alpha = {"center": jnp.array([0.1, 0.2, 0.3]), "axis_rotvec": jnp.zeros(2), "radius": jnp.asarray(radius)}
+        r = alpha["center"] + radius * jnp.array([np.cos(0.4), np.sin(0.4), 0.0])
+        np.testing.assert_allclose(m.phi(r, jnp.array([1.0, 0, 0, 0]), alpha), 0.0, atol=1e-14)
+        phi_r, _ = constraint_jacobians(m.phi, r, jnp.array([1.0, 0, 0, 0]), alpha)
+        np.testing.assert_allclose(phi_r[1], [np.cos(0.4), np.sin(0.4), 0.0], atol=1e-12)
+    # NaN-safe at the centre itself
+    grad = jax.grad(lambda r: jnp.sum(m.phi(r, jnp.array([1.0, 0, 0, 0]), alpha)))(alpha["center"])
+    assert np.all(np.isfinite(grad))
+
+
+def test_point_contact_moments_follow_virtual_work():
+    """Point-on-plane: admissible reaction moment is s x F_r (Phi_pi^T lam = s x Phi_r^T lam)."""
+    m, alpha, r, q = _random_sample("point_on_plane")
+    phi_r, phi_pi = constraint_jacobians(m.phi, r, q, alpha)
+    s = g.rotation_matrix(q) @ alpha["contact_body"]
+    np.testing.assert_allclose(phi_pi[0], jnp.cross(s, phi_r[0]), atol=1e-12)
+
+
+def test_register_duplicate_name_refused():
+    with pytest.raises(ValueError, match="already registered"):
+        cj.register_model("planar", params={}, dof=6, friction=cj.friction.frictionless, geometry=dict)(lambda r, q, a: r[:1])
