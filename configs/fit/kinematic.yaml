@@ -1,0 +1,4 @@
+defaults:
+  - wrench
+  - _self_
+method: kinematic

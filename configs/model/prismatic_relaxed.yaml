@@ -1,0 +1,1 @@
+name: prismatic_relaxed

@@ -1,0 +1,50 @@
+"""Fit one model to one demonstration (synthetic or CSV), configured by Hydra.
+
+    python experiments/fit_one.py model=point_on_plane fit=kinematic data.seed=3
+    python experiments/fit_one.py -m model=planar,planar_relaxed fit=wrench,kinematic
+
+Writes ``result.json`` (fit and, for synthetic data, the geometry errors) in the Hydra
+output directory.  A thin script: all logic lives in the library, which never imports Hydra.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import hydra
+from omegaconf import DictConfig
+
+import cinfer_jax as cj
+from cinfer_jax import evaluation, synthetic
+
+
+def run(cfg: DictConfig, out_dir: Path) -> dict:
+    truth = None
+    if cfg.data.kind == "synthetic":
+        noise = synthetic.NoiseConfig(**cfg.data.noise)
+        demo, truth = synthetic.generate(cfg.model.name, seed=cfg.data.seed, config=synthetic.SyntheticConfig(
+            duration=cfg.data.duration, rate=cfg.data.rate, noise=noise, friction=cfg.data.friction))
+    elif cfg.data.kind == "csv":
+        demo = cj.load_csv(cfg.data.path, wrench_frame=cfg.data.wrench_frame)
+    else:
+        raise ValueError(f"unknown data.kind {cfg.data.kind!r} (synthetic or csv)")
+    config = cj.FitConfig(method=cfg.fit.method, restarts=cfg.fit.restarts, irls_iterations=cfg.fit.irls_iterations,
+                          irls_exponent=cfg.fit.irls_exponent)
+    result = cj.fit(demo, cfg.model.name, config=config).to_dict()
+    if truth is not None:
+        result["errors"] = evaluation.geometry_errors(truth.geometry, result["geometry"])
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "result.json").write_text(json.dumps(result, indent=2))
+    return result
+
+
+@hydra.main(config_path="../configs", config_name="fit_one", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    out = Path(hydra.core.hydra_config.HydraConfig.get().runtime.output_dir)
+    result = run(cfg, out)
+    print(json.dumps({"model": result["model"], "method": result["method"], "errors": result.get("errors")}))
+
+
+if __name__ == "__main__":
+    main()
