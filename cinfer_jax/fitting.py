@@ -28,7 +28,6 @@ import numpy as np
 
 from cinfer_jax import solvers
 from cinfer_jax.data import Demonstration
-from cinfer_jax.geometry import quat_angle  # noqa: F401  (re-exported for users of FitResult)
 from cinfer_jax.models.base import ConstraintModel, DataStats, get_model
 from cinfer_jax.objectives import (
     ObjectiveScales, SampleBatch, check_method, combined_errors, objective, paper_errors, residuals)

@@ -14,7 +14,7 @@ builds the wrench the paper's physics allows:
 
 Velocities for friction come from the noise-free trajectory; the returned
 :class:`~cinfer_jax.data.Demonstration` re-estimates them from the noisy poses, as with
-real data.  :func:`free_motion` makes unconstrained segments (optionally carrying a load).
+real data.
 Everything here is NumPy plus the library's own Jacobians; seeds make it reproducible.
 """
 
