@@ -47,11 +47,10 @@ def _setup_jax() -> None:
 
 
 def _model_name(name: str) -> str:
-    from cinfer_jax.models import list_models  # noqa: PLC0415
+    """Validate the name up front (before reading files); UnknownModelError is one line."""
+    from cinfer_jax.models import get_model  # noqa: PLC0415
 
-    if name not in list_models():
-        raise CliError(f"unknown model {name!r}; known models: {', '.join(list_models())}")
-    return name
+    return get_model(name).name
 
 
 def cmd_fit(args) -> int:

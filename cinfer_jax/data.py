@@ -59,15 +59,23 @@ def _check_quaternions(quat: np.ndarray) -> np.ndarray:
     return continuous_quaternions(quat / norms[:, None])
 
 
+def rotate_wrench(quat, force, moment, to: str) -> tuple[np.ndarray, np.ndarray]:
+    """Express a wrench (N, 3) x 2 in world axes (``to="world"``, from body axes) or in
+    body axes (``to="body"``, from world axes) with world-from-body quaternions (N, 4)."""
+    import jax  # noqa: PLC0415  (jax import kept lazy)
+
+    from cinfer_jax.geometry import rotation_matrix  # noqa: PLC0415
+
+    rot = np.asarray(jax.vmap(rotation_matrix)(np.asarray(quat)))
+    spec = "nij,nj->ni" if to == "world" else "nji,nj->ni"
+    return np.einsum(spec, rot, force), np.einsum(spec, rot, moment)
+
+
 def _world_wrench(quat, force, moment, wrench_frame):
     if wrench_frame == "world":
         return force, moment
     if wrench_frame == "body":
-        from cinfer_jax.geometry import rotation_matrix  # noqa: PLC0415  (jax import kept lazy)
-        import jax
-
-        rot = np.asarray(jax.vmap(rotation_matrix)(quat))
-        return np.einsum("nij,nj->ni", rot, force), np.einsum("nij,nj->ni", rot, moment)
+        return rotate_wrench(quat, force, moment, to="world")
     raise DemonstrationError(f"wrench_frame must be 'world' or 'body', got {wrench_frame!r}")
 
 

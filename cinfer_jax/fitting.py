@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import jax
@@ -281,6 +281,3 @@ def fit(demo: Demonstration, model: str | ConstraintModel = "planar", method: st
     results = fit_program(model, config)(jax.random.PRNGKey(seed), batch)
     return make_result(model, config, batch, results, len(demo))
 
-
-def with_method(config: FitConfig, method: str) -> FitConfig:
-    return replace(config, method=check_method(method))

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cinfer_jax.data import Demonstration, DemonstrationError
+from cinfer_jax.data import Demonstration, DemonstrationError, rotate_wrench
 
 COLUMNS = ("t", "px", "py", "pz", "qw", "qx", "qy", "qz", "fx", "fy", "fz", "mx", "my", "mz")
 
@@ -68,11 +68,7 @@ def save_csv(demo: Demonstration, path, wrench_frame: str = "world") -> Path:
     """Write a recording (velocities are not stored: they are re-estimated on load)."""
     force, moment = demo.force, demo.moment
     if wrench_frame == "body":
-        from cinfer_jax.geometry import rotation_matrix  # noqa: PLC0415
-        import jax
-
-        rot = np.asarray(jax.vmap(rotation_matrix)(demo.quat))
-        force, moment = np.einsum("nji,nj->ni", rot, force), np.einsum("nji,nj->ni", rot, moment)
+        force, moment = rotate_wrench(demo.quat, force, moment, to="body")
     elif wrench_frame != "world":
         raise DemonstrationError(f"wrench_frame must be 'world' or 'body', got {wrench_frame!r}")
     path = Path(path)

@@ -66,11 +66,20 @@ def check_method(method: str) -> str:
     return method
 
 
-def sample_wrench_fit(model: ConstraintModel, alpha, r, q, v, omega, force, moment) -> MultiplierFit:
-    """Friction removal and multiplier least squares for one sample (``alpha`` constrained)."""
+def sample_wrench_fit(model: ConstraintModel, alpha, r, q, v, omega, force, moment,
+                      fixed_multipliers: bool = False) -> MultiplierFit:
+    """Friction removal and multiplier least squares for one sample (``alpha`` constrained).
+
+    ``fixed_multipliers`` holds the optimal ``lam`` constant for differentiation
+    (``stop_gradient``), for the Gauss-Newton residual form (see :func:`residuals`).
+    """
     phi_r, phi_pi = constraint_jacobians(model.phi, r, q, alpha)
     force_r, moment_r = model.friction(r, q, v, omega, force, moment, alpha)
-    return multiplier_lsq(phi_r, phi_pi, force_r, moment_r)
+    fit = multiplier_lsq(phi_r, phi_pi, force_r, moment_r)
+    if not fixed_multipliers:
+        return fit
+    lam = jax.lax.stop_gradient(fit.multipliers)
+    return MultiplierFit(lam, phi_r.T @ lam + force_r, phi_pi.T @ lam + moment_r)
 
 
 def sample_errors(model: ConstraintModel, method: str, alpha, batch: SampleBatch,
@@ -119,10 +128,8 @@ def residuals(alpha_raw, batch: SampleBatch, weights: jnp.ndarray, model: Constr
         kin = model.phi(r, q, alpha) * (rw / scales.length)
         if method == "kinematic":
             return kin
-        phi_r, phi_pi = constraint_jacobians(model.phi, r, q, alpha)
-        force_r, moment_r = model.friction(r, q, v, omega, force, moment, alpha)
-        lam = jax.lax.stop_gradient(multiplier_lsq(phi_r, phi_pi, force_r, moment_r).multipliers)
-        wrench = jnp.concatenate([phi_r.T @ lam + force_r, phi_pi.T @ lam + moment_r]) * (rw / scales.force)
+        fit = sample_wrench_fit(model, alpha, r, q, v, omega, force, moment, fixed_multipliers=True)
+        wrench = jnp.concatenate([fit.force_residual, fit.moment_residual]) * (rw / scales.force)
         return jnp.concatenate([kin, wrench])
 
     rows = jax.vmap(one)(batch.position, batch.quat, batch.velocity, batch.angular_velocity, batch.force,

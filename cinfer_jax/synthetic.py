@@ -27,9 +27,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cinfer_jax.data import Demonstration
+from cinfer_jax.data import Demonstration, rotate_wrench
 from cinfer_jax.geometry import plane_frame, quat_exp, quat_multiply, rotation_matrix, rotvec_xy_from_direction
+from cinfer_jax.models._common import line_params, plane_params
 from cinfer_jax.models.base import get_model
+from cinfer_jax.velocity import angular_velocity_from_rates
 from cinfer_jax.wrench import constraint_jacobians
 
 
@@ -133,15 +135,16 @@ def tilted_normal(rng, max_tilt_deg=60.0) -> np.ndarray:
 
 
 def _plane_params(normal, point):
-    w = np.asarray(rotvec_xy_from_direction(jnp.asarray(normal)))
-    n = np.asarray(plane_frame(jnp.asarray(w)))[:, 2]
-    return w, n, float(n @ point)
+    """(w, unit normal as parameterised, d) of the plane through ``point``."""
+    p = plane_params(jnp.asarray(normal), jnp.asarray(point))
+    w = np.asarray(p["normal_rotvec"])
+    return w, np.asarray(plane_frame(p["normal_rotvec"]))[:, 2], float(p["offset"])
 
 
 def _line_params(direction, point):
-    w = np.asarray(rotvec_xy_from_direction(jnp.asarray(direction)))
-    frame = np.asarray(plane_frame(jnp.asarray(w)))
-    return w, frame, frame[:, :2].T @ point
+    """(w, line frame, (dx, dy)) of the line through ``point``."""
+    p = line_params(jnp.asarray(direction), jnp.asarray(point))
+    return np.asarray(p["line_rotvec"]), np.asarray(plane_frame(p["line_rotvec"])), np.asarray(p["line_offset"])
 
 
 # -- per-model samplers: (rng, t, cfg) -> (position (N,3), quat (N,4), params) ---------------
@@ -322,9 +325,7 @@ def generate(model: str, seed: int = 0, config: SyntheticConfig | None = None, *
 
 def _assemble(m, rng, t, position, quat, params, alpha, cfg, wrench_frame):
     velocity = np.gradient(position, t, axis=0)
-    qdot = np.gradient(quat, t, axis=0)
-    w, e, wd, ed = quat[:, :1], quat[:, 1:], qdot[:, :1], qdot[:, 1:]
-    omega = 2.0 * (w * ed - wd * e - np.cross(ed, e))
+    omega = angular_velocity_from_rates(quat, np.gradient(quat, t, axis=0))
     jac = jax.jit(jax.vmap(lambda r, q: constraint_jacobians(m.phi, r, q, alpha)))
     phi_r, phi_pi = (np.asarray(x) for x in jac(jnp.asarray(position), jnp.asarray(quat)))
     lam = _multipliers(rng, t, phi_r, phi_pi, cfg)
@@ -346,6 +347,5 @@ def noisy_demonstration(rng, t, position, quat, force, moment, noise: NoiseConfi
     f = force + rng.normal(scale=noise.force, size=(n, 3))
     mo = moment + rng.normal(scale=noise.moment, size=(n, 3))
     if wrench_frame == "body":  # a sensor reports in its own axes (with the true orientation)
-        rot = np.asarray(_rot(jnp.asarray(quat)))
-        f, mo = np.einsum("nji,nj->ni", rot, f), np.einsum("nji,nj->ni", rot, mo)
+        f, mo = rotate_wrench(quat, f, mo, to="body")
     return Demonstration.from_arrays(t, pos, q_noisy, f, mo, wrench_frame=wrench_frame)

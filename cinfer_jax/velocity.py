@@ -67,9 +67,11 @@ def estimate_velocities(time: np.ndarray, position: np.ndarray, quat: np.ndarray
     window = window_samples(time, window_s)
     quat = continuous_quaternions(quat)
     velocity = savgol_derivative(time, position, window)
-    qdot = savgol_derivative(time, quat, window)
-    # omega_world = 2 vec(q_dot (x) conj(q)) = 2 (w q_dot_vec - qdot_w q_vec - q_dot_vec x q_vec)
+    return velocity, angular_velocity_from_rates(quat, savgol_derivative(time, quat, window))
+
+
+def angular_velocity_from_rates(quat: np.ndarray, qdot: np.ndarray) -> np.ndarray:
+    """World-frame ``omega = 2 vec(q_dot (x) conj(q))`` (N, 3) from quaternions and their rates (N, 4)."""
     w, e = quat[:, :1], quat[:, 1:]
     wd, ed = qdot[:, :1], qdot[:, 1:]
-    omega = 2.0 * (w * ed - wd * e - np.cross(ed, e))
-    return velocity, omega
+    return 2.0 * (w * ed - wd * e - np.cross(ed, e))
