@@ -163,16 +163,24 @@ def initial_guesses(model: ConstraintModel, key: jax.Array, stats: DataStats, re
     return guesses
 
 
+def _restarts_from_key(model: ConstraintModel, config: FitConfig, key, batch) -> IRLSResult:
+    """All restarts for one batch: initial guesses from the data, IRLS on each (vmapped)."""
+    stats = data_stats(batch, use_wrench=config.method == "wrench")
+    guesses = initial_guesses(model, key, stats, config.restarts)
+    return jax.vmap(lambda g: irls(model, config, g, batch))(guesses)
+
+
 @functools.lru_cache(maxsize=None)
 def fit_program(model: ConstraintModel, config: FitConfig):
     """Jitted ``(key, batch) -> IRLSResult`` stacked over restarts; built once per pair."""
+    return jax.jit(functools.partial(_restarts_from_key, model, config))
 
-    def program(key, batch):
-        stats = data_stats(batch, use_wrench=config.method == "wrench")
-        guesses = initial_guesses(model, key, stats, config.restarts)
-        return jax.vmap(lambda g: irls(model, config, g, batch))(guesses)
 
-    return jax.jit(program)
+@functools.lru_cache(maxsize=None)
+def fit_many_program(model: ConstraintModel, config: FitConfig):
+    """Jitted ``(keys (D,), batches (D, N, ...)) -> IRLSResult (D, restarts, ...)``: many
+    recordings (segments, windows) times restarts in one call."""
+    return jax.jit(jax.vmap(functools.partial(_restarts_from_key, model, config)))
 
 
 @functools.lru_cache(maxsize=None)
@@ -281,3 +289,24 @@ def fit(demo: Demonstration, model: str | ConstraintModel = "planar", method: st
     results = fit_program(model, config)(jax.random.PRNGKey(seed), batch)
     return make_result(model, config, batch, results, len(demo))
 
+
+def stack_batches(demos, pad_to: int | None = None) -> SampleBatch:
+    """Demonstrations padded to one common size and stacked: (D, N, ...)."""
+    size = pad_to or bucket_size(max(len(d) for d in demos))
+    batches = [batch_from_demo(d, pad_to=size) for d in demos]
+    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *batches)
+
+
+def fit_many(demos, model: str | ConstraintModel, config: FitConfig | None = None, *, seed: int = 0) -> list[FitResult]:
+    """Fit one model to many demonstrations (e.g. the segments of a recording) in one
+    jitted, vmapped call: demonstrations x restarts lanes."""
+    model = get_model(model)
+    config = config or FitConfig()
+    demos = list(demos)
+    for demo in demos:
+        check_fittable(demo, model)
+    batch = stack_batches(demos)
+    keys = jax.random.split(jax.random.PRNGKey(seed), len(demos))
+    results = fit_many_program(model, config)(keys, batch)
+    return [make_result(model, config, jax.tree_util.tree_map(lambda x: x[i], batch),
+                        jax.tree_util.tree_map(lambda x: x[i], results), len(d)) for i, d in enumerate(demos)]

@@ -312,18 +312,20 @@ def generate(model: str, seed: int = 0, config: SyntheticConfig | None = None, *
              wrench_frame: str = "world") -> tuple[Demonstration, SyntheticTruth]:
     """A synthetic demonstration of ``model`` and its ground truth."""
     cfg = config or SyntheticConfig()
+    rng = np.random.default_rng(seed)
+    t = np.arange(int(round(cfg.duration * cfg.rate))) / cfg.rate
+    position, quat, force, moment, truth = constrained_piece(model, rng, t, cfg)
+    return noisy_demonstration(rng, t, position, quat, force, moment, cfg.noise, wrench_frame), truth
+
+
+def constrained_piece(model: str, rng: np.random.Generator, t: np.ndarray, cfg: SyntheticConfig):
+    """Noise-free ``(position, quat, force, moment, truth)`` of one constrained motion."""
     m = get_model(model)
     if m.name not in SAMPLERS:
         raise ValueError(f"no synthetic sampler registered for model {m.name!r}")
-    rng = np.random.default_rng(seed)
-    t = np.arange(int(round(cfg.duration * cfg.rate))) / cfg.rate
     position, quat, params = SAMPLERS[m.name](rng, t, cfg)
     params = {k: np.asarray(v, dtype=float) for k, v in params.items()}
     alpha = jax.tree_util.tree_map(jnp.asarray, params)
-    return _assemble(m, rng, t, position, quat, params, alpha, cfg, wrench_frame)
-
-
-def _assemble(m, rng, t, position, quat, params, alpha, cfg, wrench_frame):
     velocity = np.gradient(position, t, axis=0)
     omega = angular_velocity_from_rates(quat, np.gradient(quat, t, axis=0))
     jac = jax.jit(jax.vmap(lambda r, q: constraint_jacobians(m.phi, r, q, alpha)))
@@ -332,9 +334,8 @@ def _assemble(m, rng, t, position, quat, params, alpha, cfg, wrench_frame):
     force_r = -np.einsum("nkj,nk->nj", phi_r, lam)
     moment_r = -np.einsum("nkj,nk->nj", phi_pi, lam)
     f_mu, n_mu = friction_wrench(m.name, force_r, position, quat, velocity, omega, params, cfg)
-    demo = noisy_demonstration(rng, t, position, quat, force_r + f_mu, moment_r + n_mu, cfg.noise, wrench_frame)
     truth = SyntheticTruth(m.name, params, {k: np.asarray(v) for k, v in m.geometry(alpha).items()}, lam, velocity, omega)
-    return demo, truth
+    return position, quat, force_r + f_mu, moment_r + n_mu, truth
 
 
 def noisy_demonstration(rng, t, position, quat, force, moment, noise: NoiseConfig,

@@ -1,0 +1,139 @@
+"""Composite synthetic recordings: several constraints separated by free motion, with a
+loaded carry, and their ground-truth spans (e.g. the paper's espresso task).
+
+Pieces are generated noise-free and joined by free-space transitions (smoothstep in
+position, slerp in orientation, no contact force), then noise is added once to the
+whole recording and velocities are estimated from it, as for real data.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cinfer_jax.data import Demonstration
+from cinfer_jax.geometry import quat_exp, quat_log, quat_multiply, quat_conjugate, rotation_matrix
+from cinfer_jax.synthetic import (
+    SyntheticConfig, constrained_piece, free_orientation, noisy_demonstration)
+
+import jax
+import jax.numpy as jnp
+
+GRAVITY = 9.81
+
+
+@dataclass(frozen=True)
+class Span:
+    """Ground truth of one part of a composite: samples ``[start_index, end_index)``.
+
+    kind: ``"constraint"`` (``model`` and ``geometry`` set), ``"carry"`` (free motion with
+    a load: force but no constraint) or ``"free"``.
+    """
+
+    start_index: int
+    end_index: int
+    kind: str
+    model: str | None = None
+    geometry: dict = field(default_factory=dict)
+
+
+def _smoothstep(x):
+    return x * x * (3.0 - 2.0 * x)
+
+
+def free_transition(t, p0, q0, p1, q1):
+    """Free-space motion from pose 0 to pose 1 over times ``t`` (no contact)."""
+    s = _smoothstep((t - t[0]) / max(t[-1] - t[0], 1e-9))[:, None]
+    position = p0 + s * (p1 - p0)
+    q1 = q1 if q0 @ q1 >= 0 else -q1
+    rel = np.asarray(quat_log(quat_multiply(quat_conjugate(jnp.asarray(q0)), jnp.asarray(q1))))
+    quat = np.asarray(jax.vmap(lambda a: quat_multiply(jnp.asarray(q0), quat_exp(a * jnp.asarray(rel))))(jnp.asarray(s[:, 0])))
+    return position, quat, np.zeros_like(position), np.zeros_like(position)
+
+
+def loaded_carry(rng, t, p0, q0, mass=0.2, load_offset=(0.0, 0.0, -0.06), travel=0.35, lift=0.12):
+    """Carrying an object (e.g. a coffee pod) along a non-planar 3D path while accelerating.
+
+    The measured force is the load's weight and inertia, ``m (a + g e_z)``, and the moment
+    that of the load hanging at ``load_offset`` (body frame) from the sensor: forces with
+    no constraint behind them, which the null hypothesis must reject.
+    """
+    tau = (t - t[0]) / max(t[-1] - t[0], 1e-9)
+    direction = rng.normal(size=3)
+    direction[2] = 0.0
+    direction /= np.linalg.norm(direction)
+    side = np.cross([0.0, 0.0, 1.0], direction)
+    position = (p0 + travel * _smoothstep(tau)[:, None] * direction + lift * np.sin(np.pi * tau)[:, None] * np.array([0, 0, 1.0])
+                + 0.08 * np.sin(2 * np.pi * tau)[:, None] * side)
+    quat = free_orientation(rng, t, q0, 0.3)
+    accel = np.gradient(np.gradient(position, t, axis=0), t, axis=0)
+    force = mass * (accel + np.array([0.0, 0.0, GRAVITY]))
+    rot = np.asarray(jax.vmap(rotation_matrix)(jnp.asarray(quat)))
+    moment = np.cross(rot @ np.asarray(load_offset), force)
+    return position, quat, force, moment
+
+
+def composite(pieces, seed: int = 0, config: SyntheticConfig | None = None, free_duration: float = 1.0,
+              lead_duration: float = 0.5) -> tuple[Demonstration, list[Span]]:
+    """A recording of ``pieces``, each ``(kind_or_model, duration_s)``: a model name, or
+    ``"carry"``; joined by ``free_duration`` seconds of free motion."""
+    cfg = config or SyntheticConfig()
+    rng = np.random.default_rng(seed)
+    dt = 1.0 / cfg.rate
+    parts, spans = [], []
+    count = 0
+
+    def times(duration):
+        return np.arange(max(int(round(duration * cfg.rate)), 2)) * dt
+
+    def add(arrays, kind, model=None, geometry=None):
+        nonlocal count
+        n = len(arrays[0])
+        spans.append(Span(count, count + n, kind, model, geometry or {}))
+        parts.append(arrays)
+        count += n
+
+    for i, (kind, duration) in enumerate(pieces):
+        t = times(duration)
+        if kind == "carry":
+            p0, q0 = (parts[-1][0][-1], parts[-1][1][-1]) if parts else (np.array([0.0, 0.0, 0.5]), np.array([1.0, 0, 0, 0]))
+            arrays = loaded_carry(rng, t, p0, q0)
+            truth = None
+        else:
+            position, quat, force, moment, truth = constrained_piece(kind, rng, t, cfg)
+            arrays = (position, quat, force, moment)
+        if parts:  # free transition from the previous piece's end to this one's start
+            prev = parts[-1]
+            add(free_transition(times(free_duration), prev[0][-1], prev[1][-1], arrays[0][0], arrays[1][0]), "free")
+        else:
+            still = times(lead_duration)
+            add((np.repeat(arrays[0][:1], len(still), 0), np.repeat(arrays[1][:1], len(still), 0),
+                 np.zeros((len(still), 3)), np.zeros((len(still), 3))), "free")
+        if kind == "carry":
+            add(arrays, "carry")
+        else:
+            add(arrays, "constraint", kind, truth.geometry)
+    still = times(lead_duration)
+    last = parts[-1]
+    add((np.repeat(last[0][-1:], len(still), 0), np.repeat(last[1][-1:], len(still), 0),
+         np.zeros((len(still), 3)), np.zeros((len(still), 3))), "free")
+    position, quat, force, moment = (np.concatenate([p[j] for p in parts]) for j in range(4))
+    t = np.arange(len(position)) * dt
+    return noisy_demonstration(rng, t, position, quat, force, moment, cfg.noise), spans
+
+
+ESPRESSO_MODELS = ("planar_relaxed", "prismatic_relaxed", "axial_relaxed")
+ESPRESSO_METHODS = {"prismatic_relaxed": "kinematic", "axial_relaxed": "kinematic"}
+
+
+def espresso_task(seed: int = 0, lift_cup_probability: float = 0.0, config: SyntheticConfig | None = None,
+                  duration: float = 3.0) -> tuple[Demonstration, list[Span]]:
+    """The paper's situated task: slide a cup (planar-relaxed), pull a drawer
+    (prismatic-relaxed), carry a pod while accelerating (loaded free motion), close a
+    lever (axial-relaxed).  With ``lift_cup_probability`` the cup is lifted (carried)
+    instead of slid, so there is no planar constraint."""
+    rng = np.random.default_rng(seed + 10_000)
+    cup = "carry" if rng.uniform() < lift_cup_probability else "planar_relaxed"
+    pieces = [(cup, duration), ("prismatic_relaxed", duration), ("carry", 2.0), ("axial_relaxed", duration)]
+    return composite(pieces, seed=seed, config=config)

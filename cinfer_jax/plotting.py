@@ -1,0 +1,84 @@
+"""Figures: a recording's trajectory with inferred segments coloured and the fitted
+constraints drawn (planes as patches, lines as segments, circles as circles)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def _basis(normal):
+    normal = np.asarray(normal, float) / np.linalg.norm(normal)
+    helper = np.array([1.0, 0, 0]) if abs(normal[0]) < 0.9 else np.array([0, 1.0, 0])
+    a = np.cross(normal, helper)
+    a /= np.linalg.norm(a)
+    return a, np.cross(normal, a)
+
+
+def draw_constraint(ax, model: str, geometry: dict, points: np.ndarray, color) -> None:
+    """Draw one fitted constraint near the samples ``points`` (n, 3) it explains."""
+    centre = points.mean(axis=0)
+    extent = max(float(np.ptp(points, axis=0).max()), 0.05)
+    if "normal" in geometry:  # planes
+        n = np.asarray(geometry["normal"])
+        a, b = _basis(n)
+        c = centre - (n @ centre - float(geometry["offset"])) * n
+        u, v = np.meshgrid(np.linspace(-0.6, 0.6, 2) * extent, np.linspace(-0.6, 0.6, 2) * extent)
+        xyz = c[:, None, None] + a[:, None, None] * u + b[:, None, None] * v
+        ax.plot_surface(*xyz, color=color, alpha=0.25, linewidth=0)
+    elif "radius" in geometry:  # circles
+        a, b = _basis(geometry["axis"])
+        th = np.linspace(0, 2 * np.pi, 100)
+        c = np.asarray(geometry["center"])
+        circle = c + float(geometry["radius"]) * (np.cos(th)[:, None] * a + np.sin(th)[:, None] * b)
+        ax.plot(*circle.T, color=color, lw=1.5, ls="--")
+    elif "direction" in geometry:  # lines
+        d = np.asarray(geometry["direction"])
+        p = np.asarray(geometry["point"])
+        p = p + ((centre - p) @ d) * d
+        seg = p + np.outer(np.array([-0.7, 0.7]) * extent, d)
+        ax.plot(*seg.T, color=color, lw=2.0, ls="--")
+    elif "axis" in geometry:  # hinges: the axis through the centre
+        d, c = np.asarray(geometry["axis"]), np.asarray(geometry["center"])
+        seg = c + np.outer(np.array([-0.5, 0.5]) * extent, d)
+        ax.plot(*seg.T, color=color, lw=2.0, ls="--")
+
+
+def plot_inference(demo, inference, path, title: str = "") -> Path:
+    """Save a 3D trajectory figure with segments and fitted constraints to ``path``."""
+    import matplotlib  # noqa: PLC0415
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    fig = plt.figure(figsize=(10, 5))
+    ax = fig.add_subplot(1, 2, 1, projection="3d")
+    ax.plot(*demo.position.T, color="0.7", lw=0.8, label="free / unexplained")
+    colors = plt.get_cmap("tab10")
+    for i, seg in enumerate(inference.segments):
+        pts = demo.position[seg.start_index:seg.end_index]
+        ax.plot(*pts.T, color=colors(i), lw=2.0, label=f"{seg.model} {seg.start_time:.1f}-{seg.end_time:.1f} s")
+        draw_constraint(ax, seg.model, seg.geometry, pts, colors(i))
+    for rej in inference.rejected:
+        ax.plot(*demo.position[rej.start_index:rej.end_index].T, color="k", lw=1.5, ls=":")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_zlabel("z (m)")
+    ax.legend(fontsize=7, loc="upper left")
+    ax2 = fig.add_subplot(1, 2, 2)
+    ax2.plot(demo.time, np.linalg.norm(demo.force, axis=1), color="0.3", lw=0.8)
+    ax2.axhline(inference.force_threshold, color="r", lw=0.8, ls="--", label="force threshold")
+    for i, seg in enumerate(inference.segments):
+        ax2.axvspan(seg.start_time, seg.end_time, color=colors(i), alpha=0.25, label=seg.model)
+    for rej in inference.rejected:
+        ax2.axvspan(demo.time[rej.start_index], demo.time[rej.end_index - 1], color="k", alpha=0.1, label="rejected")
+    ax2.set_xlabel("time (s)")
+    ax2.set_ylabel("|F| (N)")
+    ax2.legend(fontsize=7)
+    fig.suptitle(title)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

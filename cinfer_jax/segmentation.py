@@ -1,0 +1,138 @@
+"""Segmentation by force thresholding, the constraint null hypothesis, and end-to-end
+inference (paper Section VII).
+
+1. **Threshold.**  ``|F|`` smoothed over 5 samples is compared with a threshold; by
+   default twice the noise magnitude of the recording itself, ``2 sqrt(3) sigma_F``, with
+   ``sigma_F`` estimated robustly from second differences of the force (1.4826 MAD / sqrt 6;
+   a smooth contact force barely changes in 1/60 s, white noise does).  Contiguous runs
+   above it are candidate segments; runs of five samples or fewer are discarded.
+2. **Selection** of every candidate model for every segment (:mod:`cinfer_jax.selection`).
+3. **Null hypothesis.**  For the selected model, each metric's per-sample tallies
+   ``V_r, V_q, V_f, V_n`` (the selection thresholds, which sit above the noise); if any
+   metric's share of tallied samples exceeds 75 %, the segment is rejected as a false
+   positive (e.g. carrying an object while accelerating).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cinfer_jax.data import Demonstration
+from cinfer_jax.selection import Selection, SelectionConfig, select_many, tallies
+
+METRIC_NAMES = ("position", "orientation", "force", "moment")
+
+
+def estimate_force_noise(force: np.ndarray) -> float:
+    """Per-axis standard deviation of the force noise (N), from second differences."""
+    if len(force) < 3:
+        return 0.0
+    d2 = force[2:] - 2.0 * force[1:-1] + force[:-2]
+    return float(1.4826 * np.median(np.abs(d2 - np.median(d2, axis=0))) / np.sqrt(6.0))
+
+
+def force_segments(demo: Demonstration, threshold: float | None = None, min_samples: int = 6,
+                   smoothing: int = 5) -> tuple[list[tuple[int, int]], float]:
+    """Contiguous ``[start, end)`` runs where the smoothed force norm exceeds the threshold,
+    of at least ``min_samples`` samples, and the threshold used."""
+    if threshold is None:
+        threshold = 2.0 * np.sqrt(3.0) * estimate_force_noise(demo.force)
+    norm = np.linalg.norm(demo.force, axis=1)
+    if smoothing > 1 and len(norm) >= smoothing:
+        norm = np.convolve(norm, np.ones(smoothing) / smoothing, mode="same")
+    above = np.concatenate([[False], norm > threshold, [False]])
+    edges = np.flatnonzero(np.diff(above.astype(int)))
+    runs = [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2]) if b - a >= min_samples]
+    return runs, float(threshold)
+
+
+@dataclass(frozen=True)
+class InferenceConfig:
+    """force_threshold: N (None: twice the recording's noise magnitude).
+    min_segment_samples: shorter segments are discarded (paper: five or fewer).
+    null_share: reject when any metric's tallied share exceeds this (paper: 75 %)."""
+
+    force_threshold: float | None = None
+    min_segment_samples: int = 6
+    null_share: float = 0.75
+    selection: SelectionConfig = field(default_factory=SelectionConfig)
+    selector: str = "combined"
+
+
+@dataclass(frozen=True)
+class Segment:
+    start_index: int
+    end_index: int  # exclusive
+    start_time: float
+    end_time: float
+    model: str
+    likelihoods: dict
+    geometry: dict
+    selection: Selection
+
+    def to_dict(self) -> dict:
+        return {"start_index": self.start_index, "end_index": self.end_index, "start_time": self.start_time,
+                "end_time": self.end_time, "model": self.model, "likelihoods": self.likelihoods,
+                "geometry": {k: np.asarray(v).tolist() for k, v in self.geometry.items()}}
+
+
+@dataclass(frozen=True)
+class Rejected:
+    start_index: int
+    end_index: int
+    reason: str
+    model: str | None = None
+
+    def to_dict(self) -> dict:
+        return {"start_index": self.start_index, "end_index": self.end_index, "reason": self.reason}
+
+
+@dataclass(frozen=True)
+class Inference:
+    segments: list
+    rejected: list
+    force_threshold: float
+
+    def to_dict(self) -> dict:
+        return {"segments": [s.to_dict() for s in self.segments], "rejected": [r.to_dict() for r in self.rejected]}
+
+
+def null_hypothesis(selection: Selection, config: InferenceConfig) -> str | None:
+    """The rejection reason, or None if the selected model explains the segment."""
+    shares = tallies(selection.metrics[selection.model], config.selection.thresholds).mean(axis=0)
+    worst = int(np.argmax(shares))
+    if shares[worst] > config.null_share:
+        return (f"null hypothesis: {shares[worst]:.0%} of samples exceed the {METRIC_NAMES[worst]} threshold "
+                f"for the best model ({selection.model})")
+    return None
+
+
+def infer(demo: Demonstration, models=None, config: InferenceConfig | None = None, seed: int = 0) -> Inference:
+    """Which constraints occur in a recording, when, and where."""
+    config = config or InferenceConfig()
+    if models is not None:
+        config = InferenceConfig(**{**config.__dict__, "selection": SelectionConfig(
+            **{**config.selection.__dict__, "models": tuple(models)})})
+    config.selection.candidates()  # unknown model names fail before any work
+    runs, threshold = force_segments(demo, config.force_threshold, config.min_segment_samples)
+    segments, rejected = [], []
+    if not runs:
+        return Inference(segments, rejected, threshold)
+    selections = select_many([demo[a:b] for a, b in runs], selector=config.selector, config=config.selection, seed=seed)
+    for (a, b), sel in zip(runs, selections):
+        reason = null_hypothesis(sel, config)
+        if reason:
+            rejected.append(Rejected(a, b, reason, sel.model))
+        else:
+            segments.append(Segment(a, b, float(demo.time[a]), float(demo.time[b - 1]), sel.model, sel.likelihoods,
+                                    sel.fits[sel.model].geometry, sel))
+    return Inference(segments, rejected, threshold)
+
+
+def span_iou(a: tuple[int, int], b: tuple[int, int]) -> float:
+    """Intersection over union of two ``[start, end)`` index spans."""
+    inter = max(0, min(a[1], b[1]) - max(a[0], b[0]))
+    union = max(a[1], b[1]) - min(a[0], b[0])
+    return inter / union if union > 0 else 0.0

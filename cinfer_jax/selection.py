@@ -1,0 +1,189 @@
+"""Model selection by error tallying (paper Section VI).
+
+For each candidate model: fit, compute the per-sample metrics, count the samples whose
+metrics exceed the thresholds (``r_SE, q_SE, f_SE, n_SE``: 2 mm, 2 deg, 0.06, 0.06),
+
+    CE = sum_n [(D_r > r_SE) + (D_q > q_SE) + (E_F > f_SE) + (E_N > n_SE)] + 1,
+
+and turn the CEs into likelihoods ``L_m = CE_m^-1 / sum_m CE_m^-1``.  Three selectors:
+
+* ``"combined"``: kinematic + wrench tallies (the paper's method);
+* ``"kinematic"``: D_r and D_q tallies only (the paper's baseline);
+* ``"penalized"``: ``argmin_m beta DOF(m) + gamma chi(m) - ln L_kin(m)`` with the paper's
+  ``beta = 1.69, gamma = 0.40``; :func:`fit_penalty` grid-searches them on labelled data.
+
+Ties go to the candidate listed first.  All candidates are fitted in one go: one jitted,
+vmapped program per model type over every segment and restart
+(:func:`cinfer_jax.fitting.fit_many`).
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass, field
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from cinfer_jax.data import Demonstration
+from cinfer_jax.fitting import FitConfig, FitResult, fit_many
+from cinfer_jax.metrics import MetricConfig, SampleMetrics, sample_metrics
+from cinfer_jax.models import BUILTIN_MODELS
+from cinfer_jax.models.base import get_model
+from cinfer_jax.objectives import check_method
+
+SELECTORS = ("combined", "kinematic", "penalized")
+
+
+@dataclass(frozen=True)
+class Thresholds:
+    """Tally thresholds (paper Table: 2 mm, 2 deg, sin 2 deg ~ 0.06 twice)."""
+
+    position: float = 2e-3  # m
+    orientation_deg: float = 2.0
+    force: float = 0.06
+    moment: float = 0.06
+
+
+@dataclass(frozen=True)
+class SelectionConfig:
+    """models: candidates (default: the eight built-in models).  methods: fitting method
+    per model (default ``"wrench"`` for all; the paper fits 1-DOF models kinematically in
+    the situated task).  beta, gamma: the penalised selector's weights."""
+
+    models: tuple[str, ...] | None = None
+    methods: Mapping[str, str] = field(default_factory=dict)
+    default_method: str = "wrench"
+    fit: FitConfig = field(default_factory=lambda: FitConfig(restarts=4, irls_iterations=5))
+    metrics: MetricConfig = field(default_factory=MetricConfig)
+    thresholds: Thresholds = field(default_factory=Thresholds)
+    beta: float = 1.69
+    gamma: float = 0.40
+
+    def candidates(self) -> tuple[str, ...]:
+        names = tuple(self.models) if self.models else BUILTIN_MODELS
+        for name in names:
+            get_model(name)  # unknown names: a clear error now, not after fitting
+        return names
+
+    def method_for(self, model: str) -> str:
+        return check_method(self.methods.get(model, self.default_method))
+
+
+def tallies(metrics: SampleMetrics, thresholds: Thresholds) -> np.ndarray:
+    """(n, 4) booleans: which of D_r, D_q, E_F, E_N exceed their threshold per sample."""
+    return np.column_stack([metrics.d_r > thresholds.position, metrics.d_q > np.deg2rad(thresholds.orientation_deg),
+                            metrics.e_f > thresholds.force, metrics.e_n > thresholds.moment])
+
+
+def combined_error(metrics: SampleMetrics, thresholds: Thresholds, kinematic_only: bool = False) -> int:
+    """The paper's CE (Eq. MS): tallies summed over samples, plus one."""
+    t = tallies(metrics, thresholds)
+    return int(t[:, :2].sum() if kinematic_only else t.sum()) + 1
+
+
+def likelihoods(errors: Mapping[str, int]) -> dict[str, float]:
+    """``L_m = CE_m^-1 / sum CE^-1``."""
+    inv = {m: 1.0 / ce for m, ce in errors.items()}
+    total = sum(inv.values())
+    return {m: v / total for m, v in inv.items()}
+
+
+def penalized_choice(kinematic_likelihoods: Mapping[str, float], beta: float, gamma: float) -> str:
+    """``argmin_m beta DOF(m) + gamma chi(m) - ln L_kin(m)`` (chi: the paper's parameter count)."""
+    def score(m):
+        model = get_model(m)
+        chi = model.paper_param_count if model.paper_param_count is not None else model.num_effective_params
+        return beta * model.dof + gamma * chi - np.log(kinematic_likelihoods[m])
+
+    return min(kinematic_likelihoods, key=score)
+
+
+def _argmax(lik: Mapping[str, float]) -> str:
+    return max(lik, key=lambda m: lik[m])  # first of the tied maxima, in candidate order
+
+
+@dataclass(frozen=True)
+class Selection:
+    """Result of selecting among candidate models for one demonstration (segment).
+
+    model: the choice of ``selector``.  likelihoods: per model, of that selector (for
+    ``"penalized"``, the kinematic likelihoods it penalises).  fits: per model FitResult.
+    combined_errors / kinematic_errors: per model CE.  choices: what each selector picks.
+    metrics: per model SampleMetrics.
+    """
+
+    model: str
+    selector: str
+    likelihoods: dict
+    fits: dict
+    combined_errors: dict
+    kinematic_errors: dict
+    choices: dict
+    metrics: dict
+
+    def to_dict(self) -> dict:
+        return {"model": self.model, "likelihoods": self.likelihoods,
+                "fits": {m: {"geometry": f.to_dict()["geometry"], "objective": f.objective} for m, f in self.fits.items()}}
+
+
+def _selection(fits: dict[str, FitResult], metrics: dict[str, SampleMetrics], selector: str,
+               config: SelectionConfig) -> Selection:
+    combined = {m: combined_error(metrics[m], config.thresholds) for m in fits}
+    kinematic = {m: combined_error(metrics[m], config.thresholds, kinematic_only=True) for m in fits}
+    lik_c, lik_k = likelihoods(combined), likelihoods(kinematic)
+    choices = {"combined": _argmax(lik_c), "kinematic": _argmax(lik_k),
+               "penalized": penalized_choice(lik_k, config.beta, config.gamma)}
+    lik = lik_c if selector == "combined" else lik_k
+    return Selection(choices[selector], selector, lik, fits, combined, kinematic, choices, metrics)
+
+
+def select_many(demos: Sequence[Demonstration], models: Sequence[str] | None = None, selector: str = "combined",
+                config: SelectionConfig | None = None, seed: int = 0) -> list[Selection]:
+    """Select a model for each demonstration; each candidate model is fitted to all of
+    them in one batched call."""
+    if selector not in SELECTORS:
+        raise ValueError(f"unknown selector {selector!r}; expected one of {', '.join(SELECTORS)}")
+    config = config or SelectionConfig()
+    if models is not None:
+        config = SelectionConfig(**{**config.__dict__, "models": tuple(models)})
+    candidates = config.candidates()
+    demos = list(demos)
+    fits = {}
+    for name in candidates:
+        fit_config = FitConfig(**{**config.fit.__dict__, "method": config.method_for(name)})
+        fits[name] = fit_many(demos, name, fit_config, seed=seed)
+    out = []
+    for i, demo in enumerate(demos):
+        per_model = {m: fits[m][i] for m in candidates}
+        metrics = {m: sample_metrics(demo, f, config=config.metrics) for m, f in per_model.items()}
+        out.append(_selection(per_model, metrics, selector, config))
+    return out
+
+
+def select(demo: Demonstration, models: Sequence[str] | None = None, selector: str = "combined",
+           config: SelectionConfig | None = None, seed: int = 0) -> Selection:
+    """Fit every candidate model to ``demo`` and select one (see module docstring)."""
+    return select_many([demo], models, selector, config, seed)[0]
+
+
+def fit_penalty(selections: Sequence[Selection], labels: Sequence[str],
+                betas=np.linspace(0.0, 3.0, 31), gammas=np.linspace(0.0, 1.0, 21)) -> tuple[float, float, float]:
+    """Grid-search ``(beta, gamma)`` maximising penalised-selector accuracy on labelled
+    selections; returns ``(beta, gamma, accuracy)`` (first best in grid order)."""
+    kinematic = [likelihoods(s.kinematic_errors) for s in selections]
+    best = (0.0, 0.0, -1.0)
+    for beta, gamma in itertools.product(betas, gammas):
+        acc = float(np.mean([penalized_choice(lik, beta, gamma) == y for lik, y in zip(kinematic, labels)]))
+        if acc > best[2]:
+            best = (float(beta), float(gamma), acc)
+    return best
+
+
+def confusion_matrix(labels: Sequence[str], predictions: Sequence[str], classes: Sequence[str]) -> np.ndarray:
+    """Counts (true class rows, predicted class columns)."""
+    index = {c: i for i, c in enumerate(classes)}
+    out = np.zeros((len(classes), len(classes)), dtype=int)
+    for y, p in zip(labels, predictions):
+        out[index[y], index[p]] += 1
+    return out

@@ -1,0 +1,136 @@
+"""Metrics, selection and segmentation (paper Sections VI and VII)."""
+
+import json
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import cinfer_jax as cj
+from cinfer_jax import cli, composite, fitting, metrics, segmentation, selection, solvers, synthetic
+from cinfer_jax.models import BUILTIN_MODELS
+from conftest import demo_and_truth
+
+# Reduced fitting effort keeps the suite fast; the data-driven restart does most of the work.
+FAST_FIT = fitting.FitConfig(restarts=2, irls_iterations=3, solver=solvers.LevenbergMarquardt(maxiter=15))
+FAST = selection.SelectionConfig(fit=FAST_FIT)
+ESPRESSO = segmentation.InferenceConfig(selection=selection.SelectionConfig(
+    models=composite.ESPRESSO_MODELS, methods=composite.ESPRESSO_METHODS, fit=FAST_FIT))
+
+
+def _truth_metrics(name, demo, truth, offset=None):
+    params = dict(truth.params)
+    if offset is not None:
+        params["offset"] = params["offset"] + offset
+    return metrics.sample_metrics(demo, name, params)
+
+
+def test_metrics_zero_on_the_constraint_and_known_offset():
+    demo, truth = demo_and_truth("planar_relaxed", seed=11)
+    clean = cj.Demonstration.from_arrays(demo.time, demo.position - (demo.position @ truth.geometry["normal"] - truth.geometry["offset"])[:, None] * truth.geometry["normal"],
+                                         demo.quat, demo.force, demo.moment)
+    on = _truth_metrics("planar_relaxed", clean, truth)
+    assert on.d_r.max() < 1e-6 and on.d_q.max() < 1e-6
+    shifted = _truth_metrics("planar_relaxed", clean, truth, offset=0.01)  # plane moved 1 cm along its normal
+    np.testing.assert_allclose(shifted.d_r, 0.01, rtol=2e-3)
+
+
+def test_metrics_finite_when_force_or_moment_is_zero():
+    demo, truth = demo_and_truth("point_on_plane", seed=11)
+    zero = cj.Demonstration.from_arrays(demo.time, demo.position, demo.quat, 0 * demo.force, 0 * demo.moment)
+    m = _truth_metrics("point_on_plane", zero, truth)
+    for x in m:
+        assert np.all(np.isfinite(x))
+    assert m.e_f.max() == 0 and m.e_n.max() == 0
+
+
+def test_relaxed_model_on_relaxed_data_collects_no_moment_tallies():
+    demo, truth = demo_and_truth("planar_relaxed", seed=11)
+    m = _truth_metrics("planar_relaxed", demo, truth)
+    t = selection.tallies(m, selection.Thresholds())
+    assert t[:, 3].mean() < 0.02 and t.mean(axis=0).max() < 0.05
+
+
+def test_likelihoods_and_penalized_choice():
+    lik = selection.likelihoods({"planar": 1, "planar_relaxed": 3})
+    assert lik == pytest.approx({"planar": 0.75, "planar_relaxed": 0.25})
+    # equal kinematic likelihood: the penalty prefers fewer DOF (planar 3 DOF vs point_on_plane 5)
+    assert selection.penalized_choice({"point_on_plane": 0.5, "planar": 0.5}, 1.69, 0.40) == "planar"
+
+
+@pytest.fixture(scope="module")
+def selections():
+    demos, labels = [], []
+    for name in BUILTIN_MODELS:
+        for seed in range(3):
+            demo, _ = synthetic.generate(name, seed=200 + seed, config=synthetic.SyntheticConfig(duration=3.33))
+            demos.append(demo)
+            labels.append(name)
+    return selection.select_many(demos, config=FAST), labels
+
+
+def test_combined_selection_accuracy(selections):
+    sels, labels = selections
+    acc = {k: np.mean([s.choices[k] == y for s, y in zip(sels, labels)]) for k in selection.SELECTORS}
+    assert acc["combined"] >= 0.9, acc
+    # the kinematic-only selector confuses rigid models with their more general relatives
+    assert acc["kinematic"] < acc["combined"] - 0.3, acc
+    confused = {(y, s.choices["kinematic"]) for s, y in zip(sels, labels) if s.choices["kinematic"] != y}
+    assert ("planar", "point_on_plane") in confused or ("planar", "planar_relaxed") in confused
+
+
+def test_fit_penalty_grid_search(selections):
+    sels, labels = selections
+    beta, gamma, acc = selection.fit_penalty(sels, labels, betas=np.linspace(0, 3, 7), gammas=np.linspace(0, 1, 5))
+    paper = np.mean([selection.penalized_choice(selection.likelihoods(s.kinematic_errors), 1.69, 0.40) == y
+                     for s, y in zip(sels, labels)])
+    assert acc >= paper - 1e-12 and 0 <= beta <= 3 and 0 <= gamma <= 1
+
+
+def test_select_api_and_unknown_names():
+    demo, _ = demo_and_truth("prismatic", seed=11)
+    sel = cj.select(demo[:400], models=["prismatic", "prismatic_relaxed"], config=FAST)
+    assert sel.model == "prismatic" and set(sel.likelihoods) == {"prismatic", "prismatic_relaxed"}
+    assert abs(sum(sel.likelihoods.values()) - 1) < 1e-12
+    with pytest.raises(cj.UnknownModelError):
+        cj.select(demo, models=["drawer"])
+    with pytest.raises(ValueError, match="unknown selector"):
+        cj.select(demo, selector="vote")
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_end_to_end_espresso(seed):
+    demo, spans = composite.espresso_task(seed)
+    inference = cj.infer(demo, config=ESPRESSO)
+    for span in [s for s in spans if s.kind == "constraint"]:
+        ious = [segmentation.span_iou((s.start_index, s.end_index), (span.start_index, span.end_index)) for s in inference.segments]
+        best = int(np.argmax(ious))
+        assert ious[best] >= 0.8 and inference.segments[best].model == span.model, (span, inference.to_dict())
+    carry = next(s for s in spans if s.kind == "carry")
+    assert any(segmentation.span_iou((r.start_index, r.end_index), (carry.start_index, carry.end_index)) > 0.8
+               for r in inference.rejected)
+    assert len(inference.segments) == 3
+
+
+def test_no_constraint_gives_empty_segments():
+    demo, spans = composite.composite([("carry", 2.0)], seed=3)
+    still = cj.Demonstration.from_arrays(demo.time, demo.position, demo.quat, 0 * demo.force + np.random.default_rng(0).normal(scale=0.05, size=demo.force.shape),
+                                         demo.moment)
+    assert cj.infer(still, config=ESPRESSO).segments == []
+
+
+def test_threshold_from_noise():
+    demo, _ = composite.espresso_task(0)
+    sigma = segmentation.estimate_force_noise(demo.force)
+    assert 0.04 < sigma < 0.06  # the generator's 0.05 N
+
+
+def test_cli_infer_and_select(tmp_path, capsys):
+    demo, _ = composite.espresso_task(1)
+    path = cj.save_csv(demo, tmp_path / "esp.csv")
+    assert cli.main(["infer", str(path), "--models", ",".join(composite.ESPRESSO_MODELS), "--figure", str(tmp_path / "f.png")]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert len(out["segments"]) >= 3 and set(out["segments"][0]) >= {"start_index", "end_index", "start_time", "end_time", "model", "likelihoods", "geometry"}
+    assert (tmp_path / "f.png").stat().st_size > 10_000
+    assert cli.main(["infer", str(path), "--models", "planar,lever"]) == 2
+    assert "unknown model 'lever'" in capsys.readouterr().err
