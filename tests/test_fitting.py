@@ -21,7 +21,8 @@ def test_recovers_every_model(name, method):
     """Clean 10 s at 120 Hz, noise 0.3 mm / 0.3 deg / 0.05 N: directions within 1 deg,
     offsets and points within 2 mm."""
     demo, truth = demo_and_truth(name, seed=11)
-    result = cj.fit(demo, name, method)
+    # 4 restarts x 5 IRLS iterations (defaults: 8 x 10) keep the suite within its time budget.
+    result = cj.fit(demo, name, method, restarts=4, irls_iterations=5)
     errors = evaluation.geometry_errors(truth.geometry, result.geometry)
     for key, err in errors.items():
         limit = 1.0 if key in DIRECTIONS else 2e-3
