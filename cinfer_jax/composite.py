@@ -10,15 +10,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
 from cinfer_jax.data import Demonstration
-from cinfer_jax.geometry import quat_exp, quat_log, quat_multiply, quat_conjugate, rotation_matrix
-from cinfer_jax.synthetic import (
-    SyntheticConfig, constrained_piece, free_orientation, noisy_demonstration)
-
-import jax
-import jax.numpy as jnp
+from cinfer_jax.geometry import quat_conjugate, quat_exp, quat_log, quat_multiply, rotation_matrix
+from cinfer_jax.synthetic import SyntheticConfig, constrained_piece, free_orientation, noisy_demonstration
 
 GRAVITY = 9.81
 

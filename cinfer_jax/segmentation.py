@@ -15,7 +15,7 @@ inference (paper Section VII).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -113,8 +113,7 @@ def infer(demo: Demonstration, models=None, config: InferenceConfig | None = Non
     """Which constraints occur in a recording, when, and where."""
     config = config or InferenceConfig()
     if models is not None:
-        config = InferenceConfig(**{**config.__dict__, "selection": SelectionConfig(
-            **{**config.selection.__dict__, "models": tuple(models)})})
+        config = replace(config, selection=replace(config.selection, models=tuple(models)))
     config.selection.candidates()  # unknown model names fail before any work
     runs, threshold = force_segments(demo, config.force_threshold, config.min_segment_samples)
     segments, rejected = [], []

@@ -20,7 +20,7 @@ vmapped program per model type over every segment and restart
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -146,12 +146,12 @@ def select_many(demos: Sequence[Demonstration], models: Sequence[str] | None = N
         raise ValueError(f"unknown selector {selector!r}; expected one of {', '.join(SELECTORS)}")
     config = config or SelectionConfig()
     if models is not None:
-        config = SelectionConfig(**{**config.__dict__, "models": tuple(models)})
+        config = replace(config, models=tuple(models))
     candidates = config.candidates()
     demos = list(demos)
     fits = {}
     for name in candidates:
-        fit_config = FitConfig(**{**config.fit.__dict__, "method": config.method_for(name)})
+        fit_config = replace(config.fit, method=config.method_for(name))
         fits[name] = fit_many(demos, name, fit_config, seed=seed)
     out = []
     for i, demo in enumerate(demos):
