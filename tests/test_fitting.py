@@ -142,3 +142,16 @@ def test_a_ninth_model_defined_outside_the_package():
     finally:
         cj.models.unregister_model(name)
         synthetic.SAMPLERS.pop(name, None)
+
+
+def test_no_recompilation_within_a_size_bucket():
+    """Sample counts in one padding bucket share one compiled program; a new bucket adds one."""
+    demo, _ = demo_and_truth("planar_relaxed", seed=11)
+    config = fitting.FitConfig(restarts=2, irls_iterations=1)
+    program = fitting.fit_program(cj.get_model("planar_relaxed"), config)
+    for n in (100, 110, 128):  # bucket 128
+        cj.fit(demo[:n], "planar_relaxed", config=config)
+    assert program._cache_size() == 1
+    cj.fit(demo[:150], "planar_relaxed", config=config)  # bucket 192
+    assert program._cache_size() == 2
+    assert [fitting.bucket_size(n) for n in (1, 16, 17, 24, 25, 33, 100, 1200)] == [16, 16, 24, 24, 32, 48, 128, 1536]
