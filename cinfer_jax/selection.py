@@ -12,7 +12,7 @@ and turn the CEs into likelihoods ``L_m = CE_m^-1 / sum_m CE_m^-1``.  Three sele
 * ``"penalized"``: ``argmin_m beta DOF(m) + gamma chi(m) - ln L_kin(m)`` with the paper's
   ``beta = 1.69, gamma = 0.40``; :func:`fit_penalty` grid-searches them on labelled data.
 
-Ties go to the candidate listed first.  All candidates are fitted in one go: one jitted,
+Ties go to the model with fewer effective parameters, then to the one listed first.  All candidates are fitted in one go: one jitted,
 vmapped program per model type over every segment and restart
 (:func:`cinfer_jax.fitting.fit_many`).
 """
@@ -100,7 +100,12 @@ def penalized_choice(kinematic_likelihoods: Mapping[str, float], beta: float, ga
 
 
 def _argmax(lik: Mapping[str, float]) -> str:
-    return max(lik, key=lambda m: lik[m])  # first of the tied maxima, in candidate order
+    """Most likely model; ties go to the simpler model (fewer effective parameters), then
+    to the candidate listed first.  A line is a circle of infinite radius and a relaxed
+    constraint contains its rigid version, so exact ties are common and Occam's choice
+    is the one the data cannot refute."""
+    order = {m: i for i, m in enumerate(lik)}
+    return min(lik, key=lambda m: (-lik[m], get_model(m).num_effective_params, order[m]))
 
 
 @dataclass(frozen=True)
