@@ -177,10 +177,23 @@ def fit_program(model: ConstraintModel, config: FitConfig):
 
 
 @functools.lru_cache(maxsize=None)
-def fit_many_program(model: ConstraintModel, config: FitConfig):
+def fit_many_program(model: ConstraintModel, config: FitConfig, devices: tuple = ()):
     """Jitted ``(keys (D,), batches (D, N, ...)) -> IRLSResult (D, restarts, ...)``: many
-    recordings (segments, windows) times restarts in one call."""
-    return jax.jit(jax.vmap(functools.partial(_restarts_from_key, model, config)))
+    recordings (segments, windows) times restarts in one call.
+
+    With ``devices`` (two or more), the recording axis is split across them with
+    ``shard_map``: each device fits its own recordings and nothing is communicated
+    (letting the partitioner shard the vmapped program instead was 2-3x slower on CPU).
+    ``D`` must then be a multiple of the device count.
+    """
+    batched = jax.vmap(functools.partial(_restarts_from_key, model, config))
+    if len(devices) < 2:
+        return jax.jit(batched)
+    mesh = jax.sharding.Mesh(np.asarray(devices), ("batch",))
+    spec = jax.sharding.PartitionSpec("batch")
+    # check_vma=False: the solvers start loop carries from constants (unvarying across
+    # devices); every lane is independent, so there is nothing for the check to protect.
+    return jax.jit(jax.shard_map(batched, mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False))
 
 
 @functools.lru_cache(maxsize=None)
@@ -294,19 +307,59 @@ def stack_batches(demos, pad_to: int | None = None) -> SampleBatch:
     """Demonstrations padded to one common size and stacked: (D, N, ...)."""
     size = pad_to or bucket_size(max(len(d) for d in demos))
     batches = [batch_from_demo(d, pad_to=size) for d in demos]
-    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *batches)
+    return jax.tree_util.tree_map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *batches)
 
 
-def fit_many(demos, model: str | ConstraintModel, config: FitConfig | None = None, *, seed: int = 0) -> list[FitResult]:
-    """Fit one model to many demonstrations (e.g. the segments of a recording) in one
-    jitted, vmapped call: demonstrations x restarts lanes."""
+# Lanes (recordings x restarts) times padded samples per compiled call.  Bounds the
+# working memory of one call: XLA's temporary buffers measured (benchmarks/
+# fitting_speed.py, planar-relaxed wrench fits at N = 240) at about 0.33 kB per
+# lane-sample, so one chunk of 2**17 is ~42 MB, while an unchunked call grows linearly
+# (169 MB for 256 windows x 8 restarts).
+DEFAULT_MAX_LANE_SAMPLES = 2**17
+
+
+def run_many(model: ConstraintModel, config: FitConfig, keys: jax.Array, batch: SampleBatch, *,
+             max_lane_samples: int = DEFAULT_MAX_LANE_SAMPLES, devices=None) -> IRLSResult:
+    """``keys (D,)``, ``batch (D, N, ...)`` -> :class:`IRLSResult` ``(D, restarts, ...)``.
+
+    The batched fast path.  Recordings are fitted in chunks of a fixed size (the last
+    padded by repeating recording 0), so memory stays bounded as ``D x restarts`` grows
+    and every chunk reuses one compiled program.  With several devices (GPUs, or CPU
+    host devices forced by ``XLA_FLAGS=--xla_force_host_platform_device_count=k``) each
+    chunk's recording axis is sharded across them; lanes are independent, so the
+    result does not depend on the device count.
+    """
+    devices = list(jax.devices()) if devices is None else list(devices)
+    total = int(keys.shape[0])
+    samples = int(batch.mask.shape[-1])
+    chunk = max(1, max_lane_samples // (samples * config.restarts))
+    chunk = min(chunk, total)
+    chunk = -(-chunk // len(devices)) * len(devices)  # a multiple of the device count
+    program = fit_many_program(model, config, tuple(devices) if len(devices) > 1 else ())
+    pieces = []
+    for start in range(0, total, chunk):
+        idx = np.arange(start, start + chunk)
+        idx = np.where(idx < total, idx, 0)
+        out = program(keys[idx], jax.tree_util.tree_map(lambda x: x[idx], batch))
+        pieces.append(jax.tree_util.tree_map(lambda x: np.asarray(x)[: min(chunk, total - start)], out))
+    return jax.tree_util.tree_map(lambda *xs: np.concatenate(xs), *pieces)
+
+
+def fit_many(demos, model: str | ConstraintModel, config: FitConfig | None = None, *, seed: int = 0,
+             pad_to: int | None = None, max_lane_samples: int = DEFAULT_MAX_LANE_SAMPLES) -> list[FitResult]:
+    """Fit one model to many demonstrations (segments of a recording, windows of a sweep)
+    in batched jitted calls of demonstrations x restarts lanes (see :func:`run_many`).
+
+    ``pad_to`` fixes the padded length (default: the bucket of the longest), e.g. to
+    share one compiled program across a sweep's sample counts.
+    """
     model = get_model(model)
     config = config or FitConfig()
     demos = list(demos)
     for demo in demos:
         check_fittable(demo, model)
-    batch = stack_batches(demos)
+    batch = stack_batches(demos, pad_to)
     keys = jax.random.split(jax.random.PRNGKey(seed), len(demos))
-    results = fit_many_program(model, config)(keys, batch)
+    results = run_many(model, config, keys, batch, max_lane_samples=max_lane_samples)
     return [make_result(model, config, jax.tree_util.tree_map(lambda x: x[i], batch),
                         jax.tree_util.tree_map(lambda x: x[i], results), len(d)) for i, d in enumerate(demos)]

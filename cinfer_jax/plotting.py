@@ -1,5 +1,6 @@
 """Figures: a recording's trajectory with inferred segments coloured and the fitted
-constraints drawn (planes as patches, lines as segments, circles as circles)."""
+constraints drawn (planes as patches, lines as segments, circles as circles), and the
+paper's evaluation figures (fit error versus samples, confusion matrices)."""
 
 from __future__ import annotations
 
@@ -45,12 +46,26 @@ def draw_constraint(ax, model: str, geometry: dict, points: np.ndarray, color) -
         ax.plot(*seg.T, color=color, lw=2.0, ls="--")
 
 
-def plot_inference(demo, inference, path, title: str = "") -> Path:
-    """Save a 3D trajectory figure with segments and fitted constraints to ``path``."""
+def _pyplot():
     import matplotlib  # noqa: PLC0415
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    return plt
+
+
+def _save(fig, path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    fig.clf()
+    return path
+
+
+def plot_inference(demo, inference, path, title: str = "") -> Path:
+    """Save a 3D trajectory figure with segments and fitted constraints to ``path``."""
+    plt = _pyplot()
 
     fig = plt.figure(figsize=(10, 5))
     ax = fig.add_subplot(1, 2, 1, projection="3d")
@@ -78,7 +93,76 @@ def plot_inference(demo, inference, path, title: str = "") -> Path:
     ax2.legend(fontsize=7)
     fig.suptitle(title)
     fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=110)
+    path = _save(fig, path)
+    plt.close(fig)
+    return path
+
+
+# The paper's colours: kinematic + wrench green, kinematic only red.
+METHOD_STYLE = {"wrench": ("tab:green", "kinematic + wrench"), "kinematic": ("tab:red", "kinematic")}
+
+
+def plot_fit_vs_samples(summary, models, path, title: str = "", rate: float = 120.0) -> Path:
+    """Paper Figs. 6/8: mean fit error (mm) versus contiguous samples, +-1 std shaded.
+
+    ``summary``: rows of :func:`cinfer_jax.sweep.summarize`.  One panel per model; a log
+    error axis, because errors span from the noise floor (~0.3 mm) to decimetres (the
+    lower edge of the band is clipped at the axis floor).
+    """
+    plt = _pyplot()
+    models = [m for m in models if any(r["model"] == m for r in summary)]
+    cols = min(2, max(1, len(models)))
+    rows = -(-len(models) // cols) if models else 1
+    fig, axes = plt.subplots(rows, cols, figsize=(5.2 * cols, 3.4 * rows), squeeze=False)
+    for ax, model in zip(axes.flat, models):
+        for method, (color, label) in METHOD_STYLE.items():
+            cells = sorted((r for r in summary if r["model"] == model and r["method"] == method),
+                           key=lambda r: r["n_samples"])
+            if not cells:
+                continue
+            n = np.array([c["n_samples"] for c in cells])
+            mean = 1e3 * np.array([c["mean_error_m"] for c in cells])
+            std = 1e3 * np.array([c["std_error_m"] for c in cells])
+            ax.plot(n, mean, color=color, lw=1.8, label=label)
+            ax.fill_between(n, np.maximum(mean - std, 1e-2), mean + std, color=color, alpha=0.2, lw=0)
+        ax.set_yscale("log")
+        ax.set_title(model.replace("_", " "))
+        ax.set_xlabel(f"contiguous samples ({rate:g} Hz)")
+        ax.set_ylabel("fit error D_r (mm)")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    for ax in list(axes.flat)[len(models):]:
+        ax.set_visible(False)
+    fig.suptitle(title)
+    fig.tight_layout()
+    path = _save(fig, path)
+    plt.close(fig)
+    return path
+
+
+def _confusion_panel(ax, matrix, rows, columns, title):
+    matrix = np.asarray(matrix)
+    ax.imshow(matrix, cmap="Blues", vmin=0, vmax=max(1, matrix.max()))
+    for (i, j), v in np.ndenumerate(matrix):
+        if v:
+            ax.text(j, i, str(v), ha="center", va="center", fontsize=8,
+                    color="white" if v > 0.6 * matrix.max() else "black")
+    short = [c.replace("_relaxed", " rel.").replace("_", " ") for c in columns]
+    ax.set_xticks(range(len(columns)), short, rotation=60, ha="right", fontsize=8)
+    ax.set_yticks(range(len(rows)), [r.replace("_relaxed", " rel.").replace("_", " ") for r in rows], fontsize=8)
+    ax.set_xlabel("selected")
+    ax.set_ylabel("demonstrated")
+    ax.set_title(title, fontsize=10)
+
+
+def plot_confusions(panels, path, title: str = "") -> Path:
+    """Side-by-side confusion matrices; ``panels``: ``[(matrix, rows, columns, title)]``."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.6 * len(panels), 4.6), squeeze=False)
+    for ax, (matrix, rows, columns, name) in zip(axes.flat, panels):
+        _confusion_panel(ax, matrix, rows, columns, name)
+    fig.suptitle(title)
+    fig.tight_layout()
+    path = _save(fig, path)
     plt.close(fig)
     return path

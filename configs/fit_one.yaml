@@ -1,12 +1,8 @@
 # Fit one model to one demonstration:  python experiments/fit_one.py model=planar fit=kinematic
 defaults:
+  - fit_one_schema
   - model: planar_relaxed
   - fit: wrench
   - data: synthetic
+  - hydra: default
   - _self_
-hydra:
-  run:
-    dir: outputs/fit_one/${now:%Y-%m-%d_%H-%M-%S}
-  sweep:
-    dir: multirun/fit_one/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${hydra:job.num}

@@ -16,27 +16,28 @@ import hydra
 from omegaconf import DictConfig
 
 import cinfer_jax as cj
+import common
+import schema
 from cinfer_jax import evaluation, synthetic
 
 
 def run(cfg: DictConfig, out_dir: Path) -> dict:
     truth = None
     if cfg.data.kind == "synthetic":
-        noise = synthetic.NoiseConfig(**cfg.data.noise)
-        demo, truth = synthetic.generate(cfg.model.name, seed=cfg.data.seed, config=synthetic.SyntheticConfig(
-            duration=cfg.data.duration, rate=cfg.data.rate, noise=noise, friction=cfg.data.friction))
+        demo, truth = synthetic.generate(cfg.model.name, seed=cfg.data.seed, config=common.synthetic_config(cfg.data))
     elif cfg.data.kind == "csv":
         demo = cj.load_csv(cfg.data.path, wrench_frame=cfg.data.wrench_frame)
     else:
         raise ValueError(f"unknown data.kind {cfg.data.kind!r} (synthetic or csv)")
-    config = cj.FitConfig(method=cfg.fit.method, restarts=cfg.fit.restarts, irls_iterations=cfg.fit.irls_iterations,
-                          irls_exponent=cfg.fit.irls_exponent)
-    result = cj.fit(demo, cfg.model.name, config=config).to_dict()
+    result = cj.fit(demo, cfg.model.name, config=common.fit_config(cfg.fit)).to_dict()
     if truth is not None:
         result["errors"] = evaluation.geometry_errors(truth.geometry, result["geometry"])
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "result.json").write_text(json.dumps(result, indent=2))
     return result
+
+
+schema.register()
 
 
 @hydra.main(config_path="../configs", config_name="fit_one", version_base="1.3")

@@ -155,3 +155,16 @@ def test_no_recompilation_within_a_size_bucket():
     cj.fit(demo[:150], "planar_relaxed", config=config)  # bucket 192
     assert program._cache_size() == 2
     assert [fitting.bucket_size(n) for n in (1, 16, 17, 24, 25, 33, 100, 1200)] == [16, 16, 24, 24, 32, 48, 128, 1536]
+
+
+def test_chunked_many_equals_one_call():
+    """run_many in chunks (bounded memory) gives the lanes of one big call."""
+    demo, _ = demo_and_truth("planar_relaxed", seed=2)
+    batch = fitting.stack_batches([demo[s:s + 16] for s in (0, 40, 80, 120, 160)])
+    keys = jax.random.split(jax.random.PRNGKey(1), 5)
+    config = fitting.FitConfig(restarts=2, irls_iterations=2)
+    model = cj.get_model("planar_relaxed")
+    whole = fitting.run_many(model, config, keys, batch)
+    chunked = fitting.run_many(model, config, keys, batch, max_lane_samples=2 * 16 * 2)  # 2 windows per call
+    np.testing.assert_allclose(chunked.objective, whole.objective, rtol=1e-9)
+    np.testing.assert_allclose(chunked.params["normal_rotvec"], whole.params["normal_rotvec"], rtol=1e-8, atol=1e-12)

@@ -1,0 +1,287 @@
+"""Plain-NumPy reference of ``cinfer_jax.objectives.objective`` (no JAX in this module).
+
+The baseline "what a researcher without JAX would write" for the scipy comparison:
+vectorised over the N samples, analytic Jacobians, the per-sample multiplier least
+squares as one batched ``np.linalg.solve``.  Three models (``point_on_plane``,
+``planar_relaxed``, ``prismatic``), methods ``"kinematic"`` and ``"wrench"``.
+
+The objective, for raw (unconstrained) parameters ``x`` retracted to ``alpha``::
+
+    J(x) = sum_i w_i E_i,    E_i = |Phi_i|^2 / length^2 + LSQ_i / force^2
+
+(the wrench term only for ``method="wrench"``), where for each sample
+
+    LSQ_i = min_lam |[Phi_r^T; Phi_pi^T] lam + [F_r; N_r]|^2,
+    Phi_r = d phi / d r,   Phi_pi = Phi_q (1/2) G(q)^T A(q)^T,
+
+``(F_r, N_r)`` the measured wrench with the model's friction removed, and ``lam`` from the
+k x k normal equations with the relative ridge ``1e-10 (tr(A^T A)/k + 1e-12)``.
+
+Conventions as in cinfer_jax: scalar-first world-from-body quaternions ``q = (e0, e)``,
+``A(q) = (e0^2 - e.e) I + 2 e e^T + 2 e0 [e]x`` used unnormalised (so ``Phi_q`` is the
+derivative of that quadratic form), ``G(q) = [-e, -[e]x + e0 I]``.  Every built-in
+orientation equation has the form ``u . A(q) c`` (``u`` world, ``c`` body, both
+independent of ``q``); for it the JAX product ``Phi_q (1/2) G^T A^T`` is exactly
+``|q|^2 (A(q) c) x u`` (the row of a world-frame virtual rotation, scaled by
+``G G^T = |q|^2 I``), which is what is computed here; :func:`phi_pi_row_literal` spells
+out the literal product for the test.  Like the JAX
+objective, ``batch["mask"]`` is not used: padded samples must carry zero weight.
+
+    objective(model_name, x, batch, weights, method) -> float
+    flat_layout(model_name) -> [(param name, shape), ...] in ravel_pytree order
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+LINEAR_SPEED_FLOOR = 2e-3  # m/s, cinfer_jax.friction
+ANGULAR_SPEED_FLOOR = 3e-2  # rad/s
+_RIDGE = 1e-10  # cinfer_jax.wrench
+_SMALL_ANGLE_SQ = 1e-8  # cinfer_jax.geometry
+
+# Raw parameters per model in the model's declaration order (the order constrain() runs
+# in): name -> (shape, unit, orthogonal_to).
+_PARAMS = {
+    "point_on_plane": {"contact_body": ((3,), False, None), "normal_rotvec": ((2,), False, None),
+                       "offset": ((), False, None)},
+    "planar_relaxed": {"normal_rotvec": ((2,), False, None), "offset": ((), False, None)},
+    "prismatic": {"body_axis": ((3,), True, None), "body_perp": ((3,), True, "body_axis"),
+                  "line_rotvec": ((2,), False, None), "line_offset": ((2,), False, None)},
+}
+MODELS = tuple(_PARAMS)
+METHODS = ("wrench", "kinematic")
+
+
+# -- parameters ----------------------------------------------------------------------------
+
+def flat_layout(model_name: str) -> list[tuple[str, tuple]]:
+    """``[(name, shape), ...]`` in the order ``jax.flatten_util.ravel_pytree`` flattens the
+    raw parameter dict (sorted keys, each leaf C-order)."""
+    return [(name, _PARAMS[model_name][name][0]) for name in sorted(_PARAMS[model_name])]
+
+
+def unflatten(model_name: str, x: np.ndarray) -> dict:
+    """Flat raw vector -> dict of raw parameters (inverse of ravel_pytree)."""
+    x = np.asarray(x, dtype=float)
+    out, i = {}, 0
+    for name, shape in flat_layout(model_name):
+        size = math.prod(shape)
+        out[name] = x[i:i + size].reshape(shape)
+        i += size
+    if i != x.size:
+        raise ValueError(f"{model_name}: expected {i} raw parameters, got {x.size}")
+    return out
+
+
+def _safe_normalize(v: np.ndarray, eps: float = 1e-12) -> np.ndarray:
+    """``v / max(|v|, eps)`` (zero stays zero)."""
+    return v / max(math.sqrt(float(v @ v)), eps)
+
+
+def constrain(model_name: str, raw: dict) -> dict:
+    """Retraction (ConstraintModel.constrain): in declaration order, Gram-Schmidt
+    ``x <- x - (x . o^) o^`` against ``orthogonal_to``, then normalise unit vectors."""
+    out = {}
+    for name, (_, unit, orth) in _PARAMS[model_name].items():
+        v = np.asarray(raw[name], dtype=float)
+        if orth is not None:
+            other = _safe_normalize(out[orth])
+            v = v - (v @ other) * other
+        if unit:
+            v = _safe_normalize(v)
+        out[name] = v
+    return out
+
+
+def plane_frame(w_xy: np.ndarray) -> np.ndarray:
+    """``exp([w]x)`` for ``w = (wx, wy, 0)``, Rodrigues
+    ``I + sinc(t) W + (1 - cos t)/t^2 W^2`` with the Taylor branch below ``t^2 = 1e-8``.
+    Column 2 is the plane normal / line direction."""
+    w = np.array([w_xy[0], w_xy[1], 0.0])
+    t_sq = float(w @ w)
+    if t_sq < _SMALL_ANGLE_SQ:
+        sinc, cosc = 1.0 - t_sq / 6.0, 0.5 - t_sq / 24.0
+    else:
+        t = math.sqrt(t_sq)
+        sinc, cosc = math.sin(t) / t, (1.0 - math.cos(t)) / t_sq
+    W = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+    return np.eye(3) + sinc * W + cosc * (W @ W)
+
+
+# -- quaternion kinematics, vectorised over samples ---------------------------------------
+
+def _dot(a, b):
+    """Row-wise dot product (broadcasting)."""
+    return np.einsum("...i,...i->...", a, b)
+
+
+def _cross(a, b):
+    """Row-wise cross product (broadcasting); about twice as fast as np.cross on (N, 3)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack(np.broadcast_arrays(a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0), axis=-1)
+
+
+def rotate(q: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """``A(q) c`` = ``(e0^2 - e.e) c + 2 e (e.c) + 2 e0 e x c``; q (N, 4), c (N, 3) or (3,)."""
+    e0, e = q[:, :1], q[:, 1:]
+    return (e0 * e0 - _dot(e, e)[:, None]) * c + 2.0 * e * _dot(e, c)[:, None] + 2.0 * e0 * _cross(e, c)
+
+
+def phi_pi_row(q: np.ndarray, ac: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """``Phi_pi`` row (N, 3) of the equation ``u . A(q) c``, given ``ac = A(q) c``:
+    ``|q|^2 (A c) x u`` (equal to :func:`phi_pi_row_literal`)."""
+    return _dot(q, q)[:, None] * _cross(ac, u)
+
+
+def phi_pi_row_literal(q: np.ndarray, u: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """The same row as cinfer_jax.wrench forms it: ``(u^T d(A c)/dq) (1/2) G^T A^T``."""
+    return _q_row_to_pi(q, _row_dAc_dq(q, u, c))
+
+
+def _row_dAc_dq(q: np.ndarray, u: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """``u^T d(A(q) c)/dq`` (N, 4) for the quadratic ``A`` (c constant):
+    ``d/de0 = 2 e0 (u.c) + 2 u.(e x c)``,
+    ``d/de = -2 (u.c) e + 2 (e.c) u + 2 (u.e) c - 2 e0 u x c``."""
+    e0, e = q[:, 0], q[:, 1:]
+    u = np.broadcast_to(u, e.shape)
+    c = np.broadcast_to(c, e.shape)
+    uc = _dot(u, c)
+    d0 = 2.0 * e0 * uc + 2.0 * _dot(u, _cross(e, c))
+    de = (-2.0 * uc[:, None] * e + 2.0 * _dot(e, c)[:, None] * u + 2.0 * _dot(u, e)[:, None] * c
+          - 2.0 * e0[:, None] * _cross(u, c))
+    return np.concatenate([d0[:, None], de], axis=1)
+
+
+def _q_row_to_pi(q: np.ndarray, row_q: np.ndarray) -> np.ndarray:
+    """A row of ``Phi_q`` (N, 4) -> the row of ``Phi_pi = Phi_q (1/2) G^T A^T`` (N, 3),
+    i.e. ``(1/2) A (G p)`` with ``G p = -p0 e - e x p_v + e0 p_v``."""
+    e0, e = q[:, :1], q[:, 1:]
+    gp = -row_q[:, :1] * e - _cross(e, row_q[:, 1:]) + e0 * row_q[:, 1:]
+    return 0.5 * rotate(q, gp)
+
+
+def _soft_unit(x: np.ndarray, scale: float) -> np.ndarray:
+    """``x / sqrt(|x|^2 + scale^2)`` row-wise (cinfer_jax.geometry.soft_unit)."""
+    return x / np.sqrt(_dot(x, x) + scale * scale)[:, None]
+
+
+def _remove_along(x: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """``x - (x . d) d`` row-wise."""
+    return x - _dot(x, d)[:, None] * d
+
+
+# -- the three models: phi, Jacobians, friction ----------------------------------------------
+# Each returns (phi (N, k), Phi_r (N, k, 3), Phi_pi (N, k, 3), F_r (N, 3), N_r (N, 3)),
+# the Jacobians and friction only when ``wrench`` is true.
+
+def _point_on_plane(alpha, r, q, v, omega, force, moment, wrench):
+    """``phi = (d n - (r + A s_bar)) . n``; ``Phi_r = -n^T``, ``Phi_pi = |q|^2 n x s`` with
+    ``s = A s_bar``.
+    Friction (point contact at ``s = A s_bar``): ``v_s^ = soft_unit(v + omega x s, 2e-3)``,
+    ``F_mu = (F . v_s^) v_s^``, ``F_r = F - F_mu``, ``N_r = N - s x F_mu``."""
+    n = plane_frame(alpha["normal_rotvec"])[:, 2]
+    s_bar = alpha["contact_body"]
+    s = rotate(q, s_bar)
+    phi = ((alpha["offset"] * n - (r + s)) @ n)[:, None]
+    if not wrench:
+        return phi, None, None, None, None
+    phi_r = np.broadcast_to(-n, r.shape)[:, None, :]
+    phi_pi = phi_pi_row(q, s, -n)[:, None, :]
+    v_s = _soft_unit(v + _cross(omega, s), LINEAR_SPEED_FLOOR)
+    f_mu = _dot(force, v_s)[:, None] * v_s
+    return phi, phi_r, phi_pi, force - f_mu, moment - _cross(s, f_mu)
+
+
+def _planar_relaxed(alpha, r, q, v, omega, force, moment, wrench):
+    """``phi = (d n - r) . n``; ``Phi_r = -n^T``, ``Phi_pi = 0``.  Friction:
+    ``F_r = F - (F . v^) v^``, ``N_r = N - (N . w^) w^`` (floors 2e-3 m/s, 3e-2 rad/s)."""
+    n = plane_frame(alpha["normal_rotvec"])[:, 2]
+    phi = ((alpha["offset"] * n - r) @ n)[:, None]
+    if not wrench:
+        return phi, None, None, None, None
+    phi_r = np.broadcast_to(-n, r.shape)[:, None, :]
+    phi_pi = np.zeros_like(phi_r)
+    force_r = _remove_along(force, _soft_unit(v, LINEAR_SPEED_FLOOR))
+    moment_r = _remove_along(moment, _soft_unit(omega, ANGULAR_SPEED_FLOOR))
+    return phi, phi_r, phi_pi, force_r, moment_r
+
+
+def _prismatic(alpha, r, q, v, omega, force, moment, wrench):
+    """With ``E = exp([w]x)`` (columns e_x, e_y, e_z), ``s_bar`` / ``t_bar`` the retracted
+    body axis / perpendicular::
+
+        phi = [(E [dx dy 0] - r) . e_x, (...) . e_y, (A s_bar) . e_x, (A s_bar) . e_y, (A t_bar) . e_x]
+
+    ``Phi_r`` rows ``-e_x^T, -e_y^T, 0, 0, 0``; ``Phi_pi`` rows ``0, 0, |q|^2 s x e_x,
+    |q|^2 s x e_y, |q|^2 t x e_x`` (``s = A s_bar``, ``t = A t_bar``).  Friction: ``F_r = F - (F . v^) v^``, ``N_r = N``."""
+    frame = plane_frame(alpha["line_rotvec"])
+    ex, ey = frame[:, 0], frame[:, 1]
+    s_bar, t_bar = alpha["body_axis"], alpha["body_perp"]
+    s, t = rotate(q, s_bar), rotate(q, t_bar)
+    rel = frame[:, :2] @ alpha["line_offset"] - r
+    phi = np.stack([rel @ ex, rel @ ey, s @ ex, s @ ey, t @ ex], axis=1)
+    if not wrench:
+        return phi, None, None, None, None
+    n = r.shape[0]
+    phi_r = np.zeros((n, 5, 3))
+    phi_r[:, 0] = -ex
+    phi_r[:, 1] = -ey
+    phi_pi = np.zeros((n, 5, 3))
+    q_sq = _dot(q, q)[:, None]
+    phi_pi[:, 2] = q_sq * _cross(s, ex)
+    phi_pi[:, 3] = q_sq * _cross(s, ey)
+    phi_pi[:, 4] = q_sq * _cross(t, ex)
+    force_r = _remove_along(force, _soft_unit(v, LINEAR_SPEED_FLOOR))
+    return phi, phi_r, phi_pi, force_r, moment
+
+
+_MODEL_FNS = {"point_on_plane": _point_on_plane, "planar_relaxed": _planar_relaxed, "prismatic": _prismatic}
+
+
+# -- multipliers and the objective -------------------------------------------------------------
+
+def multiplier_lsq(phi_r, phi_pi, force_r, moment_r) -> np.ndarray:
+    """Per-sample ``min_lam |A lam - b|^2`` with ``A = [Phi_r^T; Phi_pi^T]`` (N, 6, k) and
+    ``b = -[F_r; N_r]``: ``lam = (A^T A + rho I)^{-1} A^T b``,
+    ``rho = 1e-10 (tr(A^T A)/k + 1e-12)``.  Returns ``|Phi_r^T lam + F_r|^2 +
+    |Phi_pi^T lam + N_r|^2`` (N,)."""
+    a = np.concatenate([phi_r, phi_pi], axis=2)  # (N, k, 6) = A^T
+    b = -np.concatenate([force_r, moment_r], axis=1)  # (N, 6)
+    k = a.shape[1]
+    ata = a @ a.transpose(0, 2, 1)  # (N, k, k)
+    atb = np.einsum("nkj,nj->nk", a, b)
+    ridge = _RIDGE * (np.trace(ata, axis1=1, axis2=2) / k + 1e-12)
+    if k == 1:
+        lam = atb / (ata[:, :, 0] + ridge[:, None])
+    else:
+        lam = np.linalg.solve(ata + ridge[:, None, None] * np.eye(k), atb[:, :, None])[:, :, 0]
+    res = np.einsum("nkj,nk->nj", a, lam) - b  # (N, 6): [Phi_r^T lam + F_r; Phi_pi^T lam + N_r]
+    return _dot(res, res)
+
+
+def sample_errors(model_name: str, alpha: dict, batch: dict, method: str) -> tuple[np.ndarray, np.ndarray]:
+    """Per-sample ``(|Phi_i|^2, LSQ_i)`` in SI units (wrench part zeros for "kinematic")."""
+    if method not in METHODS:
+        raise ValueError(f"unknown method {method!r}; expected one of {', '.join(METHODS)}")
+    wrench = method == "wrench"
+    phi, phi_r, phi_pi, force_r, moment_r = _MODEL_FNS[model_name](
+        alpha, batch["position"], batch["quat"], batch["velocity"], batch["angular_velocity"],
+        batch["force"], batch["moment"], wrench)
+    kin = _dot(phi, phi)
+    if not wrench:
+        return kin, np.zeros_like(kin)
+    return kin, multiplier_lsq(phi_r, phi_pi, force_r, moment_r)
+
+
+def objective(model_name: str, x: np.ndarray, batch: dict, weights: np.ndarray, method: str,
+              length: float = 1e-3, force: float = 0.3) -> float:
+    """``J = sum_i w_i (|Phi_i|^2 / length^2 + LSQ_i / force^2)`` for the flat raw vector ``x``
+    (ravel_pytree order, see :func:`flat_layout`).  ``batch`` holds (N, .) float arrays
+    position, quat, velocity, angular_velocity, force, moment (mask is ignored)."""
+    alpha = constrain(model_name, unflatten(model_name, x))
+    kin, wre = sample_errors(model_name, alpha, batch, method)
+    return float(np.sum(np.asarray(weights) * (kin / length**2 + wre / force**2)))

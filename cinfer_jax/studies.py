@@ -1,0 +1,210 @@
+"""The paper's evaluation (Section VIII) on synthetic demonstrator populations.
+
+No recording of the paper's user study is public, so its three experiments run on the
+project's generator, set up like the study: 120 Hz, 10 s demonstrations, two trials per
+constraint for each of nine demonstrators (a demonstrator is a seed), noise and friction
+from :class:`~cinfer_jax.synthetic.SyntheticConfig`.  Any directory of CSV recordings can
+stand in (see ``experiments/``).  Hydra-free: the experiment scripts are thin wrappers.
+
+* :func:`sweep_recordings` feeds :func:`cinfer_jax.sweep.fit_vs_samples` (experiment 1).
+* :func:`selection_study` is experiment 2 (model selection, Fig. 9).
+* :func:`situated_study` is experiment 3 (the espresso task, Fig. 10).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Callable, Mapping, Sequence
+
+import numpy as np
+
+from cinfer_jax.composite import ESPRESSO_METHODS, ESPRESSO_MODELS, espresso_task
+from cinfer_jax.data import Demonstration
+from cinfer_jax.fitting import FitConfig
+from cinfer_jax.models.base import BUILTIN_MODELS
+from cinfer_jax.segmentation import InferenceConfig, infer, span_iou
+from cinfer_jax.selection import (
+    SelectionConfig, confusion_matrix, fit_penalty, likelihoods, penalized_choice, select_many)
+from cinfer_jax.sweep import INDEPENDENT_REFERENCE, Recording
+from cinfer_jax.synthetic import SyntheticConfig, generate
+
+Progress = Callable[[str], None] | None
+
+
+@dataclass(frozen=True)
+class Population:
+    """Who demonstrates: ``demonstrators`` people (seeds) x ``trials`` each, per constraint."""
+
+    demonstrators: int = 9
+    trials: int = 2
+    seed: int = 0
+    synthetic: SyntheticConfig = field(default_factory=SyntheticConfig)
+
+    def seeds(self, model: str) -> list[int]:
+        """One integer seed per (demonstrator, trial) of ``model``; stable across runs."""
+        tag = sum(ord(c) * 31**i for i, c in enumerate(model)) % 2**31
+        return [int(np.random.SeedSequence([self.seed, tag, d, t]).generate_state(1)[0])
+                for d in range(self.demonstrators) for t in range(self.trials)]
+
+
+def sweep_recordings(model: str, population: Population | None = None) -> list[Recording]:
+    """Recordings for the fit-vs-samples sweep, with their scoring references.
+
+    Each trial is generated for twice the configured duration; the first half is the
+    demonstration, the second an independent recording of the *same* constraint (same
+    geometry, new motion), which scores point-on-plane and point-on-line fits as in the
+    paper.  Other models are scored on the demonstration itself.
+    """
+    population = population or Population()
+    cfg = population.synthetic
+    long = dataclasses.replace(cfg, duration=2 * cfg.duration)
+    half = int(round(cfg.duration * cfg.rate))
+    out = []
+    for seed in population.seeds(model):
+        demo, _ = generate(model, seed=seed, config=long)
+        first, second = demo[:half], demo[half:]
+        out.append(Recording(first, second if model in INDEPENDENT_REFERENCE else first))
+    return out
+
+
+def split_segments(demo: Demonstration, seconds: float) -> list[Demonstration]:
+    """Consecutive segments of ``seconds`` (the remainder, if shorter, is dropped)."""
+    n = max(1, int(round(seconds * demo.sample_rate)))
+    return [demo[i:i + n] for i in range(0, len(demo) - n + 1, n)]
+
+
+@dataclass(frozen=True)
+class SelectionStudyConfig:
+    """Experiment 2.  segment_seconds: the paper's 3.33 s.  training_per_model: segments
+    per true model used to grid-search (beta, gamma) (paper: 10 per model, 80 in all);
+    the rest are the test split.  selection: fitting and tally settings (the paper fits
+    every candidate kinematically)."""
+
+    population: Population = field(default_factory=Population)
+    models: tuple[str, ...] = BUILTIN_MODELS
+    segment_seconds: float = 3.33
+    training_per_model: int = 10
+    selection: SelectionConfig = field(default_factory=lambda: SelectionConfig(default_method="kinematic"))
+    betas: tuple[float, ...] = tuple(np.round(np.linspace(0.0, 3.0, 31), 3))
+    gammas: tuple[float, ...] = tuple(np.round(np.linspace(0.0, 1.0, 21), 3))
+
+
+def selection_recordings(models: Sequence[str], population: Population | None = None) -> dict[str, list]:
+    """Synthetic demonstrations per true model: ``{model: [Demonstration, ...]}``."""
+    population = population or Population()
+    return {m: [generate(m, seed=s, config=population.synthetic)[0] for s in population.seeds(m)] for m in models}
+
+
+def selection_study(recordings: Mapping[str, Sequence[Demonstration]] | None = None,
+                    config: SelectionStudyConfig | None = None, progress: Progress = None) -> dict:
+    """Model selection by kinematic tallies, penalised kinematic likelihood and combined
+    tallies, on ``recordings`` (``{true model: demonstrations}``; default: the synthetic
+    population of ``config``).  Every candidate in ``config.models`` is fitted to every
+    segment.  Returns labels, per-segment choices, the split, (beta, gamma), accuracies on
+    the test split and its confusion matrices (rows: true model, columns: selected, in
+    ``classes`` order)."""
+    config = config or SelectionStudyConfig()
+    if recordings is None:
+        recordings = selection_recordings(config.models, config.population)
+    segments, labels, split = [], [], []
+    for model, demos in recordings.items():
+        count = 0
+        for demo in demos:
+            for seg in split_segments(demo, config.segment_seconds):
+                segments.append(seg)
+                labels.append(model)
+                split.append("train" if count < config.training_per_model else "test")
+                count += 1
+    if progress:
+        progress(f"selection study: {len(segments)} segments of {config.segment_seconds} s, "
+                 f"{split.count('train')} for training")
+    selection = dataclasses.replace(config.selection, models=tuple(config.models))
+    selections = []
+    for i, model in enumerate(recordings):  # one true model at a time keeps memory small
+        idx = [j for j, y in enumerate(labels) if y == model]
+        selections += select_many([segments[j] for j in idx], config=selection, seed=i)
+        if progress:
+            progress(f"selection study: {model} done ({len(idx)} segments)")
+    train = [j for j, s in enumerate(split) if s == "train"]
+    test = [j for j, s in enumerate(split) if s == "test"] or train
+    beta, gamma, train_acc = fit_penalty([selections[j] for j in train], [labels[j] for j in train],
+                                         np.asarray(config.betas), np.asarray(config.gammas))
+    choices = {"kinematic": [s.choices["kinematic"] for s in selections],
+               "penalized": [penalized_choice(likelihoods(s.kinematic_errors), beta, gamma) for s in selections],
+               "combined": [s.choices["combined"] for s in selections]}
+    classes = list(dict.fromkeys(list(config.models) + list(recordings)))
+    result = {"classes": classes, "labels": labels, "split": split, "choices": choices,
+              "beta": beta, "gamma": gamma, "penalty_training_accuracy": train_acc, "accuracy": {}, "confusion": {}}
+    for name, picks in choices.items():
+        result["accuracy"][name] = float(np.mean([picks[j] == labels[j] for j in test]))
+        result["confusion"][name] = confusion_matrix([labels[j] for j in test], [picks[j] for j in test],
+                                                     classes).tolist()
+    return result
+
+
+@dataclass(frozen=True)
+class SituatedStudyConfig:
+    """Experiment 3.  lift_cup_probability: chance the cup is carried instead of slid
+    (the paper: 6 of 18).  min_iou: overlap for a found segment to count as a true
+    constraint.  inference: the paper's three relaxed candidates, 1-DOF ones kinematic."""
+
+    population: Population = field(default_factory=Population)
+    lift_cup_probability: float = 1.0 / 3.0
+    piece_seconds: float = 3.0
+    min_iou: float = 0.5
+    inference: InferenceConfig = field(default_factory=lambda: InferenceConfig(selection=SelectionConfig(
+        models=ESPRESSO_MODELS, methods=ESPRESSO_METHODS, fit=FitConfig(restarts=4, irls_iterations=5))))
+
+
+MISSED, REJECTED = "missed", "rejected"
+
+
+def situated_study(config: SituatedStudyConfig | None = None, progress: Progress = None) -> dict:
+    """End-to-end inference on espresso-like composites.
+
+    Each true constraint is matched to the found or rejected segment that overlaps it
+    most (IoU >= ``min_iou``): its column is the selected model, ``"rejected"`` if the null
+    hypothesis discarded that segment, or ``"missed"`` if nothing overlaps enough.
+    Segments overlapping no true constraint are extraneous: counted as rejected (correct)
+    or as false positives.
+    """
+    config = config or SituatedStudyConfig()
+    classes = list(config.inference.selection.models or ESPRESSO_MODELS)
+    columns = classes + [MISSED, REJECTED]
+    matrix = np.zeros((len(classes), len(columns)), dtype=int)
+    correct = total = extraneous_rejected = false_positives = 0
+    per_demo = []
+    seeds = config.population.seeds("espresso")
+    for k, seed in enumerate(seeds):
+        demo, spans = espresso_task(seed, config.lift_cup_probability, config.population.synthetic,
+                                    duration=config.piece_seconds)
+        inference = infer(demo, config=config.inference, seed=k)
+        found = [((s.start_index, s.end_index), s.model) for s in inference.segments]
+        dropped = [((r.start_index, r.end_index), REJECTED) for r in inference.rejected]
+        truths = [s for s in spans if s.kind == "constraint"]
+        for span in truths:
+            best, best_iou = (None, MISSED), 0.0
+            for seg in found + dropped:
+                iou = span_iou(seg[0], (span.start_index, span.end_index))
+                if iou > best_iou:
+                    best, best_iou = seg, iou
+            label = best[1] if best_iou >= config.min_iou else MISSED
+            matrix[classes.index(span.model), columns.index(label)] += 1
+            total += 1
+            correct += label == span.model
+        true_spans = [(s.start_index, s.end_index) for s in truths]
+        for seg in found + dropped:
+            if all(span_iou(seg[0], t) < config.min_iou for t in true_spans):
+                if seg[1] == REJECTED:
+                    extraneous_rejected += 1
+                else:
+                    false_positives += 1
+        per_demo.append({"seed": seed, "constraints": [s.model for s in truths],
+                         "segments": [m for _, m in found], "rejected": len(dropped)})
+        if progress:
+            progress(f"situated study: demonstration {k + 1}/{len(seeds)}: true {[s.model for s in truths]}, "
+                     f"found {[m for _, m in found]}, {len(dropped)} rejected")
+    return {"classes": classes, "columns": columns, "confusion": matrix.tolist(), "correct": correct,
+            "constraints": total, "extraneous_rejected": extraneous_rejected, "false_positives": false_positives,
+            "demonstrations": per_demo}

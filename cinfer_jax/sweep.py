@@ -1,0 +1,147 @@
+"""Fit accuracy versus the number of contiguous samples (paper Section VIII-B, Figs. 6, 8).
+
+For one model and method: random contiguous windows of ``N`` samples are cut from a set
+of recordings, each window is fitted (all windows x restarts in batched jitted calls,
+:func:`cinfer_jax.fitting.run_many`), and the fit is scored by the paper's position
+metric ``D_r`` (closest pose on the fitted constraint, :mod:`cinfer_jax.metrics`)
+averaged over a *reference* recording: the whole recording the window came from, or, for
+models whose fit needs much of a 10 s demonstration (point-on-plane, point-on-line), an
+independent recording of the same constraint, as in the paper.
+
+Reproducibility: the windows and the random restarts for a sample count ``N`` depend only
+on ``(seed, N)``, and every ``N`` is padded to its own bucket
+(:func:`cinfer_jax.fitting.bucket_size`), so a run over all ``N`` and a Hydra multirun
+with one ``N`` per job give the same numbers.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from dataclasses import dataclass, field
+from typing import Callable, NamedTuple, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from cinfer_jax.data import Demonstration
+from cinfer_jax.fitting import FitConfig, bucket_size, run_many, stack_batches
+from cinfer_jax.geometry import safe_norm
+from cinfer_jax.metrics import MetricConfig, closest_pose
+from cinfer_jax.models.base import ConstraintModel, get_model
+from cinfer_jax.objectives import check_method
+
+# Models scored against an independent recording (paper: "since the fitting requires a
+# significant amount of the original 10 second demonstration").
+INDEPENDENT_REFERENCE = ("point_on_plane", "point_on_line")
+
+
+class Recording(NamedTuple):
+    """A demonstration to cut windows from, and the recording that scores fits on it
+    (the same demonstration, or an independent one of the same constraint)."""
+
+    demo: Demonstration
+    reference: Demonstration
+
+
+@dataclass(frozen=True)
+class SweepConfig:
+    """sample_counts: the N swept.  windows: random windows per N (across all recordings).
+    methods: fitting methods compared.  fit: restarts, IRLS (``method`` is overridden).
+    reference_stride: score every k-th reference sample (the metric solves a small
+    least squares per sample; 1 scores all).  seed: windows and restarts."""
+
+    sample_counts: tuple[int, ...] = (5, 10, 20, 40, 60, 90, 120, 180, 240, 360, 480, 600)
+    windows: int = 16
+    methods: tuple[str, ...] = ("kinematic", "wrench")
+    fit: FitConfig = field(default_factory=FitConfig)
+    reference_stride: int = 4
+    metric: MetricConfig = field(default_factory=MetricConfig)
+    seed: int = 0
+
+    def __post_init__(self):
+        for method in self.methods:
+            check_method(method)
+        if not self.sample_counts or min(self.sample_counts) < 1:
+            raise ValueError(f"sample_counts must be positive, got {self.sample_counts}")
+        if self.windows < 1 or self.reference_stride < 1:
+            raise ValueError("windows and reference_stride must be at least 1")
+
+
+def draw_windows(lengths: Sequence[int], n: int, count: int, seed: int) -> list[tuple[int, int]]:
+    """``count`` windows ``(recording, start)`` of ``n`` samples, uniformly over recordings
+    long enough and over start positions; depends only on ``(seed, n)``."""
+    usable = [i for i, length in enumerate(lengths) if length >= n]
+    if not usable:
+        raise ValueError(f"no recording has {n} samples (longest: {max(lengths)})")
+    rng = np.random.default_rng([seed, n])
+    which = rng.choice(usable, size=count)
+    return [(int(i), int(rng.integers(0, lengths[i] - n + 1))) for i in which]
+
+
+def _mean_position_error(model: ConstraintModel, metric: MetricConfig, alpha, reference) -> jnp.ndarray:
+    """Masked mean ``D_r`` (m) of one fit over one reference batch."""
+    def one(r, q):
+        r_star, _ = closest_pose(model, alpha, r, q, metric)
+        return safe_norm(r_star - r)
+
+    d_r = jax.vmap(one)(reference.position, reference.quat)
+    return jnp.sum(d_r * reference.mask) / jnp.maximum(jnp.sum(reference.mask), 1.0)
+
+
+@functools.lru_cache(maxsize=None)
+def fit_error_program(model: ConstraintModel, metric: MetricConfig):
+    """Jitted ``(alpha (W, ...), references (W, M, ...)) -> (W,)`` mean ``D_r`` per fit."""
+    return jax.jit(jax.vmap(functools.partial(_mean_position_error, model, metric)))
+
+
+def _subsample(demo: Demonstration, stride: int) -> Demonstration:
+    return demo[::stride] if stride > 1 else demo
+
+
+def fit_vs_samples(model: str | ConstraintModel, recordings: Sequence[Recording], config: SweepConfig | None = None,
+                   progress: Callable[[str], None] | None = None) -> list[dict]:
+    """Tidy rows ``{model, method, n_samples, window, recording, start, error_m, ...}``.
+
+    ``error_m`` is the mean ``D_r`` of the window's best-restart fit over its reference.
+    Sample counts below the model's minimum are skipped (reported through ``progress``).
+    """
+    model = get_model(model)
+    config = config or SweepConfig()
+    lengths = [len(r.demo) for r in recordings]
+    references = [_subsample(r.reference, config.reference_stride) for r in recordings]
+    ref_size = bucket_size(max(len(r) for r in references))
+    rows: list[dict] = []
+    for method in config.methods:
+        fit_config = dataclasses.replace(config.fit, method=method)
+        for n in config.sample_counts:
+            if n < model.min_samples:
+                if progress:
+                    progress(f"{model.name} {method}: N={n} skipped (needs at least {model.min_samples} samples)")
+                continue
+            windows = draw_windows(lengths, n, config.windows, config.seed)
+            demos = [recordings[i].demo[s:s + n] for i, s in windows]
+            keys = jax.random.split(jax.random.fold_in(jax.random.PRNGKey(config.seed), n), len(demos))
+            out = run_many(model, fit_config, keys, stack_batches(demos, pad_to=bucket_size(n)))
+            best = np.argmin(np.where(np.isfinite(out.objective), out.objective, np.inf), axis=1)
+            alpha = jax.tree_util.tree_map(lambda x: x[np.arange(len(demos)), best], out.params)
+            refs = stack_batches([references[i] for i, _ in windows], pad_to=ref_size)
+            errors = np.asarray(fit_error_program(model, config.metric)(alpha, refs))
+            for w, ((rec, start), err) in enumerate(zip(windows, errors)):
+                rows.append({"model": model.name, "method": method, "n_samples": n, "window": w, "recording": rec,
+                             "start": start, "error_m": float(err),
+                             "objective": float(out.objective[w, best[w]]), "status": int(out.status[w, best[w]])})
+            if progress:
+                progress(f"{model.name} {method}: N={n} mean error {1e3 * float(np.mean(errors)):.2f} mm "
+                         f"over {len(demos)} windows")
+    return rows
+
+
+def summarize(rows: Sequence[dict]) -> list[dict]:
+    """Mean and standard deviation of the error per (model, method, n_samples)."""
+    groups: dict[tuple, list[float]] = {}
+    for row in rows:
+        groups.setdefault((row["model"], row["method"], row["n_samples"]), []).append(row["error_m"])
+    return [{"model": m, "method": k, "n_samples": n, "mean_error_m": float(np.mean(v)),
+             "std_error_m": float(np.std(v)), "windows": len(v)} for (m, k, n), v in sorted(groups.items())]

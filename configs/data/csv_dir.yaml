@@ -1,0 +1,5 @@
+# A directory of recordings in cinfer's CSV format, one folder per true model:
+#   <path>/<model>/*.csv   (experiments 1 and 2)
+kind: csv
+path: ???
+wrench_frame: world

@@ -1,0 +1,88 @@
+"""Shared glue of the experiment scripts: Hydra config -> library objects, output files.
+
+Thin on purpose: everything that computes lives in ``cinfer_jax``.
+"""
+
+from __future__ import annotations
+
+import csv
+import logging
+import sys
+from pathlib import Path
+
+from omegaconf import DictConfig
+
+import cinfer_jax as cj
+from cinfer_jax import solvers, studies, synthetic
+from cinfer_jax.sweep import INDEPENDENT_REFERENCE, Recording
+
+log = logging.getLogger("cinfer_jax.experiments")
+
+
+def progress(message: str) -> None:
+    """Per-step log lines, so long runs show where they are (Hydra also files them)."""
+    log.info(message)
+    if not logging.getLogger().handlers:  # plain `run()` from a test or notebook
+        print(message, file=sys.stderr, flush=True)
+
+
+def fit_config(fit: DictConfig, method: str | None = None) -> cj.FitConfig:
+    solver = solvers.make_solver(fit.solver, maxiter=fit.solver_iterations)
+    return cj.FitConfig(method=method or fit.method, restarts=fit.restarts, irls_iterations=fit.irls_iterations,
+                        irls_exponent=fit.irls_exponent, solver=solver)
+
+
+def synthetic_config(data: DictConfig) -> synthetic.SyntheticConfig:
+    return synthetic.SyntheticConfig(duration=data.duration, rate=data.rate, friction=data.friction,
+                                     noise=synthetic.NoiseConfig(**data.noise))
+
+
+def population(cfg: DictConfig) -> studies.Population:
+    return studies.Population(demonstrators=cfg.population.demonstrators, trials=cfg.population.trials,
+                              seed=cfg.population.seed + cfg.data.seed, synthetic=synthetic_config(cfg.data))
+
+
+def csv_recordings(data: DictConfig, model: str) -> list:
+    """All ``<path>/<model>/*.csv`` recordings (sorted by name); a clear error if none."""
+    folder = Path(data.path or "") / model
+    files = sorted(folder.glob("*.csv"))
+    if not files:
+        raise FileNotFoundError(f"no recordings for {model!r}: expected CSV files in {folder}")
+    return [cj.load_csv(f, wrench_frame=data.wrench_frame) for f in files]
+
+
+def sweep_recordings(cfg: DictConfig, model: str) -> list[Recording]:
+    """Synthetic population, or CSV recordings.  With CSV data, point-on-plane and
+    point-on-line fits are scored on the *next* recording of the same model (all of a
+    model's recordings must then show the same physical constraint, as on a test bed)."""
+    if cfg.data.kind == "synthetic":
+        return studies.sweep_recordings(model, population(cfg))
+    if cfg.data.kind != "csv":
+        raise ValueError(f"unknown data.kind {cfg.data.kind!r} (synthetic or csv)")
+    demos = csv_recordings(cfg.data, model)
+    if model in INDEPENDENT_REFERENCE and len(demos) > 1:
+        return [Recording(d, demos[(i + 1) % len(demos)]) for i, d in enumerate(demos)]
+    return [Recording(d, d) for d in demos]
+
+
+def write_csv(rows: list[dict], path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(rows[0]) if rows else ["empty"])
+        writer.writeheader()
+        writer.writerows(rows)
+    return path
+
+
+def read_csv(path: Path) -> list[dict]:
+    with open(path, newline="") as handle:
+        return [{k: _number(v) for k, v in row.items()} for row in csv.DictReader(handle)]
+
+
+def _number(text: str):
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text

@@ -1,0 +1,73 @@
+"""Experiment 1: fit accuracy versus contiguous samples (paper Figs. 6 and 8).
+
+    python experiments/fit_vs_samples.py                                   # one model, all N (fast path)
+    python experiments/fit_vs_samples.py experiment=paper_fit_vs_samples   # all eight models, paper size
+    python experiments/fit_vs_samples.py -m model=planar_relaxed,point_on_plane \\
+        fit.method=kinematic,wrench 'n_samples=range(5,200,20)'            # one job per (model, method, N)
+    python experiments/plot_fit_vs_samples.py multirun/fit_vs_samples/<date>   # figures of a multirun
+
+Writes ``fit_vs_samples.csv`` (one row per window: model, method, n_samples, window,
+recording, start, error_m, ...), ``summary.csv`` (mean and std per model, method, N) and
+the figures (high-DOF and low-DOF models) in the Hydra output directory.  Windows and
+restarts depend only on (seed, N), so a multirun gives the same rows as the fast path.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import hydra
+from omegaconf import DictConfig
+
+import common
+import schema
+from cinfer_jax import plotting
+from cinfer_jax.sweep import SweepConfig, fit_vs_samples, summarize
+
+HIGH_DOF = ("point_on_plane", "planar_relaxed", "planar", "point_on_line")  # paper Fig. 6
+LOW_DOF = ("prismatic", "prismatic_relaxed", "axial", "axial_relaxed")  # paper Fig. 8
+
+
+def figures(summary: list[dict], out_dir: Path, rate: float) -> list[Path]:
+    paths = []
+    for name, group, title in (("fit_vs_samples_high_dof.png", HIGH_DOF, "high-DOF models"),
+                               ("fit_vs_samples_low_dof.png", LOW_DOF, "low-DOF models")):
+        if any(r["model"] in group for r in summary):
+            paths.append(plotting.plot_fit_vs_samples(summary, group, out_dir / name, title, rate))
+    return paths
+
+
+def run(cfg: DictConfig, out_dir: Path) -> dict:
+    models = list(cfg.models) if cfg.models else [cfg.model.name]
+    methods = ("kinematic", "wrench") if cfg.fit.method == "both" else (cfg.fit.method,)
+    counts = (cfg.n_samples,) if cfg.n_samples is not None else tuple(cfg.sample_counts)
+    sweep = SweepConfig(sample_counts=counts, windows=cfg.windows, methods=methods,
+                        fit=common.fit_config(cfg.fit, method="wrench"), reference_stride=cfg.reference_stride,
+                        seed=cfg.seed)
+    rows = []
+    for model in models:
+        recordings = common.sweep_recordings(cfg, model)
+        common.progress(f"{model}: {len(recordings)} recordings, N in {list(counts)}, methods {list(methods)}")
+        rows += fit_vs_samples(model, recordings, sweep, common.progress)
+    summary = summarize(rows)
+    common.write_csv(rows, out_dir / "fit_vs_samples.csv")
+    common.write_csv(summary, out_dir / "summary.csv")
+    paths = figures(summary, out_dir, cfg.data.rate) if cfg.figures else []
+    return {"rows": rows, "summary": summary, "figures": paths}
+
+
+schema.register()
+
+
+@hydra.main(config_path="../configs", config_name="fit_vs_samples", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    out = Path(hydra.core.hydra_config.HydraConfig.get().runtime.output_dir)
+    result = run(cfg, out)
+    for row in result["summary"]:
+        common.progress(f"{row['model']:18s} {row['method']:9s} N={row['n_samples']:4d} "
+                        f"error {1e3 * row['mean_error_m']:8.2f} +- {1e3 * row['std_error_m']:.2f} mm")
+    common.progress(f"wrote {out / 'fit_vs_samples.csv'}")
+
+
+if __name__ == "__main__":
+    main()

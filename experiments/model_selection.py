@@ -1,0 +1,69 @@
+"""Experiment 2: model selection (paper Fig. 9).
+
+    python experiments/model_selection.py                              # paper size (9 x 2 per model)
+    python experiments/model_selection.py population.demonstrators=3   # smaller
+    python experiments/model_selection.py data=csv_dir data.path=recordings/   # <path>/<model>/*.csv
+
+Segments of 3.33 s from demonstrations of every model, every candidate fitted
+kinematically (as in the paper), then selected by kinematic tallies, by the penalised
+kinematic likelihood (beta, gamma grid-searched on a training split of 10 segments per
+model) and by combined kinematic + wrench tallies.  Writes ``results.json`` (accuracies,
+beta, gamma, confusion matrices on the test split), ``choices.csv`` and
+``model_selection.png`` in the Hydra output directory.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import hydra
+from omegaconf import DictConfig
+
+import common
+import schema
+from cinfer_jax import plotting, studies
+from cinfer_jax.selection import SelectionConfig
+
+TITLES = {"kinematic": "kinematic", "penalized": "penalised kinematic", "combined": "kinematic + wrench"}
+
+
+def run(cfg: DictConfig, out_dir: Path) -> dict:
+    models = tuple(cfg.models)
+    population = common.population(cfg)
+    selection = SelectionConfig(models=models, default_method=cfg.fit.method, fit=common.fit_config(cfg.fit))
+    config = studies.SelectionStudyConfig(population=population, models=models, segment_seconds=cfg.segment_seconds,
+                                          training_per_model=cfg.training_per_model, selection=selection)
+    if cfg.data.kind == "csv":
+        recordings = {m: common.csv_recordings(cfg.data, m) for m in models}
+    else:
+        recordings = studies.selection_recordings(models, population)
+    result = studies.selection_study(recordings, config, common.progress)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "results.json").write_text(json.dumps(result, indent=2))
+    rows = [{"label": y, "split": s, **{k: v[i] for k, v in result["choices"].items()}}
+            for i, (y, s) in enumerate(zip(result["labels"], result["split"]))]
+    common.write_csv(rows, out_dir / "choices.csv")
+    if cfg.figures:
+        classes = result["classes"]
+        panels = [(result["confusion"][k], classes, classes,
+                   f"{TITLES[k]}: {result['accuracy'][k]:.2f}"
+                   + (f"\n(beta {result['beta']:.2f}, gamma {result['gamma']:.2f})" if k == "penalized" else ""))
+                  for k in ("kinematic", "penalized", "combined")]
+        result["figure"] = plotting.plot_confusions(panels, out_dir / "model_selection.png",
+                                                    "model selection accuracy (test split)")
+    return result
+
+
+schema.register()
+
+
+@hydra.main(config_path="../configs", config_name="model_selection", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    out = Path(hydra.core.hydra_config.HydraConfig.get().runtime.output_dir)
+    result = run(cfg, out)
+    common.progress(f"accuracy {result['accuracy']}, beta {result['beta']:.2f}, gamma {result['gamma']:.2f}")
+
+
+if __name__ == "__main__":
+    main()
