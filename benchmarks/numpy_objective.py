@@ -263,14 +263,25 @@ def multiplier_lsq(phi_r, phi_pi, force_r, moment_r) -> np.ndarray:
     return _dot(res, res)
 
 
-def sample_errors(model_name: str, alpha: dict, batch: dict, method: str) -> tuple[np.ndarray, np.ndarray]:
-    """Per-sample ``(|Phi_i|^2, LSQ_i)`` in SI units (wrench part zeros for "kinematic")."""
+# Dimensionless (unit-vector) equations, scaled by an angle instead of a length
+# (cinfer_jax.objectives.ObjectiveScales.angle, models' angular_rows).
+ANGULAR_ROWS = {"prismatic": (2, 3, 4)}
+ANGLE_SCALE = math.radians(1.0)
+
+
+def sample_errors(model_name: str, alpha: dict, batch: dict, method: str, length: float = 1e-3,
+                  angle: float = ANGLE_SCALE) -> tuple[np.ndarray, np.ndarray]:
+    """Per-sample ``(|Phi_i|^2, LSQ_i)`` (wrench part zeros for "kinematic"); angular rows
+    of ``Phi`` converted to metres at 1 mm per degree, as in cinfer_jax."""
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; expected one of {', '.join(METHODS)}")
     wrench = method == "wrench"
     phi, phi_r, phi_pi, force_r, moment_r = _MODEL_FNS[model_name](
         alpha, batch["position"], batch["quat"], batch["velocity"], batch["angular_velocity"],
         batch["force"], batch["moment"], wrench)
+    to_length = np.ones(phi.shape[1])
+    to_length[list(ANGULAR_ROWS.get(model_name, ()))] = length / angle
+    phi = phi * to_length  # dimensionless rows in metres at 1 mm per degree, as cinfer_jax
     kin = _dot(phi, phi)
     if not wrench:
         return kin, np.zeros_like(kin)
@@ -278,10 +289,10 @@ def sample_errors(model_name: str, alpha: dict, batch: dict, method: str) -> tup
 
 
 def objective(model_name: str, x: np.ndarray, batch: dict, weights: np.ndarray, method: str,
-              length: float = 1e-3, force: float = 0.3) -> float:
+              length: float = 1e-3, force: float = 0.3, angle: float = ANGLE_SCALE) -> float:
     """``J = sum_i w_i (|Phi_i|^2 / length^2 + LSQ_i / force^2)`` for the flat raw vector ``x``
     (ravel_pytree order, see :func:`flat_layout`).  ``batch`` holds (N, .) float arrays
     position, quat, velocity, angular_velocity, force, moment (mask is ignored)."""
     alpha = constrain(model_name, unflatten(model_name, x))
-    kin, wre = sample_errors(model_name, alpha, batch, method)
+    kin, wre = sample_errors(model_name, alpha, batch, method, length, angle)
     return float(np.sum(np.asarray(weights) * (kin / length**2 + wre / force**2)))

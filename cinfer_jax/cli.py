@@ -37,7 +37,7 @@ def _log(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
-def _setup_jax() -> None:
+def setup_compilation_cache() -> None:
     """Persistent compilation cache (on by default; CINFER_CACHE_DIR=off disables it)."""
     cache = os.environ.get("CINFER_CACHE_DIR", os.path.join(os.path.expanduser("~"), ".cache", "cinfer_jax", "xla"))
     import jax  # noqa: PLC0415
@@ -251,7 +251,7 @@ def main(argv: list[str] | None = None) -> int:
             raise CliError(f"unknown wrench frame {args.wrench_frame!r}; expected world or body")
         if getattr(args, "restarts", 1) < 1:
             raise CliError("--restarts must be at least 1")
-        _setup_jax()
+        setup_compilation_cache()
         return args.func(args)
     except CliError as exc:
         print(f"cinfer: error: {exc}", file=sys.stderr)

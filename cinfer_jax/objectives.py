@@ -13,7 +13,13 @@ tolerance to mean anything.  The fitted objective is therefore
     J(alpha) = sum_i w_i E_i,    E_i = |Phi_i|^2 / length^2 + LSQ_i / force^2
 
 with :class:`ObjectiveScales` ``length = 1 mm`` and ``force = 0.3 N`` by default, i.e.
-each term in units of its typical residual: motion-capture noise for ``Phi``, and for the
+each term in units of its typical residual.  Equations that are dimensionless (a body
+unit vector's component along a world direction, ~ an angle in radians; a model lists
+them in ``angular_rows``) are divided by ``angle = 1 deg`` instead of the length: three
+times the motion-capture orientation noise, as 1 mm is three times the position noise.
+(Dividing them by 1 mm made 0.3 deg of orientation noise count like 5 mm of position
+error: every prismatic sample looked like an outlier to IRLS and swamped the wrench
+term.)  Scales: motion-capture noise for ``Phi``, and for the
 friction-resolved wrench the sensor noise (~0.05 N) *plus* the error of removing
 friction along an estimated, noisy direction of motion (a 5 deg direction error on a
 4 N contact force leaves 0.35 N).  With ``force = 0.1 N`` the wrench term was
@@ -58,6 +64,14 @@ class ObjectiveScales:
 
     length: float = 1e-3  # m
     force: float = 0.3  # N (moments enter in N m, as in the paper's LSQ rows)
+    angle: float = 0.017453292519943295  # rad (1 deg), for a model's angular_rows
+
+    def rows(self, model: ConstraintModel) -> jnp.ndarray:
+        """(k,) divisor of each equation of ``model.phi``: length, or angle for angular rows."""
+        k = model.num_equations
+        angular = jnp.zeros(k, dtype=bool).at[jnp.asarray(model.angular_rows, dtype=int)].set(True) \
+            if model.angular_rows else jnp.zeros(k, dtype=bool)
+        return jnp.where(angular, self.angle, self.length)
 
 
 def check_method(method: str) -> str:
@@ -84,12 +98,16 @@ def sample_wrench_fit(model: ConstraintModel, alpha, r, q, v, omega, force, mome
 
 def sample_errors(model: ConstraintModel, method: str, alpha, batch: SampleBatch,
                   scales: ObjectiveScales) -> tuple[jnp.ndarray, jnp.ndarray]:
-    """Per-sample ``(|Phi_i|^2, LSQ_i)`` in SI units, (N,) each; ``alpha`` constrained.
+    """Per-sample ``(|Phi_i|^2, LSQ_i)``, (N,) each; ``alpha`` constrained.
 
-    For the kinematic method the wrench part is zeros (and not computed).
+    ``|Phi_i|^2`` is in m^2, angular rows converted to metres at ``length / angle`` (1 mm
+    per degree by default); ``LSQ_i`` in N^2.  For the kinematic method the wrench part
+    is zeros (and not computed).
     """
+    to_length = scales.length / scales.rows(model)
+
     def one(r, q, v, omega, force, moment):
-        phi = model.phi(r, q, alpha)
+        phi = model.phi(r, q, alpha) * to_length
         kin = phi @ phi
         if method == "kinematic":
             return kin, jnp.zeros_like(kin)
@@ -115,7 +133,7 @@ def residuals(alpha_raw, batch: SampleBatch, weights: jnp.ndarray, model: Constr
               scales: ObjectiveScales) -> jnp.ndarray:
     """A vector whose squared norm is :func:`objective`, for Gauss-Newton solvers.
 
-    Rows per sample: ``sqrt(w_i) Phi_i / length`` and, for the wrench method,
+    Rows per sample: ``sqrt(w_i) Phi_i / length`` (``/ angle`` for angular rows) and, for the wrench method,
     ``sqrt(w_i) (Phi_r^T lam + F_r; Phi_pi^T lam + N_r) / force`` with the per-sample
     optimal ``lam`` held fixed (``stop_gradient``).  By variable projection the gradient
     of the minimum over ``lam`` equals the gradient at fixed optimal ``lam``, so this
@@ -123,9 +141,10 @@ def residuals(alpha_raw, batch: SampleBatch, weights: jnp.ndarray, model: Constr
     """
     alpha = model.constrain(alpha_raw)
     root_w = jnp.sqrt(weights)
+    row_scales = scales.rows(model)
 
     def one(r, q, v, omega, force, moment, rw):
-        kin = model.phi(r, q, alpha) * (rw / scales.length)
+        kin = model.phi(r, q, alpha) * (rw / row_scales)
         if method == "kinematic":
             return kin
         fit = sample_wrench_fit(model, alpha, r, q, v, omega, force, moment, fixed_multipliers=True)

@@ -22,7 +22,7 @@ import numpy as np
 from cinfer_jax.composite import ESPRESSO_METHODS, ESPRESSO_MODELS, espresso_task
 from cinfer_jax.data import Demonstration
 from cinfer_jax.fitting import FitConfig
-from cinfer_jax.models.base import BUILTIN_MODELS
+from cinfer_jax.models import BUILTIN_MODELS
 from cinfer_jax.segmentation import InferenceConfig, infer, span_iou
 from cinfer_jax.selection import (
     SelectionConfig, confusion_matrix, fit_penalty, likelihoods, penalized_choice, select_many)

@@ -9,8 +9,7 @@ models whose fit needs much of a 10 s demonstration (point-on-plane, point-on-li
 independent recording of the same constraint, as in the paper.
 
 Reproducibility: the windows and the random restarts for a sample count ``N`` depend only
-on ``(seed, N)``, and every ``N`` is padded to its own bucket
-(:func:`cinfer_jax.fitting.bucket_size`), so a run over all ``N`` and a Hydra multirun
+on ``(seed, N)``, and every ``N`` is padded by the same rule (:func:`sweep_padding`), so a run over all ``N`` and a Hydra multirun
 with one ``N`` per job give the same numbers.
 """
 
@@ -69,6 +68,16 @@ class SweepConfig:
             raise ValueError("windows and reference_stride must be at least 1")
 
 
+def sweep_padding(n: int) -> int:
+    """Padded length of an N-sample window in a sweep: the next power of two (at least 16).
+
+    Coarser than :func:`cinfer_jax.fitting.bucket_size` on purpose: a paper-size sweep
+    compiles one program per (model, method, padding), and compilation (~5 s each on a
+    2-core CPU) outweighs the extra padded arithmetic.
+    """
+    return max(16, 1 << (int(n) - 1).bit_length())
+
+
 def draw_windows(lengths: Sequence[int], n: int, count: int, seed: int) -> list[tuple[int, int]]:
     """``count`` windows ``(recording, start)`` of ``n`` samples, uniformly over recordings
     long enough and over start positions; depends only on ``(seed, n)``."""
@@ -123,7 +132,7 @@ def fit_vs_samples(model: str | ConstraintModel, recordings: Sequence[Recording]
             windows = draw_windows(lengths, n, config.windows, config.seed)
             demos = [recordings[i].demo[s:s + n] for i, s in windows]
             keys = jax.random.split(jax.random.fold_in(jax.random.PRNGKey(config.seed), n), len(demos))
-            out = run_many(model, fit_config, keys, stack_batches(demos, pad_to=bucket_size(n)))
+            out = run_many(model, fit_config, keys, stack_batches(demos, pad_to=sweep_padding(n)))
             best = np.argmin(np.where(np.isfinite(out.objective), out.objective, np.inf), axis=1)
             alpha = jax.tree_util.tree_map(lambda x: x[np.arange(len(demos)), best], out.params)
             refs = stack_batches([references[i] for i, _ in windows], pad_to=ref_size)

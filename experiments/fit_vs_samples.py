@@ -21,6 +21,7 @@ from omegaconf import DictConfig
 
 import common
 import schema
+from cinfer_jax.cli import setup_compilation_cache
 from cinfer_jax import plotting
 from cinfer_jax.sweep import SweepConfig, fit_vs_samples, summarize
 
@@ -61,6 +62,7 @@ schema.register()
 
 @hydra.main(config_path="../configs", config_name="fit_vs_samples", version_base="1.3")
 def main(cfg: DictConfig) -> None:
+    setup_compilation_cache()  # reruns skip compilation (CINFER_CACHE_DIR=off disables)
     out = Path(hydra.core.hydra_config.HydraConfig.get().runtime.output_dir)
     result = run(cfg, out)
     for row in result["summary"]:

@@ -62,6 +62,7 @@ def _init(key, stats):
         "center": Param((3,), init="position", doc="(dx, dy, dz): the axis point s* is pinned to"),
         "axis_rotvec": Param((2,), init="rotvec_xy", doc="exponential coordinates of the axis direction"),
     },
+    angular_rows=(3,),  # unit-vector components: scaled as angles in the objective
     dof=1,
     paper_param_count=11,
     friction=friction.axial_work,

@@ -107,6 +107,7 @@ class ConstraintModel:
     init: InitFn | None = None
     guess: GuessFn | None = None
     description: str = ""
+    angular_rows: tuple[int, ...] = ()
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     # -- parameters ---------------------------------------------------------------------
@@ -200,9 +201,14 @@ def register_model(
     init: InitFn | None = None,
     guess: GuessFn | None = None,
     description: str = "",
+    angular_rows: tuple[int, ...] = (),
     overwrite: bool = False,
 ):
     """Decorator: register ``phi(r, q, alpha)`` as constraint model ``name``.
+
+    ``angular_rows``: indices of the equations of ``phi`` that are dimensionless (a unit
+    vector's component, ~ an angle in radians) rather than lengths; the objective scales
+    them by an angle, not a length (see :mod:`cinfer_jax.objectives`).
 
     Returns the :class:`ConstraintModel`, so the decorated name is the model object::
 
@@ -232,6 +238,7 @@ def register_model(
             init=init,
             guess=guess,
             description=description or (phi.__doc__ or "").strip().split("\n")[0],
+            angular_rows=tuple(int(i) for i in angular_rows),
         )
         _REGISTRY[name] = model
         return model

@@ -44,6 +44,7 @@ def _init(key, stats):
         "normal_rotvec": NORMAL_ROTVEC,
         "offset": PLANE_OFFSET,
     },
+    angular_rows=(1, 2),  # unit-vector components: scaled as angles in the objective
     dof=3,
     paper_param_count=6,
     friction=friction.sliding_and_spinning,

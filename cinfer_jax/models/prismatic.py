@@ -48,6 +48,7 @@ def _init(key, stats):
         "line_rotvec": LINE_ROTVEC,
         "line_offset": LINE_OFFSET,
     },
+    angular_rows=(2, 3, 4),  # unit-vector components: scaled as angles in the objective
     dof=1,
     paper_param_count=10,
     friction=friction.sliding,
