@@ -26,6 +26,7 @@ Writes benchmarks/results/fitting_speed[_quick].json; the last line printed is
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib.util
 import json
 import platform
@@ -91,17 +92,22 @@ def numpy_fns(name, batch_np, n_real):
     return value, None, errors
 
 
-def jax_fns(model, unravel, batch):
+@functools.lru_cache(maxsize=None)
+def jax_programs(name):
+    """Jitted value-and-gradient and per-sample errors of one model's objective; data
+    are arguments, so one compiled program serves every window of a padded size."""
+    model = cj.get_model(name)
+    _, unravel = ravel_pytree(model.zeros())
     scales = objectives.ObjectiveScales()
+    value_and_grad = jax.jit(lambda x, b, w: jax.value_and_grad(
+        lambda y: objectives.objective(unravel(y), b, w, model, "wrench", scales))(x))
+    errors = jax.jit(lambda x, b: objectives.combined_errors(model, "wrench", model.constrain(unravel(x)), b, scales))
+    return value_and_grad, errors
 
-    @jax.jit
-    def value_and_grad(x, b, w):
-        return jax.value_and_grad(lambda y: objectives.objective(unravel(y), b, w, model, "wrench", scales))(x)
 
-    @jax.jit
-    def errors_jit(x, b):
-        return objectives.combined_errors(model, "wrench", model.constrain(unravel(x)), b, scales)
-
+def jax_fns(name, batch):
+    """scipy callbacks around :func:`jax_programs` for one window."""
+    value_and_grad, errors_jit = jax_programs(name)
     cache = {}
 
     def value(x, w):
@@ -115,7 +121,7 @@ def jax_fns(model, unravel, batch):
     def errors(x):
         return np.asarray(errors_jit(jnp.asarray(x), batch))
 
-    return value, grad, errors, value_and_grad
+    return value, grad, errors
 
 
 def geometry_of(model, x, unravel):
@@ -133,22 +139,25 @@ def within_tolerance(err):
 
 def main():
     parser = argparse.ArgumentParser()
-    parser.add_argument("--quick", action="store_true", help="fewer windows and scipy fits (< 2 min on 2 cores)")
+    parser.add_argument("--quick", action="store_true",
+                        help="planar_relaxed and prismatic, N in {12, 240}, 2 windows, 1 scipy fit per cell (< 2 min)")
     args = parser.parse_args()
-    n_windows = 4 if args.quick else 16
+    n_windows = 2 if args.quick else 16
     restarts = 8
+    # --quick: two models (one 1-DOF), two sample counts, 2 windows; compilation is most of it.
     sample_counts = (12, 240) if args.quick else SAMPLE_COUNTS
+    models = ("planar_relaxed", "prismatic") if args.quick else MODELS
     # XLA's persistent compilation cache is not enabled here: compile times are real.
     scipy_windows, scipy_restarts = (1, 1) if args.quick else (2, 4)
     config = fitting.FitConfig(restarts=restarts)
     rng = np.random.default_rng(0)
     report = {"machine": platform.processor() or platform.machine(), "devices": str(jax.devices()),
-              "quick": args.quick, "models": MODELS, "sample_counts": sample_counts, "windows": n_windows,
+              "quick": args.quick, "models": models, "sample_counts": sample_counts, "windows": n_windows,
               "restarts": restarts, "irls_iterations": config.irls_iterations, "solver": repr(config.solver),
               "scipy_subset": f"{scipy_windows} windows x {scipy_restarts} restarts per (model, N)", "cases": []}
     totals = {k: 0.0 for k in ("a", "b", "c", "d")}
     compile_total = 0.0
-    for name in MODELS:
+    for name in models:
         model = cj.get_model(name)
         demo, truth = synthetic.generate(name, seed=5)
         for n in sample_counts:
@@ -169,8 +178,8 @@ def main():
             t_d = (time.perf_counter() - t0) / lanes
 
             # The same initial guesses, lane by lane, for (a)-(c).
-            guesses = [fitting.initial_guesses(model, keys[i], fitting.data_stats(lane(batch, i), True), restarts)
-                       for i in range(n_windows)]
+            draw = jax.jit(lambda key, b: fitting.initial_guesses(model, key, fitting.data_stats(b, True), restarts))
+            guesses = [draw(keys[i], lane(batch, i)) for i in range(n_windows)]
             single = fitting.single_program(model, config)
             one = lane(batch, 0)
             t0 = time.perf_counter()
@@ -189,14 +198,13 @@ def main():
             geo = {"a": {}, "b": {}, "d": {}}
             t_a = t_b = 0.0
             jb = jax.tree_util.tree_map(jnp.asarray, lane(batch, 0))
-            _, _, _, vg = jax_fns(model, unravel, jb)
             t0 = time.perf_counter()
-            jax.block_until_ready(vg(ravel_pytree(lane(guesses[0], 0))[0], jb, jb.mask))
+            jax.block_until_ready(jax_programs(name)[0](ravel_pytree(lane(guesses[0], 0))[0], jb, jb.mask))
             compile_b = time.perf_counter() - t0
             for i in range(scipy_windows):
                 b_np = numpy_batch(lane(batch, i))
                 jb = jax.tree_util.tree_map(jnp.asarray, lane(batch, i))
-                fns = {"a": numpy_fns(name, b_np, n), "b": jax_fns(model, unravel, jb)[:3]}
+                fns = {"a": numpy_fns(name, b_np, n), "b": jax_fns(name, jb)}
                 for key, (value, grad, errors) in fns.items():
                     best = (np.inf, None)
                     t0 = time.perf_counter()
@@ -250,7 +258,7 @@ def main():
                "d_no_worse_cells": sum(c["d_no_worse_than_scipy"] for c in report["cases"]),
                "cells": len(report["cases"])}
     slopes = {}
-    for name in MODELS:
+    for name in models:
         cells = [c for c in report["cases"] if c["model"] == name]
         x = np.array([c["padded"] for c in cells], float)
         y = np.array([c["per_fit_s"]["d_batched"] for c in cells])

@@ -208,6 +208,24 @@ def single_program(model: ConstraintModel, config: FitConfig):
     return jax.jit(lambda g, b: irls(model, config, g, b))
 
 
+def release_programs() -> None:
+    """Drop every compiled program this package and JAX hold in memory.
+
+    Each compiled XLA:CPU executable keeps its machine code mapped; a paper-size sweep
+    (8 models x 2 methods x 7 paddings, plus metrics) kept ~200 alive and LLVM failed
+    with "Cannot allocate memory" (the process hit the kernel's map-count limit, with
+    RAM to spare).  Long runs call this between models; with the persistent compilation
+    cache on, programs needed again load from disk instead of recompiling.
+    """
+    for program in (fit_program, fit_many_program, restarts_program, single_program, _terms_program):
+        program.cache_clear()
+    from cinfer_jax import metrics, sweep  # noqa: PLC0415  (they import this module)
+
+    metrics.metrics_program.cache_clear()
+    sweep.fit_error_program.cache_clear()
+    jax.clear_caches()
+
+
 # -- results -------------------------------------------------------------------------------
 
 def _to_numpy(tree):

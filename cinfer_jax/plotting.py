@@ -158,7 +158,7 @@ def _confusion_panel(ax, matrix, rows, columns, title):
 def plot_confusions(panels, path, title: str = "") -> Path:
     """Side-by-side confusion matrices; ``panels``: ``[(matrix, rows, columns, title)]``."""
     plt = _pyplot()
-    fig, axes = plt.subplots(1, len(panels), figsize=(4.6 * len(panels), 4.6), squeeze=False)
+    fig, axes = plt.subplots(1, len(panels), figsize=(max(6.0, 4.6 * len(panels)), 4.8), squeeze=False)
     for ax, (matrix, rows, columns, name) in zip(axes.flat, panels):
         _confusion_panel(ax, matrix, rows, columns, name)
     fig.suptitle(title)

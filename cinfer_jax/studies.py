@@ -157,7 +157,7 @@ class SituatedStudyConfig:
         models=ESPRESSO_MODELS, methods=ESPRESSO_METHODS, fit=FitConfig(restarts=4, irls_iterations=5))))
 
 
-MISSED, REJECTED = "missed", "rejected"
+MISSED, REJECTED, EXTRANEOUS = "missed", "rejected", "extraneous"
 
 
 def situated_study(config: SituatedStudyConfig | None = None, progress: Progress = None) -> dict:
@@ -166,13 +166,15 @@ def situated_study(config: SituatedStudyConfig | None = None, progress: Progress
     Each true constraint is matched to the found or rejected segment that overlaps it
     most (IoU >= ``min_iou``): its column is the selected model, ``"rejected"`` if the null
     hypothesis discarded that segment, or ``"missed"`` if nothing overlaps enough.
-    Segments overlapping no true constraint are extraneous: counted as rejected (correct)
-    or as false positives.
+    Segments overlapping no true constraint are extraneous: the matrix's last row,
+    ``"extraneous"``, counts them under ``"rejected"`` (correct) or under the model
+    wrongly kept for them (false positives).
     """
     config = config or SituatedStudyConfig()
     classes = list(config.inference.selection.models or ESPRESSO_MODELS)
     columns = classes + [MISSED, REJECTED]
-    matrix = np.zeros((len(classes), len(columns)), dtype=int)
+    rows = classes + [EXTRANEOUS]
+    matrix = np.zeros((len(rows), len(columns)), dtype=int)
     correct = total = extraneous_rejected = false_positives = 0
     per_demo = []
     seeds = config.population.seeds("espresso")
@@ -196,6 +198,7 @@ def situated_study(config: SituatedStudyConfig | None = None, progress: Progress
         true_spans = [(s.start_index, s.end_index) for s in truths]
         for seg in found + dropped:
             if all(span_iou(seg[0], t) < config.min_iou for t in true_spans):
+                matrix[-1, columns.index(seg[1])] += 1
                 if seg[1] == REJECTED:
                     extraneous_rejected += 1
                 else:
@@ -205,6 +208,6 @@ def situated_study(config: SituatedStudyConfig | None = None, progress: Progress
         if progress:
             progress(f"situated study: demonstration {k + 1}/{len(seeds)}: true {[s.model for s in truths]}, "
                      f"found {[m for _, m in found]}, {len(dropped)} rejected")
-    return {"classes": classes, "columns": columns, "confusion": matrix.tolist(), "correct": correct,
+    return {"classes": classes, "rows": rows, "columns": columns, "confusion": matrix.tolist(), "correct": correct,
             "constraints": total, "extraneous_rejected": extraneous_rejected, "false_positives": false_positives,
             "demonstrations": per_demo}

@@ -40,11 +40,11 @@ def run(cfg: DictConfig, out_dir: Path) -> dict:
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "results.json").write_text(json.dumps(result, indent=2))
     if cfg.figures:
-        title = (f"{result['correct']} of {result['constraints']} constraints identified; "
-                 f"{result['extraneous_rejected']} extraneous segments rejected")
+        title = (f"situated task: {result['correct']} of {result['constraints']} constraints identified,\n"
+                 f"{result['extraneous_rejected']} extraneous segments rejected, "
+                 f"{result['false_positives']} false positives")
         result["figure"] = plotting.plot_confusions(
-            [(result["confusion"], result["classes"], result["columns"], title)], out_dir / "situated.png",
-            "situated task")
+            [(result["confusion"], result["rows"], result["columns"], "")], out_dir / "situated.png", title)
     return result
 
 

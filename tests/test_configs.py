@@ -140,6 +140,8 @@ def test_situated_tiny(tmp_path):
     cfg = composed("situated", ["experiment=tiny", "population.trials=1", "lift_cup_probability=0.0"])
     result = situated.run(cfg, tmp_path)
     assert (tmp_path / "results.json").exists() and result["figure"].stat().st_size > 10_000
-    assert result["constraints"] == 3 and sum(map(sum, result["confusion"])) == 3
+    assert result["constraints"] == 3 and sum(map(sum, result["confusion"][:-1])) == 3
+    assert result["rows"][-1] == "extraneous" and sum(result["confusion"][-1]) == (
+        result["extraneous_rejected"] + result["false_positives"])
     assert result["columns"][-2:] == ["missed", "rejected"]
     assert 0 <= result["correct"] <= 3 and result["extraneous_rejected"] >= 0

@@ -168,3 +168,15 @@ def test_chunked_many_equals_one_call():
     chunked = fitting.run_many(model, config, keys, batch, max_lane_samples=2 * 16 * 2)  # 2 windows per call
     np.testing.assert_allclose(chunked.objective, whole.objective, rtol=1e-9)
     np.testing.assert_allclose(chunked.params["normal_rotvec"], whole.params["normal_rotvec"], rtol=1e-8, atol=1e-12)
+
+
+def test_release_programs_then_fit_again():
+    """Long sweeps drop compiled programs between models; fitting afterwards recompiles
+    and gives the same answer."""
+    demo, _ = demo_and_truth("planar_relaxed", seed=3)
+    config = fitting.FitConfig(restarts=1, irls_iterations=1)
+    before = cj.fit(demo[:40], "planar_relaxed", config=config)
+    fitting.release_programs()
+    assert fitting.fit_program.cache_info().currsize == 0
+    after = cj.fit(demo[:40], "planar_relaxed", config=config)
+    np.testing.assert_allclose(after.objective, before.objective, rtol=1e-12)
