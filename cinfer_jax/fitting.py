@@ -222,6 +222,7 @@ def release_programs() -> None:
     from cinfer_jax import metrics, sweep  # noqa: PLC0415  (they import this module)
 
     metrics.metrics_program.cache_clear()
+    metrics.metrics_many_program.cache_clear()
     sweep.fit_error_program.cache_clear()
     jax.clear_caches()
 

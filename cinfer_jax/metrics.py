@@ -34,7 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from cinfer_jax.data import Demonstration
-from cinfer_jax.fitting import FitResult, batch_from_demo
+from cinfer_jax.fitting import FitResult, batch_from_demo, stack_batches
 from cinfer_jax.geometry import quat_angle, quat_conjugate, quat_log, quat_multiply, safe_norm, safe_normalize
 from cinfer_jax.models.base import ConstraintModel, get_model
 from cinfer_jax.objectives import sample_wrench_fit
@@ -90,14 +90,16 @@ def _sample_metrics(model, config, alpha, r, q, v, omega, force, moment):
     return d_r, d_q, e_f, e_n
 
 
+def _batch_metrics(model, config, alpha, batch):
+    """``(d_r, d_q, e_f, e_n)``, (N,) each, of one fit over one (padded) batch."""
+    return jax.vmap(functools.partial(_sample_metrics, model, config), in_axes=(None, 0, 0, 0, 0, 0, 0))(
+        alpha, batch.position, batch.quat, batch.velocity, batch.angular_velocity, batch.force, batch.moment)
+
+
 @functools.lru_cache(maxsize=None)
 def metrics_program(model: ConstraintModel, config: MetricConfig):
     """Jitted ``(alpha, batch) -> (d_r, d_q, e_f, e_n)`` over all (padded) samples."""
-    def program(alpha, batch):
-        return jax.vmap(functools.partial(_sample_metrics, model, config), in_axes=(None, 0, 0, 0, 0, 0, 0))(
-            alpha, batch.position, batch.quat, batch.velocity, batch.angular_velocity, batch.force, batch.moment)
-
-    return jax.jit(program)
+    return jax.jit(functools.partial(_batch_metrics, model, config))
 
 
 def sample_metrics(demo: Demonstration, fit: FitResult | str, params: dict | None = None,
@@ -109,3 +111,21 @@ def sample_metrics(demo: Demonstration, fit: FitResult | str, params: dict | Non
     batch = batch_from_demo(demo)
     out = metrics_program(model, config or MetricConfig())(alpha, batch)
     return SampleMetrics(*(np.asarray(x)[: len(demo)] for x in out))
+
+
+@functools.lru_cache(maxsize=None)
+def metrics_many_program(model: ConstraintModel, config: MetricConfig):
+    """Jitted ``(alpha (D, ...), batches (D, N, ...)) -> (d_r, d_q, e_f, e_n) (D, N)``."""
+    return jax.jit(jax.vmap(functools.partial(_batch_metrics, model, config)))
+
+
+def sample_metrics_many(demos, fits, config: MetricConfig | None = None) -> list[SampleMetrics]:
+    """:func:`sample_metrics` of many demonstrations (each with its own fit of one model)
+    in one call, padded to a common size: one compiled program per model instead of
+    one per segment length (what made a warm ``cinfer infer`` slow)."""
+    demos, fits = list(demos), list(fits)
+    model = get_model(fits[0].model)
+    alpha = jax.tree_util.tree_map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *[f.params for f in fits])
+    alpha = jax.vmap(model.constrain)(alpha)
+    out = metrics_many_program(model, config or MetricConfig())(alpha, stack_batches(demos))
+    return [SampleMetrics(*(np.asarray(x)[i, : len(d)] for x in out)) for i, d in enumerate(demos)]

@@ -27,7 +27,7 @@ import numpy as np
 
 from cinfer_jax.data import Demonstration
 from cinfer_jax.fitting import FitConfig, FitResult, fit_many
-from cinfer_jax.metrics import MetricConfig, SampleMetrics, sample_metrics
+from cinfer_jax.metrics import MetricConfig, SampleMetrics, sample_metrics_many
 from cinfer_jax.models import BUILTIN_MODELS
 from cinfer_jax.models.base import get_model
 from cinfer_jax.objectives import check_method
@@ -158,12 +158,9 @@ def select_many(demos: Sequence[Demonstration], models: Sequence[str] | None = N
     for name in candidates:
         fit_config = replace(config.fit, method=config.method_for(name))
         fits[name] = fit_many(demos, name, fit_config, seed=seed)
-    out = []
-    for i, demo in enumerate(demos):
-        per_model = {m: fits[m][i] for m in candidates}
-        metrics = {m: sample_metrics(demo, f, config=config.metrics) for m, f in per_model.items()}
-        out.append(_selection(per_model, metrics, selector, config))
-    return out
+    metrics = {m: sample_metrics_many(demos, fits[m], config.metrics) for m in candidates}
+    return [_selection({m: fits[m][i] for m in candidates}, {m: metrics[m][i] for m in candidates}, selector, config)
+            for i in range(len(demos))]
 
 
 def select(demo: Demonstration, models: Sequence[str] | None = None, selector: str = "combined",
