@@ -10,10 +10,12 @@ import logging
 import sys
 from pathlib import Path
 
+from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 import cinfer_jax as cj
 from cinfer_jax import solvers, studies, synthetic
+from cinfer_jax.cli import setup_compilation_cache
 from cinfer_jax.sweep import INDEPENDENT_REFERENCE, Recording
 
 log = logging.getLogger("cinfer_jax.experiments")
@@ -24,6 +26,13 @@ def progress(message: str) -> None:
     log.info(message)
     if not logging.getLogger().handlers:  # plain `run()` from a test or notebook
         print(message, file=sys.stderr, flush=True)
+
+
+def output_dir() -> Path:
+    """The Hydra job's output directory, with the persistent compilation cache switched
+    on first, so reruns skip compilation (``CINFER_CACHE_DIR=off`` disables it)."""
+    setup_compilation_cache()
+    return Path(HydraConfig.get().runtime.output_dir)
 
 
 def fit_config(fit: DictConfig, method: str | None = None) -> cj.FitConfig:

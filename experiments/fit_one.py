@@ -42,7 +42,7 @@ schema.register()
 
 @hydra.main(config_path="../configs", config_name="fit_one", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    out = Path(hydra.core.hydra_config.HydraConfig.get().runtime.output_dir)
+    out = common.output_dir()
     result = run(cfg, out)
     print(json.dumps({"model": result["model"], "method": result["method"], "errors": result.get("errors")}))
 

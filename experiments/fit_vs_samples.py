@@ -21,7 +21,6 @@ from omegaconf import DictConfig
 
 import common
 import schema
-from cinfer_jax.cli import setup_compilation_cache
 from cinfer_jax import plotting
 from cinfer_jax.fitting import release_programs
 from cinfer_jax.sweep import SweepConfig, fit_vs_samples, summarize
@@ -64,8 +63,7 @@ schema.register()
 
 @hydra.main(config_path="../configs", config_name="fit_vs_samples", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    setup_compilation_cache()  # reruns skip compilation (CINFER_CACHE_DIR=off disables)
-    out = Path(hydra.core.hydra_config.HydraConfig.get().runtime.output_dir)
+    out = common.output_dir()
     result = run(cfg, out)
     for row in result["summary"]:
         common.progress(f"{row['model']:18s} {row['method']:9s} N={row['n_samples']:4d} "

@@ -22,7 +22,6 @@ from omegaconf import DictConfig
 
 import common
 import schema
-from cinfer_jax.cli import setup_compilation_cache
 from cinfer_jax import plotting, studies
 from cinfer_jax.selection import SelectionConfig
 
@@ -61,8 +60,7 @@ schema.register()
 
 @hydra.main(config_path="../configs", config_name="model_selection", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    setup_compilation_cache()  # reruns skip compilation (CINFER_CACHE_DIR=off disables)
-    out = Path(hydra.core.hydra_config.HydraConfig.get().runtime.output_dir)
+    out = common.output_dir()
     result = run(cfg, out)
     common.progress(f"accuracy {result['accuracy']}, beta {result['beta']:.2f}, gamma {result['gamma']:.2f}")
 

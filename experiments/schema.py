@@ -66,42 +66,40 @@ class FitOneConf:
 
 
 @dataclass
-class FitVsSamplesConf:
-    model: ModelConf = field(default_factory=ModelConf)
+class StudyConf:
+    """What every experiment shares: fitting, data, the demonstrator population."""
+
     fit: FitConf = field(default_factory=FitConf)
     data: DataConf = field(default_factory=DataConf)
     population: PopulationConf = field(default_factory=PopulationConf)
+    figures: bool = True
+
+
+@dataclass
+class FitVsSamplesConf(StudyConf):
+    model: ModelConf = field(default_factory=ModelConf)
     models: Optional[List[str]] = None  # several models in one process; null: [model.name]
     n_samples: Optional[int] = None  # one N (a multirun job); null: all of sample_counts
     sample_counts: List[int] = field(default_factory=lambda: [5, 10, 20, 40, 60, 90, 120, 180, 240, 360, 480, 600])
     windows: int = 16
     reference_stride: int = 4
     seed: int = 0
-    figures: bool = True
 
 
 @dataclass
-class ModelSelectionConf:
-    fit: FitConf = field(default_factory=FitConf)
-    data: DataConf = field(default_factory=DataConf)
-    population: PopulationConf = field(default_factory=PopulationConf)
+class ModelSelectionConf(StudyConf):
     models: List[str] = MISSING
     segment_seconds: float = 3.33
     training_per_model: int = 10
-    figures: bool = True
 
 
 @dataclass
-class SituatedConf:
-    fit: FitConf = field(default_factory=FitConf)
-    data: DataConf = field(default_factory=DataConf)
-    population: PopulationConf = field(default_factory=PopulationConf)
+class SituatedConf(StudyConf):
     models: List[str] = MISSING
     kinematic_models: List[str] = MISSING  # fitted by the kinematic method (the paper: 1-DOF ones)
     lift_cup_probability: float = 0.3333333333333333
     piece_seconds: float = 3.0
     min_iou: float = 0.5
-    figures: bool = True
 
 
 SCHEMAS = {"fit_one_schema": FitOneConf, "fit_vs_samples_schema": FitVsSamplesConf,

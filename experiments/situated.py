@@ -21,7 +21,6 @@ from omegaconf import DictConfig
 
 import common
 import schema
-from cinfer_jax.cli import setup_compilation_cache
 from cinfer_jax import plotting, studies
 from cinfer_jax.segmentation import InferenceConfig
 from cinfer_jax.selection import SelectionConfig
@@ -53,8 +52,7 @@ schema.register()
 
 @hydra.main(config_path="../configs", config_name="situated", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    setup_compilation_cache()  # reruns skip compilation (CINFER_CACHE_DIR=off disables)
-    out = Path(hydra.core.hydra_config.HydraConfig.get().runtime.output_dir)
+    out = common.output_dir()
     result = run(cfg, out)
     common.progress(f"{result['correct']}/{result['constraints']} correct, "
                     f"{result['extraneous_rejected']} extraneous rejected, {result['false_positives']} false positives")
