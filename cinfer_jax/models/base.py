@@ -24,39 +24,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Callable, Mapping, NamedTuple
+from typing import Callable, Mapping
 
 import jax
 import jax.numpy as jnp
 
+from cinfer_jax.batch import DataStats
 from cinfer_jax.geometry import rotvec_xy_from_direction, safe_normalize
 
 Alpha = dict  # str -> jnp.ndarray; a pytree the optimisers work on directly
 
 
-class DataStats(NamedTuple):
-    """Summary of a (masked) sample batch that initial guesses may use.  All world frame.
-
-    centroid: (3,) weighted mean body position.
-    scale: () RMS distance of the positions from the centroid (metres, floored at 1 cm).
-    axes: (3, 3) principal axes of the positions as columns, ascending variance
-        (column 0 ~ a plane normal, column 2 ~ a line direction).
-    quat_ref: (4,) orientation of the first valid sample.
-    position_ref: (3,) position of the first valid sample.
-    force_axis: (3,) dominant direction of the measured force (sign: along the mean
-        force); zeros when the fit may not use wrench data (kinematic method).
-    circle_center: (3,) centre of the circle best fitting the positions in the plane of
-        ``axes[:, 1:]`` (algebraic Kasa fit); ``circle_radius``: () its radius.
-    """
-
-    centroid: jnp.ndarray
-    scale: jnp.ndarray
-    axes: jnp.ndarray
-    quat_ref: jnp.ndarray
-    position_ref: jnp.ndarray
-    force_axis: jnp.ndarray
-    circle_center: jnp.ndarray
-    circle_radius: jnp.ndarray
+# DataStats lives with the sample batches it summarises (one batch module).
 
 
 @dataclass(frozen=True)

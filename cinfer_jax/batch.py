@@ -1,0 +1,130 @@
+"""Sample batches: a recording as padded arrays, and the statistics initial guesses use.
+
+A :class:`SampleBatch` holds N samples (world frame, SI units) padded to one of a few
+bucket sizes with a ``mask``, so one compiled program serves every recording of a
+similar length.  Stacked batches carry a leading recording axis ``(D, N, ...)``.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from cinfer_jax.data import Demonstration
+
+
+class SampleBatch(NamedTuple):
+    """N samples as arrays (world frame, SI units), possibly padded (``mask == 0``)."""
+
+    position: jnp.ndarray  # (N, 3)
+    quat: jnp.ndarray  # (N, 4) scalar-first (w, x, y, z), world-from-body
+    velocity: jnp.ndarray  # (N, 3)
+    angular_velocity: jnp.ndarray  # (N, 3)
+    force: jnp.ndarray  # (N, 3)
+    moment: jnp.ndarray  # (N, 3) about the body origin
+    mask: jnp.ndarray  # (N,) 1 for real samples, 0 for padding
+
+
+def bucket_size(n: int) -> int:
+    """Padded length for n samples: the next of 16, 24, 32, 48, 64, ... (powers of two
+    and 1.5 times them), so sweeps over n compile a handful of programs, not one per n,
+    and waste at most a third."""
+    size = 16
+    while size < n:
+        size = size * 3 // 2 if (size & (size - 1)) == 0 else (size // 3) * 4
+    return size
+
+
+def batch_from_demo(demo: Demonstration, pad_to: int | None = None) -> SampleBatch:
+    """Arrays of a demonstration, padded (by repeating the last sample, mask 0)."""
+    n = len(demo)
+    size = bucket_size(n) if pad_to is None else pad_to
+    if size < n:
+        raise ValueError(f"pad_to={size} is smaller than the {n} samples")
+    idx = np.minimum(np.arange(size), n - 1)
+    mask = (np.arange(size) < n).astype(float)
+    return SampleBatch(*(np.asarray(a[idx]) for a in (demo.position, demo.quat, demo.velocity,
+                                                      demo.angular_velocity, demo.force, demo.moment)),
+                       mask=mask)
+
+
+def stack_batches(demos, pad_to: int | None = None) -> SampleBatch:
+    """Demonstrations padded to one common size and stacked: (D, N, ...)."""
+    size = pad_to or bucket_size(max(len(d) for d in demos))
+    batches = [batch_from_demo(d, pad_to=size) for d in demos]
+    return jax.tree_util.tree_map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *batches)
+
+
+def take(batch: SampleBatch, index) -> SampleBatch:
+    """Recording ``index`` (an int, or an array of them) of a stacked batch."""
+    return jax.tree_util.tree_map(lambda x: x[index], batch)
+
+
+def subsample(batch: SampleBatch, size: int) -> SampleBatch:
+    """``size`` samples spread evenly over the real samples of one batch (traceable).
+
+    With fewer real samples than ``size`` it keeps them all and pads (mask 0)."""
+    n_real = jnp.sum(batch.mask).astype(jnp.int32)
+    k = jnp.arange(size)
+    spread = (k * n_real) // size
+    idx = jnp.where(n_real >= size, spread, jnp.minimum(k, jnp.maximum(n_real - 1, 0)))
+    # Real samples come first in a padded batch, so indices below n_real are real.
+    picked = jax.tree_util.tree_map(lambda x: x[idx], batch)
+    return picked._replace(mask=jnp.where(k < n_real, 1.0, 0.0).astype(batch.mask.dtype))
+
+
+class DataStats(NamedTuple):
+    """Summary of a (masked) sample batch that initial guesses may use.  All world frame.
+
+    centroid: (3,) weighted mean body position.
+    scale: () RMS distance of the positions from the centroid (metres, floored at 1 cm).
+    axes: (3, 3) principal axes of the positions as columns, ascending variance
+        (column 0 ~ a plane normal, column 2 ~ a line direction).
+    quat_ref: (4,) orientation of the first valid sample.
+    position_ref: (3,) position of the first valid sample.
+    force_axis: (3,) dominant direction of the measured force (sign: along the mean
+        force); zeros when the fit may not use wrench data (kinematic method).
+    circle_center: (3,) centre of the circle best fitting the positions in the plane of
+        ``axes[:, 1:]`` (algebraic Kasa fit); ``circle_radius``: () its radius.
+    """
+
+    centroid: jnp.ndarray
+    scale: jnp.ndarray
+    axes: jnp.ndarray
+    quat_ref: jnp.ndarray
+    position_ref: jnp.ndarray
+    force_axis: jnp.ndarray
+    circle_center: jnp.ndarray
+    circle_radius: jnp.ndarray
+
+
+def data_stats(batch: SampleBatch, use_wrench: bool) -> DataStats:
+    """Weighted summary of one batch for initial guesses (traceable)."""
+    m = batch.mask
+    total = jnp.maximum(jnp.sum(m), 1.0)
+    centroid = (m @ batch.position) / total
+    rel = batch.position - centroid
+    cov = (rel * m[:, None]).T @ rel / total
+    _, axes = jnp.linalg.eigh(cov + 1e-18 * jnp.eye(3))
+    scale = jnp.maximum(jnp.sqrt(jnp.trace(cov)), 1e-2)
+    first = jnp.argmax(m)
+    if use_wrench:
+        fcov = (batch.force * m[:, None]).T @ batch.force / total
+        _, faxes = jnp.linalg.eigh(fcov + 1e-18 * jnp.eye(3))
+        force_axis = faxes[:, 2]
+        force_axis = jnp.where(force_axis @ (m @ batch.force) < 0.0, -force_axis, force_axis)
+    else:
+        force_axis = jnp.zeros(3)
+    # Kasa circle fit in the plane of the two largest axes: x^2 + y^2 = 2 a x + 2 b y + c.
+    xy = rel @ axes[:, 1:]
+    design = jnp.concatenate([2.0 * xy, jnp.ones((xy.shape[0], 1))], axis=1)
+    rhs = jnp.sum(xy * xy, axis=1)
+    gram = (design * m[:, None]).T @ design
+    coef = jnp.linalg.solve(gram + 1e-12 * jnp.trace(gram) * jnp.eye(3), (design * m[:, None]).T @ rhs)
+    circle_center = centroid + axes[:, 1:] @ coef[:2]
+    circle_radius = jnp.sqrt(jnp.maximum(coef[2] + coef[:2] @ coef[:2], 0.0))
+    return DataStats(centroid, scale, axes, batch.quat[first], batch.position[first], force_axis,
+                     circle_center, circle_radius)
