@@ -1,36 +1,46 @@
-"""Robust fitting: IRLS (paper Algorithm 1) around BFGS, all restarts in one jitted call.
+"""Robust fitting: IRLS (paper Algorithm 1) around a least-squares solver, every
+recording and restart of a call in one jitted program.
 
-Structure (each level written for one item, ``vmap`` applied outside):
+Structure: **loops outside, vmap inside.**  All the fits of a call are *lanes* of one
+flat layout ``(recordings D, restarts R)``; each loop (IRLS iterations, solver steps)
+runs once over all lanes and its body is a ``vmap`` of a loop-free step written for one
+lane.  So each body is traced once (a loop traced under ``vmap`` is re-traced by the
+loop batching rule at every ``vmap`` level, which was ~85 % of a select's time), the
+carries are batched from the start, and the solver loop ends as soon as every lane has
+converged.
 
-* :func:`irls` fits one initial guess: ``w <- w / sum(w)``; minimise ``J = sum w_i E_i``
-  (Levenberg-Marquardt by default, jaxopt BFGS on request) warm-started from the previous
+* :func:`irls_lanes` is Algorithm 1 over lanes: ``w <- w / sum(w)``; minimise
+  ``J = sum w_i E_i`` (Levenberg-Marquardt by default) warm-started from the previous
   solution; ``E_i`` per-sample errors; ``w_i <- 1 / (1 + E_i^a)``; repeated
   ``irls_iterations`` times (see :class:`FitConfig` for ``a``).
-* :func:`fit_program` builds, once per ``(model, config)``, a jitted program that draws
-  the initial guesses (restart 0 the model's data-driven ``guess`` if it has one, the
-  rest random) and runs :func:`irls` on all of them under ``vmap``.  The data are
-  arguments, never closed over, and padded to a few bucket sizes, so one compiled
-  program serves every recording of a similar length.
+* :func:`fit_lanes` draws the initial guesses (restart 0 the model's data-driven
+  ``guess`` if it has one, the rest random) and runs IRLS.  On long recordings the
+  restarts are **explored on a subsample** (``explore_samples`` evenly spread samples)
+  and only the ``polish`` best by a common robust loss are refitted on all samples;
+  recordings that fit in the subsample run every restart on every sample.
 * :func:`fit` is the user entry point: Demonstration in, :class:`FitResult` out, the best
-  restart chosen by final objective.
+  restart chosen by final objective.  Programs come from :mod:`cinfer_jax.programs`
+  (one per model and config; ``jax.jit`` keeps one executable per padded size).
 """
 
 from __future__ import annotations
 
 import functools
-import math
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.flatten_util import ravel_pytree
 
-from cinfer_jax import solvers
+from cinfer_jax import programs, solvers
+from cinfer_jax.batch import (  # noqa: F401  (re-exported: the fitting API takes batches)
+    DataStats, SampleBatch, batch_from_demo, bucket_size, data_stats, stack_batches, subsample, take)
 from cinfer_jax.data import Demonstration
-from cinfer_jax.models.base import ConstraintModel, DataStats, get_model
+from cinfer_jax.models.base import ConstraintModel, get_model
 from cinfer_jax.objectives import (
-    ObjectiveScales, SampleBatch, check_method, combined_errors, objective, paper_errors, residuals)
+    Method, ObjectiveScales, combined_errors, objective, paper_errors, residuals)
 
 
 class FitError(ValueError):
@@ -41,7 +51,8 @@ class FitError(ValueError):
 class FitConfig:
     """Everything that shapes the compiled fitting program (hashable; one program each).
 
-    method: ``"wrench"`` (kinematic + wrench, the paper's method) or ``"kinematic"``.
+    method: :class:`~cinfer_jax.objectives.Method` (or its name): ``"wrench"``
+        (kinematic + wrench, the paper's method) or ``"kinematic"``.
     restarts: initial guesses fitted in parallel (restart 0 is data-driven).
     irls_iterations: Algorithm 1's N (1 = plain weighted least squares).
     irls_exponent: ``a`` in the reweighting ``w = 1 / (1 + E^a)``.  The paper uses 0.1 on
@@ -53,104 +64,140 @@ class FitConfig:
     solver: a minimiser from :mod:`cinfer_jax.solvers` (default Levenberg-Marquardt;
         ``solvers.BFGS()`` is the paper's BFGS).
     scales: objective noise scales, see :mod:`cinfer_jax.objectives`.
+    explore_samples: recordings padded to more samples than this explore their restarts
+        on this many evenly spread samples first (0: never).
+    polish: how many of the explored restarts are then refitted on all samples.
     """
 
-    method: str = "wrench"
+    method: Method = Method.WRENCH
     restarts: int = 8
     irls_iterations: int = 10
     irls_exponent: float = 1.0
     solver: object = field(default_factory=solvers.LevenbergMarquardt)
     scales: ObjectiveScales = field(default_factory=ObjectiveScales)
+    explore_samples: int = 256
+    polish: int = 2
 
     def __post_init__(self):
-        check_method(self.method)
+        try:
+            object.__setattr__(self, "method", Method.parse(self.method))
+        except ValueError as exc:
+            raise FitError(str(exc)) from None
         if self.restarts < 1:
             raise FitError(f"restarts must be at least 1, got {self.restarts}")
         if self.irls_iterations < 1:
             raise FitError(f"irls_iterations must be at least 1, got {self.irls_iterations}")
+        if self.polish < 1 or self.explore_samples < 0:
+            raise FitError(f"polish must be at least 1 and explore_samples non-negative, got "
+                           f"{self.polish} and {self.explore_samples}")
+
+    def explores(self, padded_samples: int) -> bool:
+        """Whether a recording padded to this many samples explores on a subsample."""
+        return 0 < self.explore_samples < padded_samples and self.polish < self.restarts
 
 
-# -- data --------------------------------------------------------------------------------
-
-def bucket_size(n: int) -> int:
-    """Padded length for n samples: the next of 16, 24, 32, 48, 64, ... (powers of two
-    and 1.5 times them), so sweeps over n compile a handful of programs, not one per n,
-    and waste at most a third."""
-    size = 16
-    while size < n:
-        size = size * 3 // 2 if (size & (size - 1)) == 0 else (size // 3) * 4
-    return size
-
-
-def batch_from_demo(demo: Demonstration, pad_to: int | None = None) -> SampleBatch:
-    """Arrays of a demonstration, padded (by repeating the last sample, mask 0)."""
-    n = len(demo)
-    size = bucket_size(n) if pad_to is None else pad_to
-    if size < n:
-        raise FitError(f"pad_to={size} is smaller than the {n} samples")
-    idx = np.minimum(np.arange(size), n - 1)
-    mask = (np.arange(size) < n).astype(float)
-    return SampleBatch(*(jnp.asarray(a[idx]) for a in (demo.position, demo.quat, demo.velocity,
-                                                       demo.angular_velocity, demo.force, demo.moment)),
-                       mask=jnp.asarray(mask))
-
-
-def data_stats(batch: SampleBatch, use_wrench: bool) -> DataStats:
-    """Weighted summary of the batch for initial guesses (traceable)."""
-    m = batch.mask
-    total = jnp.maximum(jnp.sum(m), 1.0)
-    centroid = (m @ batch.position) / total
-    rel = batch.position - centroid
-    cov = (rel * m[:, None]).T @ rel / total
-    _, axes = jnp.linalg.eigh(cov + 1e-18 * jnp.eye(3))
-    scale = jnp.maximum(jnp.sqrt(jnp.trace(cov)), 1e-2)
-    first = jnp.argmax(m)
-    if use_wrench:
-        fcov = (batch.force * m[:, None]).T @ batch.force / total
-        _, faxes = jnp.linalg.eigh(fcov + 1e-18 * jnp.eye(3))
-        force_axis = faxes[:, 2]
-        force_axis = jnp.where(force_axis @ (m @ batch.force) < 0.0, -force_axis, force_axis)
-    else:
-        force_axis = jnp.zeros(3)
-    # Kasa circle fit in the plane of the two largest axes: x^2 + y^2 = 2 a x + 2 b y + c.
-    xy = rel @ axes[:, 1:]
-    design = jnp.concatenate([2.0 * xy, jnp.ones((xy.shape[0], 1))], axis=1)
-    rhs = jnp.sum(xy * xy, axis=1)
-    gram = (design * m[:, None]).T @ design
-    coef = jnp.linalg.solve(gram + 1e-12 * jnp.trace(gram) * jnp.eye(3), (design * m[:, None]).T @ rhs)
-    circle_center = centroid + axes[:, 1:] @ coef[:2]
-    circle_radius = jnp.sqrt(jnp.maximum(coef[2] + coef[:2] @ coef[:2], 0.0))
-    return DataStats(centroid, scale, axes, batch.quat[first], batch.position[first], force_axis,
-                     circle_center, circle_radius)
-
-
-# -- IRLS for one initial guess ------------------------------------------------------------
+# -- IRLS over lanes ---------------------------------------------------------------------
 
 class IRLSResult(NamedTuple):
+    """Per lane (leading axes: the call's recordings and restarts)."""
+
     params: dict  # constrained parameters
     objective: jnp.ndarray  # () final J with the last weights
-    weights: jnp.ndarray  # (N,) normalised weights of the last BFGS fit
-    status: jnp.ndarray  # () int32 solver status of the last BFGS fit
-    num_steps: jnp.ndarray  # () BFGS iterations, summed over IRLS iterations
+    weights: jnp.ndarray  # (N,) normalised weights of the last minimisation
+    status: jnp.ndarray  # () int32 solver status of the last minimisation
+    num_steps: jnp.ndarray  # () solver iterations, summed over IRLS iterations
+    robust_loss: jnp.ndarray  # () mean Cauchy loss log(1 + E_i) over the real samples
 
 
-def irls(model: ConstraintModel, config: FitConfig, alpha0: dict, batch: SampleBatch) -> IRLSResult:
-    """Algorithm 1 for one initial guess (traceable; vmap it over guesses)."""
-    fun = functools.partial(objective, model=model, method=config.method, scales=config.scales)
-    residual_fun = functools.partial(residuals, model=model, method=config.method, scales=config.scales)
+Lanes = Callable[[Callable], Callable]  # per-lane f(x, batch, weights) -> batched f
+
+
+def lanes_one(f):
+    return f
+
+
+def lanes_restarts(f):
+    """Lanes (R,) sharing one batch."""
+    return jax.vmap(f, in_axes=(0, None, 0))
+
+
+def lanes_recordings_restarts(f):
+    """Lanes (D, R): recording d's batch for all its restarts."""
+    return jax.vmap(jax.vmap(f, in_axes=(0, None, 0)), in_axes=(0, 0, 0))
+
+
+def _errors_from_residual(r, batch, w):
+    """``E_i`` from a weighted residual ``sqrt(w_i) rows_i`` (one lane; 0 where w = 0)."""
+    rows = r.reshape(batch.mask.shape[0], -1)
+    return jnp.where(w > 0.0, jnp.sum(rows * rows, axis=1) / jnp.where(w > 0.0, w, 1.0), 0.0)
+
+
+def irls_lanes(model: ConstraintModel, config: FitConfig, alpha0: dict, batch: SampleBatch,
+               lanes: Lanes = lanes_one) -> IRLSResult:
+    """Algorithm 1 for every lane at once (traceable).
+
+    ``alpha0`` holds raw parameters with the lanes' leading axes; ``lanes(f)`` maps a
+    per-lane ``f(x, batch, weights)`` to the batched one (:func:`lanes_restarts`,
+    :func:`lanes_recordings_restarts`, or :func:`lanes_one` for a single fit).
+    """
+    _, unravel = ravel_pytree(model.zeros())
+    method, scales, solver = config.method, config.scales, config.solver
+
+    def res(x, b, w):
+        return residuals(unravel(x), b, w, model, method, scales)
+
+    def constrain_flat(x, b, w):
+        return ravel_pytree(model.constrain(unravel(x)))[0]
+
+    # Lane axes are the leading axes of every leaf of alpha0; ravel each lane.
+    lead = jax.tree_util.tree_leaves(alpha0)[0].ndim - jax.tree_util.tree_leaves(model.zeros())[0].ndim
+    ravel_lane, unravel_lane = (lambda a: ravel_pytree(model.constrain(a))[0]), unravel
+    for _ in range(lead):
+        ravel_lane, unravel_lane = jax.vmap(ravel_lane), jax.vmap(unravel_lane)
+    x = ravel_lane(alpha0)
+    mask = _lane_mask(batch.mask, x.shape[:-1])
+
+    lane_solver = hasattr(solver, "step")
+
+    def minimize(x, w):
+        if lane_solver:
+            state = solvers.run_lanes(solver, res, x, (batch, w), lanes)
+            out = lanes(lambda s, b, w_: solver.finish(s, s.x))(state, batch, w)
+            errors = lanes(_errors_from_residual)(state.residual, batch, w)
+            return out, errors
+        out = lanes(lambda x_, b, w_: solver.minimize(
+            functools.partial(_flat_objective, unravel, model, method, scales),
+            lambda xf, *a: res(xf, *a), x_, b, w_))(x, batch, w)
+        errors = lanes(lambda x_, b, w_: combined_errors(model, method, model.constrain(unravel(x_)), b, scales))(
+            out.params, batch, w)
+        return out, errors
 
     def step(_, carry):
-        alpha, weights, _, _, steps = carry
-        weights = weights / jnp.maximum(jnp.sum(weights), 1e-300)  # Normalisation
-        result = config.solver.minimize(fun, residual_fun, alpha, batch, weights)  # BFGS / LM minimisation
-        alpha = model.constrain(result.params)
-        errors = combined_errors(model, config.method, alpha, batch, config.scales)  # fit errors
-        new_weights = batch.mask / (1.0 + jnp.maximum(errors, 0.0) ** config.irls_exponent)  # Regularisation
-        return alpha, new_weights, (result.value, weights), result.status, steps + result.num_steps
+        x, raw_weights, _, _, _, steps, _ = carry
+        weights = raw_weights / jnp.maximum(jnp.sum(raw_weights, axis=-1, keepdims=True), 1e-300)  # Normalisation
+        out, errors = minimize(x, weights)  # BFGS / LM minimisation
+        x = lanes(constrain_flat)(out.params, batch, weights)
+        errors = jnp.where(jnp.isfinite(errors), jnp.maximum(errors, 0.0), jnp.inf)
+        new_weights = mask / (1.0 + errors ** config.irls_exponent)  # Regularisation
+        robust = jnp.sum(mask * jnp.log1p(errors), axis=-1) / jnp.maximum(jnp.sum(mask, axis=-1), 1.0)
+        return x, new_weights, out.value, weights, out.status, steps + out.num_steps, robust
 
-    init = (model.constrain(alpha0), batch.mask, (jnp.asarray(jnp.inf), batch.mask), jnp.int32(0), jnp.int32(0))
-    alpha, _, (value, weights), status, steps = jax.lax.fori_loop(0, config.irls_iterations, step, init)
-    return IRLSResult(alpha, value, weights, status, steps)
+    zeros = jnp.zeros(x.shape[:-1])
+    init = (x, mask, zeros + jnp.inf, mask, zeros.astype(jnp.int32), zeros.astype(jnp.int32), zeros + jnp.inf)
+    x, _, value, weights, status, steps, robust = jax.lax.fori_loop(0, config.irls_iterations, step, init)
+    return IRLSResult(unravel_lane(x), value, weights, status, steps, robust)
+
+
+def _lane_mask(mask, lane_shape):
+    """Broadcast a batch mask (D, N) or (N,) to lanes ``lane_shape + (N,)``."""
+    if mask.ndim == 1 or not lane_shape:
+        return jnp.broadcast_to(mask, lane_shape + mask.shape[-1:])
+    return jnp.broadcast_to(mask.reshape(mask.shape[:1] + (1,) * (len(lane_shape) - 1) + mask.shape[1:]),
+                            lane_shape + mask.shape[-1:])
+
+
+def _flat_objective(unravel, model, method, scales, x, batch, weights):
+    return objective(unravel(x), batch, weights, model, method, scales)
 
 
 def initial_guesses(model: ConstraintModel, key: jax.Array, stats: DataStats, restarts: int) -> dict:
@@ -163,68 +210,71 @@ def initial_guesses(model: ConstraintModel, key: jax.Array, stats: DataStats, re
     return guesses
 
 
-def _restarts_from_key(model: ConstraintModel, config: FitConfig, key, batch) -> IRLSResult:
-    """All restarts for one batch: initial guesses from the data, IRLS on each (vmapped)."""
-    stats = data_stats(batch, use_wrench=config.method == "wrench")
-    guesses = initial_guesses(model, key, stats, config.restarts)
-    return jax.vmap(lambda g: irls(model, config, g, batch))(guesses)
+def fit_lanes(model: ConstraintModel, config: FitConfig, keys: jax.Array, batch: SampleBatch) -> IRLSResult:
+    """``keys (D,)``, ``batch (D, N, ...)`` -> :class:`IRLSResult` ``(D, R', ...)``.
 
-
-@functools.lru_cache(maxsize=None)
-def fit_program(model: ConstraintModel, config: FitConfig):
-    """Jitted ``(key, batch) -> IRLSResult`` stacked over restarts; built once per pair."""
-    return jax.jit(functools.partial(_restarts_from_key, model, config))
-
-
-@functools.lru_cache(maxsize=None)
-def fit_many_program(model: ConstraintModel, config: FitConfig, devices: tuple = ()):
-    """Jitted ``(keys (D,), batches (D, N, ...)) -> IRLSResult (D, restarts, ...)``: many
-    recordings (segments, windows) times restarts in one call.
-
-    With ``devices`` (two or more), the recording axis is split across them with
-    ``shard_map``: each device fits its own recordings and nothing is communicated
-    (letting the partitioner shard the vmapped program instead was 2-3x slower on CPU).
-    ``D`` must then be a multiple of the device count.
+    ``R'`` is ``restarts``, or ``polish`` when the recordings explore on a subsample
+    (:meth:`FitConfig.explores`): then every restart is fitted on ``explore_samples``
+    evenly spread samples, the ``polish`` with the lowest robust loss (the Cauchy loss
+    of the final errors, the same yardstick for every restart) are refitted on all
+    samples from where they ended, and only those are returned.
     """
-    batched = jax.vmap(functools.partial(_restarts_from_key, model, config))
-    if len(devices) < 2:
-        return jax.jit(batched)
-    mesh = jax.sharding.Mesh(np.asarray(devices), ("batch",))
-    spec = jax.sharding.PartitionSpec("batch")
-    # check_vma=False: the solvers start loop carries from constants (unvarying across
-    # devices); every lane is independent, so there is nothing for the check to protect.
-    return jax.jit(jax.shard_map(batched, mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False))
+    use_wrench = config.method.uses_wrench
+    stats = jax.vmap(lambda b: data_stats(b, use_wrench))(batch)
+    guesses = jax.vmap(lambda k, st: initial_guesses(model, k, st, config.restarts))(keys, stats)
+    if not config.explores(int(batch.mask.shape[-1])):
+        return irls_lanes(model, config, guesses, batch, lanes_recordings_restarts)
+    sub = jax.vmap(lambda b: subsample(b, config.explore_samples))(batch)
+    explored = irls_lanes(model, config, guesses, sub, lanes_recordings_restarts)
+    best = jnp.argsort(jnp.where(jnp.isfinite(explored.robust_loss), explored.robust_loss, jnp.inf), axis=1)
+    best = best[:, : config.polish]
+    starts = jax.tree_util.tree_map(
+        lambda p: jnp.take_along_axis(p, best.reshape(best.shape + (1,) * (p.ndim - 2)), axis=1), explored.params)
+    return irls_lanes(model, config, starts, batch, lanes_recordings_restarts)
 
 
-@functools.lru_cache(maxsize=None)
+def _fit_many_sharded(model: ConstraintModel, config: FitConfig, devices: tuple):
+    """``fit_lanes`` with the recording axis split across ``devices`` by ``shard_map``:
+    each device fits its own recordings and nothing is communicated (letting the
+    partitioner shard the program instead was 2-3x slower on CPU).  ``D`` must be a
+    multiple of the device count."""
+    key = ("fit_lanes_sharded", model, config, devices)
+    program = programs.lookup(key)
+    if program is None:
+        mesh = jax.sharding.Mesh(np.asarray(devices), ("batch",))
+        spec = jax.sharding.PartitionSpec("batch")
+        # check_vma=False: loop carries start from constants (unvarying across devices);
+        # every lane is independent, so there is nothing for the check to protect.
+        program = programs.put(key, jax.jit(jax.shard_map(functools.partial(fit_lanes, model, config), mesh=mesh,
+                                                          in_specs=spec, out_specs=spec, check_vma=False)))
+    return program
+
+
+def fit_many_program(model: ConstraintModel, config: FitConfig, devices: tuple = ()):
+    """Jitted ``(keys (D,), batches (D, N, ...)) -> IRLSResult (D, R', ...)``; with two or
+    more ``devices`` the recording axis is sharded across them."""
+    if len(devices) >= 2:
+        return _fit_many_sharded(model, config, tuple(devices))
+    return programs.get(fit_lanes, model, config)
+
+
+def _given_restarts(model, config, guesses, batch):
+    return irls_lanes(model, config, guesses, batch, lanes_restarts)
+
+
+def _given_single(model, config, guess, batch):
+    return irls_lanes(model, config, guess, batch, lanes_one)
+
+
 def restarts_program(model: ConstraintModel, config: FitConfig):
-    """Jitted ``(guesses, batch) -> IRLSResult`` for given stacked initial guesses."""
-    return jax.jit(jax.vmap(lambda g, b: irls(model, config, g, b), in_axes=(0, None)))
+    """Jitted ``(guesses (R, ...), batch) -> IRLSResult (R, ...)`` for given initial
+    guesses on all samples (no exploration)."""
+    return programs.get(_given_restarts, model, config)
 
 
-@functools.lru_cache(maxsize=None)
 def single_program(model: ConstraintModel, config: FitConfig):
     """Jitted ``(guess, batch) -> IRLSResult`` for one initial guess (no vmap)."""
-    return jax.jit(lambda g, b: irls(model, config, g, b))
-
-
-def release_programs() -> None:
-    """Drop every compiled program this package and JAX hold in memory.
-
-    Each compiled XLA:CPU executable keeps its machine code mapped; a paper-size sweep
-    (8 models x 2 methods x 7 paddings, plus metrics) kept ~200 alive and LLVM failed
-    with "Cannot allocate memory" (the process hit the kernel's map-count limit, with
-    RAM to spare).  Long runs call this between models; with the persistent compilation
-    cache on, programs needed again load from disk instead of recompiling.
-    """
-    for program in (fit_program, fit_many_program, restarts_program, single_program, _terms_program):
-        program.cache_clear()
-    from cinfer_jax import metrics, sweep  # noqa: PLC0415  (they import this module)
-
-    metrics.metrics_program.cache_clear()
-    metrics.metrics_many_program.cache_clear()
-    sweep.fit_error_program.cache_clear()
-    jax.clear_caches()
+    return programs.get(_given_single, model, config)
 
 
 # -- results -------------------------------------------------------------------------------
@@ -248,7 +298,8 @@ class FitResult:
     kinematic_error, wrench_error: the paper's ``K_error`` (m^2) and ``W_error`` (N^2)
         with the final weights (``wrench_error`` is also reported for kinematic fits).
     weights: (n,) final normalised IRLS weights of the samples.
-    restart_objectives: (restarts,) final objective of every restart.
+    restart_objectives: final objective of every restart fitted on all samples (all
+        ``restarts``, or the ``polish`` best after exploring on a subsample).
     status: solver status of the chosen restart (see :mod:`cinfer_jax.solvers`).
     """
 
@@ -277,26 +328,37 @@ class FitResult:
                 "restart_objectives": [float(x) for x in self.restart_objectives]}
 
 
-@functools.lru_cache(maxsize=None)
-def _terms_program(model: ConstraintModel, scales: ObjectiveScales):
-    return jax.jit(lambda alpha, batch, weights: paper_errors(model, "wrench", alpha, batch, weights, scales))
+def _paper_terms(model: ConstraintModel, scales: ObjectiveScales, alpha, batch, weights):
+    """``(K_error, W_error)`` of many chosen fits ``(D, ...)`` at once."""
+    return jax.vmap(lambda a, b, w: paper_errors(model, Method.WRENCH, a, b, w, scales))(alpha, batch, weights)
 
 
-def make_result(model: ConstraintModel, config: FitConfig, batch: SampleBatch, results: IRLSResult,
-                num_samples: int) -> FitResult:
-    """Pick the best restart and assemble a :class:`FitResult`."""
+def best_restarts(results: IRLSResult) -> np.ndarray:
+    """(D,) index of the restart with the lowest finite final objective per recording."""
     values = np.asarray(results.objective)
-    finite = np.isfinite(values)
-    best = int(np.argmin(np.where(finite, values, np.inf))) if finite.any() else 0
-    chosen = jax.tree_util.tree_map(lambda x: x[best], results)
-    kin, wre = _terms_program(model, config.scales)(chosen.params, batch, chosen.weights)
-    params = _to_numpy(chosen.params)
-    return FitResult(
-        model=model.name, method=config.method, params=params,
-        geometry=_to_numpy(model.geometry(chosen.params)), objective=float(values[best]),
-        kinematic_error=float(kin), wrench_error=float(wre),
-        weights=np.asarray(chosen.weights)[:num_samples], restart_objectives=values,
-        status=int(chosen.status), num_samples=num_samples)
+    return np.argmin(np.where(np.isfinite(values), values, np.inf), axis=-1)
+
+
+def make_results(model: ConstraintModel, config: FitConfig, batch: SampleBatch, results: IRLSResult,
+                 num_samples) -> list[FitResult]:
+    """Pick each recording's best restart and assemble :class:`FitResult` s (one batched
+    evaluation of the paper's error terms for all of them)."""
+    best = best_restarts(results)
+    rows = np.arange(len(best))
+    chosen = jax.tree_util.tree_map(lambda x: np.asarray(x)[rows, best], results)
+    kin, wre = programs.get(_paper_terms, model, config.scales)(chosen.params, batch, chosen.weights)
+    kin, wre = np.asarray(kin), np.asarray(wre)
+    values = np.asarray(results.objective)
+    out = []
+    for d, n in enumerate(num_samples):
+        params = jax.tree_util.tree_map(lambda x: x[d], chosen.params)
+        out.append(FitResult(
+            model=model.name, method=config.method.value, params=params,
+            geometry=_to_numpy(model.geometry(params)), objective=float(values[d, best[d]]),
+            kinematic_error=float(kin[d]), wrench_error=float(wre[d]),
+            weights=np.asarray(chosen.weights[d])[:n], restart_objectives=values[d],
+            status=int(chosen.status[d]), num_samples=int(n)))
+    return out
 
 
 def check_fittable(demo: Demonstration, model: ConstraintModel) -> None:
@@ -315,18 +377,11 @@ def fit(demo: Demonstration, model: str | ConstraintModel = "planar", method: st
     :class:`~cinfer_jax.models.UnknownModelError`.
     """
     model = get_model(model)
-    config = config or FitConfig(method=check_method(method), restarts=restarts, irls_iterations=irls_iterations)
+    config = config or FitConfig(method=method, restarts=restarts, irls_iterations=irls_iterations)
     check_fittable(demo, model)
-    batch = batch_from_demo(demo)
-    results = fit_program(model, config)(jax.random.PRNGKey(seed), batch)
-    return make_result(model, config, batch, results, len(demo))
-
-
-def stack_batches(demos, pad_to: int | None = None) -> SampleBatch:
-    """Demonstrations padded to one common size and stacked: (D, N, ...)."""
-    size = pad_to or bucket_size(max(len(d) for d in demos))
-    batches = [batch_from_demo(d, pad_to=size) for d in demos]
-    return jax.tree_util.tree_map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *batches)
+    batch = stack_batches([demo])
+    results = fit_many_program(model, config)(jax.random.PRNGKey(seed)[None], batch)
+    return make_results(model, config, batch, results, [len(demo)])[0]
 
 
 # Lanes (recordings x restarts) times padded samples per compiled call.  Bounds the
@@ -339,7 +394,8 @@ DEFAULT_MAX_LANE_SAMPLES = 2**17
 
 def run_many(model: ConstraintModel, config: FitConfig, keys: jax.Array, batch: SampleBatch, *,
              max_lane_samples: int = DEFAULT_MAX_LANE_SAMPLES, devices=None) -> IRLSResult:
-    """``keys (D,)``, ``batch (D, N, ...)`` -> :class:`IRLSResult` ``(D, restarts, ...)``.
+    """``keys (D,)``, ``batch (D, N, ...)`` -> :class:`IRLSResult` ``(D, R', ...)`` (see
+    :func:`fit_lanes` for ``R'``).
 
     The batched fast path.  Recordings are fitted in chunks of a fixed size (the last
     padded by repeating recording 0), so memory stays bounded as ``D x restarts`` grows
@@ -359,7 +415,7 @@ def run_many(model: ConstraintModel, config: FitConfig, keys: jax.Array, batch: 
     for start in range(0, total, chunk):
         idx = np.arange(start, start + chunk)
         idx = np.where(idx < total, idx, 0)
-        out = program(keys[idx], jax.tree_util.tree_map(lambda x: x[idx], batch))
+        out = program(keys[idx], take(batch, idx))
         pieces.append(jax.tree_util.tree_map(lambda x: np.asarray(x)[: min(chunk, total - start)], out))
     return jax.tree_util.tree_map(lambda *xs: np.concatenate(xs), *pieces)
 
@@ -380,5 +436,4 @@ def fit_many(demos, model: str | ConstraintModel, config: FitConfig | None = Non
     batch = stack_batches(demos, pad_to)
     keys = jax.random.split(jax.random.PRNGKey(seed), len(demos))
     results = run_many(model, config, keys, batch, max_lane_samples=max_lane_samples)
-    return [make_result(model, config, jax.tree_util.tree_map(lambda x: x[i], batch),
-                        jax.tree_util.tree_map(lambda x: x[i], results), len(d)) for i, d in enumerate(demos)]
+    return make_results(model, config, batch, results, [len(d) for d in demos])

@@ -34,28 +34,42 @@ have weight zero everywhere.
 
 from __future__ import annotations
 
+import enum
 from dataclasses import dataclass
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
+from cinfer_jax.batch import SampleBatch
 from cinfer_jax.models.base import ConstraintModel
 from cinfer_jax.wrench import MultiplierFit, constraint_jacobians, multiplier_lsq
 
-METHODS = ("wrench", "kinematic")
+
+class Method(str, enum.Enum):
+    """How a model is fitted: ``WRENCH`` (kinematic + wrench, the paper's method) or
+    ``KINEMATIC`` (poses only).  A ``str`` enum: it compares equal to ``"wrench"`` /
+    ``"kinematic"`` and serialises to JSON as that string."""
+
+    WRENCH = "wrench"
+    KINEMATIC = "kinematic"
+
+    @classmethod
+    def parse(cls, method) -> "Method":
+        """The one place a method name is checked (a clear one-line error)."""
+        try:
+            return cls(method)
+        except ValueError:
+            raise ValueError(f"unknown method {method!r}; expected one of {', '.join(m.value for m in cls)}") from None
+
+    def __str__(self) -> str:
+        return self.value
+
+    @property
+    def uses_wrench(self) -> bool:
+        return self is Method.WRENCH
 
 
-class SampleBatch(NamedTuple):
-    """N samples as arrays (world frame, SI units), possibly padded (``mask == 0``)."""
-
-    position: jnp.ndarray  # (N, 3)
-    quat: jnp.ndarray  # (N, 4) scalar-first, world-from-body
-    velocity: jnp.ndarray  # (N, 3)
-    angular_velocity: jnp.ndarray  # (N, 3)
-    force: jnp.ndarray  # (N, 3)
-    moment: jnp.ndarray  # (N, 3) about the body origin
-    mask: jnp.ndarray  # (N,) 1 for real samples, 0 for padding
+METHODS = tuple(m.value for m in Method)
 
 
 @dataclass(frozen=True)
@@ -74,10 +88,9 @@ class ObjectiveScales:
         return jnp.where(angular, self.angle, self.length)
 
 
-def check_method(method: str) -> str:
-    if method not in METHODS:
-        raise ValueError(f"unknown method {method!r}; expected one of {', '.join(METHODS)}")
-    return method
+def check_method(method) -> Method:
+    """``Method.parse`` (kept for callers that validate a name)."""
+    return Method.parse(method)
 
 
 def sample_wrench_fit(model: ConstraintModel, alpha, r, q, v, omega, force, moment,
@@ -109,7 +122,7 @@ def sample_errors(model: ConstraintModel, method: str, alpha, batch: SampleBatch
     def one(r, q, v, omega, force, moment):
         phi = model.phi(r, q, alpha) * to_length
         kin = phi @ phi
-        if method == "kinematic":
+        if method == Method.KINEMATIC:
             return kin, jnp.zeros_like(kin)
         return kin, sample_wrench_fit(model, alpha, r, q, v, omega, force, moment).squared_error
 
@@ -145,7 +158,7 @@ def residuals(alpha_raw, batch: SampleBatch, weights: jnp.ndarray, model: Constr
 
     def one(r, q, v, omega, force, moment, rw):
         kin = model.phi(r, q, alpha) * (rw / row_scales)
-        if method == "kinematic":
+        if method == Method.KINEMATIC:
             return kin
         fit = sample_wrench_fit(model, alpha, r, q, v, omega, force, moment, fixed_multipliers=True)
         wrench = jnp.concatenate([fit.force_residual, fit.moment_residual]) * (rw / scales.force)

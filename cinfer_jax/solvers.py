@@ -16,9 +16,10 @@ Two solvers:
   upstream; it is used only here).  Under ``vmap`` its while-loops and zoom line search
   run every lane until the slowest stops; measured on this project's 2-core CPU, 8
   restarts of a planar-relaxed wrench fit took 16-50 s (issue notes, ``benchmarks/``).
-* :class:`LevenbergMarquardt` (``"lm"``, the default): a fixed number of damped
-  Gauss-Newton steps on the residual form, no inner loops, so every lane does the same
-  work and ``vmap`` costs what the arithmetic costs.
+* :class:`LevenbergMarquardt` (``"lm"``, the default): at most ``maxiter`` damped
+  Gauss-Newton steps on the residual form, written as a loop-free step for one lane so
+  batched fits iterate one vmapped step over all lanes (:func:`run_lanes`): tracing
+  stays small and every lane does the same work.
 """
 
 from __future__ import annotations
@@ -79,19 +80,36 @@ class BFGS:
         return MinimizeResult(params, value, state.iter_num, status)
 
 
+class LMState(NamedTuple):
+    """One lane's Levenberg-Marquardt state (flat parameters)."""
+
+    x: jnp.ndarray  # (P,)
+    residual: jnp.ndarray  # (M,) at x
+    cost: jnp.ndarray  # () |residual|^2
+    damping: jnp.ndarray  # () mu
+    last_drop: jnp.ndarray  # () relative cost drop of the last accepted step
+    grad_norm: jnp.ndarray  # () max-norm of the gradient at the last step
+    num_steps: jnp.ndarray  # () int32 steps taken while active
+
+
 @dataclass(frozen=True)
 class LevenbergMarquardt:
-    """Levenberg-Marquardt with Marquardt's diagonal scaling and a fixed iteration count.
+    """Levenberg-Marquardt with Marquardt's diagonal scaling and at most ``maxiter`` steps.
 
     Each iteration solves ``(J^T J + mu D) dx = -J^T r`` (``D = diag(J^T J)``, floored so
     directions the residual ignores, e.g. the length of a vector that is normalised,
     stay regular), accepts the step if the cost drops (then ``mu /= 3``) and otherwise
     keeps ``x`` and raises ``mu`` tenfold.  Converged (status 0) when the gradient's
     max-norm is below ``tol`` or the last accepted step changed the cost by less than
-    ``rtol`` relatively.
+    ``rtol`` relatively; a converged lane stops moving.
+
+    Written for **one lane** as :meth:`init` and a loop-free :meth:`step`, so batched
+    callers put the loop outside and ``vmap`` inside (:func:`run_lanes`): the step is
+    traced once, not once per ``vmap`` level by the loop batching rule, and the loop
+    ends as soon as every lane has converged.
 
     ``maxiter = 10`` is per call, i.e. per IRLS iteration, each warm-started from the
-    last, so a default fit takes 100 steps in all.  Measured on the recovery set (8
+    last, so a default fit takes at most 100 steps.  Measured on the recovery set (8
     models x 2 methods x 2 seeds, 10 s recordings): 10 gives the same worst-case errors
     as 30 (all <= 0.07 deg, <= 0.8 mm) at a third of the run time.
     """
@@ -101,44 +119,85 @@ class LevenbergMarquardt:
     rtol: float = 1e-10
     initial_damping: float = 1e-3
 
+    # -- one lane ---------------------------------------------------------------------
+    def init(self, residual_fun: Callable, x0: jnp.ndarray, *args) -> LMState:
+        r0 = residual_fun(x0, *args)
+        inf = jnp.asarray(jnp.inf, x0.dtype)
+        return LMState(x0, r0, _cost(r0), jnp.asarray(self.initial_damping, x0.dtype), inf, inf, jnp.int32(0))
+
+    def active(self, state: LMState) -> jnp.ndarray:
+        """() bool: the lane has not converged (and is finite)."""
+        converged = (state.grad_norm <= self.tol) | (state.last_drop <= self.rtol)
+        return ~converged & jnp.isfinite(state.cost)
+
+    def step(self, residual_fun: Callable, state: LMState, *args) -> LMState:
+        """One damped Gauss-Newton step (loop-free); a converged lane is returned as is."""
+        x, r, cost, mu = state.x, state.residual, state.cost, state.damping
+        jac = jax.jacfwd(residual_fun)(x, *args)
+        grad = jac.T @ r
+        hess = jac.T @ jac
+        diag = jnp.diag(hess)
+        diag = jnp.maximum(diag, 1e-9 * jnp.max(diag) + 1e-30)
+        dx = spd_solve(hess + mu * jnp.diag(diag), -grad)  # SPD: J^T J plus a positive diagonal
+        x_new = x + dx
+        r_new = residual_fun(x_new, *args)
+        cost_new = _cost(r_new)
+        accept = cost_new < cost
+        drop = jnp.where(accept, (cost - cost_new) / jnp.maximum(cost, 1e-300), state.last_drop)
+        moved = LMState(jnp.where(accept, x_new, x), jnp.where(accept, r_new, r), jnp.where(accept, cost_new, cost),
+                        jnp.clip(jnp.where(accept, mu / 3.0, mu * 10.0), 1e-12, 1e12), drop, jnp.max(jnp.abs(grad)),
+                        state.num_steps + 1)
+        keep = self.active(state)
+        return jax.tree_util.tree_map(lambda new, old: jnp.where(keep, new, old), moved, state)
+
+    def finish(self, state: LMState, x0: jnp.ndarray) -> MinimizeResult:
+        """Status and the non-finite fallback (the start point) for one lane."""
+        ok = jnp.isfinite(state.cost) & jnp.all(jnp.isfinite(state.x))
+        converged = (state.grad_norm <= self.tol) | (state.last_drop <= self.rtol)
+        status = jnp.where(ok, jnp.where(converged, SUCCESS, MAX_ITERATIONS), NONFINITE).astype(jnp.int32)
+        return MinimizeResult(jnp.where(ok, state.x, x0), jnp.where(ok, state.cost, jnp.inf), state.num_steps, status)
+
     def minimize(self, fun: Callable, residual_fun: Callable, x0, *args) -> MinimizeResult:
+        """One lane, any pytree ``x0`` (the generic interface; batched code uses :func:`run_lanes`)."""
         from jax.flatten_util import ravel_pytree  # noqa: PLC0415
 
         flat0, unravel = ravel_pytree(x0)
 
-        def res(flat):
-            return residual_fun(unravel(flat), *args)
+        def res(flat, *a):
+            return residual_fun(unravel(flat), *a)
 
-        def cost_of(r):
-            c = r @ r
-            return jnp.where(jnp.isfinite(c), c, jnp.inf)
+        state = run_lanes(self, res, flat0, args, lanes=lambda f: f)
+        out = self.finish(state, flat0)
+        return out._replace(params=unravel(out.params))
 
-        r0 = res(flat0)
 
-        def step(_, carry):
-            x, r, cost, mu, last_drop, grad_norm = carry
-            jac = jax.jacfwd(res)(x)
-            grad = jac.T @ r
-            hess = jac.T @ jac
-            diag = jnp.diag(hess)
-            diag = jnp.maximum(diag, 1e-9 * jnp.max(diag) + 1e-30)
-            dx = spd_solve(hess + mu * jnp.diag(diag), -grad)  # SPD: J^T J plus a positive diagonal
-            x_new = x + dx
-            r_new = res(x_new)
-            cost_new = cost_of(r_new)
-            accept = cost_new < cost
-            drop = jnp.where(accept, (cost - cost_new) / jnp.maximum(cost, 1e-300), last_drop)
-            return (jnp.where(accept, x_new, x), jnp.where(accept, r_new, r), jnp.where(accept, cost_new, cost),
-                    jnp.clip(jnp.where(accept, mu / 3.0, mu * 10.0), 1e-12, 1e12), drop, jnp.max(jnp.abs(grad)))
+def _cost(r: jnp.ndarray) -> jnp.ndarray:
+    c = r @ r
+    return jnp.where(jnp.isfinite(c), c, jnp.inf)
 
-        init = (flat0, r0, cost_of(r0), jnp.asarray(self.initial_damping, flat0.dtype), jnp.asarray(jnp.inf, flat0.dtype),
-                jnp.asarray(jnp.inf, flat0.dtype))
-        x, r, cost, mu, drop, grad_norm = jax.lax.fori_loop(0, self.maxiter, step, init)
-        ok = jnp.isfinite(cost) & jnp.all(jnp.isfinite(x))
-        converged = (grad_norm <= self.tol) | (drop <= self.rtol)
-        status = jnp.where(ok, jnp.where(converged, SUCCESS, MAX_ITERATIONS), NONFINITE).astype(jnp.int32)
-        x = jnp.where(ok, x, flat0)
-        return MinimizeResult(unravel(x), jnp.where(ok, cost, jnp.inf), jnp.asarray(self.maxiter), status)
+
+def run_lanes(solver: LevenbergMarquardt, residual_fun: Callable, x0, args: tuple, lanes: Callable) -> LMState:
+    """Iterate ``solver.step`` over many independent lanes: the loop outside, ``vmap`` inside.
+
+    ``residual_fun(x, *args)`` and ``x0`` are per lane; ``lanes(f)`` maps a per-lane
+    function ``f(x_or_state, *args)`` to the batched one (compositions of ``jax.vmap``
+    with the caller's axes; the identity for a single lane).  The loop stops after
+    ``maxiter`` steps or once no lane is active.  Returns the batched :class:`LMState`.
+    """
+    state = lanes(lambda x, *a: solver.init(residual_fun, x, *a))(x0, *args)
+    step = lanes(lambda s, *a: solver.step(residual_fun, s, *a))
+    active = lanes(lambda s, *a: solver.active(s))
+
+    def cond(carry):
+        k, st = carry
+        return (k < solver.maxiter) & jnp.any(active(st, *args))
+
+    def body(carry):
+        k, st = carry
+        return k + 1, step(st, *args)
+
+    _, state = jax.lax.while_loop(cond, body, (jnp.int32(0), state))
+    return state
 
 
 SOLVERS: dict[str, Callable[..., object]] = {"bfgs": BFGS, "lm": LevenbergMarquardt}
