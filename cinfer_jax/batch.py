@@ -76,6 +76,9 @@ def subsample(batch: SampleBatch, size: int) -> SampleBatch:
     return picked._replace(mask=jnp.where(k < n_real, 1.0, 0.0).astype(batch.mask.dtype))
 
 
+jax.export.register_namedtuple_serialization(SampleBatch, serialized_name="cinfer_jax.SampleBatch")
+
+
 class DataStats(NamedTuple):
     """Summary of a (masked) sample batch that initial guesses may use.  All world frame.
 

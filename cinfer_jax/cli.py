@@ -38,17 +38,13 @@ def _log(msg: str) -> None:
 
 
 def setup_compilation_cache() -> None:
-    """Persistent compilation cache (on by default; CINFER_CACHE_DIR=off disables it)."""
-    cache = os.environ.get("CINFER_CACHE_DIR", os.path.join(os.path.expanduser("~"), ".cache", "cinfer_jax", "xla"))
-    import jax  # noqa: PLC0415
+    """Persistent program caches (on by default; CINFER_CACHE_DIR=off disables them):
+    XLA executables and traced programs under ``~/.cache/cinfer_jax`` (see
+    :mod:`cinfer_jax.programs`)."""
+    from cinfer_jax import programs  # noqa: PLC0415
 
-    if cache.lower() not in ("", "off", "0", "none"):
-        try:
-            os.makedirs(cache, exist_ok=True)
-            jax.config.update("jax_compilation_cache_dir", cache)
-            jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
-        except OSError:
-            _log(f"warning: cannot use compilation cache at {cache}")
+    if programs.default_cache_root() is not None and programs.enable_persistent_cache() is None:
+        _log(f"warning: cannot use the program cache at {programs.default_cache_root()}")
 
 
 def _model_name(name: str) -> str:

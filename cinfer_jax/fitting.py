@@ -109,6 +109,8 @@ class IRLSResult(NamedTuple):
     robust_loss: jnp.ndarray  # () mean Cauchy loss log(1 + E_i) over the real samples
 
 
+jax.export.register_namedtuple_serialization(IRLSResult, serialized_name="cinfer_jax.IRLSResult")
+
 Lanes = Callable[[Callable], Callable]  # per-lane f(x, batch, weights) -> batched f
 
 
@@ -184,7 +186,10 @@ def irls_lanes(model: ConstraintModel, config: FitConfig, alpha0: dict, batch: S
 
     zeros = jnp.zeros(x.shape[:-1])
     init = (x, mask, zeros + jnp.inf, mask, zeros.astype(jnp.int32), zeros.astype(jnp.int32), zeros + jnp.inf)
-    x, _, value, weights, status, steps, robust = jax.lax.fori_loop(0, config.irls_iterations, step, init)
+    # A while loop, not fori_loop: with a static trip count XLA may unroll or clone the
+    # body, which tripled compile time here; the bound is opaque this way.
+    _, (x, _, value, weights, status, steps, robust) = jax.lax.while_loop(
+        lambda c: c[0] < config.irls_iterations, lambda c: (c[0] + 1, step(c[0], c[1])), (jnp.int32(0), init))
     return IRLSResult(unravel_lane(x), value, weights, status, steps, robust)
 
 
@@ -219,6 +224,7 @@ def fit_lanes(model: ConstraintModel, config: FitConfig, keys: jax.Array, batch:
     of the final errors, the same yardstick for every restart) are refitted on all
     samples from where they ended, and only those are returned.
     """
+    programs.traced("fit_lanes")
     use_wrench = config.method.uses_wrench
     stats = jax.vmap(lambda b: data_stats(b, use_wrench))(batch)
     guesses = jax.vmap(lambda k, st: initial_guesses(model, k, st, config.restarts))(keys, stats)
@@ -328,9 +334,14 @@ class FitResult:
                 "restart_objectives": [float(x) for x in self.restart_objectives]}
 
 
-def _paper_terms(model: ConstraintModel, scales: ObjectiveScales, alpha, batch, weights):
-    """``(K_error, W_error)`` of many chosen fits ``(D, ...)`` at once."""
-    return jax.vmap(lambda a, b, w: paper_errors(model, Method.WRENCH, a, b, w, scales))(alpha, batch, weights)
+def _summaries(model: ConstraintModel, scales: ObjectiveScales, alpha, batch, weights):
+    """``(K_error, W_error, geometry)`` of many chosen fits ``(D, ...)`` in one program
+    (eager geometry on the host would compile one tiny program per operation)."""
+    def one(a, b, w):
+        kin, wre = paper_errors(model, Method.WRENCH, a, b, w, scales)
+        return kin, wre, model.geometry(a)
+
+    return jax.vmap(one)(alpha, batch, weights)
 
 
 def best_restarts(results: IRLSResult) -> np.ndarray:
@@ -341,24 +352,28 @@ def best_restarts(results: IRLSResult) -> np.ndarray:
 
 def make_results(model: ConstraintModel, config: FitConfig, batch: SampleBatch, results: IRLSResult,
                  num_samples) -> list[FitResult]:
-    """Pick each recording's best restart and assemble :class:`FitResult` s (one batched
-    evaluation of the paper's error terms for all of them)."""
+    """Pick each recording's best restart and assemble :class:`FitResult` s (the paper's
+    error terms and the geometry of all of them in one batched call)."""
     best = best_restarts(results)
     rows = np.arange(len(best))
     chosen = jax.tree_util.tree_map(lambda x: np.asarray(x)[rows, best], results)
-    kin, wre = programs.get(_paper_terms, model, config.scales)(chosen.params, batch, chosen.weights)
-    kin, wre = np.asarray(kin), np.asarray(wre)
+    kin, wre, geometry = _to_numpy(programs.get(_summaries, model, config.scales)(chosen.params, batch, chosen.weights))
     values = np.asarray(results.objective)
     out = []
     for d, n in enumerate(num_samples):
-        params = jax.tree_util.tree_map(lambda x: x[d], chosen.params)
         out.append(FitResult(
-            model=model.name, method=config.method.value, params=params,
-            geometry=_to_numpy(model.geometry(params)), objective=float(values[d, best[d]]),
+            model=model.name, method=config.method.value, params=jax.tree_util.tree_map(lambda x: x[d], chosen.params),
+            geometry={k: v[d] for k, v in geometry.items()}, objective=float(values[d, best[d]]),
             kinematic_error=float(kin[d]), wrench_error=float(wre[d]),
             weights=np.asarray(chosen.weights[d])[:n], restart_objectives=values[d],
             status=int(chosen.status[d]), num_samples=int(n)))
     return out
+
+
+def seed_key(seed: int) -> np.ndarray:
+    """``jax.random.PRNGKey(seed)`` built on the host (an eager JAX call would compile)."""
+    seed = int(seed)
+    return np.array([(seed >> 32) & 0xFFFFFFFF, seed & 0xFFFFFFFF], dtype=np.uint32)
 
 
 def check_fittable(demo: Demonstration, model: ConstraintModel) -> None:
@@ -380,7 +395,7 @@ def fit(demo: Demonstration, model: str | ConstraintModel = "planar", method: st
     config = config or FitConfig(method=method, restarts=restarts, irls_iterations=irls_iterations)
     check_fittable(demo, model)
     batch = stack_batches([demo])
-    results = fit_many_program(model, config)(jax.random.PRNGKey(seed)[None], batch)
+    results = fit_many_program(model, config)(seed_key(seed)[None], batch)
     return make_results(model, config, batch, results, [len(demo)])[0]
 
 

@@ -1,8 +1,9 @@
 """Per-sample error metrics (paper Section VI-A), all samples at once.
 
 Kinematic: the closest pose ``(r*, q*)`` on the fitted constraint is the paper's penalised
-least squares, solved per sample (vmapped, jitted, Levenberg-Marquardt from the measured
-pose) on the residuals
+least squares, solved per sample (Levenberg-Marquardt from the measured pose; the loop
+over steps outside, the per-sample step vmapped over every sample of every fit) on the
+residuals
 
     [r* - r,  log(conj(q) (x) q*/|q*|),  sqrt(W) Phi(r*, q*),  sqrt(W) (q*^T q* - 1)]
 
@@ -33,12 +34,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from cinfer_jax import programs
 from cinfer_jax.data import Demonstration
-from cinfer_jax.fitting import FitResult, batch_from_demo, stack_batches
+from cinfer_jax.batch import stack_batches
+from cinfer_jax.fitting import FitResult
 from cinfer_jax.geometry import quat_angle, quat_conjugate, quat_log, quat_multiply, safe_norm, safe_normalize
 from cinfer_jax.models.base import ConstraintModel, get_model
 from cinfer_jax.objectives import sample_wrench_fit
-from cinfer_jax.solvers import LevenbergMarquardt
+from cinfer_jax.solvers import LevenbergMarquardt, run_lanes
 
 
 @dataclass(frozen=True)
@@ -61,71 +64,86 @@ class SampleMetrics(NamedTuple):
     e_n: np.ndarray
 
 
+def _closest_pose_residual(model: ConstraintModel, penalty_weight: float, x, r, q, alpha):
+    """Residuals of the closest-pose problem for one sample; ``x = [r* (3), q* (4)]``."""
+    root_w = jnp.sqrt(penalty_weight)
+    r_star, q_star = x[:3], x[3:]
+    angle = quat_log(quat_multiply(quat_conjugate(q), safe_normalize(q_star)))
+    return jnp.concatenate([r_star - r, angle, root_w * model.phi(r_star, q_star, alpha),
+                            root_w * (q_star @ q_star - 1.0)[None]])
+
+
+def closest_poses(model: ConstraintModel, config: MetricConfig, alpha, position, quat, lanes=None):
+    """``(r*, q*)`` of many samples: Levenberg-Marquardt from the measured poses, the loop
+    outside and the per-sample step vmapped inside (traceable).
+
+    ``lanes(f)`` maps a per-sample ``f(x, r, q, alpha)`` over the samples' axes; by default
+    ``position (N, 3)``, ``quat (N, 4)`` share one ``alpha``.
+    """
+    lanes = lanes or (lambda f: jax.vmap(f, in_axes=(0, 0, 0, None)))
+    solver = LevenbergMarquardt(maxiter=config.closest_pose_iterations)
+    res = functools.partial(_closest_pose_residual, model, config.penalty_weight)
+    x0 = jnp.concatenate([position, quat], axis=-1)
+    state = run_lanes(solver, res, x0, (position, quat, alpha), lanes)
+    x = jnp.where(jnp.isfinite(state.cost)[..., None], state.x, x0)
+    return x[..., :3], x[..., 3:] / jnp.linalg.norm(x[..., 3:], axis=-1, keepdims=True)
+
+
 def closest_pose(model: ConstraintModel, alpha, r, q, config: MetricConfig):
     """``(r*, q*)`` for one sample (traceable)."""
-    root_w = jnp.sqrt(config.penalty_weight)
-
-    def residual(x, r, q, alpha):
-        angle = quat_log(quat_multiply(quat_conjugate(q), safe_normalize(x["q"])))
-        return jnp.concatenate([x["r"] - r, angle, root_w * model.phi(x["r"], x["q"], alpha),
-                                root_w * (x["q"] @ x["q"] - 1.0)[None]])
-
-    def cost(x, *args):
-        res = residual(x, *args)
-        return res @ res
-
-    solver = LevenbergMarquardt(maxiter=config.closest_pose_iterations)
-    out = solver.minimize(cost, residual, {"r": r, "q": q}, r, q, alpha)
-    return out.params["r"], safe_normalize(out.params["q"])
+    r_star, q_star = closest_poses(model, config, alpha, r[None], q[None])
+    return r_star[0], q_star[0]
 
 
-def _sample_metrics(model, config, alpha, r, q, v, omega, force, moment):
-    r_star, q_star = closest_pose(model, alpha, r, q, config)
-    d_r = safe_norm(r_star - r)
-    d_q = quat_angle(quat_multiply(quat_conjugate(q), q_star))
+def _wrench_metrics(model, config, alpha, r, q, v, omega, force, moment):
     fit = sample_wrench_fit(model, alpha, r, q, v, omega, force, moment)
     res_f, res_n = safe_norm(fit.force_residual), safe_norm(fit.moment_residual)
     e_f = jnp.where(res_f > config.force_floor, res_f / jnp.maximum(safe_norm(force), config.force_floor), 0.0)
     e_n = jnp.where(res_n > config.moment_floor, res_n / jnp.maximum(safe_norm(moment), config.moment_floor), 0.0)
-    return d_r, d_q, e_f, e_n
+    return e_f, e_n
 
 
-def _batch_metrics(model, config, alpha, batch):
-    """``(d_r, d_q, e_f, e_n)``, (N,) each, of one fit over one (padded) batch."""
-    return jax.vmap(functools.partial(_sample_metrics, model, config), in_axes=(None, 0, 0, 0, 0, 0, 0))(
+def pose_distances(r, q, r_star, q_star):
+    """``(D_r, D_q)`` between measured and closest poses (any leading axes)."""
+    d_r = safe_norm(r_star - r)
+    d_q = quat_angle(quat_multiply(quat_conjugate(q), q_star))
+    return d_r, d_q
+
+
+def batch_metrics(model: ConstraintModel, config: MetricConfig, alpha, batch):
+    """``(d_r, d_q, e_f, e_n)``, (D, N) each, of fits ``alpha (D, ...)`` over stacked
+    (padded) batches ``(D, N, ...)`` (traceable)."""
+    lanes = lambda f: jax.vmap(jax.vmap(f, in_axes=(0, 0, 0, None)), in_axes=(0, 0, 0, 0))  # noqa: E731
+    r_star, q_star = closest_poses(model, config, alpha, batch.position, batch.quat, lanes)
+    d_r, d_q = jax.vmap(jax.vmap(pose_distances))(batch.position, batch.quat, r_star, q_star)
+    per_sample = functools.partial(_wrench_metrics, model, config)
+    e_f, e_n = jax.vmap(jax.vmap(per_sample, in_axes=(None, 0, 0, 0, 0, 0, 0)))(
         alpha, batch.position, batch.quat, batch.velocity, batch.angular_velocity, batch.force, batch.moment)
-
-
-@functools.lru_cache(maxsize=None)
-def metrics_program(model: ConstraintModel, config: MetricConfig):
-    """Jitted ``(alpha, batch) -> (d_r, d_q, e_f, e_n)`` over all (padded) samples."""
-    return jax.jit(functools.partial(_batch_metrics, model, config))
+    return d_r, d_q, e_f, e_n
 
 
 def sample_metrics(demo: Demonstration, fit: FitResult | str, params: dict | None = None,
                    config: MetricConfig | None = None) -> SampleMetrics:
     """Metrics of every sample of ``demo`` against a fit (or a model name and its params)."""
-    model = get_model(fit.model if isinstance(fit, FitResult) else fit)
-    alpha = jax.tree_util.tree_map(jnp.asarray, fit.params if isinstance(fit, FitResult) else params)
-    alpha = model.constrain(alpha)
-    batch = batch_from_demo(demo)
-    out = metrics_program(model, config or MetricConfig())(alpha, batch)
-    return SampleMetrics(*(np.asarray(x)[: len(demo)] for x in out))
-
-
-@functools.lru_cache(maxsize=None)
-def metrics_many_program(model: ConstraintModel, config: MetricConfig):
-    """Jitted ``(alpha (D, ...), batches (D, N, ...)) -> (d_r, d_q, e_f, e_n) (D, N)``."""
-    return jax.jit(jax.vmap(functools.partial(_batch_metrics, model, config)))
+    if isinstance(fit, FitResult):
+        return sample_metrics_many([demo], [fit], config)[0]
+    return _metrics_of(get_model(fit), [demo], [params], config)[0]
 
 
 def sample_metrics_many(demos, fits, config: MetricConfig | None = None) -> list[SampleMetrics]:
     """:func:`sample_metrics` of many demonstrations (each with its own fit of one model)
     in one call, padded to a common size: one compiled program per model instead of
     one per segment length (what made a warm ``cinfer infer`` slow)."""
-    demos, fits = list(demos), list(fits)
-    model = get_model(fits[0].model)
-    alpha = jax.tree_util.tree_map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *[f.params for f in fits])
-    alpha = jax.vmap(model.constrain)(alpha)
-    out = metrics_many_program(model, config or MetricConfig())(alpha, stack_batches(demos))
+    fits = list(fits)
+    return _metrics_of(get_model(fits[0].model), demos, [f.params for f in fits], config)
+
+
+def _metrics_of(model, demos, params, config) -> list[SampleMetrics]:
+    demos = list(demos)
+    alpha = jax.tree_util.tree_map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *params)
+    out = programs.get(_constrained_metrics, model, config or MetricConfig())(alpha, stack_batches(demos))
     return [SampleMetrics(*(np.asarray(x)[i, : len(d)] for x in out)) for i, d in enumerate(demos)]
+
+
+def _constrained_metrics(model, config, alpha, batch):
+    return batch_metrics(model, config, jax.vmap(model.constrain)(alpha), batch)

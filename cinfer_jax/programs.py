@@ -1,18 +1,26 @@
-"""The one cache of compiled programs.
+"""The one cache of compiled programs, in memory and (optionally) across processes.
 
 Every jitted program of the package is obtained here, keyed by the function that builds
 its computation and the static values it is specialised on (a model, a config)::
 
-    program = programs.get(fit_lanes, model, config)   # jax.jit(partial(fit_lanes, model, config))
+    program = programs.get(fit_lanes, model, config)   # jit(partial(fit_lanes, model, config))
     out = program(keys, batch)                          # data as arguments, never closed over
 
-``jax.jit`` then keeps one executable per argument shape (padding bucket) inside that
-program.  The cache is bounded (least recently used programs are dropped beyond
+``jax.jit`` keeps one executable per argument shape (padding bucket) inside a program.
+The cache is bounded (least recently used programs are dropped beyond
 :data:`MAX_PROGRAMS`): each live XLA:CPU executable keeps its machine code mapped, and a
 paper-size sweep once held ~200 of them until LLVM failed with "Cannot allocate memory"
-(the kernel's map-count limit).  :func:`clear` drops everything, including JAX's own
-caches.  With the persistent compilation cache on (the CLI turns it on), a program
-needed again loads from disk instead of recompiling.
+(the kernel's map-count limit).  :func:`clear` drops everything, including JAX's caches.
+
+**Across processes** (:func:`enable_persistent_cache`, on in the CLI): JAX's persistent
+compilation cache skips only XLA compilation; tracing and lowering (seconds per program
+on CPU) would still be paid by every process.  So each traced and lowered program is
+also saved with :mod:`jax.export`, keyed by the function, the static values (a model by
+its name and the hash of the source file that defines it), the argument shapes and
+dtypes, and the versions of jax, jaxlib and cinfer_jax (with a hash of the package's
+own sources, so an edited checkout never loads a stale program).  A later process
+deserialises it in milliseconds and compiles it from the XLA cache.  Stale, corrupt or
+unreadable entries are ignored and rebuilt, never an error.
 
 Static values must be hashable; models hash by identity, configs are frozen dataclasses.
 """
@@ -20,28 +28,93 @@ Static values must be hashable; models hash by identity, configs are frozen data
 from __future__ import annotations
 
 import functools
+import hashlib
+import inspect
+import os
+import tempfile
 from collections import OrderedDict
+from pathlib import Path
 from typing import Callable
 
 import jax
+import numpy as np
 
 MAX_PROGRAMS = 48
 
-_CACHE: "OrderedDict[tuple, Callable]" = OrderedDict()
-_STATS = {"built": 0, "evicted": 0}
+_CACHE: "OrderedDict[tuple, Program]" = OrderedDict()
+_STATS = {"built": 0, "evicted": 0, "exported": 0, "loaded": 0, "load_failed": 0}
+_TRACES: dict = {}
+_PERSIST = {"dir": None}
 
 
-def get(fn: Callable, *static, **jit_options) -> Callable:
-    """``jax.jit(functools.partial(fn, *static), **jit_options)``, built once per key."""
+def traced(name: str) -> None:
+    """Count one trace of a program body (call it from inside the traced function: it
+    runs once per trace, never when a compiled program is reused)."""
+    _TRACES[name] = _TRACES.get(name, 0) + 1
+
+
+def traces() -> dict:
+    """``{program body name: times traced}`` in this process."""
+    return dict(_TRACES)
+
+
+class Program:
+    """A jitted function, plus its exported forms per argument signature when persistent."""
+
+    def __init__(self, fn: Callable, static: tuple, jit_options: dict):
+        self.fn, self.static = fn, static
+        self.jitted = jax.jit(functools.partial(fn, *static), **jit_options)
+        self._key = _static_key(fn, static) if not jit_options else None
+        self._exported: dict = {}
+
+    def __call__(self, *args):
+        directory = _PERSIST["dir"]
+        if directory is None or self._key is None:
+            return self.jitted(*args)
+        signature = _signature(args)
+        program = self._exported.get(signature)
+        if program is None:
+            program = self._exported[signature] = self._load_or_export(Path(directory), signature, args)
+        return program(*args)
+
+    def _cache_size(self) -> int:
+        """Compiled executables held (one per argument signature)."""
+        return self.jitted._cache_size() + len(self._exported)
+
+    def _load_or_export(self, directory: Path, signature: str, args) -> Callable:
+        digest = hashlib.sha256((self._key + signature + _environment_key()).encode()).hexdigest()[:32]
+        path = directory / f"{self.fn.__name__}-{digest}.jaxexport"
+        if path.is_file():
+            try:
+                exported = jax.export.deserialize(bytearray(path.read_bytes()))
+                _STATS["loaded"] += 1
+                return jax.jit(exported.call)
+            except Exception:  # noqa: BLE001  (stale or corrupt: rebuild below)
+                _STATS["load_failed"] += 1
+        try:
+            exported = jax.export.export(self.jitted)(*args)
+            data = exported.serialize()
+        except Exception:  # noqa: BLE001  (not exportable here: stay in memory)
+            return self.jitted
+        try:
+            directory.mkdir(parents=True, exist_ok=True)
+            with tempfile.NamedTemporaryFile(dir=directory, delete=False, suffix=".tmp") as fh:
+                fh.write(data)
+            os.replace(fh.name, path)  # atomic: concurrent processes never read half a file
+            _STATS["exported"] += 1
+        except OSError:
+            pass  # a read-only cache still works in memory
+        return jax.jit(exported.call)
+
+
+def get(fn: Callable, *static, **jit_options) -> Program:
+    """The program ``jit(partial(fn, *static), **jit_options)``, built once per key."""
     key = (fn, static, tuple(sorted(jit_options.items())))
     program = _CACHE.get(key)
     if program is None:
-        program = jax.jit(functools.partial(fn, *static), **jit_options)
-        _CACHE[key] = program
+        program = _CACHE[key] = Program(fn, static, jit_options)
         _STATS["built"] += 1
-        while len(_CACHE) > MAX_PROGRAMS:
-            _CACHE.popitem(last=False)
-            _STATS["evicted"] += 1
+        _bound()
     else:
         _CACHE.move_to_end(key)
     return program
@@ -52,9 +125,7 @@ def put(key: tuple, program: Callable) -> Callable:
     _CACHE[key] = program
     _CACHE.move_to_end(key)
     _STATS["built"] += 1
-    while len(_CACHE) > MAX_PROGRAMS:
-        _CACHE.popitem(last=False)
-        _STATS["evicted"] += 1
+    _bound()
     return program
 
 
@@ -65,6 +136,12 @@ def lookup(key: tuple) -> Callable | None:
     return program
 
 
+def _bound() -> None:
+    while len(_CACHE) > MAX_PROGRAMS:
+        _CACHE.popitem(last=False)
+        _STATS["evicted"] += 1
+
+
 def clear() -> None:
     """Drop every compiled program this package and JAX hold in memory."""
     _CACHE.clear()
@@ -72,5 +149,90 @@ def clear() -> None:
 
 
 def info() -> dict:
-    """``{"live": programs held, "built": ever built, "evicted": dropped by the bound}``."""
+    """``{"live": programs held, "built", "evicted", "exported", "loaded", "load_failed"}``."""
     return {"live": len(_CACHE), **_STATS}
+
+
+# -- across processes ----------------------------------------------------------------------
+
+def default_cache_root() -> Path | None:
+    """``$CINFER_CACHE_DIR`` or ``~/.cache/cinfer_jax``; ``None`` when set to off/0/none."""
+    root = os.environ.get("CINFER_CACHE_DIR", os.path.join(os.path.expanduser("~"), ".cache", "cinfer_jax"))
+    return None if root.strip().lower() in ("", "off", "0", "none") else Path(root)
+
+
+def enable_persistent_cache(root: str | os.PathLike | None = None) -> Path | None:
+    """Persist compiled programs under ``root`` (default :func:`default_cache_root`):
+    XLA executables in ``root/xla`` (JAX's compilation cache) and traced programs in
+    ``root/programs``.  Returns the root, or ``None`` if disabled or not writable."""
+    root = Path(root) if root is not None else default_cache_root()
+    if root is None:
+        return None
+    try:
+        (root / "xla").mkdir(parents=True, exist_ok=True)
+        (root / "programs").mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return None
+    jax.config.update("jax_compilation_cache_dir", str(root / "xla"))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    _PERSIST["dir"] = str(root / "programs")
+    return root
+
+
+def disable_persistent_cache() -> None:
+    """Stop saving and loading traced programs (the XLA cache setting is left as is)."""
+    _PERSIST["dir"] = None
+
+
+def _signature(args) -> str:
+    leaves, treedef = jax.tree_util.tree_flatten(args)
+    return str(treedef) + "|" + ";".join(f"{np.shape(x)}:{np.result_type(x)}" for x in leaves)
+
+
+@functools.lru_cache(maxsize=None)
+def _environment_key() -> str:
+    """Versions and the hash of cinfer_jax's own sources."""
+    import jaxlib  # noqa: PLC0415
+
+    from cinfer_jax import __version__  # noqa: PLC0415
+
+    package = Path(__file__).resolve().parent
+    digest = hashlib.sha256()
+    for path in sorted(package.rglob("*.py")):
+        digest.update(path.relative_to(package).as_posix().encode())
+        digest.update(path.read_bytes())
+    return (f"jax={jax.__version__};jaxlib={jaxlib.__version__};cinfer_jax={__version__};"
+            f"src={digest.hexdigest()};x64={jax.config.jax_enable_x64};backend={jax.default_backend()}")
+
+
+def _static_key(fn: Callable, static: tuple) -> str | None:
+    """A process-independent key of ``fn`` and its static values, or ``None`` when one of
+    them cannot be identified across processes (then the program stays in memory)."""
+    parts = [f"{fn.__module__}.{fn.__qualname__}"]
+    for value in static:
+        part = _value_key(value)
+        if part is None:
+            return None
+        parts.append(part)
+    return "|".join(parts)
+
+
+def _value_key(value) -> str | None:
+    from cinfer_jax.models.base import ConstraintModel  # noqa: PLC0415
+
+    if isinstance(value, ConstraintModel):
+        source = _source_hash(value.phi)
+        return None if source is None else f"model:{value.name}:{source}"
+    if isinstance(value, (int, float, str, bool, type(None), tuple)) or hasattr(value, "__dataclass_fields__"):
+        text = repr(value)
+        return None if " at 0x" in text else text  # an object without a stable repr
+    return None
+
+
+def _source_hash(fn: Callable) -> str | None:
+    try:
+        path = inspect.getsourcefile(fn)
+        return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16] if path else None
+    except (TypeError, OSError):
+        return None

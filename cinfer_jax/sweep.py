@@ -16,7 +16,6 @@ with one ``N`` per job give the same numbers.
 from __future__ import annotations
 
 import dataclasses
-import functools
 from dataclasses import dataclass, field
 from typing import Callable, NamedTuple, Sequence
 
@@ -24,10 +23,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from cinfer_jax import programs
 from cinfer_jax.data import Demonstration
 from cinfer_jax.fitting import FitConfig, bucket_size, run_many, stack_batches
 from cinfer_jax.geometry import safe_norm
-from cinfer_jax.metrics import MetricConfig, closest_pose
+from cinfer_jax.metrics import MetricConfig, closest_poses
 from cinfer_jax.models.base import ConstraintModel, get_model
 from cinfer_jax.objectives import check_method
 
@@ -89,20 +89,13 @@ def draw_windows(lengths: Sequence[int], n: int, count: int, seed: int) -> list[
     return [(int(i), int(rng.integers(0, lengths[i] - n + 1))) for i in which]
 
 
-def _mean_position_error(model: ConstraintModel, metric: MetricConfig, alpha, reference) -> jnp.ndarray:
-    """Masked mean ``D_r`` (m) of one fit over one reference batch."""
-    def one(r, q):
-        r_star, _ = closest_pose(model, alpha, r, q, metric)
-        return safe_norm(r_star - r)
-
-    d_r = jax.vmap(one)(reference.position, reference.quat)
-    return jnp.sum(d_r * reference.mask) / jnp.maximum(jnp.sum(reference.mask), 1.0)
-
-
-@functools.lru_cache(maxsize=None)
-def fit_error_program(model: ConstraintModel, metric: MetricConfig):
-    """Jitted ``(alpha (W, ...), references (W, M, ...)) -> (W,)`` mean ``D_r`` per fit."""
-    return jax.jit(jax.vmap(functools.partial(_mean_position_error, model, metric)))
+def mean_position_errors(model: ConstraintModel, metric: MetricConfig, alpha, references) -> jnp.ndarray:
+    """``(W,)`` masked mean ``D_r`` (m) of fits ``alpha (W, ...)`` over references ``(W, M, ...)``."""
+    lanes = lambda f: jax.vmap(jax.vmap(f, in_axes=(0, 0, 0, None)), in_axes=(0, 0, 0, 0))  # noqa: E731
+    r_star, _ = closest_poses(model, metric, alpha, references.position, references.quat, lanes)
+    d_r = safe_norm(r_star - references.position)
+    mask = references.mask
+    return jnp.sum(d_r * mask, axis=-1) / jnp.maximum(jnp.sum(mask, axis=-1), 1.0)
 
 
 def _subsample(demo: Demonstration, stride: int) -> Demonstration:
@@ -136,7 +129,7 @@ def fit_vs_samples(model: str | ConstraintModel, recordings: Sequence[Recording]
             best = np.argmin(np.where(np.isfinite(out.objective), out.objective, np.inf), axis=1)
             alpha = jax.tree_util.tree_map(lambda x: x[np.arange(len(demos)), best], out.params)
             refs = stack_batches([references[i] for i, _ in windows], pad_to=ref_size)
-            errors = np.asarray(fit_error_program(model, config.metric)(alpha, refs))
+            errors = np.asarray(programs.get(mean_position_errors, model, config.metric)(alpha, refs))
             for w, ((rec, start), err) in enumerate(zip(windows, errors)):
                 rows.append({"model": model.name, "method": method, "n_samples": n, "window": w, "recording": rec,
                              "start": start, "error_m": float(err),

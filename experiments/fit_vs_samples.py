@@ -22,7 +22,7 @@ from omegaconf import DictConfig
 import common
 import schema
 from cinfer_jax import plotting
-from cinfer_jax.fitting import release_programs
+from cinfer_jax import programs
 from cinfer_jax.sweep import SweepConfig, fit_vs_samples, summarize
 
 HIGH_DOF = ("point_on_plane", "planar_relaxed", "planar", "point_on_line")  # paper Fig. 6
@@ -50,7 +50,7 @@ def run(cfg: DictConfig, out_dir: Path) -> dict:
         recordings = common.sweep_recordings(cfg, model)
         common.progress(f"{model}: {len(recordings)} recordings, N in {list(counts)}, methods {list(methods)}")
         rows += fit_vs_samples(model, recordings, sweep, common.progress)
-        release_programs()  # bounded memory across models (see its docstring)
+        programs.clear()  # bounded memory across models (see cinfer_jax.programs)
     summary = summarize(rows)
     common.write_csv(rows, out_dir / "fit_vs_samples.csv")
     common.write_csv(summary, out_dir / "summary.csv")

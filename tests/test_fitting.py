@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import cinfer_jax as cj
-from cinfer_jax import evaluation, fitting, friction, solvers, synthetic
+from cinfer_jax import evaluation, fitting, friction, programs, solvers, synthetic
 from cinfer_jax.geometry import rotation_matrix
 from cinfer_jax.models import BUILTIN_MODELS, Param
 from conftest import demo_and_truth
@@ -82,10 +82,28 @@ def test_batched_restarts_equal_individual_fits():
 
 
 def test_best_restart_is_returned():
+    """A 10 s recording explores its 8 restarts on a subsample and polishes the best 2 on
+    all samples; a short one fits all 8 on all samples."""
     demo, _ = demo_and_truth("axial_relaxed", seed=11)
+    config = fitting.FitConfig()
+    assert config.explores(fitting.bucket_size(len(demo))) and not config.explores(fitting.bucket_size(200))
     result = cj.fit(demo, "axial_relaxed", "wrench")
     assert result.objective == pytest.approx(np.nanmin(result.restart_objectives))
-    assert len(result.restart_objectives) == 8
+    assert len(result.restart_objectives) == config.polish
+    short = cj.fit(demo[:200], "axial_relaxed", "wrench")
+    assert len(short.restart_objectives) == 8
+    assert short.objective == pytest.approx(np.nanmin(short.restart_objectives))
+
+
+def test_exploring_on_a_subsample_finds_the_same_fit():
+    """Restarts explored on 256 of 1200 samples, the best polished on all: the same
+    optimum as fitting every restart on every sample."""
+    demo, truth = demo_and_truth("point_on_plane", seed=11)
+    explored = cj.fit(demo, "point_on_plane", config=fitting.FitConfig(restarts=4, irls_iterations=5))
+    full = cj.fit(demo, "point_on_plane", config=fitting.FitConfig(restarts=4, irls_iterations=5, explore_samples=0))
+    assert explored.objective == pytest.approx(full.objective, rel=1e-6)
+    errors = evaluation.geometry_errors(full.geometry, explored.geometry)
+    assert max(errors.values()) < 1e-3, errors
 
 
 def test_short_segment_pads_and_fits():
@@ -148,7 +166,7 @@ def test_no_recompilation_within_a_size_bucket():
     """Sample counts in one padding bucket share one compiled program; a new bucket adds one."""
     demo, _ = demo_and_truth("planar_relaxed", seed=11)
     config = fitting.FitConfig(restarts=2, irls_iterations=1)
-    program = fitting.fit_program(cj.get_model("planar_relaxed"), config)
+    program = fitting.fit_many_program(cj.get_model("planar_relaxed"), config)
     for n in (100, 110, 128):  # bucket 128
         cj.fit(demo[:n], "planar_relaxed", config=config)
     assert program._cache_size() == 1
@@ -170,13 +188,31 @@ def test_chunked_many_equals_one_call():
     np.testing.assert_allclose(chunked.params["normal_rotvec"], whole.params["normal_rotvec"], rtol=1e-8, atol=1e-12)
 
 
-def test_release_programs_then_fit_again():
+def test_clear_programs_then_fit_again():
     """Long sweeps drop compiled programs between models; fitting afterwards recompiles
     and gives the same answer."""
     demo, _ = demo_and_truth("planar_relaxed", seed=3)
     config = fitting.FitConfig(restarts=1, irls_iterations=1)
     before = cj.fit(demo[:40], "planar_relaxed", config=config)
-    fitting.release_programs()
-    assert fitting.fit_program.cache_info().currsize == 0
+    programs.clear()
+    assert programs.info()["live"] == 0
     after = cj.fit(demo[:40], "planar_relaxed", config=config)
     np.testing.assert_allclose(after.objective, before.objective, rtol=1e-12)
+
+
+def test_second_fit_does_not_retrace():
+    """The same model, config and padding bucket reuse the traced and compiled program:
+    a second fit traces nothing (counted by JAX's own tracing of the program body)."""
+    demo, _ = demo_and_truth("planar_relaxed", seed=4)
+    config = fitting.FitConfig(restarts=2, irls_iterations=2)
+    cj.fit(demo[:100], "planar_relaxed", config=config)
+    before = dict(programs.traces())
+    cj.fit(demo[:110], "planar_relaxed", config=config)  # same bucket (128), other data
+    assert programs.traces() == before
+    cj.fit(demo[:150], "planar_relaxed", config=config)  # bucket 192: traced once more
+    assert programs.traces()["fit_lanes"] == before["fit_lanes"] + 1
+
+
+def test_program_cache_is_bounded():
+    live = programs.info()["live"]
+    assert live <= programs.MAX_PROGRAMS
