@@ -1,51 +1,54 @@
 """Comparing fitted geometry with ground truth (synthetic data, tests, experiments).
 
-Planes and lines have no preferred sign, so directions are compared as lines (the angle
-between ``a`` and ``+-b``), plane offsets after aligning the normals, and a line's
-``point`` by its distance from the true line.
+Each entry is scored by its model-declared type (:mod:`cinfer_jax.models.geometry_types`):
+directions as lines in degrees (the angle between ``a`` and ``+-b``), points and lengths
+in metres (a line's point by its distance from the true line, a plane offset after
+aligning the normals), pitches as relative errors.
 """
 
 from __future__ import annotations
 
-import numpy as np
+from typing import Mapping
 
-DIRECTION_KEYS = ("normal", "direction", "axis", "body_normal")
+from cinfer_jax.models.base import ConstraintModel, get_model, list_models
+from cinfer_jax.models.geometry_types import Quantity, line_angle_deg  # noqa: F401  (re-exported)
 
-
-def _unit(v):
-    v = np.asarray(v, dtype=float)
-    return v / max(np.linalg.norm(v), 1e-300)
+UNIT_NAMES = {"deg": "angle_deg", "m": "distance_m", "ratio": "relative"}
 
 
-def line_angle_deg(a, b) -> float:
-    """Angle between the lines along ``a`` and ``b`` in degrees, in [0, 90]."""
-    c = abs(float(_unit(a) @ _unit(b)))
-    return float(np.degrees(np.arccos(min(c, 1.0))))
+def geometry_types(truth: Mapping, model: str | ConstraintModel | None = None) -> dict[str, Quantity]:
+    """The types of the entries of ``truth``: the model's, or, with no model given, those
+    of the first registered model whose geometry has exactly these keys (plain
+    quantities if none has)."""
+    if model is not None:
+        return dict(get_model(model).geometry_types)
+    keys = set(truth)
+    for name in list_models():
+        types = get_model(name).geometry_types
+        if set(types) == keys and get_model(name).geometry_spec is not None:
+            return dict(types)
+    return {k: Quantity() for k in truth}
 
 
-def geometry_errors(truth: dict, fitted: dict) -> dict[str, float]:
-    """Per-key error: degrees for directions, metres for everything else."""
-    out = {}
-    for key, true in truth.items():
-        got = np.asarray(fitted[key], dtype=float)
-        true = np.asarray(true, dtype=float)
-        if key in DIRECTION_KEYS:
-            out[key] = line_angle_deg(got, true)
-        elif key == "offset":  # plane n . x = d: flip d with the normal
-            sign = np.sign(_unit(fitted["normal"]) @ _unit(truth["normal"])) or 1.0
-            out[key] = abs(sign * float(got) - float(true))
-        elif key == "point" and "direction" in truth:  # distance of the fitted point from the true line
-            d = _unit(truth["direction"])
-            rel = got - true
-            out[key] = float(np.linalg.norm(rel - (rel @ d) * d))
-        else:
-            out[key] = float(np.linalg.norm(got - true))
+def error_units(model: str | ConstraintModel) -> dict[str, str]:
+    """``{key: unit}`` of a model's geometry errors: ``"deg"``, ``"m"`` or ``"ratio"``."""
+    return {k: t.unit for k, t in get_model(model).geometry_types.items()}
+
+
+def geometry_errors(truth: Mapping, fitted: Mapping, model: str | ConstraintModel | None = None) -> dict[str, float]:
+    """Per-key error, by type: degrees for directions, metres for points and lengths,
+    a ratio for pitches."""
+    types = geometry_types(truth, model)
+    return {key: types[key].error(key, truth, fitted) for key in truth}
+
+
+def summarize_errors(truth: Mapping, fitted: Mapping, model: str | ConstraintModel | None = None) -> dict[str, float]:
+    """``{"angle_deg": worst direction error, "distance_m": worst point/length error}``,
+    plus ``"relative"`` (worst pitch error) where the geometry has one."""
+    types = geometry_types(truth, model)
+    errs = geometry_errors(truth, fitted, model)
+    out = {"angle_deg": 0.0, "distance_m": 0.0}
+    for key, err in errs.items():
+        name = UNIT_NAMES.get(types[key].unit, "other")
+        out[name] = max(out.get(name, 0.0), err)
     return out
-
-
-def summarize_errors(truth: dict, fitted: dict) -> dict[str, float]:
-    """``{"angle_deg": worst direction error, "distance_m": worst point/offset error}``."""
-    errs = geometry_errors(truth, fitted)
-    angles = [v for k, v in errs.items() if k in DIRECTION_KEYS]
-    dists = [v for k, v in errs.items() if k not in DIRECTION_KEYS]
-    return {"angle_deg": max(angles, default=0.0), "distance_m": max(dists, default=0.0)}

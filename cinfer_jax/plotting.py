@@ -1,6 +1,7 @@
 """Figures: a recording's trajectory with inferred segments coloured and the fitted
-constraints drawn (planes as patches, lines as segments, circles as circles), and the
-paper's evaluation figures (fit error versus samples, confusion matrices)."""
+constraints drawn by their geometry types (planes as patches, lines as segments, circles
+as circles; :mod:`cinfer_jax.models.geometry_types`), and the paper's evaluation figures
+(fit error versus samples, confusion matrices)."""
 
 from __future__ import annotations
 
@@ -9,41 +10,16 @@ from pathlib import Path
 import numpy as np
 
 
-def _basis(normal):
-    normal = np.asarray(normal, float) / np.linalg.norm(normal)
-    helper = np.array([1.0, 0, 0]) if abs(normal[0]) < 0.9 else np.array([0, 1.0, 0])
-    a = np.cross(normal, helper)
-    a /= np.linalg.norm(a)
-    return a, np.cross(normal, a)
-
-
 def draw_constraint(ax, model: str, geometry: dict, points: np.ndarray, color) -> None:
-    """Draw one fitted constraint near the samples ``points`` (n, 3) it explains."""
+    """Draw one fitted constraint near the samples ``points`` (n, 3) it explains, entry by
+    entry as the model types them (planes as patches, lines and axes as segments, circles,
+    points as markers; body-frame entries are not drawn)."""
+    from cinfer_jax.models.base import get_model  # noqa: PLC0415
+
     centre = points.mean(axis=0)
     extent = max(float(np.ptp(points, axis=0).max()), 0.05)
-    if "normal" in geometry:  # planes
-        n = np.asarray(geometry["normal"])
-        a, b = _basis(n)
-        c = centre - (n @ centre - float(geometry["offset"])) * n
-        u, v = np.meshgrid(np.linspace(-0.6, 0.6, 2) * extent, np.linspace(-0.6, 0.6, 2) * extent)
-        xyz = c[:, None, None] + a[:, None, None] * u + b[:, None, None] * v
-        ax.plot_surface(*xyz, color=color, alpha=0.25, linewidth=0)
-    elif "radius" in geometry:  # circles
-        a, b = _basis(geometry["axis"])
-        th = np.linspace(0, 2 * np.pi, 100)
-        c = np.asarray(geometry["center"])
-        circle = c + float(geometry["radius"]) * (np.cos(th)[:, None] * a + np.sin(th)[:, None] * b)
-        ax.plot(*circle.T, color=color, lw=1.5, ls="--")
-    elif "direction" in geometry:  # lines
-        d = np.asarray(geometry["direction"])
-        p = np.asarray(geometry["point"])
-        p = p + ((centre - p) @ d) * d
-        seg = p + np.outer(np.array([-0.7, 0.7]) * extent, d)
-        ax.plot(*seg.T, color=color, lw=2.0, ls="--")
-    elif "axis" in geometry:  # hinges: the axis through the centre
-        d, c = np.asarray(geometry["axis"]), np.asarray(geometry["center"])
-        seg = c + np.outer(np.array([-0.5, 0.5]) * extent, d)
-        ax.plot(*seg.T, color=color, lw=2.0, ls="--")
+    for key, kind in get_model(model).geometry_types.items():
+        kind.draw(ax, key, geometry, centre, extent, color)
 
 
 def _pyplot():

@@ -26,7 +26,7 @@ from cinfer_jax.models import BUILTIN_MODELS
 from cinfer_jax.segmentation import InferenceConfig, infer, span_iou
 from cinfer_jax.selection import (
     SelectionConfig, confusion_matrix, fit_penalty, likelihoods, penalized_choice, select_many)
-from cinfer_jax.sweep import INDEPENDENT_REFERENCE, Recording
+from cinfer_jax.sweep import Recording, independent_reference
 from cinfer_jax.synthetic import SyntheticConfig, generate
 
 Progress = Callable[[str], None] | None
@@ -64,7 +64,7 @@ def sweep_recordings(model: str, population: Population | None = None) -> list[R
     for seed in population.seeds(model):
         demo, _ = generate(model, seed=seed, config=long)
         first, second = demo[:half], demo[half:]
-        out.append(Recording(first, second if model in INDEPENDENT_REFERENCE else first))
+        out.append(Recording(first, second if independent_reference(model) else first))
     return out
 
 

@@ -31,9 +31,12 @@ from cinfer_jax.metrics import MetricConfig, closest_pose
 from cinfer_jax.models.base import ConstraintModel, get_model
 from cinfer_jax.objectives import check_method
 
-# Models scored against an independent recording (paper: "since the fitting requires a
-# significant amount of the original 10 second demonstration").
-INDEPENDENT_REFERENCE = ("point_on_plane", "point_on_line")
+
+def independent_reference(model: str | ConstraintModel) -> bool:
+    """Whether the model's sweep fits are scored on an independent recording (the model
+    says so, ``independent_reference=True``; paper: "since the fitting requires a
+    significant amount of the original 10 second demonstration")."""
+    return get_model(model).independent_reference
 
 
 class Recording(NamedTuple):

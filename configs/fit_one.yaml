@@ -1,7 +1,7 @@
-# Fit one model to one demonstration:  python experiments/fit_one.py model=planar fit=kinematic
+# Fit one model to one demonstration:  python experiments/fit_one.py model.name=planar fit=kinematic
 defaults:
   - fit_one_schema
-  - model: planar_relaxed
+  - model: default
   - fit: wrench
   - data: synthetic
   - hydra: default

@@ -1,8 +1,8 @@
 # Experiment 1 (paper Figs. 6, 8): fit error versus contiguous samples.
-#   python experiments/fit_vs_samples.py [model=point_on_plane] [experiment=paper_fit_vs_samples]
+#   python experiments/fit_vs_samples.py [model.name=point_on_plane] [experiment=paper_fit_vs_samples]
 defaults:
   - fit_vs_samples_schema
-  - model: planar_relaxed
+  - model: default
   - fit: both
   - data: synthetic
   - population: paper

@@ -16,7 +16,7 @@ from omegaconf import DictConfig
 import cinfer_jax as cj
 from cinfer_jax import solvers, studies, synthetic
 from cinfer_jax.cli import setup_compilation_cache
-from cinfer_jax.sweep import INDEPENDENT_REFERENCE, Recording
+from cinfer_jax.sweep import Recording, independent_reference
 
 log = logging.getLogger("cinfer_jax.experiments")
 
@@ -69,7 +69,7 @@ def sweep_recordings(cfg: DictConfig, model: str) -> list[Recording]:
     if cfg.data.kind != "csv":
         raise ValueError(f"unknown data.kind {cfg.data.kind!r} (synthetic or csv)")
     demos = csv_recordings(cfg.data, model)
-    if model in INDEPENDENT_REFERENCE and len(demos) > 1:
+    if independent_reference(model) and len(demos) > 1:
         return [Recording(d, demos[(i + 1) % len(demos)]) for i, d in enumerate(demos)]
     return [Recording(d, d) for d in demos]
 

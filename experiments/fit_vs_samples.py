@@ -25,14 +25,19 @@ from cinfer_jax import plotting
 from cinfer_jax.fitting import release_programs
 from cinfer_jax.sweep import SweepConfig, fit_vs_samples, summarize
 
-HIGH_DOF = ("point_on_plane", "planar_relaxed", "planar", "point_on_line")  # paper Fig. 6
-LOW_DOF = ("prismatic", "prismatic_relaxed", "axial", "axial_relaxed")  # paper Fig. 8
+def dof_groups(models) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """(high-DOF, low-DOF) models, by the models' own DOF (3 or more: high; cf. paper Figs. 6, 8)."""
+    from cinfer_jax.models import get_model  # noqa: PLC0415
+
+    models = list(dict.fromkeys(models))
+    return (tuple(m for m in models if get_model(m).dof >= 3), tuple(m for m in models if get_model(m).dof < 3))
 
 
 def figures(summary: list[dict], out_dir: Path, rate: float) -> list[Path]:
     paths = []
-    for name, group, title in (("fit_vs_samples_high_dof.png", HIGH_DOF, "high-DOF models"),
-                               ("fit_vs_samples_low_dof.png", LOW_DOF, "low-DOF models")):
+    high_dof, low_dof = dof_groups(r["model"] for r in summary)
+    for name, group, title in (("fit_vs_samples_high_dof.png", high_dof, "high-DOF models"),
+                               ("fit_vs_samples_low_dof.png", low_dof, "low-DOF models")):
         if any(r["model"] in group for r in summary):
             paths.append(plotting.plot_fit_vs_samples(summary, group, out_dir / name, title, rate))
     return paths

@@ -18,7 +18,9 @@ import schema  # noqa: E402
 
 schema.register()
 
-MODELS = sorted(p.stem for p in (CONFIGS / "model").glob("*.yaml"))
+from cinfer_jax.models import BUILTIN_MODELS, list_models  # noqa: E402
+
+MODELS = list_models()  # every registered model, built-in and new
 PRIMARY = {"fit_one": None, "fit_vs_samples": "paper_fit_vs_samples", "model_selection": "paper_model_selection",
            "situated": "paper_situated"}
 LAUNCHERS = sorted(p.stem for p in (CONFIGS / "hydra" / "launcher").glob("*.yaml"))
@@ -29,10 +31,27 @@ def composed(name, overrides=(), hydra=False):
         return compose(config_name=name, overrides=list(overrides), return_hydra_config=hydra)
 
 
-def test_one_model_config_per_builtin_model():
-    from cinfer_jax.models import BUILTIN_MODELS
+def test_one_model_config_accepts_any_registered_model():
+    assert [p.stem for p in (CONFIGS / "model").glob("*.yaml")] == ["default"]
+    assert composed("fit_one").model.name == "planar_relaxed"
 
-    assert set(MODELS) == set(BUILTIN_MODELS)
+
+def test_model_config_imports_a_user_module(tmp_path):
+    """``model.name=<file.py>:<name>`` imports the module that registers the model."""
+    import cinfer_jax as cj
+
+    path = tmp_path / "my_models.py"
+    path.write_text("import cinfer_jax as cj\n"
+                    "from cinfer_jax.models import Param, Point\n"
+                    "@cj.register_model('cfg_user_model', params={'c': Param((3,), init='position')},\n"
+                    "                   friction=cj.friction.frictionless, geometry={'c': Point()})\n"
+                    "def cfg_user_model(r, q, alpha):\n"
+                    "    return r - alpha['c']\n")
+    try:
+        cfg = composed("fit_one", [f"model.name={path}:cfg_user_model"])
+        assert cj.get_model(cfg.model.name).name == "cfg_user_model" and cj.get_model("cfg_user_model").dof == 3
+    finally:
+        cj.models.unregister_model("cfg_user_model")
 
 
 def test_every_experiment_file_is_used():
@@ -43,7 +62,7 @@ def test_every_experiment_file_is_used():
 @pytest.mark.parametrize("fit", ["wrench", "kinematic"])
 @pytest.mark.parametrize("model", MODELS)
 def test_model_and_fit_configs_compose(model, fit):
-    cfg = composed("fit_one", [f"model={model}", f"fit={fit}"])
+    cfg = composed("fit_one", [f"model.name={model}", f"fit={fit}"])
     assert cfg.model.name == model and cfg.fit.method == fit and cfg.fit.restarts >= 1
 
 
@@ -62,7 +81,7 @@ def test_primary_and_experiment_configs_compose(primary):
 
 def test_paper_sweep_covers_all_models():
     cfg = composed("fit_vs_samples", ["experiment=paper_fit_vs_samples"])
-    assert sorted(cfg.models) == MODELS and cfg.fit.method == "both" and max(cfg.sample_counts) == 600
+    assert sorted(cfg.models) == sorted(BUILTIN_MODELS) and cfg.fit.method == "both" and max(cfg.sample_counts) == 600
 
 
 @pytest.mark.parametrize("launcher", LAUNCHERS)
@@ -89,13 +108,13 @@ def test_unknown_keys_fail_at_startup():
 def test_fit_one_runs_tiny(tmp_path):
     import fit_one
 
-    cfg = composed("fit_one", ["model=planar_relaxed", "data.duration=2.0", "fit.restarts=2", "fit.irls_iterations=2"])
+    cfg = composed("fit_one", ["model.name=planar_relaxed", "data.duration=2.0", "fit.restarts=2", "fit.irls_iterations=2"])
     result = fit_one.run(cfg, tmp_path)
     assert (tmp_path / "result.json").exists()
     assert result["errors"]["normal"] < 2.0
 
 
-TINY_SWEEP = ["experiment=tiny", "population.trials=1", "model=planar_relaxed", "sample_counts=[12,40]", "windows=2",
+TINY_SWEEP = ["experiment=tiny", "population.trials=1", "model.name=planar_relaxed", "sample_counts=[12,40]", "windows=2",
               "reference_stride=8"]
 
 

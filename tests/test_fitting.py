@@ -12,7 +12,6 @@ from cinfer_jax.geometry import rotation_matrix
 from cinfer_jax.models import BUILTIN_MODELS, Param
 from conftest import demo_and_truth
 
-DIRECTIONS = evaluation.DIRECTION_KEYS
 
 
 @pytest.mark.parametrize("method", ["wrench", "kinematic"])
@@ -23,9 +22,9 @@ def test_recovers_every_model(name, method):
     demo, truth = demo_and_truth(name, seed=11)
     # 4 restarts x 5 IRLS iterations (defaults: 8 x 10) keep the suite within its time budget.
     result = cj.fit(demo, name, method, restarts=4, irls_iterations=5)
-    errors = evaluation.geometry_errors(truth.geometry, result.geometry)
+    errors = evaluation.geometry_errors(truth.geometry, result.geometry, name)
     for key, err in errors.items():
-        limit = 1.0 if key in DIRECTIONS else 2e-3
+        limit = 1.0 if evaluation.error_units(name)[key] == "deg" else 2e-3
         assert err < limit, (key, err, errors)
     assert result.model == name and result.method == method
     assert np.isfinite(result.objective) and result.status_name in ("success", "max_iterations")
@@ -120,19 +119,18 @@ def test_jaxopt_bfgs_solver_behind_our_interface():
 def test_a_ninth_model_defined_outside_the_package():
     """A ball joint (a body point pinned in space), in a few lines, with no library change."""
     name = "test_ball_joint"
+    def _sample(rng, t, cfg):
+        center, contact = np.array([0.2, -0.1, 0.6]), np.array([0.05, -0.12, 0.02])
+        quat = synthetic.free_orientation(rng, t, synthetic.random_quat(rng), 0.4)
+        rot = np.asarray(jax.vmap(rotation_matrix)(jnp.asarray(quat)))
+        return center - rot @ contact, quat, {"contact_body": contact, "center": center}
+
     try:
-        @cj.register_model(name, dof=3, friction=friction.spinning,
+        @cj.register_model(name, dof=3, friction=friction.spinning, sampler=_sample,
                            params={"contact_body": Param((3,), init="body_vector"), "center": Param((3,), init="position")},
                            geometry=lambda a: {"center": a["center"], "contact_point_body": a["contact_body"]})
         def ball_joint(r, q, alpha):
             return r + rotation_matrix(q) @ alpha["contact_body"] - alpha["center"]
-
-        @synthetic.register_sampler(name)
-        def _sample(rng, t, cfg):
-            center, contact = np.array([0.2, -0.1, 0.6]), np.array([0.05, -0.12, 0.02])
-            quat = synthetic.free_orientation(rng, t, synthetic.random_quat(rng), 0.4)
-            rot = np.asarray(jax.vmap(rotation_matrix)(jnp.asarray(quat)))
-            return center - rot @ contact, quat, {"contact_body": contact, "center": center}
 
         demo, truth = synthetic.generate(name, seed=5)
         for method in ("wrench", "kinematic"):
@@ -141,7 +139,6 @@ def test_a_ninth_model_defined_outside_the_package():
             assert max(errors.values()) < 2e-3, errors
     finally:
         cj.models.unregister_model(name)
-        synthetic.SAMPLERS.pop(name, None)
 
 
 def test_no_recompilation_within_a_size_bucket():

@@ -1,4 +1,5 @@
-"""Helpers shared by the built-in models: plane and line parameterisations, initial guesses.
+"""Helpers shared by the built-in models: plane and line parameterisations (their
+parameters, typed geometry, and the same from true geometry for samplers), initial guesses.
 
 Planes and lines follow the paper: a rotation ``e^{skew([wx, wy, 0])}`` of the world x-y
 plane / z axis (:func:`~cinfer_jax.geometry.plane_frame`), plus an offset along the normal
@@ -11,12 +12,15 @@ import jax
 import jax.numpy as jnp
 
 from cinfer_jax.geometry import plane_frame, rotation_matrix, rotvec_xy_from_direction, safe_normalize
-from cinfer_jax.models.base import DataStats, Param
+import numpy as np
+
+from cinfer_jax.models.base import DataStats, Param, random_direction  # noqa: F401  (re-exported)
+from cinfer_jax.models.geometry_types import Direction, PlaneOffset, Point
 
 NORMAL_ROTVEC = Param((2,), init="rotvec_xy", doc="exponential coordinates (wx, wy) of the plane normal")
-PLANE_OFFSET = Param((), init="scalar", doc="d: the plane is normal . x = d")
+PLANE_OFFSET = Param((), init="scalar", length=True, doc="d: the plane is normal . x = d")
 LINE_ROTVEC = Param((2,), init="rotvec_xy", doc="exponential coordinates (wx, wy) of the line direction")
-LINE_OFFSET = Param((2,), init="scalar", doc="(dx, dy): the line passes through e^w [dx, dy, 0]")
+LINE_OFFSET = Param((2,), init="scalar", length=True, doc="(dx, dy): the line passes through e^w [dx, dy, 0]")
 CONTACT_BODY = Param((3,), init="body_vector", doc="s_bar: contact point in the body frame (m)")
 
 
@@ -33,18 +37,46 @@ def line_params(direction: jnp.ndarray, point: jnp.ndarray) -> dict:
     return {"line_rotvec": w, "line_offset": frame[:, :2].T @ point}
 
 
+def plane_normal(alpha: dict) -> jnp.ndarray:
+    return plane_frame(alpha["normal_rotvec"])[:, 2]
+
+
+def line_direction(alpha: dict) -> jnp.ndarray:
+    return plane_frame(alpha["line_rotvec"])[:, 2]
+
+
+def line_point(alpha: dict) -> jnp.ndarray:
+    """The line's point closest to the world origin."""
+    return plane_frame(alpha["line_rotvec"])[:, :2] @ alpha["line_offset"]
+
+
+PLANE_GEOMETRY = {"normal": Direction(plane_normal), "offset": PlaneOffset("offset", normal="normal")}
+LINE_GEOMETRY = {"point": Point(line_point, along="direction"), "direction": Direction(line_direction)}
+CONTACT_GEOMETRY = {"contact_point_body": Point("contact_body", frame="body")}
+
+
 def plane_geometry(alpha: dict) -> dict:
-    return {"normal": plane_frame(alpha["normal_rotvec"])[:, 2], "offset": alpha["offset"]}
+    return {"normal": plane_normal(alpha), "offset": alpha["offset"]}
 
 
 def line_geometry(alpha: dict) -> dict:
     """The line's direction and its point closest to the world origin."""
-    frame = plane_frame(alpha["line_rotvec"])
-    return {"point": frame[:, :2] @ alpha["line_offset"], "direction": frame[:, 2]}
+    return {"point": line_point(alpha), "direction": line_direction(alpha)}
 
 
-def random_direction(key: jax.Array) -> jnp.ndarray:
-    return safe_normalize(jax.random.normal(key, (3,)))
+def true_plane(normal, point) -> tuple[dict, np.ndarray]:
+    """For samplers: ``({normal_rotvec, offset}, unit normal as parameterised)`` (NumPy)."""
+    p = plane_params(jnp.asarray(normal), jnp.asarray(point))
+    return ({"normal_rotvec": np.asarray(p["normal_rotvec"]), "offset": float(p["offset"])},
+            np.asarray(plane_frame(p["normal_rotvec"]))[:, 2])
+
+
+def true_line(direction, point) -> tuple[dict, np.ndarray]:
+    """For samplers: ``({line_rotvec, line_offset}, line frame (3, 3))`` (NumPy); column 2
+    of the frame is the direction as parameterised."""
+    p = line_params(jnp.asarray(direction), jnp.asarray(point))
+    return ({"line_rotvec": np.asarray(p["line_rotvec"]), "line_offset": np.asarray(p["line_offset"])},
+            np.asarray(plane_frame(p["line_rotvec"])))
 
 
 def guess_normal(stats: DataStats) -> jnp.ndarray:

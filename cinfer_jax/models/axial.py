@@ -22,15 +22,18 @@ Geometry: ``center`` (the axis point ``s*`` maps to), ``axis``, ``body_offset`` 
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from cinfer_jax import friction
 from cinfer_jax.geometry import plane_frame, rotation_matrix, rotvec_xy_from_direction, safe_normalize
+from cinfer_jax.models import sampling as S
 from cinfer_jax.models._common import body_vector, random_direction
 from cinfer_jax.models.base import Param, register_model
+from cinfer_jax.models.geometry_types import Direction, Point
 
 
-def _geometry(alpha):
-    return {"center": alpha["center"], "axis": plane_frame(alpha["axis_rotvec"])[:, 2], "body_offset": alpha["body_offset"]}
+def _axis(alpha):
+    return plane_frame(alpha["axis_rotvec"])[:, 2]
 
 
 def _from(stats, axis, center):
@@ -53,6 +56,19 @@ def _init(key, stats):
     return _from(stats, random_direction(k1), center)
 
 
+def _sample(rng, t, cfg):
+    """A door: turns about the hinge axis, the measurement origin off the axis."""
+    axis, center, w, angle, radius = S.hinge(rng, t, cfg)
+    base = S.random_quat(rng)
+    rot0 = S.rotation(base)
+    u, _ = S.orthonormal_pair(axis)
+    body_offset = rot0.T @ (-radius * u)  # from the body origin (at center + radius u) to the axis
+    body_perp = rot0.T @ np.cross(axis, u)
+    quat = S.rotate_about(axis, angle, base)
+    position = S.body_origin(center, quat, body_offset)
+    return position, quat, {"body_offset": body_offset, "body_perp": body_perp, "center": center, "axis_rotvec": w}
+
+
 @register_model(
     "axial",
     params={
@@ -63,16 +79,18 @@ def _init(key, stats):
         "axis_rotvec": Param((2,), init="rotvec_xy", doc="exponential coordinates of the axis direction"),
     },
     angular_rows=(3,),  # unit-vector components: scaled as angles in the objective
-    dof=1,
     paper_param_count=11,
     friction=friction.axial_work,
-    geometry=_geometry,
+    geometry={"center": Point(), "axis": Direction(_axis, through="center"),
+              "body_offset": Point(frame="body")},
     init=_init,
     guess=_guess,
+    sampler=_sample,
+    default_candidate=True,
 )
 def axial(r, q, alpha):
     """Axial rotation: s* pinned to the centre, s_bar and t_bar perpendicular to the axis."""
-    axis = plane_frame(alpha["axis_rotvec"])[:, 2]
+    axis = _axis(alpha)
     rot = rotation_matrix(q)
     pinned = r + rot @ alpha["body_offset"] - alpha["center"]
     return jnp.concatenate([pinned, jnp.stack([(rot @ alpha["body_perp"]) @ axis, (rot @ alpha["body_offset"]) @ axis])])

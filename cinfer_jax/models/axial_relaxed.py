@@ -21,14 +21,18 @@ Geometry: ``center``, ``axis``, ``radius``.
 import jax
 import jax.numpy as jnp
 
+import numpy as np
+
 from cinfer_jax import friction
 from cinfer_jax.geometry import plane_frame, rotvec_xy_from_direction, safe_norm
+from cinfer_jax.models import sampling as S
 from cinfer_jax.models._common import random_direction
 from cinfer_jax.models.base import Param, register_model
+from cinfer_jax.models.geometry_types import Direction, Point, Radius
 
 
-def _geometry(alpha):
-    return {"center": alpha["center"], "axis": plane_frame(alpha["axis_rotvec"])[:, 2], "radius": alpha["radius"]}
+def _axis(alpha):
+    return plane_frame(alpha["axis_rotvec"])[:, 2]
 
 
 def _guess(stats):
@@ -43,6 +47,15 @@ def _init(key, stats):
             "radius": safe_norm(stats.centroid - center) + 0.1 * stats.scale}
 
 
+def _sample(rng, t, cfg):
+    """A lever pushed through a loose grip: the origin on a circle, orientation free."""
+    axis, center, w, angle, radius = S.hinge(rng, t, cfg)
+    u, v = S.orthonormal_pair(axis)
+    position = center + radius * (np.cos(angle)[:, None] * u + np.sin(angle)[:, None] * v)
+    quat = S.free_orientation(rng, t, S.random_quat(rng), cfg.rotation_scale)
+    return position, quat, {"center": center, "axis_rotvec": w, "radius": radius}
+
+
 @register_model(
     "axial_relaxed",
     params={
@@ -50,15 +63,16 @@ def _init(key, stats):
         "axis_rotvec": Param((2,), init="rotvec_xy", doc="exponential coordinates of the axis direction"),
         "radius": Param((), init="length", doc="l: radius of the circle (m)"),
     },
-    dof=4,
     paper_param_count=8,
     friction=friction.sliding_and_spinning,
-    geometry=_geometry,
+    geometry={"center": Point(), "axis": Direction(_axis), "radius": Radius()},
     init=_init,
     guess=_guess,
+    sampler=_sample,
+    default_candidate=True,
 )
 def axial_relaxed(r, q, alpha):
     """Axial-relaxed: origin in the plane through the centre and at distance l from it."""
-    axis = plane_frame(alpha["axis_rotvec"])[:, 2]
+    axis = _axis(alpha)
     rel = r - alpha["center"]
     return jnp.stack([rel @ axis, safe_norm(rel) - alpha["radius"]])

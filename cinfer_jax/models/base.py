@@ -1,17 +1,25 @@
 """What a constraint model is, and the registry that makes a new one usable everywhere.
 
-A model author writes three things:
+A model is one file.  Its author writes
 
 1. ``phi(r, q, alpha) -> (k,)``: the constraint equations for **one sample**, a pure JAX
    function of the body position ``r`` (3,), the world-from-body scalar-first quaternion
    ``q`` (4,) and a dict of parameters ``alpha``.  ``phi == 0`` on the constraint.
 2. The parameters, as a dict of :class:`Param` that says each one's shape, how its
-   parameter constraint is kept (unit length, orthogonal to another parameter) and how
-   random initial guesses are drawn.
-3. A friction rule from :mod:`cinfer_jax.friction` (or one of their own).
+   parameter constraint is kept (unit length, orthogonal to another parameter), whether
+   it is a length, and how random initial guesses are drawn.
+3. A friction law, a :class:`cinfer_jax.friction.Friction` that both removes friction
+   for fitting and synthesises it for the generator.
+4. The geometry, typed (:mod:`cinfer_jax.models.geometry_types`: ``Direction``,
+   ``Point``, ``Length``, ...), so evaluation and plotting know what each entry is.
+5. A synthetic trajectory sampler (helpers in :mod:`cinfer_jax.models.sampling`).
 
-and registers them with :func:`register_model`.  Jacobians (``jax.jacfwd``), the wrench
-objective, IRLS, batched restarts, selection and the sweeps then work unchanged.
+and registers them with :func:`register_model`.  ``dof`` is ``6 - k`` unless given;
+which rows of ``phi`` are angles rather than lengths is found by scaling the world
+(unless given, and checked by :func:`cinfer_jax.testing.check_model`).  Jacobians
+(``jax.jacfwd``), the wrench objective, IRLS, batched restarts, selection, synthetic
+data, the sweeps, evaluation, plotting, the Hydra configs and the CLI then work
+unchanged.
 
 Parameter constraints are kept by **retraction**, not by penalties: before ``phi`` is
 called, :meth:`ConstraintModel.constrain` normalises unit vectors and Gram-Schmidts
@@ -28,9 +36,12 @@ from typing import Callable, Mapping
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from cinfer_jax.batch import DataStats
+from cinfer_jax.friction import Friction, as_friction
 from cinfer_jax.geometry import rotvec_xy_from_direction, safe_normalize
+from cinfer_jax.models.geometry_types import Quantity
 
 Alpha = dict  # str -> jnp.ndarray; a pytree the optimisers work on directly
 
@@ -51,6 +62,8 @@ class Param:
         a uniformly random plane normal / line direction), ``"position"`` (near the data
         centroid), ``"body_vector"`` (a random body-frame offset of the data's size),
         ``"length"`` (a positive length of the data's size), ``"scalar"`` (standard normal).
+    length: whether the parameter is a length (scales with the world; metres, or metres
+        per radian); default: ``init`` is ``"position"``, ``"body_vector"`` or ``"length"``.
     doc: what it is, for docstrings and the CLI.
     """
 
@@ -59,35 +72,78 @@ class Param:
     orthogonal_to: str | None = None
     init: str = "scalar"
     doc: str = ""
+    length: bool | None = None
 
     @property
     def size(self) -> int:
         return int(math.prod(self.shape))
+
+    @property
+    def is_length(self) -> bool:
+        return self.length if self.length is not None else self.init in ("position", "body_vector", "length")
 
 
 FrictionRule = Callable[..., tuple]
 GeometryFn = Callable[[Alpha], Mapping[str, jnp.ndarray]]
 InitFn = Callable[[jax.Array, DataStats], Alpha]
 GuessFn = Callable[[DataStats], Alpha]
+SamplerFn = Callable  # (rng, t, cfg) -> (position (N, 3), quat (N, 4), params)
 
 
 @dataclass(frozen=True, eq=False)
 class ConstraintModel:
-    """A registered constraint model.  Instances are compared and hashed by identity, so
-    one model is one key of every compiled-program cache."""
+    """A registered constraint model: everything the library knows about it.  Instances
+    are compared and hashed by identity, so one model is one key of every
+    compiled-program cache.
+
+    ``geometry(alpha)`` gives the plain arrays; ``geometry_types`` what each entry is.
+    ``default_candidate``: selected among by default (the paper's eight);
+    ``independent_reference``: the fit-versus-samples sweep scores it on an independent
+    recording (its fits need much of a demonstration, paper Section VIII-B).
+    """
 
     name: str
     phi: Callable[[jnp.ndarray, jnp.ndarray, Alpha], jnp.ndarray]
     params: Mapping[str, Param]
-    dof: int
-    friction: FrictionRule
+    friction: Friction
     geometry: GeometryFn
+    geometry_spec: Mapping[str, Quantity] | None = None
+    declared_dof: int | None = None
     paper_param_count: int | None = None
     init: InitFn | None = None
     guess: GuessFn | None = None
+    sampler: SamplerFn | None = None
     description: str = ""
-    angular_rows: tuple[int, ...] = ()
+    declared_angular_rows: tuple[int, ...] | None = None
+    default_candidate: bool = False
+    independent_reference: bool = False
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
+
+    # -- derived facts ------------------------------------------------------------------
+    @property
+    def dof(self) -> int:
+        """Degrees of freedom: as declared, else ``6 - k``."""
+        return self.declared_dof if self.declared_dof is not None else 6 - self.num_equations
+
+    @property
+    def angular_rows(self) -> tuple[int, ...]:
+        """Rows of ``phi`` that are dimensionless (~ radians): as declared, else the rows
+        that do not scale when the world is scaled (:func:`row_scaling`)."""
+        if self.declared_angular_rows is not None:
+            return self.declared_angular_rows
+        if "angular" not in self._cache:
+            self._cache["angular"] = tuple(i for i, kind in enumerate(row_scaling(self)) if kind == "angle")
+        return self._cache["angular"]
+
+    @property
+    def geometry_types(self) -> Mapping[str, Quantity]:
+        """``{key: type}`` of the geometry (untyped geometry functions: plain quantities)."""
+        if self.geometry_spec is not None:
+            return self.geometry_spec
+        if "geometry_types" not in self._cache:
+            keys = jax.eval_shape(self.geometry, self.zeros())
+            self._cache["geometry_types"] = {k: Quantity() for k in keys}
+        return self._cache["geometry_types"]
 
     # -- parameters ---------------------------------------------------------------------
     def constrain(self, alpha: Alpha) -> Alpha:
@@ -142,6 +198,50 @@ class ConstraintModel:
         return default_init(self.params, key, stats)
 
 
+def random_direction(key: jax.Array) -> jnp.ndarray:
+    """A uniformly random unit vector."""
+    return safe_normalize(jax.random.normal(key, (3,)))
+
+
+def direction_starts(build: Callable[[DataStats, jnp.ndarray], Alpha], guess: Callable[[DataStats], jnp.ndarray]) -> dict:
+    """``{"guess", "init"}`` for a model whose start is built from one direction:
+    ``guess(stats) = build(stats, guess(stats))``, ``init(key, stats) = build(stats,
+    random_direction(key))``.  Pass as ``register_model(..., **direction_starts(...))``."""
+    return {"guess": lambda stats: build(stats, guess(stats)),
+            "init": lambda key, stats: build(stats, random_direction(key))}
+
+
+def row_scaling(model: ConstraintModel, draws: int = 6, seed: int = 0) -> list[str]:
+    """Per row of ``phi``: ``"length"`` if it doubles when the world is scaled by 2 about
+    the origin (positions and length parameters doubled, orientations kept), ``"angle"``
+    if it stays, ``"mixed"`` otherwise (a row mixing both, or a length parameter not
+    marked ``Param(length=True)``).  Random configurations, off the constraint."""
+    rng = np.random.default_rng(seed)
+    ratios = []
+    with jax.ensure_compile_time_eval():
+        for _ in range(draws):
+            r = rng.normal(scale=0.3, size=3)
+            q = rng.normal(size=4)
+            q = q / np.linalg.norm(q)
+            raw = {n: rng.normal(scale=0.2 if p.is_length else 1.0, size=p.shape) for n, p in model.params.items()}
+            alpha = model.constrain({n: jnp.asarray(v) for n, v in raw.items()})
+            big = {n: 2.0 * v if model.params[n].is_length else v for n, v in alpha.items()}
+            phi1 = np.asarray(model.phi(jnp.asarray(r), jnp.asarray(q), alpha))
+            phi2 = np.asarray(model.phi(jnp.asarray(2.0 * r), jnp.asarray(q), big))
+            ratios.append(np.where(np.abs(phi1) > 1e-6, phi2 / np.where(np.abs(phi1) > 1e-6, phi1, 1.0), np.nan))
+    ratios = np.array(ratios)
+    out = []
+    for col in ratios.T:
+        col = col[np.isfinite(col)]
+        if col.size and np.allclose(col, 2.0, rtol=1e-6, atol=1e-9):
+            out.append("length")
+        elif col.size and np.allclose(col, 1.0, rtol=1e-6, atol=1e-9):
+            out.append("angle")
+        else:
+            out.append("mixed")
+    return out
+
+
 def default_init(params: Mapping[str, Param], key: jax.Array, stats: DataStats) -> Alpha:
     """Initial guesses drawn from each parameter's ``init`` family (see :class:`Param`)."""
     keys = jax.random.split(key, max(len(params), 1))
@@ -173,26 +273,36 @@ def register_model(
     name: str,
     *,
     params: Mapping[str, Param],
-    dof: int,
-    friction: FrictionRule,
-    geometry: GeometryFn,
+    friction,
+    geometry: Mapping[str, Quantity] | GeometryFn,
+    dof: int | None = None,
+    sampler: SamplerFn | None = None,
     paper_param_count: int | None = None,
     init: InitFn | None = None,
     guess: GuessFn | None = None,
     description: str = "",
-    angular_rows: tuple[int, ...] = (),
+    angular_rows: tuple[int, ...] | None = None,
+    default_candidate: bool = False,
+    independent_reference: bool = False,
     overwrite: bool = False,
 ):
     """Decorator: register ``phi(r, q, alpha)`` as constraint model ``name``.
 
-    ``angular_rows``: indices of the equations of ``phi`` that are dimensionless (a unit
-    vector's component, ~ an angle in radians) rather than lengths; the objective scales
-    them by an angle, not a length (see :mod:`cinfer_jax.objectives`).
+    ``friction``: a :class:`~cinfer_jax.friction.Friction` (or a plain rule function,
+    whose synthetic data are then frictionless).  ``geometry``: ``{key: type}`` with the
+    types of :mod:`cinfer_jax.models.geometry_types` (or a function ``alpha -> dict``,
+    untyped: every entry scored as a point).  ``sampler(rng, t, cfg) -> (position, quat,
+    params)``: smooth motions on the constraint for :mod:`cinfer_jax.synthetic`.
+    ``dof``: default ``6 - k``.  ``angular_rows``: indices of the dimensionless rows of
+    ``phi`` (default: found by scaling the world, :func:`row_scaling`); the objective
+    scales them by an angle, not a length (see :mod:`cinfer_jax.objectives`).
 
     Returns the :class:`ConstraintModel`, so the decorated name is the model object::
 
-        @register_model("ball_joint", params={...}, dof=3, friction=friction.spinning,
-                        geometry=lambda a: {"center": a["center"]})
+        @register_model("ball_joint", params={"contact_body": Param((3,), init="body_vector"),
+                                              "center": Param((3,), init="position")},
+                        friction=friction.rotation_work, sampler=_sample,
+                        geometry={"center": Point(), "contact_point_body": Point("contact_body", frame="body")})
         def ball_joint(r, q, alpha):
             return r + rotation_matrix(q) @ alpha["contact_body"] - alpha["center"]
     """
@@ -202,6 +312,16 @@ def register_model(
     for i, (pname, spec) in enumerate(params.items()):
         if spec.orthogonal_to is not None and spec.orthogonal_to not in names[:i]:
             raise ValueError(f"{name}.{pname}: orthogonal_to={spec.orthogonal_to!r} must name an earlier parameter")
+    if callable(geometry):
+        spec, geometry_fn = None, geometry
+    else:
+        spec = dict(geometry)
+        for key, kind in spec.items():
+            if not isinstance(kind, Quantity):
+                raise TypeError(f"{name}: geometry[{key!r}] must be a geometry type (Direction, Point, ...), got {kind!r}")
+
+        def geometry_fn(alpha, _spec=spec):
+            return {key: kind.value(key, alpha) for key, kind in _spec.items()}
 
     def decorator(phi):
         if name in _REGISTRY and not overwrite:
@@ -210,14 +330,18 @@ def register_model(
             name=name,
             phi=phi,
             params=dict(params),
-            dof=dof,
-            friction=friction,
-            geometry=geometry,
+            friction=as_friction(friction),
+            geometry=geometry_fn,
+            geometry_spec=spec,
+            declared_dof=dof,
             paper_param_count=paper_param_count,
             init=init,
             guess=guess,
+            sampler=sampler,
             description=description or (phi.__doc__ or "").strip().split("\n")[0],
-            angular_rows=tuple(int(i) for i in angular_rows),
+            declared_angular_rows=None if angular_rows is None else tuple(int(i) for i in angular_rows),
+            default_candidate=default_candidate,
+            independent_reference=independent_reference,
         )
         _REGISTRY[name] = model
         return model
@@ -226,9 +350,16 @@ def register_model(
 
 
 def get_model(model: str | ConstraintModel) -> ConstraintModel:
-    """Look a model up by name (or pass a model through).  Unknown names are a clear error."""
+    """Look a model up by name (or pass a model through).  Unknown names are a clear error.
+
+    ``"module:name"`` or ``"path/to/file.py:name"`` first imports the module that
+    registers ``name`` (:func:`import_models`), so a config or a command line can name a
+    user's model without any code change."""
     if isinstance(model, ConstraintModel):
         return model
+    if isinstance(model, str) and ":" in model and model not in _REGISTRY:
+        module, _, model = model.rpartition(":")
+        import_models([module])
     try:
         return _REGISTRY[model]
     except (KeyError, TypeError):
@@ -238,6 +369,39 @@ def get_model(model: str | ConstraintModel) -> ConstraintModel:
 def list_models() -> list[str]:
     """Names of all registered models, built-in first, in registration order."""
     return list(_REGISTRY)
+
+
+def default_candidates() -> tuple[str, ...]:
+    """Models selected among when no list is given (``default_candidate=True``: the
+    paper's eight); others are opt-in through ``models=``."""
+    return tuple(n for n, m in _REGISTRY.items() if m.default_candidate)
+
+
+def import_models(modules) -> list[str]:
+    """Import modules that register models: dotted module names or paths to ``.py``
+    files (e.g. a Hydra config's ``models_from``).  Returns the names registered by them."""
+    import importlib  # noqa: PLC0415
+    import importlib.util  # noqa: PLC0415
+    import sys  # noqa: PLC0415
+    from pathlib import Path  # noqa: PLC0415
+
+    before = set(_REGISTRY)
+    for spec in modules or ():
+        spec = str(spec)
+        if spec.endswith(".py") or "/" in spec:
+            path = Path(spec).expanduser().resolve()
+            if not path.is_file():
+                raise FileNotFoundError(f"no model module at {path}")
+            mod_name = f"cinfer_user_models_{path.stem}_{abs(hash(str(path))) % 10**8}"
+            if mod_name in sys.modules:
+                continue
+            module_spec = importlib.util.spec_from_file_location(mod_name, path)
+            module = importlib.util.module_from_spec(module_spec)
+            sys.modules[mod_name] = module
+            module_spec.loader.exec_module(module)
+        else:
+            importlib.import_module(spec)
+    return [n for n in _REGISTRY if n not in before]
 
 
 def unregister_model(name: str) -> None:

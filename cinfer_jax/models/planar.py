@@ -18,23 +18,25 @@ import jax
 
 from cinfer_jax import friction
 from cinfer_jax.geometry import plane_frame, rotation_matrix
+from cinfer_jax.models import sampling as S
 from cinfer_jax.models._common import (
-    NORMAL_ROTVEC, PLANE_OFFSET, body_vector, guess_normal, plane_geometry, plane_params, random_direction)
-from cinfer_jax.models.base import Param, register_model
+    NORMAL_ROTVEC, PLANE_GEOMETRY, PLANE_OFFSET, body_vector, guess_normal, plane_params, true_plane)
+from cinfer_jax.models.base import Param, direction_starts, register_model
+from cinfer_jax.models.geometry_types import Direction
 
 
-def _geometry(alpha):
-    return {**plane_geometry(alpha), "body_normal": alpha["body_normal"]}
-
-
-def _guess(stats):
-    normal = guess_normal(stats)
+def _start(stats, normal):
     return {"body_normal": body_vector(stats, normal), **plane_params(normal, stats.centroid)}
 
 
-def _init(key, stats):
-    normal = random_direction(key)
-    return {"body_normal": body_vector(stats, normal), **plane_params(normal, stats.centroid)}
+def _sample(rng, t, cfg):
+    """An eraser on a tilted board: slides, and turns only about the normal."""
+    normal, point = S.tilted_normal(rng), S.random_centre(rng)
+    plane, n = true_plane(normal, point)
+    base = S.random_quat(rng)
+    spin = S.smooth_signal(rng, t, 1, 2.5 * cfg.rotation_scale)[:, 0]
+    quat = S.rotate_about(n, spin, base)
+    return S.plane_motion(rng, t, cfg, n, point), quat, {"body_normal": S.rotation(base).T @ n, **plane}
 
 
 @register_model(
@@ -45,12 +47,12 @@ def _init(key, stats):
         "offset": PLANE_OFFSET,
     },
     angular_rows=(1, 2),  # unit-vector components: scaled as angles in the objective
-    dof=3,
     paper_param_count=6,
     friction=friction.sliding_and_spinning,
-    geometry=_geometry,
-    init=_init,
-    guess=_guess,
+    geometry={**PLANE_GEOMETRY, "body_normal": Direction("body_normal", frame="body")},
+    sampler=_sample,
+    default_candidate=True,
+    **direction_starts(_start, guess_normal),
 )
 def planar(r, q, alpha):
     """Planar: origin on the plane, A(q) t_bar along its normal."""

@@ -14,28 +14,28 @@ import jax
 
 from cinfer_jax import friction
 from cinfer_jax.geometry import plane_frame
-from cinfer_jax.models._common import (
-    NORMAL_ROTVEC, PLANE_OFFSET, guess_normal, plane_geometry, plane_params, random_direction)
-from cinfer_jax.models.base import register_model
+from cinfer_jax.models import sampling as S
+from cinfer_jax.models._common import NORMAL_ROTVEC, PLANE_GEOMETRY, PLANE_OFFSET, guess_normal, plane_params, true_plane
+from cinfer_jax.models.base import direction_starts, register_model
 
 
-def _guess(stats):
-    return plane_params(guess_normal(stats), stats.centroid)
-
-
-def _init(key, stats):
-    return plane_params(random_direction(key), stats.centroid)
+def _sample(rng, t, cfg):
+    """A cup slid on a tilted table, turned and tilted freely."""
+    normal, point = S.tilted_normal(rng), S.random_centre(rng)
+    plane, n = true_plane(normal, point)
+    quat = S.free_orientation(rng, t, S.random_quat(rng), cfg.rotation_scale)
+    return S.plane_motion(rng, t, cfg, n, point), quat, plane
 
 
 @register_model(
     "planar_relaxed",
     params={"normal_rotvec": NORMAL_ROTVEC, "offset": PLANE_OFFSET},
-    dof=5,
     paper_param_count=3,
     friction=friction.sliding_and_spinning,
-    geometry=plane_geometry,
-    init=_init,
-    guess=_guess,
+    geometry=PLANE_GEOMETRY,
+    sampler=_sample,
+    default_candidate=True,
+    **direction_starts(lambda stats, normal: plane_params(normal, stats.centroid), guess_normal),
 )
 def planar_relaxed(r, q, alpha):
     """Planar-relaxed: d - n . r."""

@@ -17,12 +17,10 @@ import jax
 
 from cinfer_jax import friction
 from cinfer_jax.geometry import plane_frame, rotation_matrix
-from cinfer_jax.models._common import CONTACT_BODY, LINE_OFFSET, LINE_ROTVEC, line_geometry, line_params, random_direction
+from cinfer_jax.models import sampling as S
+from cinfer_jax.models._common import (
+    CONTACT_BODY, CONTACT_GEOMETRY, LINE_GEOMETRY, LINE_OFFSET, LINE_ROTVEC, line_params, random_direction, true_line)
 from cinfer_jax.models.base import register_model
-
-
-def _geometry(alpha):
-    return {**line_geometry(alpha), "contact_point_body": alpha["contact_body"]}
 
 
 def _guess(stats):
@@ -36,15 +34,27 @@ def _init(key, stats):
     return {"contact_body": contact, **line_params(random_direction(k2), contact_world)}
 
 
+def _sample(rng, t, cfg):
+    """A pen along a ruler: the contact point slides along the line, the pen tilts freely."""
+    direction, point = S.random_unit(rng), S.random_centre(rng)
+    line, frame = true_line(direction, point)
+    contact_body = S.random_unit(rng) * rng.uniform(0.08, 0.18)
+    quat = S.free_orientation(rng, t, S.random_quat(rng), cfg.rotation_scale)
+    position = S.body_origin(S.line_motion(rng, t, cfg, frame[:, 2], point), quat, contact_body)
+    return position, quat, {"contact_body": contact_body, **line}
+
+
 @register_model(
     "point_on_line",
     params={"contact_body": CONTACT_BODY, "line_rotvec": LINE_ROTVEC, "line_offset": LINE_OFFSET},
-    dof=4,
     paper_param_count=7,
     friction=friction.point_contact("contact_body"),
-    geometry=_geometry,
+    geometry={**LINE_GEOMETRY, **CONTACT_GEOMETRY},
     init=_init,
     guess=_guess,
+    sampler=_sample,
+    default_candidate=True,
+    independent_reference=True,
 )
 def point_on_line(r, q, alpha):
     """Point-on-line: offsets of r + A(q) s_bar from the line, perpendicular to it."""

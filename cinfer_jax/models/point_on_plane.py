@@ -18,13 +18,11 @@ import jax
 
 from cinfer_jax import friction
 from cinfer_jax.geometry import plane_frame, rotation_matrix
+from cinfer_jax.models import sampling as S
 from cinfer_jax.models._common import (
-    CONTACT_BODY, NORMAL_ROTVEC, PLANE_OFFSET, guess_normal, plane_geometry, plane_params, random_direction)
+    CONTACT_BODY, CONTACT_GEOMETRY, NORMAL_ROTVEC, PLANE_GEOMETRY, PLANE_OFFSET, guess_normal, plane_params,
+    random_direction, true_plane)
 from cinfer_jax.models.base import register_model
-
-
-def _geometry(alpha):
-    return {**plane_geometry(alpha), "contact_point_body": alpha["contact_body"]}
 
 
 def _guess(stats):
@@ -38,15 +36,27 @@ def _init(key, stats):
     return {"contact_body": contact, **plane_params(random_direction(k2), contact_world)}
 
 
+def _sample(rng, t, cfg):
+    """A pen on a tilted plane: the contact point slides, the pen tilts freely."""
+    normal, point = S.tilted_normal(rng), S.random_centre(rng)
+    plane, n = true_plane(normal, point)
+    contact_body = S.random_unit(rng) * rng.uniform(0.08, 0.18)
+    quat = S.free_orientation(rng, t, S.random_quat(rng), cfg.rotation_scale)
+    position = S.body_origin(S.plane_motion(rng, t, cfg, n, point), quat, contact_body)
+    return position, quat, {"contact_body": contact_body, **plane}
+
+
 @register_model(
     "point_on_plane",
     params={"contact_body": CONTACT_BODY, "normal_rotvec": NORMAL_ROTVEC, "offset": PLANE_OFFSET},
-    dof=5,
     paper_param_count=6,
     friction=friction.point_contact("contact_body"),
-    geometry=_geometry,
+    geometry={**PLANE_GEOMETRY, **CONTACT_GEOMETRY},
     init=_init,
     guess=_guess,
+    sampler=_sample,
+    default_candidate=True,
+    independent_reference=True,
 )
 def point_on_plane(r, q, alpha):
     """Point-on-plane: d - n . (r + A(q) s_bar)."""

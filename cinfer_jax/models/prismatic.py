@@ -18,25 +18,30 @@ Geometry: ``point`` (closest to the world origin), ``direction``.
 """
 
 import jax.numpy as jnp
+import numpy as np
 
 from cinfer_jax import friction
 from cinfer_jax.geometry import plane_frame, rotation_matrix
-from cinfer_jax.models._common import LINE_OFFSET, LINE_ROTVEC, body_vector, line_geometry, line_params, random_direction
-from cinfer_jax.models.base import Param, register_model
+from cinfer_jax.models import sampling as S
+from cinfer_jax.models._common import LINE_GEOMETRY, LINE_OFFSET, LINE_ROTVEC, body_vector, line_params, true_line
+from cinfer_jax.models.base import Param, direction_starts, register_model
 
 
-def _from_direction(stats, direction):
+def _start(stats, direction):
     line = line_params(direction, stats.centroid)
     frame = plane_frame(line["line_rotvec"])
     return {"body_axis": body_vector(stats, frame[:, 2]), "body_perp": body_vector(stats, frame[:, 1]), **line}
 
 
-def _guess(stats):
-    return _from_direction(stats, stats.axes[:, 2])
-
-
-def _init(key, stats):
-    return _from_direction(stats, random_direction(key))
+def _sample(rng, t, cfg):
+    """A drawer: pure translation along the line."""
+    direction, point = S.random_unit(rng), S.random_centre(rng)
+    line, frame = true_line(direction, point)
+    base = S.random_quat(rng)
+    rot0 = S.rotation(base)
+    quat = np.broadcast_to(base, (len(t), 4)).copy()
+    params = {"body_axis": rot0.T @ frame[:, 2], "body_perp": rot0.T @ frame[:, 1], **line}
+    return S.line_motion(rng, t, cfg, frame[:, 2], point), quat, params
 
 
 @register_model(
@@ -49,12 +54,12 @@ def _init(key, stats):
         "line_offset": LINE_OFFSET,
     },
     angular_rows=(2, 3, 4),  # unit-vector components: scaled as angles in the objective
-    dof=1,
     paper_param_count=10,
     friction=friction.sliding,
-    geometry=line_geometry,
-    init=_init,
-    guess=_guess,
+    geometry=LINE_GEOMETRY,
+    sampler=_sample,
+    default_candidate=True,
+    **direction_starts(_start, lambda stats: stats.axes[:, 2]),
 )
 def prismatic(r, q, alpha):
     """Prismatic: origin on the line, body axes locked to the line's frame."""

@@ -12,27 +12,28 @@ Geometry: ``point`` (closest to the world origin), ``direction``.
 
 from cinfer_jax import friction
 from cinfer_jax.geometry import plane_frame
-from cinfer_jax.models._common import LINE_OFFSET, LINE_ROTVEC, line_geometry, line_params, random_direction
-from cinfer_jax.models.base import register_model
+from cinfer_jax.models import sampling as S
+from cinfer_jax.models._common import LINE_GEOMETRY, LINE_OFFSET, LINE_ROTVEC, line_params, true_line
+from cinfer_jax.models.base import direction_starts, register_model
 
 
-def _guess(stats):
-    return line_params(stats.axes[:, 2], stats.centroid)
-
-
-def _init(key, stats):
-    return line_params(random_direction(key), stats.centroid)
+def _sample(rng, t, cfg):
+    """A drawer handle held loosely: the origin slides along the line, orientation free."""
+    direction, point = S.random_unit(rng), S.random_centre(rng)
+    line, frame = true_line(direction, point)
+    quat = S.free_orientation(rng, t, S.random_quat(rng), cfg.rotation_scale)
+    return S.line_motion(rng, t, cfg, frame[:, 2], point), quat, line
 
 
 @register_model(
     "prismatic_relaxed",
     params={"line_rotvec": LINE_ROTVEC, "line_offset": LINE_OFFSET},
-    dof=4,
     paper_param_count=4,
     friction=friction.sliding_and_spinning,
-    geometry=line_geometry,
-    init=_init,
-    guess=_guess,
+    geometry=LINE_GEOMETRY,
+    sampler=_sample,
+    default_candidate=True,
+    **direction_starts(lambda stats, direction: line_params(direction, stats.centroid), lambda stats: stats.axes[:, 2]),
 )
 def prismatic_relaxed(r, q, alpha):
     """Prismatic-relaxed: offsets of r from the line."""

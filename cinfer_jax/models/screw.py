@@ -1,0 +1,91 @@
+r"""Screw (helical joint): turning about an axis moves the body along it by ``pitch``
+metres per radian (a lead screw, a bayonet or twist lock).  1 DOF.
+
+With the axis frame ``e^w = [e1 e2 a]`` (``a`` the axis) through ``p = e^w [dx dy 0]``,
+the body point ``c = r + A(q) t_bar`` and the turn angle
+``theta = atan2((A u_bar) . e2, (A u_bar) . e1)`` of a body reference ``u_bar``::
+
+    Phi_1,2 = (c - p)^T [e1 e2] = 0            (metres: c on the axis)
+    Phi_3   = c^T a - h theta = 0              (metres: the helix, pitch h, signed)
+    Phi_4,5 = (A(q) s_bar)^T [e1 e2] = 0       (angles: s_bar stays along the axis)
+
+``s_bar`` (unit) is the body vector along the axis, ``u_bar`` (unit, perpendicular to it)
+where the angle is measured from; ``t_bar`` the body vector to the point on the axis
+that is at ``p`` when ``theta = 0``.  ``theta`` lies in ``(-pi, pi]``: a recording should
+turn less than half a turn either way from where ``u_bar`` points ``e1`` (the initial
+guess puts that at the first sample).  Friction: the thread's, removed by its work
+(:class:`cinfer_jax.friction.Thread`).  Geometry: ``axis``, ``point`` (closest to the world
+origin), ``pitch`` (independent of the axis' sign; right-handed positive).
+"""
+
+import jax.numpy as jnp
+
+from cinfer_jax import friction
+from cinfer_jax.geometry import plane_frame, rotation_matrix
+from cinfer_jax.models import (
+    LINE_OFFSET, LINE_ROTVEC, Direction, Param, Pitch, Point, body_vector, direction_starts, line_params,
+    register_model, true_line)
+from cinfer_jax.models import sampling as S
+
+
+def _axis(alpha):
+    return plane_frame(alpha["axis_rotvec"])[:, 2]
+
+
+def _point(alpha):
+    return plane_frame(alpha["axis_rotvec"])[:, :2] @ alpha["axis_offset"]
+
+
+def _atan2(y, x):
+    """``atan2`` with finite gradients at ``(0, 0)``."""
+    ok = x * x + y * y > 1e-30
+    return jnp.where(ok, jnp.arctan2(jnp.where(ok, y, 0.0), jnp.where(ok, x, 1.0)), 0.0)
+
+
+def _start(stats, direction):
+    line = line_params(direction, stats.circle_center)
+    frame = plane_frame(line["line_rotvec"])
+    return {"axis_rotvec": line["line_rotvec"], "axis_offset": line["line_offset"], "pitch": 0.0 * stats.scale,
+            "body_axis": body_vector(stats, frame[:, 2]), "body_ref": body_vector(stats, frame[:, 0]),
+            "body_offset": body_vector(stats, frame[:, :2] @ line["line_offset"] - stats.position_ref)}
+
+
+def _sample(rng, t, cfg):
+    """Turn about a random axis, advancing 3-8 mm per radian (either hand)."""
+    direction, center = S.random_unit(rng), S.random_centre(rng)
+    line, frame = true_line(direction, center)
+    axis, base = frame[:, 2], S.random_quat(rng)
+    rot0, u = S.rotation(base), S.orthonormal_pair(axis)[0]
+    pitch = rng.choice([-1.0, 1.0]) * rng.uniform(0.003, 0.008)
+    foot = frame[:, :2] @ line["line_offset"]
+    offset = rot0.T @ (foot - center - rng.uniform(0.03, 0.12) * u)
+    angle = S.turn_angle(rng, t, 0.8)
+    quat = S.rotate_about(axis, angle, base)
+    position = S.body_origin(foot + pitch * angle[:, None] * axis, quat, offset)
+    params = {"axis_rotvec": line["line_rotvec"], "axis_offset": line["line_offset"], "pitch": pitch,
+              "body_axis": rot0.T @ axis, "body_ref": rot0.T @ frame[:, 0], "body_offset": offset}
+    return position, quat, params
+
+
+@register_model(
+    "screw",
+    params={"axis_rotvec": LINE_ROTVEC, "axis_offset": LINE_OFFSET,
+            "pitch": Param((), length=True, doc="h: advance along the axis per radian (m/rad, signed)"),
+            "body_axis": Param((3,), unit=True, init="direction", doc="s_bar: body vector along the axis"),
+            "body_ref": Param((3,), unit=True, orthogonal_to="body_axis", init="direction",
+                              doc="u_bar: body vector the turn angle is measured from"),
+            "body_offset": Param((3,), init="body_vector", doc="t_bar: body vector to the axis point")},
+    friction=friction.Thread(_axis, _point, lambda alpha: alpha["pitch"]),
+    geometry={"axis": Direction(_axis), "point": Point(_point, along="axis"), "pitch": Pitch()},
+    sampler=_sample,
+    **direction_starts(_start, lambda stats: stats.axes[:, 0]),
+)
+def screw(r, q, alpha):
+    """Screw: a body point on the axis, advancing pitch x angle along it."""
+    frame, rot = plane_frame(alpha["axis_rotvec"]), rotation_matrix(q)
+    c = r + rot @ alpha["body_offset"]
+    ref = rot @ alpha["body_ref"]
+    theta = _atan2(ref @ frame[:, 1], ref @ frame[:, 0])
+    return jnp.concatenate([(c - frame[:, :2] @ alpha["axis_offset"]) @ frame[:, :2],
+                            jnp.stack([c @ frame[:, 2] - alpha["pitch"] * theta]),
+                            (rot @ alpha["body_axis"]) @ frame[:, :2]])

@@ -1,1 +1,0 @@
-name: point_on_plane
