@@ -18,6 +18,7 @@ jax.config.update("jax_enable_x64", True)
 from cinfer_jax.data import Demonstration, DemonstrationError  # noqa: E402
 from cinfer_jax.fitting import FitConfig, FitError, FitResult, fit  # noqa: E402
 from cinfer_jax.io import load_csv, save_csv  # noqa: E402
+from cinfer_jax.bags import list_topics, load_bag  # noqa: E402
 from cinfer_jax.models import (  # noqa: E402
     ConstraintModel, Param, UnknownModelError, get_model, list_models, register_model)
 from cinfer_jax.segmentation import Inference, InferenceConfig, infer  # noqa: E402
@@ -25,7 +26,7 @@ from cinfer_jax.selection import Selection, SelectionConfig, select  # noqa: E40
 
 __version__ = "0.1.0"
 
-__all__ = ["Demonstration", "DemonstrationError", "FitConfig", "FitError", "FitResult", "fit", "load_csv",
+__all__ = ["Demonstration", "DemonstrationError", "FitConfig", "FitError", "FitResult", "fit", "load_csv", "load_bag", "list_topics",
            "save_csv", "ConstraintModel", "Param", "UnknownModelError", "get_model", "list_models",
            "register_model", "Inference", "InferenceConfig", "infer", "Selection", "SelectionConfig", "select",
            "__version__"]

@@ -1,27 +1,46 @@
 """``cinfer``: the command line.
 
-    cinfer fit DEMO.csv --model NAME [--method wrench|kinematic] [--restarts N] [--wrench-frame world|body]
-    cinfer select DEMO.csv [--models a,b] [--selector combined|kinematic|penalized]
-    cinfer infer DEMO.csv [--models a,b] [--figure FIG.png]
-    cinfer generate --model NAME --out DEMO.csv [--seed S] [--duration T]   (NAME may be "espresso")
+    cinfer fit RECORDING --model NAME [--method wrench|kinematic] [--restarts N] [--wrench-frame world|body]
+    cinfer select RECORDING [--models a,b] [--selector combined|kinematic|penalized]
+    cinfer infer RECORDING [--models a,b] [--figure FIG.png]
+    cinfer topics BAG                     (pose and wrench topics of a ROS bag / MCAP file)
+    cinfer generate --model NAME --out DEMO.csv|DEMO.bag|DEMO.mcap|DIR [--seed S] [--duration T]
     cinfer demo [--seed S] [--figure FIG.png]
     cinfer recovery
     cinfer models
 
-stdout carries only the result (JSON for ``fit``, ``models``; a table for ``demo``); logs
-and warnings go to stderr.  Bad input is one line on stderr and exit status 2, never a
-traceback.
+A RECORDING is a CSV file (``t,px,py,pz,qw,qx,qy,qz,fx,fy,fz,mx,my,mz``), a pose CSV with
+``--wrench-csv W.csv``, a ROS 1 ``.bag``, a ROS 2 bag directory (sqlite3 or MCAP) or an
+``.mcap`` file (``--pose-topic``, ``--wrench-topic``; one candidate of each is picked
+automatically).  ``--models-from FILE.py|module`` imports user-registered models first.
+
+stdout carries only the result (JSON; a table for ``demo`` and ``recovery``); logs,
+warnings and figure paths go to stderr (``--quiet`` silences logs and progress, not
+warnings).  Bad input is one line on stderr and exit status 2, never a traceback.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
+import importlib.util
 import json
-
-import numpy as np
 import os
 import sys
 import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+METHODS = ("wrench", "kinematic")
+WRENCH_FRAMES = ("world", "body")
+SELECTORS = ("combined", "kinematic", "penalized")
+QUAT_ORDERS = ("wxyz", "xyzw")
+UNITS = ("m", "mm")
+CLOCKS = ("header", "receive")
+GENERATE_FORMATS = ("csv", "ros1", "ros2-mcap", "ros2-sqlite3", "mcap")
+POSE_TYPES = ("PoseStamped", "TransformStamped", "tf")
 
 
 class CliError(Exception):
@@ -30,11 +49,19 @@ class CliError(Exception):
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line instead of usage + message
-        raise CliError(message)
+        raise CliError(f"{message} (try '{self.prog} --help')")
+
+
+_state = {"quiet": False}
 
 
 def _log(msg: str) -> None:
-    print(msg, file=sys.stderr, flush=True)
+    if not _state["quiet"]:
+        print(msg, file=sys.stderr, flush=True)
+
+
+def _warn_line(message, category, filename, lineno, file=None, line=None):  # warnings.showwarning
+    print(f"cinfer: warning: {' '.join(str(message).split())}", file=sys.stderr, flush=True)
 
 
 def setup_compilation_cache() -> None:
@@ -51,6 +78,27 @@ def setup_compilation_cache() -> None:
             _log(f"warning: cannot use compilation cache at {cache}")
 
 
+def import_models(spec: str) -> None:
+    """Import user models: a Python file (``my_models.py``) or an importable module name
+    (``mypkg.models``); registering happens on import (``@cj.register_model``)."""
+    path = Path(spec)
+    try:
+        if spec.endswith(".py") or path.is_file():
+            if not path.is_file():
+                raise CliError(f"--models-from {spec}: no such file")
+            name = f"cinfer_user_models_{path.stem}"
+            module_spec = importlib.util.spec_from_file_location(name, path)
+            module = importlib.util.module_from_spec(module_spec)
+            sys.modules[name] = module
+            module_spec.loader.exec_module(module)
+        else:
+            importlib.import_module(spec)
+    except CliError:
+        raise
+    except Exception as exc:  # noqa: BLE001  (user code: any failure is one line)
+        raise CliError(f"--models-from {spec}: cannot import ({type(exc).__name__}: {' '.join(str(exc).split())})") from None
+
+
 def _model_name(name: str) -> str:
     """Validate the name up front (before reading files); UnknownModelError is one line."""
     from cinfer_jax.models import get_model  # noqa: PLC0415
@@ -58,24 +106,127 @@ def _model_name(name: str) -> str:
     return get_model(name).name
 
 
+def _models_arg(text):
+    if text is None:
+        return None
+    from cinfer_jax.models import get_model  # noqa: PLC0415
+
+    names = tuple(get_model(m.strip()).name for m in text.split(",") if m.strip())
+    if not names:
+        raise CliError("--models: give at least one model name")
+    return names
+
+
+# --- reading a recording -------------------------------------------------------------------
+
+_BAG_ONLY = ("pose_topic", "wrench_topic", "parent_frame", "child_frame")
+_CSV_ONLY = ("quat_order", "wrench_csv")
+
+
+def load_recording(args):
+    """``(demo, info)`` from the input options; ``info`` goes into the JSON output."""
+    import cinfer_jax as cj  # noqa: PLC0415
+    from cinfer_jax import bags  # noqa: PLC0415
+    from cinfer_jax.data import gap_spans  # noqa: PLC0415
+
+    path = Path(args.demo)
+    if not path.exists():
+        raise CliError(f"{path}: no such file or directory")
+    flags = lambda names: [f"--{n.replace('_', '-')}" for n in names if getattr(args, n, None) not in (None, "m")]  # noqa: E731
+    if bags.is_bag(path) and not args.wrench_csv:
+        if flags(_CSV_ONLY + ("units",)):
+            raise CliError(f"{', '.join(flags(_CSV_ONLY + ('units',)))}: only for CSV input; {path} is a bag")
+        demo, info = bags.load_bag(path, args.pose_topic, args.wrench_topic, wrench_frame=args.wrench_frame or "body",
+                                   parent_frame=args.parent_frame, child_frame=args.child_frame,
+                                   time_offset=args.time_offset, rate=args.rate, clock=args.clock,
+                                   gap_factor=args.gap_factor, return_report=True)
+        info = {"path": str(path), "format": "bag", **{k: info[k] for k in ("pose_topic", "wrench_topic", "frames",
+                                                                             "time_origin_ns", "pose_rate_hz",
+                                                                             "wrench_rate_hz", "filter_samples")}}
+    else:
+        if flags(_BAG_ONLY):
+            raise CliError(f"{', '.join(flags(_BAG_ONLY))}: only for bag / MCAP input; {path} is read as CSV")
+        if args.clock != "header":
+            raise CliError("--clock: only for bag / MCAP input")
+        if not args.wrench_csv and (args.time_offset or args.rate is not None):
+            raise CliError("--time-offset and --rate need two clocks: a bag, or a pose CSV with --wrench-csv")
+        demo = cj.load_csv(path, wrench_frame=args.wrench_frame or "world", wrench_csv=args.wrench_csv,
+                           quat_order=args.quat_order, units=args.units, time_offset=args.time_offset,
+                           rate=args.rate, gap_factor=args.gap_factor)
+        info = {"path": str(path), "format": "csv"} | ({"wrench_csv": str(args.wrench_csv)} if args.wrench_csv else {})
+    gaps = gap_spans(demo.time, args.gap_factor)
+    info |= {"samples": len(demo), "duration_s": demo.duration, "gaps": [list(g) for g in gaps]}
+    _log(f"read {path}: {len(demo)} samples, {demo.duration:.2f} s"
+         + (f", {len(gaps)} gap{'s' * (len(gaps) != 1)} (split there)" if gaps else ""))
+    return demo, info
+
+
+# --- commands ------------------------------------------------------------------------------
+
 def cmd_fit(args) -> int:
     import cinfer_jax as cj  # noqa: PLC0415
 
     model = _model_name(args.model)
-    demo = cj.load_csv(args.demo, wrench_frame=args.wrench_frame)
+    demo, info = load_recording(args)
     t0 = time.perf_counter()
     result = cj.fit(demo, model, args.method, restarts=args.restarts, irls_iterations=args.irls_iterations,
                     seed=args.seed)
     _log(f"fitted {model} ({args.method}) to {len(demo)} samples in {time.perf_counter() - t0:.2f} s")
     out = result.to_dict()
     print(json.dumps({k: out[k] for k in ("model", "method", "objective", "params", "geometry")} |
-                     {"status": out["status"], "num_samples": out["num_samples"]}))
+                     {"status": out["status"], "num_samples": out["num_samples"], "recording": info}))
+    return 0
+
+
+def cmd_select(args) -> int:
+    import cinfer_jax as cj  # noqa: PLC0415
+
+    models = _models_arg(args.models)
+    demo, info = load_recording(args)
+    sel = cj.select(demo, models, selector=args.selector)
+    print(json.dumps(sel.to_dict() | {"recording": info}))
+    return 0
+
+
+def cmd_infer(args) -> int:
+    import cinfer_jax as cj  # noqa: PLC0415
+
+    models = _models_arg(args.models)
+    demo, info = load_recording(args)
+    inference = cj.infer(demo, models)
+    if args.figure:
+        from cinfer_jax.plotting import plot_inference  # noqa: PLC0415
+
+        _log(f"figure: {plot_inference(demo, inference, args.figure)}")
+    print(json.dumps(inference.to_dict() | {"recording": info}))
+    return 0
+
+
+def cmd_topics(args) -> int:
+    from cinfer_jax import bags  # noqa: PLC0415
+
+    path = Path(args.bag)
+    if not path.exists():
+        raise CliError(f"{path}: no such file or directory")
+    if not bags.is_bag(path):
+        raise CliError(f"{path}: not a ROS bag (.bag, a ROS 2 bag directory) or an MCAP file")
+    rows = bags.list_topics(path)
+    if not args.all:
+        rows = [r for r in rows if r["role"]]
+    print(json.dumps(rows))
     return 0
 
 
 def cmd_generate(args) -> int:
-    from cinfer_jax import composite, save_csv, synthetic  # noqa: PLC0415
+    from cinfer_jax import bags, composite, save_csv, streams, synthetic  # noqa: PLC0415
+    from cinfer_jax.io import save_streams_csv  # noqa: PLC0415
 
+    out = Path(args.out)
+    fmt = args.format or {".csv": "csv", ".bag": "ros1", ".mcap": "mcap"}.get(out.suffix)
+    if fmt is None:
+        raise CliError(f"--out {out}: cannot tell the format from the name; use .csv, .bag or .mcap, or --format")
+    if fmt != "csv" and out.exists():
+        raise CliError(f"--out {out}: exists already (bags are never overwritten)")
     if args.model == "espresso":
         demo, spans = composite.espresso_task(seed=args.seed)
         truth = {"spans": [{"start_index": s.start_index, "end_index": s.end_index, "kind": s.kind, "model": s.model}
@@ -83,9 +234,28 @@ def cmd_generate(args) -> int:
     else:
         model = _model_name(args.model)
         demo, t = synthetic.generate(model, seed=args.seed, config=synthetic.SyntheticConfig(duration=args.duration))
-        truth = {"geometry": {k: v.tolist() for k, v in t.geometry.items()}}
-    save_csv(demo, args.out, wrench_frame=args.wrench_frame)
-    print(json.dumps({"model": args.model, "path": str(args.out), "num_samples": len(demo), **truth}))
+        truth = {"geometry": {k: np.asarray(v).tolist() for k, v in t.geometry.items()}}
+    frame = args.wrench_frame or ("world" if fmt == "csv" else "body")  # the readers' defaults
+    written = {"path": str(out)}
+    if fmt == "csv" and not args.wrench_out:
+        save_csv(demo, out, wrench_frame=frame)
+    else:
+        wrench = streams.upsample_wrench(demo, args.wrench_rate, frame)
+        pose = (demo.time, demo.position, demo.quat)
+        if fmt == "csv":
+            save_streams_csv(out, args.wrench_out, pose, wrench)
+            written["wrench_path"] = str(args.wrench_out)
+        elif fmt == "mcap":  # a bare MCAP file: the storage file of a ROS 2 MCAP bag
+            import shutil  # noqa: PLC0415
+            import tempfile  # noqa: PLC0415
+
+            with tempfile.TemporaryDirectory() as tmp:
+                bag = bags.write_bag(Path(tmp) / "bag", pose, wrench, format="ros2-mcap", pose_type=args.pose_type)
+                shutil.move(str(next(bag.glob("*.mcap"))), out)
+        else:
+            bags.write_bag(out, pose, wrench, format=fmt, pose_type=args.pose_type)
+        written |= {"wrench_rate_hz": args.wrench_rate, "wrench_frame": frame}
+    print(json.dumps({"model": args.model, **written, "num_samples": len(demo), **truth}))
     return 0
 
 
@@ -109,7 +279,7 @@ def cmd_recovery(args) -> int:
     print(f"{'model':<18} {'method':<10} {'angle err (deg)':>15} {'offset err (mm)':>16} {'time (s)':>9}")
     for i, name in enumerate(cj.list_models()):
         demo, truth = synthetic.generate(name, seed=args.seed + i, config=synthetic.SyntheticConfig(duration=args.duration))
-        for method in ("wrench", "kinematic"):
+        for method in METHODS:
             t0 = time.perf_counter()
             fit = cj.fit(demo, name, method, restarts=args.restarts)
             dt = time.perf_counter() - t0
@@ -118,43 +288,11 @@ def cmd_recovery(args) -> int:
     return 0
 
 
-def _models_arg(text):
-    if text is None:
-        return None
-    from cinfer_jax.models import get_model  # noqa: PLC0415
-
-    return tuple(get_model(m.strip()).name for m in text.split(",") if m.strip())
-
-
-def cmd_select(args) -> int:
-    import cinfer_jax as cj  # noqa: PLC0415
-
-    models = _models_arg(args.models)
-    demo = cj.load_csv(args.demo, wrench_frame=args.wrench_frame)
-    sel = cj.select(demo, models, selector=args.selector)
-    print(json.dumps(sel.to_dict()))
-    return 0
-
-
 def _espresso_config():
     from cinfer_jax import composite, segmentation, selection  # noqa: PLC0415
 
     return segmentation.InferenceConfig(selection=selection.SelectionConfig(
         models=composite.ESPRESSO_MODELS, methods=composite.ESPRESSO_METHODS))
-
-
-def cmd_infer(args) -> int:
-    import cinfer_jax as cj  # noqa: PLC0415
-
-    models = _models_arg(args.models)
-    demo = cj.load_csv(args.demo, wrench_frame=args.wrench_frame)
-    inference = cj.infer(demo, models)
-    if args.figure:
-        from cinfer_jax.plotting import plot_inference  # noqa: PLC0415
-
-        _log(f"figure: {plot_inference(demo, inference, args.figure)}")
-    print(json.dumps(inference.to_dict()))
-    return 0
 
 
 def cmd_demo(args) -> int:
@@ -181,9 +319,10 @@ def cmd_demo(args) -> int:
         print(f"  {seg.start_time:6.2f}-{seg.end_time:6.2f}    {seg.model:<18} {lik:<44} {geo}")
     for rej in inference.rejected:
         print(f"  {demo.time[rej.start_index]:6.2f}-{demo.time[rej.end_index - 1]:6.2f}    rejected: {rej.reason}")
-    figure = plot_inference(demo, inference, args.figure, title="cinfer demo: synthetic espresso task")
-    print(f"figure: {figure}")
     print(f"time: {elapsed:.1f} s")
+    if args.figure:
+        figure = plot_inference(demo, inference, args.figure, title="cinfer demo: synthetic espresso task")
+        _log(f"figure: {figure}")
     return 0
 
 
@@ -195,72 +334,221 @@ def geometry_errors(truth: dict, fitted: dict) -> tuple[float, float]:
     return errs["angle_deg"], errs["distance_m"]
 
 
+# --- the parser ----------------------------------------------------------------------------
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not value > 0 or not np.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
+    return value
+
+
+def _finite_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not np.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be finite, got {text}")
+    return value
+
+
+def _choices(values) -> str:
+    return "{" + ",".join(values) + "}"
+
+
+def _common(parser: argparse.ArgumentParser, top: bool) -> None:
+    """Options accepted before and after the command (after: they override)."""
+    default = None if top else argparse.SUPPRESS
+    parser.add_argument("-q", "--quiet", action="store_true", default=False if top else argparse.SUPPRESS,
+                        help="no progress or log lines on stderr (warnings and errors still print)")
+    parser.add_argument("--models-from", action="append", metavar="FILE.py|MODULE", default=default,
+                        help="import a Python file or module that registers models with @cinfer_jax.register_model "
+                             "first (repeatable); its models can then be named like built-in ones")
+
+
+def _input_options(p: argparse.ArgumentParser) -> None:
+    from cinfer_jax.data import GAP_FACTOR  # noqa: PLC0415
+
+    p.add_argument("demo", metavar="RECORDING",
+                   help="a CSV file (t,px,py,pz,qw,qx,qy,qz,fx,fy,fz,mx,my,mz), a pose CSV (t,px,py,pz,qw,qx,qy,qz) "
+                        "with --wrench-csv, a ROS 1 .bag, a ROS 2 bag directory (sqlite3 or MCAP) or an .mcap file")
+    p.add_argument("--wrench-frame", choices=WRENCH_FRAMES, default=None,
+                   help="axes of the recorded wrench: world, or body (the sensor's, as an F/T sensor reports; its "
+                        "origin is the pose's body origin). Default: world for CSV files (one or two), body for bags")
+    g = p.add_argument_group("CSV input")
+    g.add_argument("--wrench-csv", metavar="WRENCH.csv", default=None,
+                   help="wrench on its own clock (t,fx,fy,fz,mx,my,mz); RECORDING is then the pose CSV")
+    g.add_argument("--quat-order", choices=QUAT_ORDERS, default=None,
+                   help="quaternion component order: wxyz (default: scalar first, columns read by name) or xyzw "
+                        "(the four q columns, in file order, are x, y, z, w)")
+    g.add_argument("--units", choices=UNITS, default="m", help="unit of the positions px, py, pz (default m)")
+    g = p.add_argument_group("bag / MCAP input")
+    g.add_argument("--pose-topic", metavar="TOPIC", default=None,
+                   help="PoseStamped, TransformStamped or tf topic (default: the only one; see 'cinfer topics')")
+    g.add_argument("--wrench-topic", metavar="TOPIC", default=None,
+                   help="WrenchStamped topic (default: the only one)")
+    g.add_argument("--parent-frame", metavar="FRAME", default=None,
+                   help="tf/TransformStamped: the world frame (header.frame_id); default: the only one")
+    g.add_argument("--child-frame", metavar="FRAME", default=None,
+                   help="tf/TransformStamped: the tool frame (child_frame_id); default: the only one")
+    g.add_argument("--clock", choices=CLOCKS, default="header",
+                   help="time stamps: header (message header stamps, default) or receive (the bag's record times)")
+    g = p.add_argument_group("two clocks (bags, --wrench-csv)")
+    g.add_argument("--time-offset", type=_finite_float, default=0.0, metavar="SECONDS",
+                   help="added to the wrench stamps before alignment (a known sync delay; default 0)")
+    g.add_argument("--rate", type=_positive_float, default=None, metavar="HZ",
+                   help="resample onto a uniform clock at this rate (poses by slerp) instead of the pose stamps")
+    g.add_argument("--gap-factor", type=_positive_float, default=GAP_FACTOR, metavar="K",
+                   help=f"a step in time longer than K sample periods is a gap: the recording is split there "
+                        f"(default {GAP_FACTOR:g})")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="cinfer", description="Infer geometric constraints from pose and wrench recordings.")
-    sub = parser.add_subparsers(dest="command", parser_class=_Parser)
-    p = sub.add_parser("fit", help="fit one constraint model to a recording")
-    p.add_argument("demo", help="CSV recording (t,px,py,pz,qw,qx,qy,qz,fx,fy,fz,mx,my,mz)")
-    p.add_argument("--model", required=True)
-    p.add_argument("--method", default="wrench")
-    p.add_argument("--restarts", type=int, default=8)
-    p.add_argument("--irls-iterations", type=int, default=10)
-    p.add_argument("--wrench-frame", default="world")
-    p.add_argument("--seed", type=int, default=0)
+    from cinfer_jax import __version__  # noqa: PLC0415
+    from cinfer_jax.models import list_models  # noqa: PLC0415
+
+    models = list_models()
+    parser = _Parser(prog="cinfer", description="Infer geometric constraints from pose and wrench recordings. "
+                     "stdout carries only results (JSON); logs and warnings go to stderr.")
+    parser.add_argument("--version", action="version", version=f"cinfer {__version__}")
+    _common(parser, top=True)
+    common = _Parser(add_help=False)
+    _common(common, top=False)
+    sub = parser.add_subparsers(dest="command", parser_class=_Parser, metavar="COMMAND")
+
+    p = sub.add_parser("fit", parents=[common], help="fit one constraint model to a recording")
+    _input_options(p)
+    p.add_argument("--model", required=True, metavar="NAME", help=f"the model: {', '.join(models)}")
+    p.add_argument("--method", choices=METHODS, default="wrench",
+                   help="wrench (kinematic + wrench, the paper's method; default) or kinematic")
+    p.add_argument("--restarts", type=_positive_int, default=8, metavar="N", help="random restarts (default 8)")
+    p.add_argument("--irls-iterations", type=_positive_int, default=10, metavar="N",
+                   help="robust reweighting iterations (default 10)")
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the restarts (default 0)")
     p.set_defaults(func=cmd_fit)
-    p = sub.add_parser("generate", help="write a synthetic recording of a model")
-    p.add_argument("--model", required=True)
-    p.add_argument("--out", required=True)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--duration", type=float, default=10.0)
-    p.add_argument("--wrench-frame", default="world")
-    p.set_defaults(func=cmd_generate)
+
     for name, func, text in [("select", cmd_select, "select the best model for a recording (one segment)"),
                              ("infer", cmd_infer, "segment a recording and infer its constraints")]:
-        p = sub.add_parser(name, help=text)
-        p.add_argument("demo")
-        p.add_argument("--models", default=None, help="comma-separated candidate models (default: all)")
-        p.add_argument("--wrench-frame", default="world")
+        p = sub.add_parser(name, parents=[common], help=text)
+        _input_options(p)
+        p.add_argument("--models", default=None, metavar="A,B,...",
+                       help=f"comma-separated candidate models (default: all of {', '.join(models)})")
         if name == "select":
-            p.add_argument("--selector", default="combined", choices=["combined", "kinematic", "penalized"])
+            p.add_argument("--selector", default="combined", choices=SELECTORS,
+                           help="combined (kinematic + wrench tallies, default), kinematic, or penalized")
         else:
-            p.add_argument("--figure", default=None, help="write a figure of the inference here (PNG)")
+            p.add_argument("--figure", default=None, metavar="FIG.png", help="write a figure of the inference here")
         p.set_defaults(func=func)
-    p = sub.add_parser("demo", help="built-in default: a synthetic espresso task, inferred end to end")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--figure", default="cinfer_demo.png")
+
+    p = sub.add_parser("topics", parents=[common], help="list the pose and wrench topics of a bag or MCAP file (JSON)")
+    p.add_argument("bag", metavar="BAG", help="a ROS 1 .bag, a ROS 2 bag directory or an .mcap file")
+    p.add_argument("--all", action="store_true", help="list every topic, not only pose and wrench candidates")
+    p.set_defaults(func=cmd_topics)
+
+    targets = [*models, "espresso"]
+    p = sub.add_parser("generate", parents=[common], help=f"write a synthetic recording: {', '.join(targets)}",
+                       description="Write a synthetic recording with ground truth (printed as JSON). NAME is a model "
+                                   f"({', '.join(models)}) or espresso (a composite task: slide a cup, pull a drawer, "
+                                   "carry a pod, close a lever). Bags (.bag, .mcap, ROS 2 directories) and --wrench-out "
+                                   "get a second clock: the wrench at --wrench-rate Hz in sensor axes.")
+    p.add_argument("--model", required=True, metavar="NAME", help=f"what to generate: {', '.join(targets)}")
+    p.add_argument("--out", required=True, metavar="PATH",
+                   help="output: .csv (one clock), .bag (ROS 1), .mcap (MCAP file), or a directory with --format")
+    p.add_argument("--format", choices=GENERATE_FORMATS, default=None,
+                   help="output format (default: from the --out suffix); ros2-mcap / ros2-sqlite3 write a ROS 2 "
+                        "bag directory")
+    p.add_argument("--wrench-out", metavar="WRENCH.csv", default=None,
+                   help="CSV only: write the wrench to this second file on its own clock (--out gets the poses)")
+    p.add_argument("--wrench-rate", type=_positive_float, default=1000.0, metavar="HZ",
+                   help="rate of the wrench stream in bags and --wrench-out (default 1000)")
+    p.add_argument("--pose-type", choices=POSE_TYPES, default="PoseStamped",
+                   help="message type of the pose stream in bags (default PoseStamped)")
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="random seed (default 0)")
+    p.add_argument("--duration", type=_positive_float, default=10.0, metavar="SECONDS",
+                   help="length of a model's recording (default 10; espresso has its own)")
+    p.add_argument("--wrench-frame", choices=WRENCH_FRAMES, default=None,
+                   help="axes of the written wrench (default: world for CSV, body for bags, as the readers assume)")
+    p.set_defaults(func=cmd_generate)
+
+    p = sub.add_parser("demo", parents=[common], help="built-in default: a synthetic espresso task, inferred end to end")
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="random seed (default 0)")
+    p.add_argument("--figure", default="cinfer_demo.png", metavar="FIG.png",
+                   help="figure path (default cinfer_demo.png; empty: none); printed on stderr")
     p.set_defaults(func=cmd_demo)
-    p = sub.add_parser("recovery", help="synthetic demonstrations of every model, fitted both ways")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--duration", type=float, default=10.0)
-    p.add_argument("--restarts", type=int, default=8)
+
+    p = sub.add_parser("recovery", parents=[common], help="synthetic demonstrations of every model, fitted both ways")
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="random seed (default 0)")
+    p.add_argument("--duration", type=_positive_float, default=10.0, metavar="SECONDS",
+                   help="length of each recording (default 10)")
+    p.add_argument("--restarts", type=_positive_int, default=8, metavar="N", help="random restarts (default 8)")
     p.set_defaults(func=cmd_recovery)
-    p = sub.add_parser("models", help="list the registered models")
+
+    p = sub.add_parser("models", parents=[common], help="list the registered models (JSON)")
     p.set_defaults(func=cmd_models)
     return parser
 
 
+def _prescan_models_from(argv: list[str]) -> list[str]:
+    """``--models-from`` values, imported before the parser is built (its help lists them)."""
+    found = []
+    for i, arg in enumerate(argv):
+        if arg == "--models-from" and i + 1 < len(argv):
+            found.append(argv[i + 1])
+        elif arg.startswith("--models-from="):
+            found.append(arg.split("=", 1)[1])
+    return found
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    from cinfer_jax import progress  # noqa: PLC0415
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    old_showwarning = warnings.showwarning
+    warnings.showwarning = _warn_line
     try:
-        args = parser.parse_args(argv)
-        if args.command is None:
-            raise CliError("missing command; try 'cinfer --help' (commands: fit, select, infer, generate, demo, recovery, models)")
-        if getattr(args, "method", "wrench") not in ("wrench", "kinematic"):
-            raise CliError(f"unknown method {args.method!r}; expected wrench or kinematic")
-        if getattr(args, "wrench_frame", "world") not in ("world", "body"):
-            raise CliError(f"unknown wrench frame {args.wrench_frame!r}; expected world or body")
-        if getattr(args, "restarts", 1) < 1:
-            raise CliError("--restarts must be at least 1")
-        setup_compilation_cache()
-        return args.func(args)
+        with warnings.catch_warnings():
+            warnings.simplefilter("always", UserWarning)
+            warnings.showwarning = _warn_line
+            for spec in _prescan_models_from(argv):
+                import_models(spec)
+            parser = build_parser()
+            try:
+                args = parser.parse_args(argv)
+            except SystemExit as exc:  # --help, --version
+                return int(exc.code or 0)
+            if args.command is None:
+                raise CliError("missing command; try 'cinfer --help' (commands: fit, select, infer, topics, generate, "
+                               "demo, recovery, models)")
+            _state["quiet"] = bool(args.quiet)
+            progress.quiet(bool(args.quiet))
+            setup_compilation_cache()
+            return args.func(args)
     except CliError as exc:
         print(f"cinfer: error: {exc}", file=sys.stderr)
         return 2
-    except ValueError as exc:  # DemonstrationError, FitError, UnknownModelError
-        print(f"cinfer: error: {exc}", file=sys.stderr)
+    except (ValueError, OSError) as exc:  # DemonstrationError, FitError, UnknownModelError; unreadable files
+        text = " ".join(str(exc).split()) if not isinstance(exc, OSError) or not exc.filename else \
+            f"{exc.filename}: {exc.strerror or exc}"
+        print(f"cinfer: error: {text}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130
+    finally:
+        warnings.showwarning = old_showwarning
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -144,3 +144,92 @@ class Demonstration:
 
     def __repr__(self) -> str:
         return f"Demonstration({len(self)} samples, {self.duration:.2f} s)"
+
+
+# --- gaps: a recording may be split where samples are missing --------------------------
+
+GAP_FACTOR = 5.0  # a step in time longer than this many median sample periods is a gap
+
+
+class RecordingWarning(UserWarning):
+    """Something about a recording that was handled but that the user should know (a gap,
+    trimmed samples, duplicated stamps); one line, issued with :func:`warnings.warn`."""
+
+
+def find_gaps(time, factor: float = GAP_FACTOR) -> np.ndarray:
+    """Indices ``i`` where ``time[i] - time[i-1]`` exceeds ``factor`` median sample periods
+    (the first sample after each gap), ascending."""
+    time = np.asarray(time, dtype=float)
+    if len(time) < 3:
+        return np.zeros(0, dtype=int)
+    dt = np.diff(time)
+    return np.flatnonzero(dt > factor * float(np.median(dt))) + 1
+
+
+def gap_spans(time, factor: float = GAP_FACTOR) -> list[tuple[float, float]]:
+    """``(last time before, first time after)`` of every gap, in seconds."""
+    time = np.asarray(time, dtype=float)
+    return [(float(time[i - 1]), float(time[i])) for i in find_gaps(time, factor)]
+
+
+def split_runs(start: int, end: int, breaks) -> list[tuple[int, int]]:
+    """Split the index span ``[start, end)`` at every break index inside it."""
+    cuts = [int(b) for b in breaks if start < b < end]
+    edges = [start, *cuts, end]
+    return [(a, b) for a, b in zip(edges[:-1], edges[1:]) if b > a]
+
+
+def concatenate(demos) -> "Demonstration":
+    """One Demonstration from pieces in time order (e.g. the pieces of a recording split at
+    gaps, each with its own velocity estimate); quaternion signs continue across pieces."""
+    demos = list(demos)
+    if not demos:
+        raise DemonstrationError("no samples")
+    quats, last = [], None
+    for d in demos:
+        q = d.quat
+        if last is not None and float(np.dot(q[0], last)) < 0.0:
+            q = -q
+        quats.append(q)
+        last = q[-1]
+    parts = {f.name: np.concatenate([getattr(d, f.name) for d in demos]) for f in fields(Demonstration)}
+    parts["quat"] = np.concatenate(quats)
+    if (np.diff(parts["time"]) <= 0).any():
+        raise DemonstrationError("pieces overlap in time")
+    return Demonstration(**parts)
+
+
+def from_arrays_split(time, position, quat, force, moment, *, gap_factor: float = GAP_FACTOR,
+                      min_samples: int = 3, source: str = "", **kwargs) -> "Demonstration":
+    """:meth:`Demonstration.from_arrays` on each run between gaps (so velocities are never
+    estimated across a gap), concatenated; each gap (and each piece too short to keep) is
+    reported as a :class:`RecordingWarning`.  Without gaps this is ``from_arrays``."""
+    import warnings  # noqa: PLC0415
+
+    time = np.asarray(time, dtype=float)
+    ok = time.ndim == 1 and len(time) >= 3 and np.isfinite(time).all() and (np.diff(time) > 0).all()
+    breaks = find_gaps(time, gap_factor) if ok else np.zeros(0, int)
+    if len(breaks) == 0:
+        return Demonstration.from_arrays(time, position, quat, force, moment, min_samples=min_samples, **kwargs)
+    zeros = np.zeros((len(time), 3))  # validate the whole first: errors name whole-recording sample numbers
+    Demonstration.from_arrays(time, position, quat, force, moment, min_samples=min_samples, velocity=zeros,
+                              angular_velocity=zeros)
+    arrays = [np.asarray(a, dtype=float) for a in (position, quat, force, moment)]
+    pieces, dropped = [], 0
+    prefix = f"{source}: " if source else ""
+    for i in breaks:
+        warnings.warn(RecordingWarning(f"{prefix}gap of {time[i] - time[i - 1]:.3g} s in time at "
+                                       f"{time[i - 1]:.6g} s -> {time[i]:.6g} s: the recording is split there "
+                                       "(velocities and segments never span it)"), stacklevel=2)
+    for a, b in split_runs(0, len(time), breaks):
+        if b - a < min_samples:
+            dropped += b - a
+            continue
+        pieces.append(Demonstration.from_arrays(time[a:b], *(arr[a:b] for arr in arrays), min_samples=min_samples,
+                                                **kwargs))
+    if dropped:
+        warnings.warn(RecordingWarning(f"{prefix}dropped {dropped} isolated samples between gaps "
+                                       f"(pieces shorter than {min_samples} samples)"), stacklevel=2)
+    if not pieces:
+        raise DemonstrationError(f"too few samples between gaps (need at least {min_samples} in a row)")
+    return concatenate(pieces)

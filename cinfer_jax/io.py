@@ -1,67 +1,186 @@
-"""CSV recordings: one header row, columns ``t,px,py,pz,qw,qx,qy,qz,fx,fy,fz,mx,my,mz``.
+"""CSV recordings.
 
-Units: seconds, metres, a scalar-first unit quaternion (world-from-body), N, N m.  The
-wrench is about the measurement-frame (body) origin, in world axes by default or in the
-sensor's axes with ``wrench_frame="body"``.  Columns may come in any order; missing,
-duplicated or unknown columns are refused.
+One file, one header row, columns ``t,px,py,pz,qw,qx,qy,qz,fx,fy,fz,mx,my,mz`` (any order),
+or two files on their own clocks: a pose file ``t,px,py,pz,qw,qx,qy,qz`` and a wrench
+file ``t,fx,fy,fz,mx,my,mz`` (``wrench_csv=``; see :mod:`cinfer_jax.streams`).
+
+Units: seconds, metres (``units="mm"``: millimetres), a unit quaternion world-from-body,
+N, N m.  The wrench is about the measurement-frame (body) origin, in world axes by default
+or in the sensor's axes with ``wrench_frame="body"``.
+
+**Quaternion order.**  ``quat_order="wxyz"`` (the default): the columns named ``qw`` ..
+``qz`` are read by name.  Files that are scalar-last are common (ROS, Eigen's storage,
+scipy): ``quat_order="xyzw"`` reads the four quaternion columns, *in the order they appear
+in the file*, as ``(x, y, z, w)``, whatever their names.  Without an explicit
+``quat_order``, a header listing ``qx,qy,qz,qw`` is refused (say which you mean), and a
+quaternion whose ``qw`` column is mostly near 0 while ``qz`` is mostly near +-1 (what a
+near-identity scalar-last orientation looks like under scalar-first names) is refused
+with a message naming both options.
+
+A UTF-8 byte-order mark is accepted; missing, duplicated or unknown columns, text, NaN/inf,
+rows of the wrong length are one-line :class:`DemonstrationError`\\ s.  Gaps in time (steps
+longer than :data:`~cinfer_jax.data.GAP_FACTOR` sample periods) split the recording and are
+warned about (:class:`~cinfer_jax.data.RecordingWarning`).  Parsing is vectorised
+(``np.loadtxt``); the slow per-cell scan runs only to locate an error.
 """
 
 from __future__ import annotations
 
 import csv
+import io as _io
 from pathlib import Path
 
 import numpy as np
 
-from cinfer_jax.data import Demonstration, DemonstrationError, rotate_wrench
+from cinfer_jax.data import GAP_FACTOR, Demonstration, DemonstrationError, from_arrays_split, rotate_wrench
 
 COLUMNS = ("t", "px", "py", "pz", "qw", "qx", "qy", "qz", "fx", "fy", "fz", "mx", "my", "mz")
+POSE_COLUMNS = COLUMNS[:8]
+WRENCH_COLUMNS = ("t",) + COLUMNS[8:]
+QUAT_COLUMNS = ("qw", "qx", "qy", "qz")
+QUAT_ORDERS = ("wxyz", "xyzw")
+UNITS = {"m": 1.0, "mm": 1e-3}
+_NEAR_ZERO, _NEAR_ONE = 0.2, 0.8  # scalar-last detection: median |qw| below, median |qz| above
 
 
-def load_csv(path, wrench_frame: str = "world", **kwargs) -> Demonstration:
-    """Read a recording; every problem is a :class:`DemonstrationError` with a one-line reason.
-
-    Extra keyword arguments go to :meth:`Demonstration.from_arrays`.
-    """
-    path = Path(path)
-    if not path.is_file():
+def _check_path(path: Path) -> None:
+    if path.is_dir():
+        raise DemonstrationError(f"{path}: is a directory, expected a CSV file")
+    if not path.exists():
         raise DemonstrationError(f"{path}: no such file")
+    if not path.is_file():
+        raise DemonstrationError(f"{path}: not a regular file")
+
+
+def _read_text(path: Path) -> str:
+    _check_path(path)
     try:
-        with path.open(newline="") as fh:
-            rows = list(csv.reader(fh))
-    except (OSError, UnicodeDecodeError) as exc:
-        raise DemonstrationError(f"{path}: cannot read ({exc})") from None
-    rows = [r for r in rows if any(c.strip() for c in r)]
-    if not rows:
+        return path.read_text(encoding="utf-8-sig")  # strips a byte-order mark
+    except UnicodeDecodeError:
+        raise DemonstrationError(f"{path}: not UTF-8 text (is it a CSV file?)") from None
+    except OSError as exc:
+        raise DemonstrationError(f"{path}: cannot read ({exc.strerror or exc})") from None
+
+
+def read_table(path, columns: tuple[str, ...], what: str = "CSV") -> tuple[list[str], np.ndarray]:
+    """``(header, data)`` with ``data`` (N, len(columns)) in the order of ``columns``."""
+    path = Path(path)
+    text = _read_text(path)
+    lines = text.splitlines()
+    head = next((i for i, line in enumerate(lines) if line.strip()), None)
+    if head is None:
         raise DemonstrationError(f"{path}: empty file")
-    header = [c.strip() for c in rows[0]]
-    missing = [c for c in COLUMNS if c not in header]
-    extra = sorted({c for c in header if c not in COLUMNS})
+    header = [c.strip().strip('"').strip() for c in next(csv.reader([lines[head]]))]
+    missing = [c for c in columns if c not in header]
+    extra = sorted({c for c in header if c not in columns})
     duplicated = sorted({c for c in header if header.count(c) > 1})
     if missing or extra or duplicated:
         parts = ([f"missing columns {','.join(missing)}"] if missing else []) + \
                 ([f"unexpected columns {','.join(extra)}"] if extra else []) + \
                 ([f"duplicated columns {','.join(duplicated)}"] if duplicated else [])
-        raise DemonstrationError(f"{path}: {'; '.join(parts)} (expected {','.join(COLUMNS)})")
-    order = [header.index(c) for c in COLUMNS]
-    data = np.empty((len(rows) - 1, len(COLUMNS)))
-    for i, row in enumerate(rows[1:]):
+        raise DemonstrationError(f"{path}: {'; '.join(parts)} (expected a {what} with columns {','.join(columns)})")
+    body = "\n".join(lines[head + 1:])
+    order = [header.index(c) for c in columns]
+    try:
+        data = np.loadtxt(_io.StringIO(body), delimiter=",", ndmin=2, comments=None, dtype=float)
+    except ValueError:
+        data = None
+    if data is None or data.shape[1] != len(header) or not np.isfinite(data).all():
+        _locate_error(path, lines, head, header, columns, order)
+        raise DemonstrationError(f"{path}: cannot parse")  # pragma: no cover (the scan always finds it)
+    return header, data[:, order] if len(data) else np.zeros((0, len(columns)))
+
+
+def _locate_error(path, lines, head, header, columns, order) -> None:
+    """The slow scan, only to name the first bad line and column."""
+    for lineno, line in enumerate(lines[head + 1:], start=head + 2):
+        if not line.strip():
+            continue
+        row = next(csv.reader([line]))
         if len(row) != len(header):
-            raise DemonstrationError(f"{path}: line {i + 2} has {len(row)} fields, expected {len(header)}")
-        for j, col in enumerate(order):
+            raise DemonstrationError(f"{path}: line {lineno} has {len(row)} fields, expected {len(header)}")
+        for name, col in zip(columns, order):
             text = row[col].strip()
             try:
                 value = float(text)
             except ValueError:
-                raise DemonstrationError(f"{path}: line {i + 2}, column {COLUMNS[j]}: not a number ({text!r})") from None
+                raise DemonstrationError(f"{path}: line {lineno}, column {name}: not a number ({text!r})") from None
             if not np.isfinite(value):
-                raise DemonstrationError(f"{path}: line {i + 2}, column {COLUMNS[j]}: non-finite value ({text})")
-            data[i, j] = value
+                raise DemonstrationError(f"{path}: line {lineno}, column {name}: non-finite value ({text})")
+        for col, text in enumerate(row):  # columns we read are fine; is another one broken?
+            try:
+                float(text)
+            except ValueError:
+                raise DemonstrationError(f"{path}: line {lineno}, column {header[col]}: not a number ({text!r})") from None
+
+
+def _quaternion(path, header: list[str], data: np.ndarray, columns: tuple[str, ...], quat_order: str | None) -> np.ndarray:
+    """(N, 4) scalar-first quaternions from the q columns (see the module docstring)."""
+    if quat_order not in (None, *QUAT_ORDERS):
+        raise DemonstrationError(f"quat_order must be 'wxyz' or 'xyzw', got {quat_order!r}")
+    named = data[:, [columns.index(c) for c in QUAT_COLUMNS]]  # by name: w, x, y, z
+    in_file = sorted(QUAT_COLUMNS, key=header.index)  # names in file order
+    if quat_order == "xyzw":
+        positional = data[:, [columns.index(c) for c in in_file]]  # x, y, z, w by position
+        return positional[:, [3, 0, 1, 2]]
+    if quat_order is None:
+        if in_file == ["qx", "qy", "qz", "qw"]:
+            raise DemonstrationError(
+                f"{path}: the quaternion columns are in scalar-last order (qx,qy,qz,qw); pass --quat-order xyzw "
+                "(quat_order='xyzw') to read them as (x, y, z, w), or --quat-order wxyz to read them by name "
+                "(default wxyz: scalar first)")
+        if len(named):
+            med = np.median(np.abs(named), axis=0)
+            if med[0] < _NEAR_ZERO and med[3] > _NEAR_ONE:
+                raise DemonstrationError(
+                    f"{path}: the quaternion looks scalar-last: column qw is mostly near 0 (median |qw| {med[0]:.2f}) "
+                    f"and column qz near +-1 (median |qz| {med[3]:.2f}); if the file is (x, y, z, w) pass "
+                    "--quat-order xyzw (quat_order='xyzw'); if it really is (w, x, y, z), pass --quat-order wxyz")
+    return named
+
+
+def _scale(units: str) -> float:
+    if units not in UNITS:
+        raise DemonstrationError(f"units must be one of {', '.join(UNITS)} (positions), got {units!r}")
+    return UNITS[units]
+
+
+def load_csv(path, wrench_frame: str = "world", *, wrench_csv=None, quat_order: str | None = None,
+             units: str = "m", time_offset: float = 0.0, rate: float | None = None,
+             gap_factor: float = GAP_FACTOR, **kwargs) -> Demonstration:
+    """Read a recording; every problem is a :class:`DemonstrationError` with a one-line reason.
+
+    ``wrench_csv``: a separate wrench file (``t,fx,fy,fz,mx,my,mz``) on its own clock; then
+    ``path`` is the pose file (``t,px,py,pz,qw,qx,qy,qz``) and the two are aligned on the
+    pose clock by :func:`cinfer_jax.streams.align` (``time_offset`` added to the wrench
+    stamps, ``rate`` for a uniform clock instead).  ``units``: ``"m"`` or ``"mm"`` for
+    positions.  Extra keyword arguments go to :meth:`Demonstration.from_arrays`.
+    """
+    path = Path(path)
+    scale = _scale(units)
+    if wrench_csv is None:
+        if time_offset or rate is not None:
+            raise DemonstrationError("time_offset and rate need a separate wrench file (wrench_csv / --wrench-csv)")
+        header, data = read_table(path, COLUMNS)
+        quat = _quaternion(path, header, data, COLUMNS, quat_order)
+        try:
+            return from_arrays_split(data[:, 0], data[:, 1:4] * scale, quat, data[:, 8:11], data[:, 11:14],
+                                     wrench_frame=wrench_frame, gap_factor=gap_factor, source=str(path), **kwargs)
+        except DemonstrationError as exc:
+            raise DemonstrationError(f"{path}: {exc}") from None
+    from cinfer_jax.streams import align  # noqa: PLC0415
+
+    wrench_path = Path(wrench_csv)
+    header, pose = read_table(path, POSE_COLUMNS, "pose CSV")
+    quat = _quaternion(path, header, pose, POSE_COLUMNS, quat_order)
+    _, wrench = read_table(wrench_path, WRENCH_COLUMNS, "wrench CSV")
     try:
-        return Demonstration.from_arrays(data[:, 0], data[:, 1:4], data[:, 4:8], data[:, 8:11], data[:, 11:14],
-                                         wrench_frame=wrench_frame, **kwargs)
+        demo, _ = align(pose[:, 0], pose[:, 1:4] * scale, quat, wrench[:, 0], wrench[:, 1:4], wrench[:, 4:7],
+                        wrench_frame=wrench_frame, time_offset=time_offset, rate=rate, gap_factor=gap_factor,
+                        source=str(path), **kwargs)
     except DemonstrationError as exc:
-        raise DemonstrationError(f"{path}: {exc}") from None
+        raise DemonstrationError(f"{path} + {wrench_path}: {exc}") from None
+    return demo
 
 
 def save_csv(demo: Demonstration, path, wrench_frame: str = "world") -> Path:
@@ -77,3 +196,13 @@ def save_csv(demo: Demonstration, path, wrench_frame: str = "world") -> Path:
         fh.write(",".join(COLUMNS) + "\n")
         np.savetxt(fh, table, delimiter=",", fmt="%.10g")
     return path
+
+
+def save_streams_csv(pose_path, wrench_path, pose: tuple, wrench: tuple) -> tuple[Path, Path]:
+    """Write a two-file recording: ``pose = (t, position, quat)``, ``wrench = (t, force, moment)``."""
+    pose_path, wrench_path = Path(pose_path), Path(wrench_path)
+    for p, cols, arrays in [(pose_path, POSE_COLUMNS, pose), (wrench_path, WRENCH_COLUMNS, wrench)]:
+        with p.open("w", newline="") as fh:
+            fh.write(",".join(cols) + "\n")
+            np.savetxt(fh, np.column_stack(arrays), delimiter=",", fmt="%.10g")
+    return pose_path, wrench_path

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from cinfer_jax.data import Demonstration
+from cinfer_jax.data import Demonstration, find_gaps, split_runs
 from cinfer_jax.selection import Selection, SelectionConfig, select_many, tallies
 
 METRIC_NAMES = ("position", "orientation", "force", "moment")
@@ -44,7 +44,9 @@ def force_segments(demo: Demonstration, threshold: float | None = None, min_samp
         norm = np.convolve(norm, np.ones(smoothing) / smoothing, mode="same")
     above = np.concatenate([[False], norm > threshold, [False]])
     edges = np.flatnonzero(np.diff(above.astype(int)))
-    runs = [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2]) if b - a >= min_samples]
+    gaps = find_gaps(demo.time)  # a segment never spans a gap in the recording
+    runs = [(a, b) for a0, b0 in zip(edges[::2], edges[1::2]) for a, b in split_runs(int(a0), int(b0), gaps)
+            if b - a >= min_samples]
     return runs, float(threshold)
 
 

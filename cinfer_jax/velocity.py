@@ -39,8 +39,31 @@ def window_samples(time: np.ndarray, window_s: float = DEFAULT_WINDOW_S) -> int:
     return min(n, len(time) if len(time) % 2 else len(time) - 1)
 
 
+UNIFORM_TOLERANCE = 1e-3  # steps within this fraction of the median: one kernel for all interior samples
+_CHUNK = 8192  # samples per vectorised block (bounded memory, cache-friendly)
+
+
+def _savgol_at(time: np.ndarray, values: np.ndarray, window: int, order: int, ev: np.ndarray) -> np.ndarray:
+    """Local-polynomial slopes at the sample indices ``ev``, windows shifted inward at the ends."""
+    n, half = len(time), window // 2
+    starts = np.clip(ev - half, 0, n - window)
+    idx = starts[:, None] + np.arange(window)[None, :]  # (E, W)
+    dt = time[idx] - time[ev][:, None]  # (E, W), centred on the evaluation sample
+    scale = np.maximum(np.abs(dt).max(axis=1, keepdims=True), 1e-12)
+    x = dt / scale  # conditioned design
+    design = x[:, :, None] ** np.arange(order + 1)[None, None, :]  # (E, W, P)
+    gram = np.einsum("nwp,nwq->npq", design, design)
+    rhs = np.einsum("nwp,nwd->npd", design, values[idx])
+    coef = np.linalg.solve(gram, rhs)  # (E, P, D)
+    return coef[:, 1, :] / scale
+
+
 def savgol_derivative(time: np.ndarray, values: np.ndarray, window: int, order: int = 2) -> np.ndarray:
-    """Slope of a local polynomial fit at every sample: (N,), (N, D) -> (N, D)."""
+    """Slope of a local polynomial fit at every sample: (N,), (N, D) -> (N, D).
+
+    Evaluated in blocks of samples; where the sampling is uniform (every step within
+    ``UNIFORM_TOLERANCE`` of the median) the interior samples share one kernel and the
+    fit is a convolution (10^6 samples in well under a second)."""
     n = len(time)
     values = np.asarray(values, dtype=float).reshape(n, -1)
     if n < 2:
@@ -48,16 +71,21 @@ def savgol_derivative(time: np.ndarray, values: np.ndarray, window: int, order: 
     window = max(2, min(window, n))
     order = min(order, window - 1)
     half = window // 2
-    starts = np.clip(np.arange(n) - half, 0, n - window)
-    idx = starts[:, None] + np.arange(window)[None, :]  # (N, W)
-    dt = time[idx] - time[:, None]  # (N, W), centred on the evaluation sample
-    scale = np.maximum(np.abs(dt).max(axis=1, keepdims=True), 1e-12)
-    x = dt / scale  # conditioned design
-    design = x[:, :, None] ** np.arange(order + 1)[None, None, :]  # (N, W, P)
-    gram = np.einsum("nwp,nwq->npq", design, design)
-    rhs = np.einsum("nwp,nwd->npd", design, values[idx])
-    coef = np.linalg.solve(gram, rhs)  # (N, P, D)
-    return coef[:, 1, :] / scale
+    out = np.empty_like(values)
+    steps = np.diff(time)
+    step = float(np.median(steps))
+    if n > 2 * window and step > 0 and float(np.abs(steps - step).max()) <= UNIFORM_TOLERANCE * step:
+        grid = (np.arange(window) - half) * step
+        kernel = _savgol_at(grid, np.eye(window), window, order, np.array([half]))[0]  # slope weights (W,)
+        for d in range(values.shape[1]):
+            out[half:n - (window - 1 - half), d] = np.convolve(values[:, d], kernel[::-1], mode="valid")
+        edges = np.concatenate([np.arange(half), np.arange(n - (window - 1 - half), n)])
+        out[edges] = _savgol_at(time, values, window, order, edges)
+        return out
+    for a in range(0, n, _CHUNK):
+        ev = np.arange(a, min(n, a + _CHUNK))
+        out[ev] = _savgol_at(time, values, window, order, ev)
+    return out
 
 
 def estimate_velocities(time: np.ndarray, position: np.ndarray, quat: np.ndarray,

@@ -1,8 +1,8 @@
 # Run and sweep directories: outputs/<experiment script>/<date>, multirun/<...>/<date>/<job>.
 run:
-  dir: outputs/${hydra:job.name}/${now:%Y-%m-%d_%H-%M-%S}
+  dir: outputs/${hydra.job.name}/${now:%Y-%m-%d_%H-%M-%S}
 sweep:
-  dir: multirun/${hydra:job.name}/${now:%Y-%m-%d_%H-%M-%S}
-  subdir: ${hydra:job.num}_${hydra:job.override_dirname}
+  dir: multirun/${hydra.job.name}/${now:%Y-%m-%d_%H-%M-%S}
+  subdir: ${hydra.job.num}_${hydra.job.override_dirname}
 job:
   chdir: false
