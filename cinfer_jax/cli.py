@@ -87,10 +87,17 @@ def import_models(spec: str) -> None:
             if not path.is_file():
                 raise CliError(f"--models-from {spec}: no such file")
             name = f"cinfer_user_models_{path.stem}"
+            loaded = sys.modules.get(name)
+            if loaded is not None and Path(getattr(loaded, "__file__", "")).resolve() == path.resolve():
+                return  # imported already in this process (its models are registered)
             module_spec = importlib.util.spec_from_file_location(name, path)
             module = importlib.util.module_from_spec(module_spec)
             sys.modules[name] = module
-            module_spec.loader.exec_module(module)
+            try:
+                module_spec.loader.exec_module(module)
+            except BaseException:
+                sys.modules.pop(name, None)
+                raise
         else:
             importlib.import_module(spec)
     except CliError:

@@ -6,6 +6,7 @@ import sys
 
 import pytest
 
+import cinfer_jax as cj
 from cinfer_jax import cli, save_csv
 from conftest import demo_and_truth
 
@@ -30,15 +31,24 @@ def test_fit_prints_json(demo_csv, capsys, monkeypatch):
 
 @pytest.mark.parametrize("argv, message", [
     (["fit", "{csv}", "--model", "hinge"], "unknown model 'hinge'"),
-    (["fit", "{csv}", "--model", "planar", "--method", "magic"], "unknown method 'magic'"),
-    (["fit", "{csv}", "--model", "planar", "--wrench-frame", "sensor"], "unknown wrench frame"),
+    (["fit", "{csv}", "--model", "planar", "--method", "magic"], "invalid choice: 'magic' (choose from 'wrench', 'kinematic')"),
+    (["fit", "{csv}", "--model", "planar", "--wrench-frame", "sensor"], "argument --wrench-frame: invalid choice"),
+    (["fit", "{csv}", "--model", "planar", "--restarts", "0"], "--restarts: must be at least 1"),
+    (["fit", "{csv}", "--model", "planar", "--quat-order", "zyxw"], "argument --quat-order: invalid choice"),
     (["fit", "/no/such.csv", "--model", "planar"], "no such file"),
+    (["fit", "{dir}", "--model", "planar"], "is a directory"),
+    (["fit", "{csv}", "--model", "planar", "--pose-topic", "/pose"], "--pose-topic: only for bag / MCAP input"),
+    (["fit", "{csv}", "--model", "planar", "--time-offset", "0.1"], "--time-offset and --rate need two clocks"),
+    (["fit", "{csv}", "--model", "planar", "--models-from", "/no/such_models.py"], "--models-from /no/such_models.py: no such file"),
+    (["fit", "{csv}", "--model", "planar", "--models-from", "no_such_module_xyz"], "cannot import (ModuleNotFoundError"),
+    (["topics", "{csv}"], "not a ROS bag"),
+    (["generate", "--model", "planar", "--out", "x.txt"], "cannot tell the format"),
     (["fit", "{csv}"], "--model"),
     ([], "missing command"),
 ])
 def test_bad_input_one_line_exit_2(demo_csv, capsys, argv, message):
     path, _ = demo_csv
-    argv = [a.replace("{csv}", str(path)) for a in argv]
+    argv = [a.replace("{csv}", str(path)).replace("{dir}", str(path.parent)) for a in argv]
     assert cli.main(argv) == 2
     captured = capsys.readouterr()
     assert captured.out == ""
@@ -60,3 +70,61 @@ def test_console_script_end_to_end(tmp_path):
     res = subprocess.run([sys.executable, "-m", "cinfer_jax.cli", "fit", str(bad), "--model", "planar"],
                          capture_output=True, text=True, timeout=300)
     assert res.returncode == 2 and "missing columns" in res.stderr and "Traceback" not in res.stderr
+
+
+def test_help_lists_choices_and_generate_lists_espresso(capsys):
+    assert cli.main(["fit", "--help"]) == 0
+    text = capsys.readouterr().out
+    for piece in ("{wrench,kinematic}", "{world,body}", "{wxyz,xyzw}", "--pose-topic TOPIC", "--time-offset SECONDS",
+                  "planar_relaxed"):
+        assert piece in text, piece
+    assert cli.main(["generate", "--help"]) == 0
+    text = capsys.readouterr().out
+    assert "espresso" in text and "point_on_plane" in text
+    assert cli.main(["--version"]) == 0
+    assert capsys.readouterr().out.strip() == f"cinfer {cj.__version__}"
+
+
+def test_every_option_has_help():
+    parser = cli.build_parser()
+    subparsers = next(a for a in parser._actions if a.__class__.__name__ == "_SubParsersAction").choices
+    for name, sub in [("cinfer", parser), *subparsers.items()]:
+        for action in sub._actions:
+            if action.option_strings or action.dest not in ("help", "command"):
+                assert action.help, (name, action.dest)
+
+
+def test_quiet_and_user_models(demo_csv, tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("CINFER_CACHE_DIR", "off")
+    mod = tmp_path / "my_models.py"
+    mod.write_text("import cinfer_jax as cj\n"
+                   "from cinfer_jax import friction\n"
+                   "@cj.register_model('cli_user_point', dof=3, friction=friction.frictionless,\n"
+                   "                   params={'c': cj.Param((3,), init='position')}, geometry=lambda a: {'c': a['c']})\n"
+                   "def cli_user_point(r, q, alpha):\n"
+                   "    return r - alpha['c']\n")
+    from cinfer_jax.models import base
+
+    try:
+        assert cli.main(["--models-from", str(mod), "models"]) == 0
+        assert "cli_user_point" in {m["name"] for m in json.loads(capsys.readouterr().out)}
+        assert cli.main(["fit", "--help", "--models-from", str(mod)]) == 0
+        assert "cli_user_point" in capsys.readouterr().out
+    finally:
+        getattr(base, "unregister_model", lambda n: base._REGISTRY.pop(n, None))("cli_user_point")
+    path, _ = demo_csv
+    assert cli.main(["fit", str(path), "--model", "planar_relaxed", "--restarts", "2", "--irls-iterations", "2",
+                     "--quiet"]) == 0
+    captured = capsys.readouterr()
+    assert captured.err == "" and json.loads(captured.out)["recording"]["samples"] == 1200
+
+
+def test_generate_two_file_csv_and_read_it_back(tmp_path, capsys):
+    pose, wrench = tmp_path / "p.csv", tmp_path / "w.csv"
+    assert cli.main(["generate", "--model", "planar", "--out", str(pose), "--wrench-out", str(wrench),
+                     "--duration", "2", "--quiet"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["wrench_rate_hz"] == 1000.0 and out["wrench_frame"] == "world"
+    assert wrench.read_text().splitlines()[0] == "t,fx,fy,fz,mx,my,mz"
+    demo = cj.load_csv(pose, wrench_csv=wrench)
+    assert len(demo) == out["num_samples"]
