@@ -17,6 +17,7 @@ from omegaconf import DictConfig
 
 import cinfer_jax as cj
 import common
+from launch import launch
 import schema
 from cinfer_jax import evaluation, synthetic
 
@@ -48,4 +49,4 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    launch(main)

@@ -20,9 +20,10 @@ import hydra
 from omegaconf import DictConfig
 
 import common
+from launch import launch
 import schema
 from cinfer_jax import plotting
-from cinfer_jax.fitting import release_programs
+from cinfer_jax.programs import clear as release_programs
 from cinfer_jax.sweep import SweepConfig, fit_vs_samples, summarize
 
 def dof_groups(models) -> tuple[tuple[str, ...], tuple[str, ...]]:
@@ -77,4 +78,4 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    launch(main)

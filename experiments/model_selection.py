@@ -21,6 +21,7 @@ import hydra
 from omegaconf import DictConfig
 
 import common
+from launch import launch
 import schema
 from cinfer_jax import plotting, studies
 from cinfer_jax.selection import SelectionConfig
@@ -66,4 +67,4 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    launch(main)

@@ -20,6 +20,7 @@ import hydra
 from omegaconf import DictConfig
 
 import common
+from launch import launch
 import schema
 from cinfer_jax import plotting, studies
 from cinfer_jax.segmentation import InferenceConfig
@@ -59,4 +60,4 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    launch(main)

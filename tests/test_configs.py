@@ -88,7 +88,7 @@ def test_paper_sweep_covers_all_models():
 def test_launcher_configs_compose(launcher):
     cfg = composed("fit_vs_samples", [f"hydra/launcher={launcher}"], hydra=True)
     assert cfg.hydra.launcher._target_.startswith("hydra_plugins.")
-    assert cfg.hydra.sweep._get_node("dir")._value().startswith("multirun/${hydra:job.name}")
+    assert cfg.hydra.sweep._get_node("dir")._value().startswith("multirun/${hydra.job.name}")
 
 
 @pytest.mark.parametrize("override, field", [("windows=many", "windows"), ("fit.restarts=2.5", "restarts"),
