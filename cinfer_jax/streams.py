@@ -229,7 +229,7 @@ def upsample_wrench(demo: Demonstration, rate: float, frame: str = "body", start
     two-rate test recordings (``cinfer generate --out demo.bag``)."""
     from cinfer_jax.data import rotate_wrench  # noqa: PLC0415
 
-    t = np.arange(demo.time[0] + start_offset, demo.time[-1], 1.0 / rate)
+    t = np.arange(demo.time[0] + start_offset, demo.time[-1] + 1.0 / rate, 1.0 / rate)  # covers the last pose
     force = np.column_stack([np.interp(t, demo.time, demo.force[:, k]) for k in range(3)])
     moment = np.column_stack([np.interp(t, demo.time, demo.moment[:, k]) for k in range(3)])
     if frame == "body":
