@@ -165,8 +165,10 @@ def irls_lanes(model: ConstraintModel, config: FitConfig, alpha0: dict, batch: S
         if lane_solver:
             state = solvers.run_lanes(solver, res, x, (batch, w), lanes)
             out = lanes(lambda s, b, w_: solver.finish(s, s.x))(state, batch, w)
-            errors = lanes(_errors_from_residual)(state.residual, batch, w)
-            return out, errors
+            if hasattr(state, "residual"):  # E_i from the final residual: no extra evaluation
+                return out, lanes(_errors_from_residual)(state.residual, batch, w)
+            return out, lanes(lambda x_, b, w_: combined_errors(model, method, model.constrain(unravel(x_)), b, scales))(
+                out.params, batch, w)
         out = lanes(lambda x_, b, w_: solver.minimize(
             functools.partial(_flat_objective, unravel, model, method, scales),
             lambda xf, *a: res(xf, *a), x_, b, w_))(x, batch, w)

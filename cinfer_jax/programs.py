@@ -77,6 +77,13 @@ class Program:
             program = self._exported[signature] = self._load_or_export(Path(directory), signature, args)
         return program(*args)
 
+    def trace(self, *args):
+        """``jax.jit(...).trace`` of the in-memory program (ahead-of-time use, timing)."""
+        return self.jitted.trace(*args)
+
+    def lower(self, *args):
+        return self.jitted.lower(*args)
+
     def _cache_size(self) -> int:
         """Compiled executables held (one per argument signature)."""
         return self.jitted._cache_size() + len(self._exported)

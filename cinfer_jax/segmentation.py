@@ -19,6 +19,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from cinfer_jax import progress
 from cinfer_jax.data import Demonstration, find_gaps, split_runs
 from cinfer_jax.selection import Selection, SelectionConfig, select_many, tallies
 
@@ -121,6 +122,7 @@ def infer(demo: Demonstration, models=None, config: InferenceConfig | None = Non
     segments, rejected = [], []
     if not runs:
         return Inference(segments, rejected, threshold)
+    progress.step(f"infer: {len(runs)} force-contact segments in {demo.duration:.1f} s")
     selections = select_many([demo[a:b] for a, b in runs], selector=config.selector, config=config.selection, seed=seed)
     for (a, b), sel in zip(runs, selections):
         reason = null_hypothesis(sel, config)

@@ -20,11 +20,13 @@ vmapped program per model type over every segment and restart
 from __future__ import annotations
 
 import itertools
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 from typing import Mapping, Sequence
 
 import numpy as np
 
+from cinfer_jax import progress
 from cinfer_jax.data import Demonstration
 from cinfer_jax.fitting import FitConfig, FitResult, fit_many
 from cinfer_jax.metrics import MetricConfig, SampleMetrics, sample_metrics_many
@@ -154,11 +156,24 @@ def select_many(demos: Sequence[Demonstration], models: Sequence[str] | None = N
         config = replace(config, models=tuple(models))
     candidates = config.candidates()
     demos = list(demos)
-    fits = {}
-    for name in candidates:
+    done: list[str] = []
+
+    def candidate(name):
         fit_config = replace(config.fit, method=config.method_for(name))
-        fits[name] = fit_many(demos, name, fit_config, seed=seed)
-    metrics = {m: sample_metrics_many(demos, fits[m], config.metrics) for m in candidates}
+        fitted = fit_many(demos, name, fit_config, seed=seed)
+        scored = sample_metrics_many(demos, fitted, config.metrics)
+        done.append(name)
+        progress.step(f"select: fitted {name} ({len(done)}/{len(candidates)} models, {len(demos)} segments)")
+        return fitted, scored
+
+    progress.step(f"select: fitting {len(candidates)} models to {len(demos)} segments")
+    # Two workers: while one traces (Python, holds the GIL) the other compiles or runs
+    # (XLA, releases it).  Results do not depend on the order.
+    with ThreadPoolExecutor(max_workers=min(2, len(candidates))) as pool:
+        outcomes = dict(zip(candidates, pool.map(candidate, candidates)))
+    progress.done()
+    fits = {m: outcomes[m][0] for m in candidates}
+    metrics = {m: outcomes[m][1] for m in candidates}
     return [_selection({m: fits[m][i] for m in candidates}, {m: metrics[m][i] for m in candidates}, selector, config)
             for i in range(len(demos))]
 

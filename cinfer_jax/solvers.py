@@ -176,7 +176,7 @@ def _cost(r: jnp.ndarray) -> jnp.ndarray:
     return jnp.where(jnp.isfinite(c), c, jnp.inf)
 
 
-def run_lanes(solver: LevenbergMarquardt, residual_fun: Callable, x0, args: tuple, lanes: Callable) -> LMState:
+def run_lanes(solver, residual_fun: Callable, x0, args: tuple, lanes: Callable) -> LMState:
     """Iterate ``solver.step`` over many independent lanes: the loop outside, ``vmap`` inside.
 
     ``residual_fun(x, *args)`` and ``x0`` are per lane; ``lanes(f)`` maps a per-lane
@@ -200,7 +200,81 @@ def run_lanes(solver: LevenbergMarquardt, residual_fun: Callable, x0, args: tupl
     return state
 
 
-SOLVERS: dict[str, Callable[..., object]] = {"bfgs": BFGS, "lm": LevenbergMarquardt}
+class LBFGSState(NamedTuple):
+    """One lane's L-BFGS state (flat parameters)."""
+
+    x: jnp.ndarray  # (P,)
+    opt_state: object  # optax's L-BFGS memory and line-search state
+    cost: jnp.ndarray  # () objective at x
+    grad_norm: jnp.ndarray  # () max-norm of the gradient at x
+    num_steps: jnp.ndarray  # () int32
+
+
+@dataclass(frozen=True)
+class LBFGS:
+    """L-BFGS from optax with its zoom line search, at most ``maxiter`` steps per call.
+
+    For objectives that are not naturally least squares (it uses only the scalar
+    ``|r|^2``); on ours Levenberg-Marquardt converges in far fewer steps, so LM stays
+    the default.  Same lane interface as :class:`LevenbergMarquardt` (``init``, a
+    loop-free ``step`` apart from the line search's own bounded loop, ``active``,
+    ``finish``), so batched fits iterate it over all lanes the same way.
+    """
+
+    maxiter: int = 30
+    tol: float = 1e-8
+    memory_size: int = 10
+    max_linesearch_steps: int = 15
+
+    def _optimizer(self):
+        import optax  # noqa: PLC0415
+
+        return optax.lbfgs(memory_size=self.memory_size,
+                           linesearch=optax.scale_by_zoom_linesearch(max_linesearch_steps=self.max_linesearch_steps))
+
+    def init(self, residual_fun: Callable, x0: jnp.ndarray, *args) -> LBFGSState:
+        value, grad = jax.value_and_grad(lambda x: _cost(residual_fun(x, *args)))(x0)
+        inf = jnp.asarray(jnp.inf, x0.dtype)
+        return LBFGSState(x0, self._optimizer().init(x0), value, jnp.where(jnp.isfinite(value), jnp.max(jnp.abs(grad)), inf),
+                          jnp.int32(0))
+
+    def active(self, state: LBFGSState) -> jnp.ndarray:
+        return (state.grad_norm > self.tol) & jnp.isfinite(state.cost)
+
+    def step(self, residual_fun: Callable, state: LBFGSState, *args) -> LBFGSState:
+        import optax  # noqa: PLC0415
+
+        def fun(x):
+            return _cost(residual_fun(x, *args))
+
+        optimizer = self._optimizer()
+        value, grad = optax.value_and_grad_from_state(fun)(state.x, state=state.opt_state)
+        updates, opt_state = optimizer.update(grad, state.opt_state, state.x, value=value, grad=grad, value_fn=fun)
+        x = optax.apply_updates(state.x, updates)
+        new_value, new_grad = jax.value_and_grad(fun)(x)
+        moved = LBFGSState(x, opt_state, new_value, jnp.max(jnp.abs(new_grad)), state.num_steps + 1)
+        keep = self.active(state)
+        return jax.tree_util.tree_map(lambda new, old: jnp.where(keep, new, old), moved, state)
+
+    def finish(self, state: LBFGSState, x0: jnp.ndarray) -> MinimizeResult:
+        ok = jnp.isfinite(state.cost) & jnp.all(jnp.isfinite(state.x))
+        status = jnp.where(ok, jnp.where(state.grad_norm <= self.tol, SUCCESS, MAX_ITERATIONS), NONFINITE)
+        return MinimizeResult(jnp.where(ok, state.x, x0), jnp.where(ok, state.cost, jnp.inf), state.num_steps,
+                              status.astype(jnp.int32))
+
+    def minimize(self, fun: Callable, residual_fun: Callable, x0, *args) -> MinimizeResult:
+        from jax.flatten_util import ravel_pytree  # noqa: PLC0415
+
+        flat0, unravel = ravel_pytree(x0)
+
+        def res(flat, *a):
+            return residual_fun(unravel(flat), *a)
+
+        out = self.finish(run_lanes(self, res, flat0, args, lanes=lambda f: f), flat0)
+        return out._replace(params=unravel(out.params))
+
+
+SOLVERS: dict[str, Callable[..., object]] = {"bfgs": BFGS, "lm": LevenbergMarquardt, "lbfgs": LBFGS}
 
 
 def make_solver(name: str = "bfgs", **options):

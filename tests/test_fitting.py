@@ -134,6 +134,16 @@ def test_jaxopt_bfgs_solver_behind_our_interface():
     assert errors["normal"] < 1.0 and errors["offset"] < 2e-3, errors
 
 
+def test_optax_lbfgs_solver_behind_our_interface():
+    """optax's L-BFGS on the lane interface: batched like LM, the same fit."""
+    demo, truth = demo_and_truth("planar_relaxed", seed=11)
+    config = fitting.FitConfig(restarts=2, irls_iterations=3, solver=solvers.LBFGS(maxiter=40))
+    result = cj.fit(demo[:240], "planar_relaxed", config=config)
+    errors = evaluation.geometry_errors(truth.geometry, result.geometry)
+    assert errors["normal"] < 1.0 and errors["offset"] < 2e-3, errors
+    assert result.status_name in ("success", "max_iterations")
+
+
 def test_a_ninth_model_defined_outside_the_package():
     """A ball joint (a body point pinned in space), in a few lines, with no library change."""
     name = "test_ball_joint"

@@ -1,0 +1,164 @@
+"""Latency: where a command's time goes (trace, lower, compile, run) and the CLI end to end.
+
+    python benchmarks/latency.py [--quick]
+
+1. In process, per model (10 s synthetic recording at 120 Hz, default ``FitConfig``): the
+   fitting program and the metrics program split into trace / lower / XLA compile /
+   first run / warm run, with an empty persistent cache (XLA compilation is real).
+   The arithmetic of one Levenberg-Marquardt step per lane and sample (XLA's own
+   ``cost_analysis`` flop count of the compiled step) against its measured time.
+2. The CLI as fresh processes (``cinfer fit`` planar, ``cinfer select`` all eight models,
+   ``cinfer infer`` of the espresso composite): cold (empty caches in a temp dir) and
+   warm (the second run with the same cache).
+
+Writes ``benchmarks/results/latency.json``; the last line printed is
+``RESULT fit_warm_s=.. select_warm_s=.. select_cold_s=.. infer_warm_s=.. trace_s=..``
+(``trace_s``: the planar fitting program's trace + lower time in process).
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+import cinfer_jax as cj
+from cinfer_jax import composite, fitting, metrics, objectives, solvers, synthetic
+from cinfer_jax.batch import stack_batches
+from jax.flatten_util import ravel_pytree
+
+HERE = Path(__file__).parent
+
+
+def split_program(fn, *args):
+    jitted = jax.jit(fn)
+    t0 = time.perf_counter()
+    traced = jitted.trace(*args)
+    t1 = time.perf_counter()
+    lowered = traced.lower()
+    t2 = time.perf_counter()
+    compiled = lowered.compile()
+    t3 = time.perf_counter()
+    jax.block_until_ready(compiled(*args))
+    t4 = time.perf_counter()
+    jax.block_until_ready(compiled(*args))
+    t5 = time.perf_counter()
+    return {"trace_s": t1 - t0, "lower_s": t2 - t1, "compile_s": t3 - t2, "first_run_s": t4 - t3, "run_s": t5 - t4}
+
+
+def lm_step_arithmetic(model, demo, method="wrench"):
+    """Flops of one LM step of one lane over all samples (XLA cost analysis), its time,
+    and the achieved rate."""
+    batch = fitting.batch_from_demo(demo)
+    flat, unravel = ravel_pytree(model.constrain(model.zeros()))
+    scales = objectives.ObjectiveScales()
+
+    def res(x, b, w):
+        return objectives.residuals(unravel(x), b, w, model, objectives.Method(method), scales)
+
+    solver = solvers.LevenbergMarquardt()
+    weights = batch.mask / batch.mask.sum()
+    x = flat + 0.1
+    state = solver.init(res, x, batch, weights)
+    step = jax.jit(lambda s, b, w: solver.step(res, s, b, w)).lower(state, batch, weights).compile()
+    cost = step.cost_analysis()
+    cost = cost[0] if isinstance(cost, (list, tuple)) else cost
+    flops = float(cost.get("flops", float("nan")))
+    jax.block_until_ready(step(state, batch, weights))
+    reps = 20
+    t0 = time.perf_counter()
+    for _ in range(reps):
+        out = step(state, batch, weights)
+    jax.block_until_ready(out)
+    seconds = (time.perf_counter() - t0) / reps
+    n = int(batch.mask.shape[0])
+    return {"padded_samples": n, "flops_per_step": flops, "flops_per_sample": flops / n, "step_s": seconds,
+            "us_per_sample": 1e6 * seconds / n, "gflops_per_s": flops / seconds / 1e9}
+
+
+def in_process(models):
+    rows = []
+    for name in models:
+        model = cj.get_model(name)
+        demo, _ = synthetic.generate(name, seed=0)
+        config = fitting.FitConfig()
+        batch = stack_batches([demo])
+        keys = fitting.seed_key(0)[None]
+        fit = split_program(functools.partial(fitting.fit_lanes, model, config), keys, batch)
+        result = fitting.fit_many([demo], name, config)[0]
+        alpha = jax.tree_util.tree_map(lambda x: np.asarray(x)[None], result.params)
+        met = split_program(functools.partial(metrics._constrained_metrics, model, metrics.MetricConfig()), alpha, batch)
+        arith = lm_step_arithmetic(model, demo)
+        rows.append({"model": name, "fit": fit, "metrics": met, "lm_step": arith})
+        print(f"{name:18s} fit: trace {fit['trace_s']:.2f} lower {fit['lower_s']:.2f} compile {fit['compile_s']:.2f} "
+              f"run {fit['run_s']:.3f} s | metrics: trace {met['trace_s']:.2f} compile {met['compile_s']:.2f} "
+              f"run {met['run_s']:.3f} s | LM step {arith['us_per_sample']:.2f} us/sample, "
+              f"{arith['flops_per_sample']:.0f} flop/sample, {arith['gflops_per_s']:.2f} GFLOP/s", flush=True)
+    return rows
+
+
+def cli(args, cache, cwd):
+    env = dict(os.environ, CINFER_CACHE_DIR=str(cache), CINFER_QUIET="1")
+    t0 = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-m", "cinfer_jax.cli", *args], cwd=cwd, env=env,
+                          capture_output=True, text=True)
+    elapsed = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise RuntimeError(f"cinfer {' '.join(args)} failed: {proc.stderr.strip().splitlines()[-1:]}")
+    return elapsed
+
+
+def end_to_end(tmp: Path):
+    demo, _ = synthetic.generate("planar", seed=0)
+    cj.save_csv(demo, tmp / "planar.csv")
+    task, _ = composite.espresso_task(seed=0)
+    cj.save_csv(task, tmp / "espresso.csv")
+    models = ",".join(composite.ESPRESSO_MODELS)
+    commands = {"fit": ["fit", "planar.csv", "--model", "planar"],
+                "select": ["select", "planar.csv"],
+                "infer": ["infer", "espresso.csv", "--models", models]}
+    out = {}
+    for key, args in commands.items():
+        cache = tmp / f"cache_{key}"
+        cold = cli(args, cache, tmp)
+        warm = cli(args, cache, tmp)
+        out[key] = {"command": "cinfer " + " ".join(args), "cold_s": cold, "warm_s": warm}
+        print(f"cinfer {key:6s} cold {cold:6.1f} s  warm {warm:5.1f} s", flush=True)
+    return out
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--quick", action="store_true", help="in-process splits for planar only")
+    args = parser.parse_args()
+    models = ("planar",) if args.quick else tuple(cj.list_models()[:8])
+    report = {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
+              "devices": str(jax.devices()), "jax": jax.__version__}
+    report["in_process"] = in_process(models)
+    with tempfile.TemporaryDirectory() as tmp:
+        report["cli"] = end_to_end(Path(tmp))
+    planar = next(r for r in report["in_process"] if r["model"] == "planar")
+    report["summary"] = {"fit_warm_s": report["cli"]["fit"]["warm_s"], "select_warm_s": report["cli"]["select"]["warm_s"],
+                         "select_cold_s": report["cli"]["select"]["cold_s"],
+                         "infer_warm_s": report["cli"]["infer"]["warm_s"],
+                         "trace_s": planar["fit"]["trace_s"] + planar["fit"]["lower_s"]}
+    path = HERE / "results" / ("latency_quick.json" if args.quick else "latency.json")
+    path.parent.mkdir(exist_ok=True)
+    path.write_text(json.dumps(report, indent=2))
+    s = report["summary"]
+    print(f"RESULT fit_warm_s={s['fit_warm_s']:.2f} select_warm_s={s['select_warm_s']:.2f} "
+          f"select_cold_s={s['select_cold_s']:.1f} infer_warm_s={s['infer_warm_s']:.2f} trace_s={s['trace_s']:.2f}")
+
+
+if __name__ == "__main__":
+    main()
