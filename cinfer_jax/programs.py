@@ -194,7 +194,12 @@ def disable_persistent_cache() -> None:
 
 def _signature(args) -> str:
     leaves, treedef = jax.tree_util.tree_flatten(args)
-    return str(treedef) + "|" + ";".join(f"{np.shape(x)}:{np.result_type(x)}" for x in leaves)
+    return str(treedef) + "|" + ";".join(f"{np.shape(x)}:{_dtype(x)}" for x in leaves)
+
+
+def _dtype(x):
+    dtype = getattr(x, "dtype", None)
+    return np.result_type(x) if dtype is None else dtype
 
 
 @functools.lru_cache(maxsize=None)
