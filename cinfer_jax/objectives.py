@@ -42,7 +42,7 @@ import jax.numpy as jnp
 
 from cinfer_jax.batch import SampleBatch
 from cinfer_jax.models.base import ConstraintModel
-from cinfer_jax.wrench import MultiplierFit, constraint_jacobians, multiplier_lsq
+from cinfer_jax.wrench import MultiplierFit, multiplier_lsq, phi_and_jacobians
 
 
 class Method(str, enum.Enum):
@@ -100,7 +100,11 @@ def sample_wrench_fit(model: ConstraintModel, alpha, r, q, v, omega, force, mome
     ``fixed_multipliers`` holds the optimal ``lam`` constant for differentiation
     (``stop_gradient``), for the Gauss-Newton residual form (see :func:`residuals`).
     """
-    phi_r, phi_pi = constraint_jacobians(model.phi, r, q, alpha)
+    _, phi_r, phi_pi = phi_and_jacobians(model.phi, r, q, alpha)
+    return _wrench_fit(model, alpha, phi_r, phi_pi, r, q, v, omega, force, moment, fixed_multipliers)
+
+
+def _wrench_fit(model, alpha, phi_r, phi_pi, r, q, v, omega, force, moment, fixed_multipliers):
     force_r, moment_r = model.friction(r, q, v, omega, force, moment, alpha)
     fit = multiplier_lsq(phi_r, phi_pi, force_r, moment_r)
     if not fixed_multipliers:
@@ -120,11 +124,13 @@ def sample_errors(model: ConstraintModel, method: str, alpha, batch: SampleBatch
     to_length = scales.length / scales.rows(model)
 
     def one(r, q, v, omega, force, moment):
-        phi = model.phi(r, q, alpha) * to_length
-        kin = phi @ phi
         if method == Method.KINEMATIC:
-            return kin, jnp.zeros_like(kin)
-        return kin, sample_wrench_fit(model, alpha, r, q, v, omega, force, moment).squared_error
+            phi = model.phi(r, q, alpha) * to_length
+            return phi @ phi, jnp.zeros((), phi.dtype)
+        value, phi_r, phi_pi = phi_and_jacobians(model.phi, r, q, alpha)
+        phi = value * to_length
+        fit = _wrench_fit(model, alpha, phi_r, phi_pi, r, q, v, omega, force, moment, False)
+        return phi @ phi, fit.squared_error
 
     return jax.vmap(one)(batch.position, batch.quat, batch.velocity, batch.angular_velocity, batch.force, batch.moment)
 
@@ -157,10 +163,11 @@ def residuals(alpha_raw, batch: SampleBatch, weights: jnp.ndarray, model: Constr
     row_scales = scales.rows(model)
 
     def one(r, q, v, omega, force, moment, rw):
-        kin = model.phi(r, q, alpha) * (rw / row_scales)
         if method == Method.KINEMATIC:
-            return kin
-        fit = sample_wrench_fit(model, alpha, r, q, v, omega, force, moment, fixed_multipliers=True)
+            return model.phi(r, q, alpha) * (rw / row_scales)
+        value, phi_r, phi_pi = phi_and_jacobians(model.phi, r, q, alpha)
+        kin = value * (rw / row_scales)
+        fit = _wrench_fit(model, alpha, phi_r, phi_pi, r, q, v, omega, force, moment, True)
         wrench = jnp.concatenate([fit.force_residual, fit.moment_residual]) * (rw / scales.force)
         return jnp.concatenate([kin, wrench])
 

@@ -86,10 +86,18 @@ class LMState(NamedTuple):
     x: jnp.ndarray  # (P,)
     residual: jnp.ndarray  # (M,) at x
     cost: jnp.ndarray  # () |residual|^2
+    gradient: jnp.ndarray  # (P,) J^T r at x
+    gauss_newton: jnp.ndarray  # (P, P) J^T J at x
     damping: jnp.ndarray  # () mu
     last_drop: jnp.ndarray  # () relative cost drop of the last accepted step
     grad_norm: jnp.ndarray  # () max-norm of the gradient at the last step
     num_steps: jnp.ndarray  # () int32 steps taken while active
+
+
+def _residual_and_normal_equations(residual_fun: Callable, x: jnp.ndarray, *args):
+    """``(r, J^T r, J^T J)`` at ``x``: one forward-mode pass gives ``r`` and ``J``."""
+    jac, r = jax.jacfwd(lambda z: (residual_fun(z, *args),) * 2, has_aux=True)(x)
+    return r, jac.T @ r, jac.T @ jac
 
 
 @dataclass(frozen=True)
@@ -106,7 +114,9 @@ class LevenbergMarquardt:
     Written for **one lane** as :meth:`init` and a loop-free :meth:`step`, so batched
     callers put the loop outside and ``vmap`` inside (:func:`run_lanes`): the step is
     traced once, not once per ``vmap`` level by the loop batching rule, and the loop
-    ends as soon as every lane has converged.
+    ends as soon as every lane has converged.  Each step evaluates the residual and its
+    Jacobian at the trial point in one forward-mode pass and keeps ``J^T r`` and
+    ``J^T J`` of the accepted point, so a rejected step costs no new Jacobian.
 
     ``maxiter = 10`` is per call, i.e. per IRLS iteration, each warm-started from the
     last, so a default fit takes at most 100 steps.  Measured on the recovery set (8
@@ -121,9 +131,9 @@ class LevenbergMarquardt:
 
     # -- one lane ---------------------------------------------------------------------
     def init(self, residual_fun: Callable, x0: jnp.ndarray, *args) -> LMState:
-        r0 = residual_fun(x0, *args)
+        r0, g0, h0 = _residual_and_normal_equations(residual_fun, x0, *args)
         inf = jnp.asarray(jnp.inf, x0.dtype)
-        return LMState(x0, r0, _cost(r0), jnp.asarray(self.initial_damping, x0.dtype), inf, inf, jnp.int32(0))
+        return LMState(x0, r0, _cost(r0), g0, h0, jnp.asarray(self.initial_damping, x0.dtype), inf, inf, jnp.int32(0))
 
     def active(self, state: LMState) -> jnp.ndarray:
         """() bool: the lane has not converged (and is finite)."""
@@ -132,21 +142,22 @@ class LevenbergMarquardt:
 
     def step(self, residual_fun: Callable, state: LMState, *args) -> LMState:
         """One damped Gauss-Newton step (loop-free); a converged lane is returned as is."""
-        x, r, cost, mu = state.x, state.residual, state.cost, state.damping
-        jac = jax.jacfwd(residual_fun)(x, *args)
-        grad = jac.T @ r
-        hess = jac.T @ jac
+        x, cost, mu, grad, hess = state.x, state.cost, state.damping, state.gradient, state.gauss_newton
         diag = jnp.diag(hess)
         diag = jnp.maximum(diag, 1e-9 * jnp.max(diag) + 1e-30)
         dx = spd_solve(hess + mu * jnp.diag(diag), -grad)  # SPD: J^T J plus a positive diagonal
         x_new = x + dx
-        r_new = residual_fun(x_new, *args)
+        r_new, g_new, h_new = _residual_and_normal_equations(residual_fun, x_new, *args)
         cost_new = _cost(r_new)
         accept = cost_new < cost
         drop = jnp.where(accept, (cost - cost_new) / jnp.maximum(cost, 1e-300), state.last_drop)
-        moved = LMState(jnp.where(accept, x_new, x), jnp.where(accept, r_new, r), jnp.where(accept, cost_new, cost),
-                        jnp.clip(jnp.where(accept, mu / 3.0, mu * 10.0), 1e-12, 1e12), drop, jnp.max(jnp.abs(grad)),
-                        state.num_steps + 1)
+
+        def pick(new, old):
+            return jnp.where(accept, new, old)
+
+        moved = LMState(pick(x_new, x), pick(r_new, state.residual), pick(cost_new, cost), pick(g_new, grad),
+                        pick(h_new, hess), jnp.clip(jnp.where(accept, mu / 3.0, mu * 10.0), 1e-12, 1e12), drop,
+                        jnp.max(jnp.abs(grad)), state.num_steps + 1)
         keep = self.active(state)
         return jax.tree_util.tree_map(lambda new, old: jnp.where(keep, new, old), moved, state)
 

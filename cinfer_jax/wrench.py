@@ -26,11 +26,28 @@ from cinfer_jax.linalg import spd_solve
 _RIDGE = 1e-10
 
 
-def constraint_jacobians(phi: Callable, r: jnp.ndarray, q: jnp.ndarray, alpha) -> tuple[jnp.ndarray, jnp.ndarray]:
-    """``(Phi_r, Phi_pi)``, each (k, 3), for one sample."""
-    phi_r = jax.jacfwd(phi, argnums=0)(r, q, alpha)
+def phi_and_jacobians(phi: Callable, r: jnp.ndarray, q: jnp.ndarray, alpha) -> tuple[jnp.ndarray, ...]:
+    """``(Phi, Phi_r, Phi_pi)`` for one sample: ``(k,)``, ``(k, 3)``, ``(k, 3)``.
+
+    ``Phi`` comes with ``Phi_r`` from one ``jacfwd`` (``has_aux``), so ``phi`` is traced
+    twice rather than three times (tracing dominated a fit program's build time on
+    CPU).  The ``r`` and ``q`` Jacobians stay separate passes: one ``jacfwd`` over the
+    stacked ``[r, q]`` pushes 7 tangents through every operation, r-independent ones
+    included, and ran the residual Jacobian 2x slower (measured).
+    """
+    def with_value(position):
+        value = phi(position, q, alpha)
+        return value, value
+
+    phi_r, value = jax.jacfwd(with_value, has_aux=True)(r)
     phi_q = jax.jacfwd(phi, argnums=1)(r, q, alpha)
     phi_pi = phi_q @ (0.5 * g_matrix(q).T @ rotation_matrix(q).T)
+    return value, phi_r, phi_pi
+
+
+def constraint_jacobians(phi: Callable, r: jnp.ndarray, q: jnp.ndarray, alpha) -> tuple[jnp.ndarray, jnp.ndarray]:
+    """``(Phi_r, Phi_pi)``, each (k, 3), for one sample."""
+    _, phi_r, phi_pi = phi_and_jacobians(phi, r, q, alpha)
     return phi_r, phi_pi
 
 
