@@ -259,17 +259,32 @@ class SlideAndTurn(Friction):
         return f_mu, couple + np.cross(p - m.position, f_mu)
 
 
-class Thread(RotationWork):
-    """A screw thread: removed by its work, as :class:`RotationWork` (exact for the
-    1-DOF screw).  Synthesised as Coulomb friction on a thread of radius ``rho``: the slip
-    at the thread is along the helix ``h a + rho t`` (pitch ``h``), so with
-    ``m = mu |F_r|`` and ``c = sign(omega . a) / sqrt(h^2 + rho^2)`` the friction is a
-    force ``-m h c a`` along the axis (through it) and a couple ``-m rho^2 c a`` about it.
-    ``axis, point, pitch``: functions of the parameters."""
+class Thread(Friction):
+    """A screw thread (pitch ``h`` metres per radian about axis ``a`` through ``p``).
+
+    Removed by its work along the joint's own motion: the unit-rate twist is
+    ``omega = a``, ``v = h a + a x (r - p)``; the reaction does no work on it, so the
+    measurement's generalised force ``Q = F . (h a + a x (r - p)) + N . a`` is friction's,
+    removed as a couple ``Q a`` while turning (gated by ``soft_unit`` of ``a . omega``).
+    The rest is then exactly in the 1-DOF joint's reaction span, and, unlike dividing the
+    measured work by ``|omega|``, velocity noise is not amplified near turn reversals.
+
+    Synthesised as Coulomb friction on a thread of radius ``rho``: the slip at the thread
+    is along the helix ``h a + rho t``, so with ``m = mu |F_r|`` and
+    ``c = sign(omega . a) / sqrt(h^2 + rho^2)`` the friction is a force ``-m h c a`` along
+    the axis (through it) and a couple ``-m rho^2 c a`` about it.
+    ``axis, point, pitch``: functions of the parameters.
+    """
 
     def __init__(self, axis: Callable, point: Callable, pitch: Callable, thread_radius: float = 0.015,
                  name: str = "thread"):
         self.axis, self.point, self.pitch, self.rho, self.__name__ = axis, point, pitch, thread_radius, name
+
+    def remove(self, r, q, v, omega, force, moment, alpha):
+        a, p, h = self.axis(alpha), self.point(alpha), self.pitch(alpha)
+        generalised = force @ (h * a + jnp.cross(a, r - p)) + moment @ a
+        turn = soft_unit((a @ omega)[None], ANGULAR_SPEED_FLOOR)[0]
+        return force, moment - turn * turn * generalised * a
 
     def synthesize(self, m):
         a, p = _axis_numpy(self.axis, m.params), _axis_numpy(self.point, m.params)

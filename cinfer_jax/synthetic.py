@@ -21,6 +21,7 @@ Everything here is NumPy plus the library's own Jacobians; seeds make it reprodu
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import jax
@@ -113,6 +114,12 @@ def generate(model: str, seed: int = 0, config: SyntheticConfig | None = None, *
     return noisy_demonstration(rng, t, position, quat, force, moment, cfg.noise, wrench_frame), truth
 
 
+@functools.lru_cache(maxsize=64)
+def _jacobian_program(model):
+    """Jitted ``(positions, quats, alpha) -> (Phi_r, Phi_pi)`` per sample, one per model."""
+    return jax.jit(jax.vmap(lambda r, q, alpha: constraint_jacobians(model.phi, r, q, alpha), in_axes=(0, 0, None)))
+
+
 def constrained_piece(model: str, rng: np.random.Generator, t: np.ndarray, cfg: SyntheticConfig):
     """Noise-free ``(position, quat, force, moment, truth)`` of one constrained motion."""
     m = get_model(model)
@@ -124,8 +131,7 @@ def constrained_piece(model: str, rng: np.random.Generator, t: np.ndarray, cfg: 
     alpha = jax.tree_util.tree_map(jnp.asarray, params)
     velocity = np.gradient(position, t, axis=0)
     omega = angular_velocity_from_rates(quat, np.gradient(quat, t, axis=0))
-    jac = jax.jit(jax.vmap(lambda r, q: constraint_jacobians(m.phi, r, q, alpha)))
-    phi_r, phi_pi = (np.asarray(x) for x in jac(jnp.asarray(position), jnp.asarray(quat)))
+    phi_r, phi_pi = (np.asarray(x) for x in _jacobian_program(m)(jnp.asarray(position), jnp.asarray(quat), alpha))
     lam = _multipliers(rng, t, phi_r, phi_pi, cfg)
     force_r = -np.einsum("nkj,nk->nj", phi_r, lam)
     moment_r = -np.einsum("nkj,nk->nj", phi_pi, lam)

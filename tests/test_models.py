@@ -1,4 +1,5 @@
-"""Every built-in model: equations, Jacobians (three ways), degenerate inputs, registry."""
+"""The paper's eight models: the Appendix table, registry, parameter constraints, and a few
+physics facts (the per-model checks for every model are tests/test_check_model.py)."""
 
 import jax
 import jax.numpy as jnp
@@ -34,16 +35,6 @@ def test_unknown_model_is_a_clear_error():
         get_model("hinge")
 
 
-@pytest.mark.parametrize("name", BUILTIN_MODELS)
-def test_phi_vanishes_on_generated_trajectory(name):
-    demo, truth = clean_demo_and_truth(name)
-    m = get_model(name)
-    alpha = m.constrain(jax.tree_util.tree_map(jnp.asarray, truth.params))
-    phi = jax.vmap(m.phi, in_axes=(0, 0, None))(jnp.asarray(demo.position), jnp.asarray(demo.quat), alpha)
-    assert phi.shape == (len(demo), m.num_equations)
-    assert float(jnp.max(jnp.abs(phi))) < 1e-9
-
-
 def _random_sample(name, seed=0):
     demo, truth = clean_demo_and_truth(name)
     m = get_model(name)
@@ -53,42 +44,9 @@ def _random_sample(name, seed=0):
     return m, m.constrain(raw), jnp.asarray(demo.position[i]), jnp.asarray(demo.quat[i])
 
 
-@pytest.mark.parametrize("name", BUILTIN_MODELS)
-def test_phi_pi_three_ways(name):
-    """Phi_pi from jacfwd(q) and Appendix B equals jacfwd of Phi(r, exp(dpi) (x) q) at 0
-    and central finite differences of the same."""
-    m, alpha, r, q = _random_sample(name)
-    phi_r, phi_pi = constraint_jacobians(m.phi, r, q, alpha)
-
-    def perturbed(dpi):
-        return m.phi(r, g.quat_multiply(g.quat_exp(dpi), q), alpha)
-
-    direct = jax.jacfwd(perturbed)(jnp.zeros(3))
-    np.testing.assert_allclose(phi_pi, direct, atol=1e-10)
-    h = 1e-6
-    fd = np.stack([(perturbed(h * e) - perturbed(-h * e)) / (2 * h) for e in jnp.eye(3)], axis=1)
-    np.testing.assert_allclose(phi_pi, fd, atol=1e-7)
-    fd_r = np.stack([(m.phi(r + h * e, q, alpha) - m.phi(r - h * e, q, alpha)) / (2 * h) for e in jnp.eye(3)], axis=1)
-    np.testing.assert_allclose(phi_r, fd_r, atol=1e-7)
-
-
-@pytest.mark.parametrize("name", BUILTIN_MODELS)
-def test_degenerate_geometry_is_finite_with_finite_gradients(name):
-    """Plane through the origin / axis along z (w = 0, offsets 0), zero body vectors,
-    identity orientation, body at the origin."""
-    m = get_model(name)
-    alpha = {k: jnp.zeros(p.shape) for k, p in m.params.items()}
-    r, q = jnp.zeros(3), jnp.array([1.0, 0.0, 0.0, 0.0])
-
-    def total(alpha, r, q):
-        a = m.constrain(alpha)
-        phi_r, phi_pi = constraint_jacobians(m.phi, r, q, a)
-        return jnp.sum(m.phi(r, q, a) ** 2) + jnp.sum(phi_r) + jnp.sum(phi_pi)
-
-    value, grads = jax.value_and_grad(total, argnums=(0, 1, 2))(alpha, r, q)
-    assert np.isfinite(value)
-    for leaf in jax.tree_util.tree_leaves(grads):
-        assert np.all(np.isfinite(leaf)), name
+# Phi on the sampler's trajectories, Phi_pi three ways and finite degenerate inputs are
+# checked for every registered model by cinfer_jax.testing.check_model
+# (tests/test_check_model.py).
 
 
 def test_constrain_keeps_unit_and_orthogonality_constraints():

@@ -38,16 +38,8 @@ def test_reaction_wrench_lies_in_the_virtual_work_span(name):
     assert np.median(np.linalg.norm(demo.force, axis=1)) > 1.0
 
 
-@pytest.mark.parametrize("name", BUILTIN_MODELS)
-def test_friction_follows_the_model_rule(name):
-    """With friction on and no noise, the model's own friction rule resolves the wrench
-    into the admissible span for the samples in clear motion."""
-    cfg = synthetic.SyntheticConfig(noise=synthetic.NoiseConfig(0, 0, 0, 0))
-    demo, truth = synthetic.generate(name, seed=3, config=cfg)
-    _, wre = _wrench_error_at_truth(name, demo, truth)
-    moving = (np.linalg.norm(truth.velocity, axis=1) > 0.02) | (np.linalg.norm(truth.angular_velocity, axis=1) > 0.2)
-    friction_size = 0.3 * np.median(np.linalg.norm(demo.force, axis=1))
-    assert np.median(np.sqrt(wre[moving])) < 0.05 * friction_size
+# That the friction each model synthesises is what its rule removes is checked for every
+# registered model by cinfer_jax.testing.check_model (tests/test_check_model.py).
 
 
 def test_generator_is_reproducible_and_returns_geometry():

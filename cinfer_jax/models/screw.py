@@ -11,13 +11,16 @@ the body point ``c = r + A(q) t_bar`` and the turn angle
 
 ``s_bar`` (unit) is the body vector along the axis, ``u_bar`` (unit, perpendicular to it)
 where the angle is measured from; ``t_bar`` the body vector to the point on the axis
-that is at ``p`` when ``theta = 0``.  ``theta`` lies in ``(-pi, pi]``: a recording should
-turn less than half a turn either way from where ``u_bar`` points ``e1`` (the initial
-guess puts that at the first sample).  Friction: the thread's, removed by its work
+that is at ``p`` when ``theta = 0`` (its along-axis part is the helix' phase).
+``theta`` lies in ``(-pi, pi]``, so ``u_bar`` is held where the initial guess puts it
+(``stop_gradient``: at ``e1`` for the first sample) and the optimiser cannot move the cut
+into the data; a recording should turn less than half a turn either way from its first
+sample.  Friction: the thread's, removed by its work
 (:class:`cinfer_jax.friction.Thread`).  Geometry: ``axis``, ``point`` (closest to the world
 origin), ``pitch`` (independent of the axis' sign; right-handed positive).
 """
 
+import jax
 import jax.numpy as jnp
 
 from cinfer_jax import friction
@@ -59,7 +62,7 @@ def _sample(rng, t, cfg):
     pitch = rng.choice([-1.0, 1.0]) * rng.uniform(0.003, 0.008)
     foot = frame[:, :2] @ line["line_offset"]
     offset = rot0.T @ (foot - center - rng.uniform(0.03, 0.12) * u)
-    angle = S.turn_angle(rng, t, 0.8)
+    angle = S.turn_angle(rng, t)  # RMS 0.6 rad: within 2.94 rad of any sample, no wrap of theta
     quat = S.rotate_about(axis, angle, base)
     position = S.body_origin(foot + pitch * angle[:, None] * axis, quat, offset)
     params = {"axis_rotvec": line["line_rotvec"], "axis_offset": line["line_offset"], "pitch": pitch,
@@ -84,7 +87,8 @@ def screw(r, q, alpha):
     """Screw: a body point on the axis, advancing pitch x angle along it."""
     frame, rot = plane_frame(alpha["axis_rotvec"]), rotation_matrix(q)
     c = r + rot @ alpha["body_offset"]
-    ref = rot @ alpha["body_ref"]
+    held, s = jax.lax.stop_gradient(alpha["body_ref"]), alpha["body_axis"]
+    ref = rot @ (held - (held @ s) * s)  # the same vector, its dependence on s_bar kept
     theta = _atan2(ref @ frame[:, 1], ref @ frame[:, 0])
     return jnp.concatenate([(c - frame[:, :2] @ alpha["axis_offset"]) @ frame[:, :2],
                             jnp.stack([c @ frame[:, 2] - alpha["pitch"] * theta]),

@@ -1,0 +1,114 @@
+"""check_model over every registered model (built-in and new); the three new models
+recovered by both methods, selected among all eleven, swept, drawn and listed; and
+check_model catching a mis-declared model."""
+
+import json
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import cinfer_jax as cj
+from cinfer_jax import cli, friction, synthetic
+from cinfer_jax.geometry import rotation_matrix
+from cinfer_jax.models import BUILTIN_MODELS, Param, Point
+from cinfer_jax.testing import check_model
+from conftest import demo_and_truth
+
+NEW_MODELS = [m for m in cj.list_models() if m not in BUILTIN_MODELS]
+
+
+def test_new_models_are_registered_and_opt_in():
+    assert NEW_MODELS == ["ball_joint", "screw", "cylindrical"]
+    assert [cj.get_model(m).dof for m in NEW_MODELS] == [3, 1, 2]
+    assert len(BUILTIN_MODELS) == 8 and cj.SelectionConfig().candidates() == BUILTIN_MODELS
+
+
+@pytest.mark.parametrize("name", cj.list_models())
+def test_check_model_quick_part(name):
+    """Record, angular rows, phi on the sampler's trajectories, Jacobians three ways,
+    friction synthesised = removed, finite at degenerate inputs (recovery of the eight
+    built-ins is tests/test_fitting.py's)."""
+    check_model(name, recovery=False)
+
+
+@pytest.mark.parametrize("name", NEW_MODELS)
+def test_new_models_recover_by_both_methods(name):
+    """10 s demos: within 1 deg / 2 mm, pitch within 5 %."""
+    errors = check_model(name, seed=11, restarts=4, irls_iterations=5)
+    assert set(errors) == {"wrench", "kinematic"}
+
+
+@pytest.mark.slow  # compiles all eleven models' selection programs: ~180 s cold on 2 cores
+@pytest.mark.parametrize("name", NEW_MODELS)
+def test_selection_among_all_models_picks_new_model(name):
+    demo, _ = demo_and_truth(name, seed=2, duration=3.33)
+    sel = cj.select(demo, models=cj.list_models())
+    assert sel.model == name, sel.likelihoods
+
+
+def test_new_model_is_swept_drawn_and_listed(tmp_path, capsys):
+    from cinfer_jax import plotting
+    from cinfer_jax.sweep import Recording, SweepConfig, fit_vs_samples
+
+    demo, truth = demo_and_truth("cylindrical", seed=2, duration=3.33)
+    rows = fit_vs_samples("cylindrical", [Recording(demo, demo)],
+                          SweepConfig(sample_counts=(40,), windows=2, methods=("wrench",), reference_stride=8,
+                                      fit=cj.FitConfig(restarts=2, irls_iterations=2)))
+    assert len(rows) == 2 and all(np.isfinite(r["error_m"]) for r in rows)
+    plt = plotting._pyplot()
+    fig = plt.figure()
+    ax = fig.add_subplot(projection="3d")
+    for name in cj.list_models():
+        _, t = demo_and_truth(name, seed=0, duration=1.0) if name == "cylindrical" else synthetic.generate(
+            name, seed=0, config=synthetic.SyntheticConfig(duration=1.0))
+        before = len(ax.lines) + len(ax.collections)
+        plotting.draw_constraint(ax, name, t.geometry, np.zeros((2, 3)) + 0.5, "C0")
+        assert len(ax.lines) + len(ax.collections) > before, name  # every model draws something
+    plt.close(fig)
+    assert cli.main(["models"]) == 0
+    listed = {row["name"] for row in json.loads(capsys.readouterr().out)}
+    assert set(NEW_MODELS) <= listed
+
+
+def _pinned(name, **overrides):
+    """A ball joint declared by a user, with optional mistakes."""
+    options = dict(params={"contact_body": Param((3,), init="body_vector"), "center": Param((3,), init="position")},
+                   friction=friction.rotation_work, geometry={"center": Point()},
+                   sampler=cj.get_model("ball_joint").sampler)
+    options.update(overrides)
+
+    @cj.register_model(name, **options)
+    def pinned(r, q, alpha):
+        return r + rotation_matrix(q) @ alpha["contact_body"] - alpha["center"]
+
+    return pinned
+
+
+@pytest.mark.parametrize("mistake, message", [
+    ({"angular_rows": (1,)}, "angular_rows=\\(1,\\) but the rows that do not scale"),
+    ({"params": {"contact_body": Param((3,)), "center": Param((3,), init="position")}}, "scale neither"),
+    ({"sampler": None}, "no sampler"),
+])
+def test_check_model_catches_mistakes(mistake, message):
+    name = "test_pinned_wrong"
+    try:
+        model = _pinned(name, **mistake)
+        with pytest.raises(AssertionError, match=message):
+            check_model(model, recovery=False)
+    finally:
+        cj.models.unregister_model(name)
+
+
+def test_check_model_catches_a_trajectory_off_the_constraint():
+    name = "test_pinned_off"
+
+    def sampler(rng, t, cfg):
+        position, quat, params = cj.get_model("ball_joint").sampler(rng, t, cfg)
+        return position + jnp.asarray([0.0, 0.0, 1e-3]) * np.sin(t)[:, None], quat, params
+
+    try:
+        with pytest.raises(AssertionError, match="does not vanish"):
+            check_model(_pinned(name, sampler=sampler), recovery=False)
+    finally:
+        cj.models.unregister_model(name)
