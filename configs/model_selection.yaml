@@ -1,17 +1,12 @@
 # Experiment 2 (paper Fig. 9): model selection on 3.33 s segments.
-#   python experiments/model_selection.py [population=small]
+#   python experiments/model_selection.py [population=small] [selection.thresholds.position=0.003]
+# Keys and defaults: cinfer_jax.studies.SelectionStudyConfig (models, segment_seconds,
+# training_per_model, betas, gammas), its selection (thresholds, beta, gamma), fit and metrics.
 defaults:
   - model_selection_schema
-  - fit: kinematic      # the paper fits every candidate kinematically here
+  - fit: default
   - data: synthetic
   - population: paper
   - hydra: default
   - _self_
   - optional experiment: null   # experiment/*.yaml override everything above
-models: [point_on_plane, point_on_line, planar, planar_relaxed, prismatic, prismatic_relaxed, axial, axial_relaxed]
-segment_seconds: 3.33
-training_per_model: 10
-fit:
-  restarts: 4
-  irls_iterations: 5
-figures: true

@@ -14,8 +14,10 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 import cinfer_jax as cj
-from cinfer_jax import solvers, studies, synthetic
+import schema
+from cinfer_jax import studies, synthetic
 from cinfer_jax.cli import setup_compilation_cache
+from cinfer_jax.selection import SelectionConfig
 from cinfer_jax.sweep import Recording, independent_reference
 
 log = logging.getLogger("cinfer_jax.experiments")
@@ -36,19 +38,27 @@ def output_dir() -> Path:
 
 
 def fit_config(fit: DictConfig, method: str | None = None) -> cj.FitConfig:
-    solver = solvers.make_solver(fit.solver, maxiter=fit.solver_iterations)
-    return cj.FitConfig(method=method or fit.method, restarts=fit.restarts, irls_iterations=fit.irls_iterations,
-                        irls_exponent=fit.irls_exponent, solver=solver)
+    """The FitConfig of a ``fit`` node (``method`` replaces ``fit.method``, e.g. ``both``)."""
+    return schema.make(fit, **({"method": method} if method else {}))
 
 
 def synthetic_config(data: DictConfig) -> synthetic.SyntheticConfig:
-    return synthetic.SyntheticConfig(duration=data.duration, rate=data.rate, friction=data.friction,
-                                     noise=synthetic.NoiseConfig(**data.noise))
+    return schema.build(synthetic.SyntheticConfig, data)
 
 
 def population(cfg: DictConfig) -> studies.Population:
-    return studies.Population(demonstrators=cfg.population.demonstrators, trials=cfg.population.trials,
-                              seed=cfg.population.seed + cfg.data.seed, synthetic=synthetic_config(cfg.data))
+    return schema.make(cfg.population, seed=cfg.population.seed + cfg.data.seed, synthetic=synthetic_config(cfg.data))
+
+
+def selection_config(cfg: DictConfig, models, methods=None) -> SelectionConfig:
+    """Candidates ``models``, per-model ``methods`` (default: ``fit.method``), fitting
+    ``fit``, metrics ``metrics``, thresholds and beta, gamma ``selection``."""
+    return schema.make(cfg.selection, models=tuple(models), methods=dict(methods or {}), default_method=cfg.fit.method,
+                       fit=fit_config(cfg.fit), metrics=schema.make(cfg.metrics))
+
+
+def load_csv(data: DictConfig, path) -> cj.Demonstration:
+    return cj.load_csv(path, **{k: data[k] for k in schema.CSV_OPTIONS})
 
 
 def csv_recordings(data: DictConfig, model: str) -> list:
@@ -57,7 +67,7 @@ def csv_recordings(data: DictConfig, model: str) -> list:
     files = sorted(folder.glob("*.csv"))
     if not files:
         raise FileNotFoundError(f"no recordings for {model!r}: expected CSV files in {folder}")
-    return [cj.load_csv(f, wrench_frame=data.wrench_frame) for f in files]
+    return [load_csv(data, f) for f in files]
 
 
 def sweep_recordings(cfg: DictConfig, model: str) -> list[Recording]:

@@ -23,14 +23,15 @@ from cinfer_jax import evaluation, synthetic
 
 
 def run(cfg: DictConfig, out_dir: Path) -> dict:
+    config = common.fit_config(cfg.fit)  # a bad option fails before any data is made or read
     truth = None
     if cfg.data.kind == "synthetic":
         demo, truth = synthetic.generate(cfg.model.name, seed=cfg.data.seed, config=common.synthetic_config(cfg.data))
     elif cfg.data.kind == "csv":
-        demo = cj.load_csv(cfg.data.path, wrench_frame=cfg.data.wrench_frame)
+        demo = common.load_csv(cfg.data, cfg.data.path)
     else:
         raise ValueError(f"unknown data.kind {cfg.data.kind!r} (synthetic or csv)")
-    result = cj.fit(demo, cfg.model.name, config=common.fit_config(cfg.fit)).to_dict()
+    result = cj.fit(demo, cfg.model.name, config=config).to_dict()
     if truth is not None:
         result["errors"] = evaluation.geometry_errors(truth.geometry, result["geometry"])
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -44,13 +44,18 @@ def figures(summary: list[dict], out_dir: Path, rate: float) -> list[Path]:
     return paths
 
 
+def sweep_config(cfg: DictConfig) -> SweepConfig:
+    """The library's SweepConfig: ``fit.method=both`` compares the two methods, ``n_samples`` one N."""
+    methods = schema.BOTH_METHODS if cfg.fit.method == schema.BOTH else (cfg.fit.method,)
+    counts = (cfg.n_samples,) if cfg.n_samples is not None else tuple(cfg.sample_counts)
+    return schema.build(SweepConfig, cfg, sample_counts=counts, methods=methods,
+                        fit=common.fit_config(cfg.fit, method="wrench"), metric=schema.make(cfg.metrics))
+
+
 def run(cfg: DictConfig, out_dir: Path) -> dict:
     models = list(cfg.models) if cfg.models else [cfg.model.name]
-    methods = ("kinematic", "wrench") if cfg.fit.method == "both" else (cfg.fit.method,)
-    counts = (cfg.n_samples,) if cfg.n_samples is not None else tuple(cfg.sample_counts)
-    sweep = SweepConfig(sample_counts=counts, windows=cfg.windows, methods=methods,
-                        fit=common.fit_config(cfg.fit, method="wrench"), reference_stride=cfg.reference_stride,
-                        seed=cfg.seed)
+    sweep = sweep_config(cfg)
+    counts, methods = sweep.sample_counts, sweep.methods
     rows = []
     for model in models:
         recordings = common.sweep_recordings(cfg, model)

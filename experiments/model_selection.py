@@ -24,17 +24,18 @@ import common
 from launch import launch
 import schema
 from cinfer_jax import plotting, studies
-from cinfer_jax.selection import SelectionConfig
 
 TITLES = {"kinematic": "kinematic", "penalized": "penalised kinematic", "combined": "kinematic + wrench"}
 
 
+def study_config(cfg: DictConfig) -> studies.SelectionStudyConfig:
+    return schema.build(studies.SelectionStudyConfig, cfg, population=common.population(cfg),
+                        selection=common.selection_config(cfg, cfg.models))
+
+
 def run(cfg: DictConfig, out_dir: Path) -> dict:
-    models = tuple(cfg.models)
-    population = common.population(cfg)
-    selection = SelectionConfig(models=models, default_method=cfg.fit.method, fit=common.fit_config(cfg.fit))
-    config = studies.SelectionStudyConfig(population=population, models=models, segment_seconds=cfg.segment_seconds,
-                                          training_per_model=cfg.training_per_model, selection=selection)
+    config = study_config(cfg)
+    models, population = config.models, config.population
     if cfg.data.kind == "csv":
         recordings = {m: common.csv_recordings(cfg.data, m) for m in models}
     else:

@@ -23,20 +23,18 @@ import common
 from launch import launch
 import schema
 from cinfer_jax import plotting, studies
-from cinfer_jax.segmentation import InferenceConfig
-from cinfer_jax.selection import SelectionConfig
+
+
+def study_config(cfg: DictConfig) -> studies.SituatedStudyConfig:
+    selection = common.selection_config(cfg, cfg.models, {m: "kinematic" for m in cfg.kinematic_models})
+    return schema.build(studies.SituatedStudyConfig, cfg, population=common.population(cfg),
+                        inference=schema.make(cfg.inference, selection=selection))
 
 
 def run(cfg: DictConfig, out_dir: Path) -> dict:
     if cfg.data.kind != "synthetic":
         raise ValueError("the situated study needs ground-truth spans: data.kind must be synthetic")
-    selection = SelectionConfig(models=tuple(cfg.models), methods={m: "kinematic" for m in cfg.kinematic_models},
-                                default_method=cfg.fit.method, fit=common.fit_config(cfg.fit))
-    config = studies.SituatedStudyConfig(population=common.population(cfg),
-                                         lift_cup_probability=cfg.lift_cup_probability,
-                                         piece_seconds=cfg.piece_seconds, min_iou=cfg.min_iou,
-                                         inference=InferenceConfig(selection=selection))
-    result = studies.situated_study(config, common.progress)
+    result = studies.situated_study(study_config(cfg), common.progress)
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "results.json").write_text(json.dumps(result, indent=2))
     if cfg.figures:

@@ -105,6 +105,172 @@ def test_unknown_keys_fail_at_startup():
         composed("fit_vs_samples", ["windoows=3"])
 
 
+# -- defaults live once, in the library; every library option reachable ------------------
+
+def _script_objects(primary, overrides=()):
+    """The library objects a script builds from its composed config (no fitting)."""
+    import common
+    import fit_vs_samples
+    import model_selection
+    import situated
+
+    cfg = composed(primary, overrides)
+    return {"fit_one": lambda: {"fit": common.fit_config(cfg.fit), "synthetic": common.synthetic_config(cfg.data)},
+            "fit_vs_samples": lambda: {"sweep": fit_vs_samples.sweep_config(cfg), "population": common.population(cfg)},
+            "model_selection": lambda: {"study": model_selection.study_config(cfg)},
+            "situated": lambda: {"study": situated.study_config(cfg)}}[primary]()
+
+
+def _library_defaults(primary):
+    from dataclasses import replace
+
+    import cinfer_jax as cj
+    from cinfer_jax import studies, sweep, synthetic
+
+    if primary == "fit_one":
+        return {"fit": cj.FitConfig(), "synthetic": synthetic.SyntheticConfig()}
+    if primary == "fit_vs_samples":
+        return {"sweep": sweep.SweepConfig(), "population": studies.Population()}
+    if primary == "model_selection":
+        study = studies.SelectionStudyConfig()
+        # the script names the candidates (the library: None = study.models) and fits with
+        # the default method (the library replaces fit.method by it per model)
+        return {"study": replace(study, selection=replace(study.selection, models=study.models, fit=replace(
+            study.selection.fit, method=study.selection.default_method)))}
+    return {"study": studies.SituatedStudyConfig()}
+
+
+@pytest.mark.parametrize("primary", sorted(PRIMARY))
+def test_composed_configs_build_the_library_defaults(primary):
+    """With no overrides every script builds exactly the library's default objects."""
+    assert _script_objects(primary) == _library_defaults(primary)
+
+
+def _patch_default(m, cls, name, value):
+    """Change a dataclass field's default at runtime, as an edit of the library would."""
+    import inspect
+
+    init = cls.__init__
+    names = [p.name for p in inspect.signature(init).parameters.values() if p.default is not p.empty]
+    defaults = list(init.__defaults__)
+    defaults[names.index(name)] = value
+    m.setattr(init, "__defaults__", tuple(defaults))
+    assert getattr(cls(), name) == value
+
+
+def test_a_library_default_changed_changes_the_configs(monkeypatch):
+    """No copies: defaults patched in the library show up in every composed config."""
+    from cinfer_jax import metrics, objectives, selection, solvers, studies, sweep, synthetic
+
+    patches = [(objectives.ObjectiveScales, "force", 0.7), (selection.Thresholds, "position", 4e-3),
+               (selection.SelectionConfig, "beta", 1.1), (metrics.MetricConfig, "force_floor", 0.25),
+               (sweep.SweepConfig, "windows", 5), (synthetic.SyntheticConfig, "duration", 7.0),
+               (synthetic.NoiseConfig, "force", 0.08), (studies.Population, "trials", 3),
+               (solvers.LevenbergMarquardt, "maxiter", 12), (studies.SituatedStudyConfig, "min_iou", 0.4)]
+    try:
+        with monkeypatch.context() as m:
+            for cls, name, value in patches:
+                _patch_default(m, cls, name, value)
+            schema.register()
+            one = _script_objects("fit_one")
+            assert one["fit"].scales.force == 0.7 and one["fit"].solver.maxiter == 12
+            assert one["synthetic"].duration == 7.0 and one["synthetic"].noise.force == 0.08
+            swept = _script_objects("fit_vs_samples")
+            assert swept["sweep"].windows == 5 and swept["sweep"].metric.force_floor == 0.25
+            assert swept["population"].trials == 3 and swept["sweep"].fit.scales.force == 0.7
+            study = _script_objects("model_selection")["study"]
+            assert study.selection.thresholds.position == 4e-3 and study.selection.beta == 1.1
+            assert study.selection.metrics.force_floor == 0.25 and study.population.synthetic.duration == 7.0
+            assert _script_objects("situated")["study"].min_iou == 0.4
+            for primary in PRIMARY:  # still the library's defaults, whatever they now are
+                assert _script_objects(primary) == _library_defaults(primary)
+    finally:
+        schema.register()  # the library's real defaults again
+    assert _script_objects("fit_one")["fit"].scales.force == _library_defaults("fit_one")["fit"].scales.force
+
+
+REACHABLE = [  # (primary, overrides, path in the built objects, expected)
+    ("fit_one", ["fit.scales.force=0.5"], "fit.scales.force", 0.5),
+    ("fit_one", ["fit.scales.length=0.002"], "fit.scales.length", 0.002),
+    ("fit_one", ["fit.scales.angle=0.03"], "fit.scales.angle", 0.03),
+    ("fit_one", ["fit.restarts=3"], "fit.restarts", 3),
+    ("fit_one", ["fit.irls_exponent=0.1"], "fit.irls_exponent", 0.1),
+    ("fit_one", ["fit.explore_samples=0"], "fit.explore_samples", 0),
+    ("fit_one", ["fit.polish=1"], "fit.polish", 1),
+    ("fit_one", ["fit=kinematic"], "fit.method", "kinematic"),
+    ("fit_one", ["fit.solver.maxiter=20"], "fit.solver.maxiter", 20),
+    ("fit_one", ["fit/solver=bfgs", "fit.solver.maxls=10"], "fit.solver", "BFGS(maxiter=200, tol=1e-09, maxls=10"),
+    ("fit_one", ["fit/solver=lbfgs"], "fit.solver", "LBFGS("),
+    ("fit_one", ["data.noise.force=0.1"], "synthetic.noise.force", 0.1),
+    ("fit_one", ["data.press_force=5.0"], "synthetic.press_force", 5.0),
+    ("fit_vs_samples", ["metrics.closest_pose_iterations=5"], "sweep.metric.closest_pose_iterations", 5),
+    ("fit_vs_samples", ["reference_stride=2"], "sweep.reference_stride", 2),
+    ("fit_vs_samples", ["fit.method=kinematic"], "sweep.methods", ("kinematic",)),
+    ("fit_vs_samples", ["fit.scales.force=0.5"], "sweep.fit.scales.force", 0.5),
+    ("fit_vs_samples", ["population.seed=4", "data.seed=1"], "population.seed", 5),
+    ("model_selection", ["selection.thresholds.position=0.003"], "study.selection.thresholds.position", 0.003),
+    ("model_selection", ["selection.thresholds.orientation_deg=3"], "study.selection.thresholds.orientation_deg", 3.0),
+    ("model_selection", ["selection.thresholds.force=0.1"], "study.selection.thresholds.force", 0.1),
+    ("model_selection", ["selection.thresholds.moment=0.1"], "study.selection.thresholds.moment", 0.1),
+    ("model_selection", ["selection.beta=1.2"], "study.selection.beta", 1.2),
+    ("model_selection", ["selection.gamma=0.5"], "study.selection.gamma", 0.5),
+    ("model_selection", ["metrics.force_floor=0.2"], "study.selection.metrics.force_floor", 0.2),
+    ("model_selection", ["metrics.moment_floor=0.02"], "study.selection.metrics.moment_floor", 0.02),
+    ("model_selection", ["metrics.penalty_weight=10"], "study.selection.metrics.penalty_weight", 10.0),
+    ("model_selection", ["fit.scales.force=0.5"], "study.selection.fit.scales.force", 0.5),
+    ("model_selection", ["betas=[1.0,2.0]"], "study.betas", (1.0, 2.0)),
+    ("model_selection", ["training_per_model=3"], "study.training_per_model", 3),
+    ("situated", ["inference.null_share=0.8"], "study.inference.null_share", 0.8),
+    ("situated", ["inference.force_threshold=1.5"], "study.inference.force_threshold", 1.5),
+    ("situated", ["selection.beta=1.2"], "study.inference.selection.beta", 1.2),
+    ("situated", ["metrics.force_floor=0.2"], "study.inference.selection.metrics.force_floor", 0.2),
+    ("situated", ["kinematic_models=[axial_relaxed]"], "study.inference.selection.methods", {"axial_relaxed": "kinematic"}),
+    ("situated", ["piece_seconds=2.0"], "study.piece_seconds", 2.0),
+]
+
+
+@pytest.mark.parametrize("primary, overrides, path, expected", REACHABLE, ids=[" ".join(r[1]) for r in REACHABLE])
+def test_every_library_option_is_reachable(primary, overrides, path, expected):
+    from functools import reduce
+
+    objects = _script_objects(primary, overrides)
+    value = reduce(getattr, path.split(".")[1:], objects[path.split(".")[0]])
+    if isinstance(expected, str) and "(" in expected:
+        assert repr(value).startswith(expected)
+    else:
+        assert value == expected
+
+
+@pytest.mark.parametrize("override, key", [("fit.scales.force=abc", "fit.scales.force"),
+                                           ("selection.thresholds.positon=1", "selection.thresholds.positon"),
+                                           ("metrics.force_floor=x", "metrics.force_floor")])
+def test_wrong_library_options_fail_at_compose(override, key):
+    with pytest.raises(Exception) as info:
+        composed("model_selection", [override])
+    assert key in str(info.value.__cause__ or info.value)
+
+
+def test_a_wrong_method_is_one_clear_error():
+    import common
+
+    from cinfer_jax.fitting import FitError
+
+    with pytest.raises(FitError, match="unknown method 'kinematc'; expected one of wrench, kinematic"):
+        common.fit_config(composed("fit_one", ["fit.method=kinematc"]).fit)
+
+
+def test_hydra_instantiate_builds_the_same_objects():
+    """The ``_target_`` nodes are plain Hydra: ``hydra.utils.instantiate`` gives the same objects."""
+    from hydra.utils import instantiate
+
+    import cinfer_jax as cj
+
+    cfg = composed("model_selection", ["fit/solver=bfgs", "selection.thresholds.position=0.003"])
+    assert instantiate(cfg.fit) == _script_objects("model_selection", ["fit/solver=bfgs"])["study"].selection.fit
+    assert instantiate(cfg.selection.thresholds) == cj.selection.Thresholds(position=0.003)
+    assert instantiate(cfg.metrics) == cj.metrics.MetricConfig()
+
+
 def test_fit_one_runs_tiny(tmp_path):
     import fit_one
 

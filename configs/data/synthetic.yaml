@@ -1,11 +1,3 @@
-# Synthetic demonstration from the project's generator (no files needed).
+# Synthetic demonstration from the project's generator (no files needed).  Options and
+# defaults: cinfer_jax.synthetic.SyntheticConfig, e.g. data.duration=5 data.noise.force=0.1.
 kind: synthetic
-seed: 0
-duration: 10.0
-rate: 120.0
-noise:
-  position: 3.0e-4
-  orientation_deg: 0.3
-  force: 0.05
-  moment: 0.005
-friction: 0.3

@@ -1,5 +1,5 @@
 # fit_vs_samples only: fit every window by both methods (kinematic, and kinematic + wrench).
 defaults:
-  - wrench
+  - default
   - _self_
 method: both

@@ -1,4 +1,5 @@
+# Kinematic fitting (poses only); everything else as fit/default.
 defaults:
-  - wrench
+  - default
   - _self_
 method: kinematic

@@ -1,4 +1,5 @@
+# Kinematic + wrench fitting (the paper's method); everything else as fit/default.
+defaults:
+  - default
+  - _self_
 method: wrench
-restarts: 8
-irls_iterations: 10
-irls_exponent: 1.0

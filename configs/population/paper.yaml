@@ -1,4 +1,3 @@
-# The paper's study: nine demonstrators (seeds), two trials per constraint each.
-demonstrators: 9
-trials: 2
-seed: 0
+# The paper's study: the library's cinfer_jax.studies.Population defaults (nine
+# demonstrators, two trials per constraint each).
+{}

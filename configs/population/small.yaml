@@ -1,4 +1,2 @@
-# Three demonstrators, two trials: quick looks and tests.
+# Three demonstrators (trials and seed: the library's defaults): quick looks and tests.
 demonstrators: 3
-trials: 2
-seed: 0
