@@ -43,6 +43,9 @@ GENERATE_FORMATS = ("csv", "ros1", "ros2-mcap", "ros2-sqlite3", "mcap")
 POSE_TYPES = ("PoseStamped", "TransformStamped", "tf")
 
 
+from cinfer_jax import progress  # noqa: E402  (light: no JAX)
+
+
 class CliError(Exception):
     """A user-facing error: printed as one line, exit status 2."""
 
@@ -172,8 +175,10 @@ def cmd_fit(args) -> int:
     model = _model_name(args.model)
     demo, info = load_recording(args)
     t0 = time.perf_counter()
+    progress.step(f"fitting {model} ({args.method}) to {len(demo)} samples")
     result = cj.fit(demo, model, args.method, restarts=args.restarts, irls_iterations=args.irls_iterations,
                     seed=args.seed)
+    progress.done()
     _log(f"fitted {model} ({args.method}) to {len(demo)} samples in {time.perf_counter() - t0:.2f} s")
     out = result.to_dict()
     print(json.dumps({k: out[k] for k in ("model", "method", "objective", "params", "geometry")} |

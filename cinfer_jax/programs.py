@@ -168,28 +168,41 @@ def default_cache_root() -> Path | None:
     return None if root.strip().lower() in ("", "off", "0", "none") else Path(root)
 
 
-def enable_persistent_cache(root: str | os.PathLike | None = None) -> Path | None:
+def enable_persistent_cache(root: str | os.PathLike | None = None, xla: bool = True) -> Path | None:
     """Persist compiled programs under ``root`` (default :func:`default_cache_root`):
-    XLA executables in ``root/xla`` (JAX's compilation cache) and traced programs in
-    ``root/programs``.  Returns the root, or ``None`` if disabled or not writable."""
+    XLA executables in ``root/xla`` (JAX's compilation cache; ``xla=False`` leaves that
+    setting alone) and traced programs in ``root/programs``.  Returns the root, or
+    ``None`` if disabled or not writable.  Call it before the first compilation: JAX
+    fixes its compilation cache directory then."""
     root = Path(root) if root is not None else default_cache_root()
     if root is None:
         return None
     try:
-        (root / "xla").mkdir(parents=True, exist_ok=True)
         (root / "programs").mkdir(parents=True, exist_ok=True)
+        if xla:
+            (root / "xla").mkdir(parents=True, exist_ok=True)
     except OSError:
         return None
-    jax.config.update("jax_compilation_cache_dir", str(root / "xla"))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    if xla:
+        jax.config.update("jax_compilation_cache_dir", str(root / "xla"))
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+        jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     _PERSIST["dir"] = str(root / "programs")
     return root
 
 
-def disable_persistent_cache() -> None:
-    """Stop saving and loading traced programs (the XLA cache setting is left as is)."""
-    _PERSIST["dir"] = None
+def disable_persistent_cache() -> str | None:
+    """Stop saving and loading traced programs (the XLA cache setting is left as is);
+    returns the directory that was in use (for :func:`use_program_dir`)."""
+    return use_program_dir(None)
+
+
+def use_program_dir(directory: str | os.PathLike | None) -> str | None:
+    """Save and load traced programs in ``directory`` (``None``: in memory only) and
+    return the previous one, so a caller can restore it."""
+    previous = _PERSIST["dir"]
+    _PERSIST["dir"] = None if directory is None else str(directory)
+    return previous
 
 
 def _signature(args) -> str:

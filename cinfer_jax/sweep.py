@@ -24,6 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from cinfer_jax import programs
+from cinfer_jax import progress as progress_lines
 from cinfer_jax.data import Demonstration
 from cinfer_jax.fitting import FitConfig, bucket_size, run_many, stack_batches
 from cinfer_jax.geometry import safe_norm
@@ -114,6 +115,7 @@ def fit_vs_samples(model: str | ConstraintModel, recordings: Sequence[Recording]
     """
     model = get_model(model)
     config = config or SweepConfig()
+    progress = progress or progress_lines.step  # windows of a sweep take seconds: say so on stderr
     lengths = [len(r.demo) for r in recordings]
     references = [_subsample(r.reference, config.reference_stride) for r in recordings]
     ref_size = bucket_size(max(len(r) for r in references))

@@ -212,12 +212,16 @@ def test_second_fit_does_not_retrace():
     a second fit traces nothing (counted by JAX's own tracing of the program body)."""
     demo, _ = demo_and_truth("planar_relaxed", seed=4)
     config = fitting.FitConfig(restarts=2, irls_iterations=2)
-    cj.fit(demo[:100], "planar_relaxed", config=config)
-    before = dict(programs.traces())
-    cj.fit(demo[:110], "planar_relaxed", config=config)  # same bucket (128), other data
-    assert programs.traces() == before
-    cj.fit(demo[:150], "planar_relaxed", config=config)  # bucket 192: traced once more
-    assert programs.traces()["fit_lanes"] == before["fit_lanes"] + 1
+    previous = programs.use_program_dir(None)  # in memory only: a program loaded from disk is not traced at all
+    try:
+        cj.fit(demo[:100], "planar_relaxed", config=config)
+        before = dict(programs.traces())
+        cj.fit(demo[:110], "planar_relaxed", config=config)  # same bucket (128), other data
+        assert programs.traces() == before
+        cj.fit(demo[:150], "planar_relaxed", config=config)  # bucket 192: traced once more
+        assert programs.traces()["fit_lanes"] == before["fit_lanes"] + 1
+    finally:
+        programs.use_program_dir(previous)
 
 
 def test_program_cache_is_bounded():

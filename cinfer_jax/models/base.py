@@ -217,19 +217,22 @@ def row_scaling(model: ConstraintModel, draws: int = 6, seed: int = 0) -> list[s
     if it stays, ``"mixed"`` otherwise (a row mixing both, or a length parameter not
     marked ``Param(length=True)``).  Random configurations, off the constraint."""
     rng = np.random.default_rng(seed)
-    ratios = []
+    r = rng.normal(scale=0.3, size=(draws, 3))
+    q = rng.normal(size=(draws, 4))
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    raw = {n: rng.normal(scale=0.2 if p.is_length else 1.0, size=(draws, *p.shape)) for n, p in model.params.items()}
+    lengths = {n: 2.0 if p.is_length else 1.0 for n, p in model.params.items()}
+
+    def both(r, q, raw):
+        alpha = model.constrain(raw)
+        big = {n: lengths[n] * v for n, v in alpha.items()}
+        return model.phi(r, q, alpha), model.phi(2.0 * r, q, big)
+
+    # One small compiled program, evaluated now even when asked for inside a trace
+    # (eager per-operation dispatch compiled ~50 tiny programs per model).
     with jax.ensure_compile_time_eval():
-        for _ in range(draws):
-            r = rng.normal(scale=0.3, size=3)
-            q = rng.normal(size=4)
-            q = q / np.linalg.norm(q)
-            raw = {n: rng.normal(scale=0.2 if p.is_length else 1.0, size=p.shape) for n, p in model.params.items()}
-            alpha = model.constrain({n: jnp.asarray(v) for n, v in raw.items()})
-            big = {n: 2.0 * v if model.params[n].is_length else v for n, v in alpha.items()}
-            phi1 = np.asarray(model.phi(jnp.asarray(r), jnp.asarray(q), alpha))
-            phi2 = np.asarray(model.phi(jnp.asarray(2.0 * r), jnp.asarray(q), big))
-            ratios.append(np.where(np.abs(phi1) > 1e-6, phi2 / np.where(np.abs(phi1) > 1e-6, phi1, 1.0), np.nan))
-    ratios = np.array(ratios)
+        phi1, phi2 = (np.asarray(x) for x in jax.jit(jax.vmap(both))(r, q, raw))
+    ratios = np.where(np.abs(phi1) > 1e-6, phi2 / np.where(np.abs(phi1) > 1e-6, phi1, 1.0), np.nan)
     out = []
     for col in ratios.T:
         col = col[np.isfinite(col)]
