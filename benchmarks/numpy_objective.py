@@ -7,7 +7,7 @@ squares as one batched ``np.linalg.solve``.  Three models (``point_on_plane``,
 
 The objective, for raw (unconstrained) parameters ``x`` retracted to ``alpha``::
 
-    J(x) = sum_i w_i E_i,    E_i = |Phi_i|^2 / length^2 + LSQ_i / force^2
+    J(x) = sum_i w_i E_i,    E_i = |Phi_i|^2 / length^2 + |F_res|^2 / force^2 + |N_res|^2 / moment^2
 
 (the wrench term only for ``method="wrench"``), where for each sample
 
@@ -244,13 +244,16 @@ _MODEL_FNS = {"point_on_plane": _point_on_plane, "planar_relaxed": _planar_relax
 
 # -- multipliers and the objective -------------------------------------------------------------
 
-def multiplier_lsq(phi_r, phi_pi, force_r, moment_r) -> np.ndarray:
+def multiplier_lsq(phi_r, phi_pi, force_r, moment_r, moment_weight=1.0, split: bool = False):
     """Per-sample ``min_lam |A lam - b|^2`` with ``A = [Phi_r^T; Phi_pi^T]`` (N, 6, k) and
     ``b = -[F_r; N_r]``: ``lam = (A^T A + rho I)^{-1} A^T b``,
     ``rho = 1e-10 (tr(A^T A)/k + 1e-12)``.  Returns ``|Phi_r^T lam + F_r|^2 +
-    |Phi_pi^T lam + N_r|^2`` (N,)."""
-    a = np.concatenate([phi_r, phi_pi], axis=2)  # (N, k, 6) = A^T
-    b = -np.concatenate([force_r, moment_r], axis=1)  # (N, 6)
+    |Phi_pi^T lam + N_r|^2`` (N,).  ``moment_weight`` (per sample or scalar) multiplies
+    the moment rows of ``A`` and ``b`` (cinfer_jax.wrench.multiplier_lsq); ``split``
+    returns the unweighted force and moment parts separately."""
+    c = np.broadcast_to(np.asarray(moment_weight, dtype=float), (phi_r.shape[0],))[:, None, None]
+    a = np.concatenate([phi_r, c * phi_pi], axis=2)  # (N, k, 6) = A^T
+    b = -np.concatenate([force_r, c[:, 0] * moment_r], axis=1)  # (N, 6)
     k = a.shape[1]
     ata = a @ a.transpose(0, 2, 1)  # (N, k, k)
     atb = np.einsum("nkj,nj->nk", a, b)
@@ -259,8 +262,32 @@ def multiplier_lsq(phi_r, phi_pi, force_r, moment_r) -> np.ndarray:
         lam = atb / (ata[:, :, 0] + ridge[:, None])
     else:
         lam = np.linalg.solve(ata + ridge[:, None, None] * np.eye(k), atb[:, :, None])[:, :, 0]
-    res = np.einsum("nkj,nk->nj", a, lam) - b  # (N, 6): [Phi_r^T lam + F_r; Phi_pi^T lam + N_r]
-    return _dot(res, res)
+    res = np.einsum("nkj,nk->nj", a, lam) - b  # (N, 6): [Phi_r^T lam + F_r; c (Phi_pi^T lam + N_r)]
+    f2, n2 = _dot(res[:, :3], res[:, :3]), _dot(res[:, 3:], res[:, 3:]) / c[:, 0, 0] ** 2
+    return (f2, n2) if split else f2 + n2
+
+
+# cinfer_jax.noise.MULTIPLES: scales are max(constant, multiple x the batch's noise estimate).
+MULTIPLES = {"length": 2.5, "angle": 2.5, "force": 4.0, "moment": 4.0, "rest": 6.0}
+
+
+def effective(batch: dict, length, force, angle, moment):
+    """Per-sample ``(length, angle, force, moment, rest_linear, rest_angular)`` (N,) each
+    from ``batch["noise"]`` (N, 6) (cinfer_jax.objectives.effective_scales); constants
+    when the batch has no noise column."""
+    n = len(batch["position"])
+    noise = np.asarray(batch.get("noise", np.zeros((n, 6))), dtype=float)
+    k = MULTIPLES
+    return (np.maximum(length, k["length"] * noise[:, 0]), np.maximum(angle, k["angle"] * noise[:, 1]),
+            np.maximum(force, k["force"] * noise[:, 2]), np.maximum(moment, k["moment"] * noise[:, 3]),
+            np.maximum(LINEAR_SPEED_FLOOR, k["rest"] * noise[:, 4]), np.maximum(ANGULAR_SPEED_FLOOR, k["rest"] * noise[:, 5]))
+
+
+def rest_gate(x: np.ndarray, threshold: np.ndarray) -> np.ndarray:
+    """cinfer_jax.friction.rest_gate row-wise: ``x |x|^8 / (|x|^8 + c^8)``."""
+    s2 = _dot(x, x) / threshold**2
+    s8 = s2**4
+    return x * (s8 / (s8 + 1.0))[:, None]
 
 
 # Dimensionless (unit-vector) equations, scaled by an angle instead of a length
@@ -269,30 +296,41 @@ ANGULAR_ROWS = {"prismatic": (2, 3, 4)}
 ANGLE_SCALE = math.radians(1.0)
 
 
+def sample_terms(model_name: str, alpha: dict, batch: dict, method: str, length: float = 1e-3,
+                 angle: float = ANGLE_SCALE, force: float = 0.3, moment: float = 0.03):
+    """Per-sample ``(|Phi_i|^2, |F_res|^2, |N_res|^2, effective scales)``; velocities
+    gated at rest, moment rows weighted by ``force / moment`` scale, as in cinfer_jax."""
+    if method not in METHODS:
+        raise ValueError(f"unknown method {method!r}; expected one of {', '.join(METHODS)}")
+    wrench = method == "wrench"
+    eff = effective(batch, length, force, angle, moment)
+    v = rest_gate(np.asarray(batch["velocity"], dtype=float), eff[4])
+    omega = rest_gate(np.asarray(batch["angular_velocity"], dtype=float), eff[5])
+    phi, phi_r, phi_pi, force_r, moment_r = _MODEL_FNS[model_name](
+        alpha, batch["position"], batch["quat"], v, omega, batch["force"], batch["moment"], wrench)
+    to_length = np.ones((len(phi), phi.shape[1]))
+    to_length[:, list(ANGULAR_ROWS.get(model_name, ()))] = (eff[0] / eff[1])[:, None]
+    phi = phi * to_length  # dimensionless rows in metres at 1 mm per degree, as cinfer_jax
+    kin = _dot(phi, phi)
+    if not wrench:
+        return kin, np.zeros_like(kin), np.zeros_like(kin), eff
+    f2, n2 = multiplier_lsq(phi_r, phi_pi, force_r, moment_r, eff[2] / eff[3], split=True)
+    return kin, f2, n2, eff
+
+
 def sample_errors(model_name: str, alpha: dict, batch: dict, method: str, length: float = 1e-3,
                   angle: float = ANGLE_SCALE) -> tuple[np.ndarray, np.ndarray]:
     """Per-sample ``(|Phi_i|^2, LSQ_i)`` (wrench part zeros for "kinematic"); angular rows
     of ``Phi`` converted to metres at 1 mm per degree, as in cinfer_jax."""
-    if method not in METHODS:
-        raise ValueError(f"unknown method {method!r}; expected one of {', '.join(METHODS)}")
-    wrench = method == "wrench"
-    phi, phi_r, phi_pi, force_r, moment_r = _MODEL_FNS[model_name](
-        alpha, batch["position"], batch["quat"], batch["velocity"], batch["angular_velocity"],
-        batch["force"], batch["moment"], wrench)
-    to_length = np.ones(phi.shape[1])
-    to_length[list(ANGULAR_ROWS.get(model_name, ()))] = length / angle
-    phi = phi * to_length  # dimensionless rows in metres at 1 mm per degree, as cinfer_jax
-    kin = _dot(phi, phi)
-    if not wrench:
-        return kin, np.zeros_like(kin)
-    return kin, multiplier_lsq(phi_r, phi_pi, force_r, moment_r)
+    kin, f2, n2, _ = sample_terms(model_name, alpha, batch, method, length, angle)
+    return kin, f2 + n2
 
 
 def objective(model_name: str, x: np.ndarray, batch: dict, weights: np.ndarray, method: str,
-              length: float = 1e-3, force: float = 0.3, angle: float = ANGLE_SCALE) -> float:
+              length: float = 1e-3, force: float = 0.3, angle: float = ANGLE_SCALE, moment: float = 0.03) -> float:
     """``J = sum_i w_i (|Phi_i|^2 / length^2 + LSQ_i / force^2)`` for the flat raw vector ``x``
     (ravel_pytree order, see :func:`flat_layout`).  ``batch`` holds (N, .) float arrays
     position, quat, velocity, angular_velocity, force, moment (mask is ignored)."""
     alpha = constrain(model_name, unflatten(model_name, x))
-    kin, wre = sample_errors(model_name, alpha, batch, method, length, angle)
-    return float(np.sum(np.asarray(weights) * (kin / length**2 + wre / force**2)))
+    kin, f2, n2, eff = sample_terms(model_name, alpha, batch, method, length, angle, force, moment)
+    return float(np.sum(np.asarray(weights) * (kin / eff[0]**2 + f2 / eff[2]**2 + n2 / eff[3]**2)))

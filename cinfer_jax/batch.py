@@ -14,6 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from cinfer_jax.data import Demonstration
+from cinfer_jax.noise import estimate_noise
 
 
 class SampleBatch(NamedTuple):
@@ -26,6 +27,7 @@ class SampleBatch(NamedTuple):
     force: jnp.ndarray  # (N, 3)
     moment: jnp.ndarray  # (N, 3) about the body origin
     mask: jnp.ndarray  # (N,) 1 for real samples, 0 for padding
+    noise: jnp.ndarray  # (N, 6) the recording's noise estimate, every row alike (cinfer_jax.noise.COLUMNS)
 
 
 def bucket_size(n: int) -> int:
@@ -46,9 +48,10 @@ def batch_from_demo(demo: Demonstration, pad_to: int | None = None) -> SampleBat
         raise ValueError(f"pad_to={size} is smaller than the {n} samples")
     idx = np.minimum(np.arange(size), n - 1)
     mask = (np.arange(size) < n).astype(float)
+    noise = np.broadcast_to(estimate_noise(demo).vector(), (size, 6)).copy()
     return SampleBatch(*(np.asarray(a[idx]) for a in (demo.position, demo.quat, demo.velocity,
                                                       demo.angular_velocity, demo.force, demo.moment)),
-                       mask=mask)
+                       mask=mask, noise=noise)
 
 
 def stack_batches(demos, pad_to: int | None = None) -> SampleBatch:

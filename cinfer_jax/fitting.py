@@ -26,7 +26,7 @@ converged.
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable, NamedTuple
 
 import jax
@@ -40,7 +40,7 @@ from cinfer_jax.batch import (  # noqa: F401  (re-exported: the fitting API take
 from cinfer_jax.data import Demonstration
 from cinfer_jax.models.base import ConstraintModel, get_model
 from cinfer_jax.objectives import (
-    Method, ObjectiveScales, combined_errors, objective, paper_errors, residuals)
+    Method, ObjectiveScales, combined_errors, objective, paper_errors, residuals, sample_terms)
 
 
 class FitError(ValueError):
@@ -309,6 +309,11 @@ class FitResult:
     restart_objectives: final objective of every restart fitted on all samples (all
         ``restarts``, or the ``polish`` best after exploring on a subsample).
     status: solver status of the chosen restart (see :mod:`cinfer_jax.solvers`).
+    noise: the recording's noise estimate and the scales used (:func:`cinfer_jax.noise.report`).
+    quality: fit-quality signal, RMS residuals over the samples in units of the noise
+        scales used (``kinematic_rms``, ``force_rms``, ``moment_rms``: 1 is a residual at
+        the scale, which is 2.5-4x the estimated per-axis noise) and ``poor_fraction``,
+        the share of samples with a total error above 5x the scales.
     """
 
     model: str
@@ -322,6 +327,14 @@ class FitResult:
     restart_objectives: np.ndarray
     status: int
     num_samples: int
+    noise: dict = field(default_factory=dict)
+    quality: dict = field(default_factory=dict)
+
+    @property
+    def poor(self) -> bool:
+        """Whether the fit explains the data poorly: most samples' residuals above 5x the
+        objective's noise scales (see ``quality``)."""
+        return bool(self.quality.get("poor_fraction", 0.0) > 0.5)
 
     @property
     def status_name(self) -> str:
@@ -333,15 +346,21 @@ class FitResult:
                 "params": _jsonable(self.params), "geometry": _jsonable(self.geometry),
                 "kinematic_error": self.kinematic_error, "wrench_error": self.wrench_error,
                 "status": self.status_name, "num_samples": self.num_samples,
-                "restart_objectives": [float(x) for x in self.restart_objectives]}
+                "restart_objectives": [float(x) for x in self.restart_objectives],
+                "noise": self.noise, "quality": self.quality}
 
 
-def _summaries(model: ConstraintModel, scales: ObjectiveScales, alpha, batch, weights):
-    """``(K_error, W_error, geometry)`` of many chosen fits ``(D, ...)`` in one program
-    (eager geometry on the host would compile one tiny program per operation)."""
+def _summaries(model: ConstraintModel, scales: ObjectiveScales, method: Method, alpha, batch, weights):
+    """``(K_error, W_error, geometry, quality (4,))`` of many chosen fits ``(D, ...)`` in
+    one program (eager geometry on the host would compile one tiny program per operation)."""
     def one(a, b, w):
         kin, wre = paper_errors(model, Method.WRENCH, a, b, w, scales)
-        return kin, wre, model.geometry(a)
+        k2, f2, n2, eff = sample_terms(model, method, a, b, scales)
+        k2, f2, n2 = k2 / eff.length**2, f2 / eff.force**2, n2 / eff.moment**2
+        n = jnp.maximum(jnp.sum(b.mask), 1.0)
+        rms = [jnp.sqrt(jnp.sum(b.mask * x) / n) for x in (k2, f2, n2)]
+        poor = jnp.sum(b.mask * ((k2 + f2 + n2) > 25.0)) / n
+        return kin, wre, model.geometry(a), jnp.stack(rms + [poor])
 
     return jax.vmap(one)(alpha, batch, weights)
 
@@ -359,7 +378,9 @@ def make_results(model: ConstraintModel, config: FitConfig, batch: SampleBatch, 
     best = best_restarts(results)
     rows = np.arange(len(best))
     chosen = jax.tree_util.tree_map(lambda x: np.asarray(x)[rows, best], results)
-    kin, wre, geometry = _to_numpy(programs.get(_summaries, model, config.scales)(chosen.params, batch, chosen.weights))
+    kin, wre, geometry, quality = _to_numpy(
+        programs.get(_summaries, model, config.scales, config.method)(chosen.params, batch, chosen.weights))
+    noise_rows = np.asarray(batch.noise)[:, 0]
     values = np.asarray(results.objective)
     out = []
     for d, n in enumerate(num_samples):
@@ -368,8 +389,20 @@ def make_results(model: ConstraintModel, config: FitConfig, batch: SampleBatch, 
             geometry={k: v[d] for k, v in geometry.items()}, objective=float(values[d, best[d]]),
             kinematic_error=float(kin[d]), wrench_error=float(wre[d]),
             weights=np.asarray(chosen.weights[d])[:n], restart_objectives=values[d],
-            status=int(chosen.status[d]), num_samples=int(n)))
+            status=int(chosen.status[d]), num_samples=int(n),
+            noise=noise_report(noise_rows[d], config.scales),
+            quality=dict(zip(("kinematic_rms", "force_rms", "moment_rms", "poor_fraction"),
+                             (float(x) for x in quality[d])))))
     return out
+
+
+def noise_report(row, scales: ObjectiveScales) -> dict:
+    """The JSON ``"noise"`` entry of a fit from its batch's noise row (6,)."""
+    from cinfer_jax import noise as noise_mod  # noqa: PLC0415
+
+    row = [float(x) for x in row]
+    estimate = noise_mod.NoiseModel(*row, wrench=bool(row[2] > 0.0 or row[3] > 0.0))
+    return noise_mod.report(estimate, adaptive=scales.adaptive, scales=scales)
 
 
 def seed_key(seed: int) -> np.ndarray:
@@ -385,6 +418,15 @@ def check_fittable(demo: Demonstration, model: ConstraintModel) -> None:
         raise FitError(f"too few samples to fit {model.name}: {len(demo)} (need at least {model.min_samples})")
 
 
+def _pose_only(config: FitConfig, demos) -> FitConfig:
+    """Kinematic fits for recordings that carry no wrench (all-zero force and moment)."""
+    from cinfer_jax.noise import has_wrench  # noqa: PLC0415
+
+    if config.method.uses_wrench and demos and not any(has_wrench(d) for d in demos):
+        return replace(config, method=Method.KINEMATIC)
+    return config
+
+
 def fit(demo: Demonstration, model: str | ConstraintModel = "planar", method: str = "wrench", *,
         restarts: int = 8, irls_iterations: int = 10, seed: int = 0, config: FitConfig | None = None) -> FitResult:
     """Fit one constraint model to a demonstration.
@@ -396,6 +438,7 @@ def fit(demo: Demonstration, model: str | ConstraintModel = "planar", method: st
     model = get_model(model)
     config = config or FitConfig(method=method, restarts=restarts, irls_iterations=irls_iterations)
     check_fittable(demo, model)
+    config = _pose_only(config, [demo])
     batch = stack_batches([demo])
     results = fit_many_program(model, config)(seed_key(seed)[None], batch)
     return make_results(model, config, batch, results, [len(demo)])[0]
@@ -450,6 +493,7 @@ def fit_many(demos, model: str | ConstraintModel, config: FitConfig | None = Non
     demos = list(demos)
     for demo in demos:
         check_fittable(demo, model)
+    config = _pose_only(config, demos)
     batch = stack_batches(demos, pad_to)
     keys = jax.random.split(jax.random.PRNGKey(seed), len(demos))
     results = run_many(model, config, keys, batch, max_lane_samples=max_lane_samples)

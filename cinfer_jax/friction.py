@@ -38,6 +38,20 @@ LINEAR_SPEED_FLOOR = 2e-3  # m/s
 ANGULAR_SPEED_FLOOR = 3e-2  # rad/s
 
 
+def rest_gate(x: jnp.ndarray, threshold) -> jnp.ndarray:
+    """``x`` scaled by ``g = |x|^8 / (|x|^8 + c^8)``, ``c = threshold``: a velocity that
+    is within the recording's velocity noise of zero is treated as zero (``g < 0.004`` at
+    ``|x| < c / 2``, ``g > 0.996`` above ``2 c``), so a paused body has nothing removed
+    along a direction that is only noise.  Smooth, finite with finite gradients at zero.
+
+    Applied by the objective and the metrics to ``v`` and ``omega`` before *every*
+    friction rule (built-in or user), with ``c = max(floor, 6 x`` the estimated velocity
+    noise per axis) (:mod:`cinfer_jax.noise`)."""
+    s2 = jnp.sum(x * x, axis=-1, keepdims=True) / (threshold * threshold)
+    s8 = (s2 * s2) * (s2 * s2)
+    return x * (s8 / (s8 + 1.0))
+
+
 class Motion(NamedTuple):
     """A noise-free constrained trajectory, for :meth:`Friction.synthesize` (all (N, 3)
     world frame unless said).  ``rotation``: (N, 3, 3) ``A(q)``; ``force_r``: the reaction

@@ -27,7 +27,7 @@ the measured norm is then at least the floor.
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import jax
@@ -40,19 +40,30 @@ from cinfer_jax.batch import stack_batches
 from cinfer_jax.fitting import FitResult
 from cinfer_jax.geometry import quat_angle, quat_conjugate, quat_log, quat_multiply, safe_norm, safe_normalize
 from cinfer_jax.models.base import ConstraintModel, get_model
-from cinfer_jax.objectives import sample_wrench_fit
+from cinfer_jax.noise import MULTIPLES
+from cinfer_jax.objectives import ObjectiveScales, effective_scales, sample_wrench_fit
 from cinfer_jax.solvers import LevenbergMarquardt, run_lanes
 
 
 @dataclass(frozen=True)
 class MetricConfig:
     """penalty_weight: the paper's W.  closest_pose_iterations: LM steps per sample.
-    force_floor (N), moment_floor (N m): residuals below these score zero (see above)."""
+    force_floor (N), moment_floor (N m): residuals below these score zero (see above).
+    scales: the objective scales whose friction rest gate and moment weighting the wrench
+    metrics share with the fit.  adaptive: floors become ``max(floor, 2 x`` the
+    recording's estimated force / moment noise ``)`` (:mod:`cinfer_jax.noise`; the
+    estimate is an array in the batch, not part of the program)."""
 
     penalty_weight: float = 1000.0
     closest_pose_iterations: int = 15
     force_floor: float = 0.15
     moment_floor: float = 0.015
+    scales: ObjectiveScales = field(default_factory=ObjectiveScales)
+    adaptive: bool = True
+
+    @classmethod
+    def paper(cls) -> "MetricConfig":
+        return cls(scales=ObjectiveScales.paper(), adaptive=False)
 
 
 class SampleMetrics(NamedTuple):
@@ -95,11 +106,16 @@ def closest_pose(model: ConstraintModel, alpha, r, q, config: MetricConfig):
     return r_star[0], q_star[0]
 
 
-def _wrench_metrics(model, config, alpha, r, q, v, omega, force, moment):
-    fit = sample_wrench_fit(model, alpha, r, q, v, omega, force, moment)
+def _wrench_metrics(model, config, alpha, r, q, v, omega, force, moment, noise):
+    fit = sample_wrench_fit(model, alpha, r, q, v, omega, force, moment,
+                            effective=effective_scales(config.scales, noise))
     res_f, res_n = safe_norm(fit.force_residual), safe_norm(fit.moment_residual)
-    e_f = jnp.where(res_f > config.force_floor, res_f / jnp.maximum(safe_norm(force), config.force_floor), 0.0)
-    e_n = jnp.where(res_n > config.moment_floor, res_n / jnp.maximum(safe_norm(moment), config.moment_floor), 0.0)
+    k = MULTIPLES
+    use = noise if config.adaptive else jnp.zeros_like(noise)
+    force_floor = jnp.maximum(config.force_floor, k["force_floor"] * use[2])
+    moment_floor = jnp.maximum(config.moment_floor, k["moment_floor"] * use[3])
+    e_f = jnp.where(res_f > force_floor, res_f / jnp.maximum(safe_norm(force), force_floor), 0.0)
+    e_n = jnp.where(res_n > moment_floor, res_n / jnp.maximum(safe_norm(moment), moment_floor), 0.0)
     return e_f, e_n
 
 
@@ -117,8 +133,9 @@ def batch_metrics(model: ConstraintModel, config: MetricConfig, alpha, batch):
     r_star, q_star = closest_poses(model, config, alpha, batch.position, batch.quat, lanes)
     d_r, d_q = jax.vmap(jax.vmap(pose_distances))(batch.position, batch.quat, r_star, q_star)
     per_sample = functools.partial(_wrench_metrics, model, config)
-    e_f, e_n = jax.vmap(jax.vmap(per_sample, in_axes=(None, 0, 0, 0, 0, 0, 0)))(
-        alpha, batch.position, batch.quat, batch.velocity, batch.angular_velocity, batch.force, batch.moment)
+    e_f, e_n = jax.vmap(jax.vmap(per_sample, in_axes=(None, 0, 0, 0, 0, 0, 0, 0)))(
+        alpha, batch.position, batch.quat, batch.velocity, batch.angular_velocity, batch.force, batch.moment,
+        batch.noise)
     return d_r, d_q, e_f, e_n
 
 

@@ -24,7 +24,14 @@ friction-resolved wrench the sensor noise (~0.05 N) *plus* the error of removing
 friction along an estimated, noisy direction of motion (a 5 deg direction error on a
 4 N contact force leaves 0.35 N).  With ``force = 0.1 N`` the wrench term was
 over-trusted and biased point-on-line contact points by up to 3 mm on clean 10 s
-synthetic demonstrations; 0.3 N brought them under 0.3 mm.  ``ObjectiveScales(1.0, 1.0)`` gives the paper's literal ``K + W``.  The method
+synthetic demonstrations; 0.3 N brought them under 0.3 mm.  Moments have their own
+scale (``moment = 0.03 N m``; dividing them by the force scale made moment information
+count ~100x less than forces).  ``ObjectiveScales.paper_literal()`` gives the paper's
+literal ``K + W`` (all four scales 1 in SI units, no noise model: note that
+``ObjectiveScales(1.0, 1.0)`` alone kept the 1 deg angle scale, so angular rows weighed
+~3300x more than the paper's).  By default (``adaptive``) each scale is
+``max(constant, multiple x`` the recording's estimated noise ``)``
+(:mod:`cinfer_jax.noise`), so at the synthetic noise nothing changes.  The method
 ``"kinematic"`` drops the wrench term.  ``E_i`` is also the IRLS error (Algorithm 1), so
 the reweighting is consistent with what is minimised.
 
@@ -40,8 +47,12 @@ from dataclasses import dataclass
 import jax
 import jax.numpy as jnp
 
+from typing import NamedTuple
+
 from cinfer_jax.batch import SampleBatch
+from cinfer_jax.friction import ANGULAR_SPEED_FLOOR, LINEAR_SPEED_FLOOR, rest_gate
 from cinfer_jax.models.base import ConstraintModel
+from cinfer_jax.noise import MULTIPLES
 from cinfer_jax.wrench import MultiplierFit, constraint_jacobians, multiplier_lsq
 
 
@@ -74,18 +85,65 @@ METHODS = tuple(m.value for m in Method)
 
 @dataclass(frozen=True)
 class ObjectiveScales:
-    """Noise scales that make the objective terms dimensionless (see module docstring)."""
+    """Noise scales that make the objective terms dimensionless (see module docstring).
+
+    ``moment`` (N m) divides the moment rows, separately from ``force``: moments in their
+    own units (0.03 N m = the 0.3 N force scale times a 0.1 m lever, as the synthetic
+    sensor noise 0.05 N / 0.005 N m).  ``adaptive``: each scale becomes
+    ``max(scale, multiple x`` the recording's estimated noise ``)`` (:mod:`cinfer_jax.noise`);
+    the estimate is an array in the batch, so other noise does not re-trace.
+    """
 
     length: float = 1e-3  # m
-    force: float = 0.3  # N (moments enter in N m, as in the paper's LSQ rows)
+    force: float = 0.3  # N
     angle: float = 0.017453292519943295  # rad (1 deg), for a model's angular_rows
+    moment: float = 0.03  # N m
+    adaptive: bool = True
 
-    def rows(self, model: ConstraintModel) -> jnp.ndarray:
-        """(k,) divisor of each equation of ``model.phi``: length, or angle for angular rows."""
+    @classmethod
+    def paper_literal(cls) -> "ObjectiveScales":
+        """The paper's literal ``K + W`` in SI units: metres, radians, newtons and
+        newton-metres summed unscaled, and no noise model."""
+        return cls(length=1.0, force=1.0, angle=1.0, moment=1.0, adaptive=False)
+
+    @classmethod
+    def paper(cls) -> "ObjectiveScales":
+        """Today's constants (1 mm, 1 deg, 0.3 N, 0.03 N m) without the noise model."""
+        return cls(adaptive=False)
+
+    def angular_mask(self, model: ConstraintModel) -> jnp.ndarray:
         k = model.num_equations
-        angular = jnp.zeros(k, dtype=bool).at[jnp.asarray(model.angular_rows, dtype=int)].set(True) \
+        return jnp.zeros(k, dtype=bool).at[jnp.asarray(model.angular_rows, dtype=int)].set(True) \
             if model.angular_rows else jnp.zeros(k, dtype=bool)
-        return jnp.where(angular, self.angle, self.length)
+
+    def rows(self, model: ConstraintModel, effective: "Effective | None" = None) -> jnp.ndarray:
+        """(k,) divisor of each equation of ``model.phi``: length, or angle for angular rows."""
+        length, angle = (self.length, self.angle) if effective is None else (effective.length, effective.angle)
+        return jnp.where(self.angular_mask(model), angle, length)
+
+
+class Effective(NamedTuple):
+    """The scales and rest-gate speeds used for one sample (traced scalars)."""
+
+    length: jnp.ndarray
+    angle: jnp.ndarray
+    force: jnp.ndarray
+    moment: jnp.ndarray
+    rest_linear: jnp.ndarray
+    rest_angular: jnp.ndarray
+
+
+def effective_scales(scales: ObjectiveScales, noise_row) -> Effective:
+    """``max(constant, multiple x estimate)`` for one sample's noise row (6,)
+    (:data:`cinfer_jax.noise.COLUMNS`); the constants alone when not ``adaptive``."""
+    k = MULTIPLES
+    noise = jnp.asarray(noise_row) if scales.adaptive else jnp.zeros(6)
+    return Effective(jnp.maximum(scales.length, k["length_scale"] * noise[0]),
+                     jnp.maximum(scales.angle, k["angle_scale"] * noise[1]),
+                     jnp.maximum(scales.force, k["force_scale"] * noise[2]),
+                     jnp.maximum(scales.moment, k["moment_scale"] * noise[3]),
+                     jnp.maximum(LINEAR_SPEED_FLOOR, k["rest_speed"] * noise[4]),
+                     jnp.maximum(ANGULAR_SPEED_FLOOR, k["rest_speed"] * noise[5]))
 
 
 def check_method(method) -> Method:
@@ -94,19 +152,47 @@ def check_method(method) -> Method:
 
 
 def sample_wrench_fit(model: ConstraintModel, alpha, r, q, v, omega, force, moment,
-                      fixed_multipliers: bool = False) -> MultiplierFit:
+                      fixed_multipliers: bool = False, effective: Effective | None = None) -> MultiplierFit:
     """Friction removal and multiplier least squares for one sample (``alpha`` constrained).
 
+    With ``effective`` (the sample's :class:`Effective`), velocities within the noise of
+    zero are gated to zero before the friction rule (:func:`cinfer_jax.friction.rest_gate`)
+    and the least squares weighs moments by ``force / moment`` scale.
     ``fixed_multipliers`` holds the optimal ``lam`` constant for differentiation
     (``stop_gradient``), for the Gauss-Newton residual form (see :func:`residuals`).
     """
+    moment_weight = 1.0
+    if effective is not None:
+        v, omega = rest_gate(v, effective.rest_linear), rest_gate(omega, effective.rest_angular)
+        moment_weight = effective.force / effective.moment
     phi_r, phi_pi = constraint_jacobians(model.phi, r, q, alpha)
     force_r, moment_r = model.friction(r, q, v, omega, force, moment, alpha)
-    fit = multiplier_lsq(phi_r, phi_pi, force_r, moment_r)
+    fit = multiplier_lsq(phi_r, phi_pi, force_r, moment_r, moment_weight)
     if not fixed_multipliers:
         return fit
     lam = jax.lax.stop_gradient(fit.multipliers)
     return MultiplierFit(lam, phi_r.T @ lam + force_r, phi_pi.T @ lam + moment_r)
+
+
+def _noise_rows(batch: SampleBatch) -> jnp.ndarray:
+    return batch.noise
+
+
+def sample_terms(model: ConstraintModel, method: str, alpha, batch: SampleBatch, scales: ObjectiveScales):
+    """Per-sample ``(|Phi_i|^2 (m^2), |F_res|^2 (N^2), |N_res|^2 ((N m)^2), Effective)``."""
+    angular = scales.angular_mask(model)
+
+    def one(r, q, v, omega, force, moment, noise):
+        eff = effective_scales(scales, noise)
+        phi = model.phi(r, q, alpha) * (eff.length / jnp.where(angular, eff.angle, eff.length))
+        kin = phi @ phi
+        if method == Method.KINEMATIC:
+            return kin, jnp.zeros_like(kin), jnp.zeros_like(kin), eff
+        fit = sample_wrench_fit(model, alpha, r, q, v, omega, force, moment, effective=eff)
+        return kin, fit.force_residual @ fit.force_residual, fit.moment_residual @ fit.moment_residual, eff
+
+    return jax.vmap(one)(batch.position, batch.quat, batch.velocity, batch.angular_velocity, batch.force,
+                         batch.moment, _noise_rows(batch))
 
 
 def sample_errors(model: ConstraintModel, method: str, alpha, batch: SampleBatch,
@@ -114,25 +200,19 @@ def sample_errors(model: ConstraintModel, method: str, alpha, batch: SampleBatch
     """Per-sample ``(|Phi_i|^2, LSQ_i)``, (N,) each; ``alpha`` constrained.
 
     ``|Phi_i|^2`` is in m^2, angular rows converted to metres at ``length / angle`` (1 mm
-    per degree by default); ``LSQ_i`` in N^2.  For the kinematic method the wrench part
-    is zeros (and not computed).
+    per degree by default); ``LSQ_i = |F_res|^2 + |N_res|^2`` (the paper's unweighted sum,
+    N^2 and (N m)^2) at the weighted multipliers.  For the kinematic method the wrench
+    part is zeros (and not computed).
     """
-    to_length = scales.length / scales.rows(model)
-
-    def one(r, q, v, omega, force, moment):
-        phi = model.phi(r, q, alpha) * to_length
-        kin = phi @ phi
-        if method == Method.KINEMATIC:
-            return kin, jnp.zeros_like(kin)
-        return kin, sample_wrench_fit(model, alpha, r, q, v, omega, force, moment).squared_error
-
-    return jax.vmap(one)(batch.position, batch.quat, batch.velocity, batch.angular_velocity, batch.force, batch.moment)
+    kin, f2, n2, _ = sample_terms(model, method, alpha, batch, scales)
+    return kin, f2 + n2
 
 
 def combined_errors(model, method, alpha, batch, scales) -> jnp.ndarray:
-    """``E_i`` (N,): the dimensionless per-sample error that is minimised and reweighted."""
-    kin, wre = sample_errors(model, method, alpha, batch, scales)
-    return kin / scales.length**2 + wre / scales.force**2
+    """``E_i`` (N,): the dimensionless per-sample error that is minimised and reweighted,
+    ``|Phi|^2 / length^2 + |F_res|^2 / force^2 + |N_res|^2 / moment^2``."""
+    kin, f2, n2, eff = sample_terms(model, method, alpha, batch, scales)
+    return kin / eff.length**2 + f2 / eff.force**2 + n2 / eff.moment**2
 
 
 def objective(alpha_raw, batch: SampleBatch, weights: jnp.ndarray, model: ConstraintModel, method: str,
@@ -147,25 +227,26 @@ def residuals(alpha_raw, batch: SampleBatch, weights: jnp.ndarray, model: Constr
     """A vector whose squared norm is :func:`objective`, for Gauss-Newton solvers.
 
     Rows per sample: ``sqrt(w_i) Phi_i / length`` (``/ angle`` for angular rows) and, for the wrench method,
-    ``sqrt(w_i) (Phi_r^T lam + F_r; Phi_pi^T lam + N_r) / force`` with the per-sample
-    optimal ``lam`` held fixed (``stop_gradient``).  By variable projection the gradient
-    of the minimum over ``lam`` equals the gradient at fixed optimal ``lam``, so this
-    residual's ``J^T r`` is the exact gradient of the objective.
+    ``sqrt(w_i) (Phi_r^T lam + F_r) / force`` and ``sqrt(w_i) (Phi_pi^T lam + N_r) / moment``
+    with the per-sample optimal ``lam`` held fixed (``stop_gradient``).  By variable
+    projection the gradient of the minimum over ``lam`` equals the gradient at fixed
+    optimal ``lam``, so this residual's ``J^T r`` is the exact gradient of the objective.
     """
     alpha = model.constrain(alpha_raw)
     root_w = jnp.sqrt(weights)
-    row_scales = scales.rows(model)
+    angular = scales.angular_mask(model)
 
-    def one(r, q, v, omega, force, moment, rw):
-        kin = model.phi(r, q, alpha) * (rw / row_scales)
+    def one(r, q, v, omega, force, moment, noise, rw):
+        eff = effective_scales(scales, noise)
+        kin = model.phi(r, q, alpha) * (rw / jnp.where(angular, eff.angle, eff.length))
         if method == Method.KINEMATIC:
             return kin
-        fit = sample_wrench_fit(model, alpha, r, q, v, omega, force, moment, fixed_multipliers=True)
-        wrench = jnp.concatenate([fit.force_residual, fit.moment_residual]) * (rw / scales.force)
+        fit = sample_wrench_fit(model, alpha, r, q, v, omega, force, moment, fixed_multipliers=True, effective=eff)
+        wrench = jnp.concatenate([fit.force_residual * (rw / eff.force), fit.moment_residual * (rw / eff.moment)])
         return jnp.concatenate([kin, wrench])
 
     rows = jax.vmap(one)(batch.position, batch.quat, batch.velocity, batch.angular_velocity, batch.force,
-                         batch.moment, root_w)
+                         batch.moment, _noise_rows(batch), root_w)
     return rows.reshape(-1)
 
 

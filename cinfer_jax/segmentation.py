@@ -21,6 +21,8 @@ import numpy as np
 
 from cinfer_jax import progress
 from cinfer_jax.data import Demonstration, find_gaps, split_runs
+from cinfer_jax.noise import estimate_noise, inherit_noise
+from cinfer_jax.noise import report as noise_report
 from cinfer_jax.selection import Selection, SelectionConfig, select_many, tallies
 
 METRIC_NAMES = ("position", "orientation", "force", "moment")
@@ -97,14 +99,19 @@ class Inference:
     segments: list
     rejected: list
     force_threshold: float
+    noise: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
-        return {"segments": [s.to_dict() for s in self.segments], "rejected": [r.to_dict() for r in self.rejected]}
+        return {"segments": [s.to_dict() for s in self.segments], "rejected": [r.to_dict() for r in self.rejected],
+                "noise": self.noise}
 
 
 def null_hypothesis(selection: Selection, config: InferenceConfig) -> str | None:
     """The rejection reason, or None if the selected model explains the segment."""
-    shares = tallies(selection.metrics[selection.model], config.selection.thresholds).mean(axis=0)
+    thresholds = config.selection.thresholds
+    if selection.noise.get("thresholds"):
+        thresholds = replace(thresholds, adaptive=False, **{k: v for k, v in selection.noise["thresholds"].items()})
+    shares = tallies(selection.metrics[selection.model], thresholds).mean(axis=0)
     worst = int(np.argmax(shares))
     if shares[worst] > config.null_share:
         return (f"null hypothesis: {shares[worst]:.0%} of samples exceed the {METRIC_NAMES[worst]} threshold "
@@ -120,10 +127,13 @@ def infer(demo: Demonstration, models=None, config: InferenceConfig | None = Non
     config.selection.candidates()  # unknown model names fail before any work
     runs, threshold = force_segments(demo, config.force_threshold, config.min_segment_samples)
     segments, rejected = [], []
+    whole = estimate_noise(demo)
+    noise = noise_report(whole, adaptive=config.selection.thresholds.adaptive)
     if not runs:
-        return Inference(segments, rejected, threshold)
+        return Inference(segments, rejected, threshold, noise)
     progress.step(f"infer: {len(runs)} force-contact segments in {demo.duration:.1f} s")
-    selections = select_many([demo[a:b] for a, b in runs], selector=config.selector, config=config.selection, seed=seed)
+    pieces = [inherit_noise(demo[a:b], whole) for a, b in runs]  # the whole recording's estimate
+    selections = select_many(pieces, selector=config.selector, config=config.selection, seed=seed)
     for (a, b), sel in zip(runs, selections):
         reason = null_hypothesis(sel, config)
         if reason:
@@ -131,7 +141,7 @@ def infer(demo: Demonstration, models=None, config: InferenceConfig | None = Non
         else:
             segments.append(Segment(a, b, float(demo.time[a]), float(demo.time[b - 1]), sel.model, sel.likelihoods,
                                     sel.fits[sel.model].geometry, sel))
-    return Inference(segments, rejected, threshold)
+    return Inference(segments, rejected, threshold, noise)
 
 
 def span_iou(a: tuple[int, int], b: tuple[int, int]) -> float:

@@ -32,19 +32,37 @@ from cinfer_jax.fitting import FitConfig, FitResult, fit_many
 from cinfer_jax.metrics import MetricConfig, SampleMetrics, sample_metrics_many
 from cinfer_jax.models import BUILTIN_MODELS
 from cinfer_jax.models.base import get_model
-from cinfer_jax.objectives import check_method
+from cinfer_jax.noise import NoiseModel, derived, estimate_noise, has_wrench
+from cinfer_jax.noise import report as noise_report
+from cinfer_jax.objectives import ObjectiveScales, check_method
 
 SELECTORS = ("combined", "kinematic", "penalized")
 
 
 @dataclass(frozen=True)
 class Thresholds:
-    """Tally thresholds (paper Table: 2 mm, 2 deg, sin 2 deg ~ 0.06 twice)."""
+    """Tally thresholds (paper Table: 2 mm, 2 deg, and 0.06 for E_F and E_N).
+
+    The paper's table calls 0.06 "sin 2 deg", but sin 2 deg is 0.035 (0.06 is sin 3.4
+    deg); we keep the 0.06 the paper's results were obtained with.  ``adaptive``: the
+    position and orientation thresholds become ``max(constant, 5 x`` the recording's
+    estimated noise ``)`` (:meth:`for_noise`); E_F and E_N are ratios and already
+    floored by the noise in the metrics.
+    """
 
     position: float = 2e-3  # m
     orientation_deg: float = 2.0
     force: float = 0.06
     moment: float = 0.06
+    adaptive: bool = True
+
+    def for_noise(self, noise: "NoiseModel | None") -> "Thresholds":
+        """The thresholds actually used on a recording with this noise estimate."""
+        if not self.adaptive or noise is None:
+            return self
+        used = derived(noise, thresholds=(self.position, self.orientation_deg))
+        return replace(self, position=used["position_threshold"], orientation_deg=used["orientation_threshold_deg"],
+                       adaptive=False)
 
 
 @dataclass(frozen=True)
@@ -61,6 +79,12 @@ class SelectionConfig:
     thresholds: Thresholds = field(default_factory=Thresholds)
     beta: float = 1.69
     gamma: float = 0.40
+
+    @classmethod
+    def paper(cls, **kwargs) -> "SelectionConfig":
+        """The paper's constants everywhere (no noise model): for reproduction studies."""
+        return cls(fit=FitConfig(restarts=4, irls_iterations=5, scales=ObjectiveScales.paper()),
+                   metrics=MetricConfig.paper(), thresholds=Thresholds(adaptive=False), **kwargs)
 
     def candidates(self) -> tuple[str, ...]:
         names = tuple(self.models) if self.models else BUILTIN_MODELS
@@ -128,21 +152,35 @@ class Selection:
     kinematic_errors: dict
     choices: dict
     metrics: dict
+    noise: dict = field(default_factory=dict)
+    notes: tuple = ()
 
     def to_dict(self) -> dict:
-        return {"model": self.model, "likelihoods": self.likelihoods,
-                "fits": {m: {"geometry": f.to_dict()["geometry"], "objective": f.objective} for m, f in self.fits.items()}}
+        return {"model": self.model, "selector": self.selector, "likelihoods": self.likelihoods,
+                "noise": self.noise, "notes": list(self.notes),
+                "fits": {m: {"geometry": f.to_dict()["geometry"], "objective": f.objective,
+                             "quality": f.quality} for m, f in self.fits.items()}}
 
 
 def _selection(fits: dict[str, FitResult], metrics: dict[str, SampleMetrics], selector: str,
-               config: SelectionConfig) -> Selection:
-    combined = {m: combined_error(metrics[m], config.thresholds) for m in fits}
-    kinematic = {m: combined_error(metrics[m], config.thresholds, kinematic_only=True) for m in fits}
+               config: SelectionConfig, noise: NoiseModel | None = None, notes=()) -> Selection:
+    thresholds = config.thresholds.for_noise(noise)
+    combined = {m: combined_error(metrics[m], thresholds) for m in fits}
+    kinematic = {m: combined_error(metrics[m], thresholds, kinematic_only=True) for m in fits}
     lik_c, lik_k = likelihoods(combined), likelihoods(kinematic)
     choices = {"combined": _argmax(lik_c), "kinematic": _argmax(lik_k),
                "penalized": penalized_choice(lik_k, config.beta, config.gamma)}
     lik = lik_c if selector == "combined" else lik_k
-    return Selection(choices[selector], selector, lik, fits, combined, kinematic, choices, metrics)
+    report = {} if noise is None else noise_report(noise, adaptive=config.thresholds.adaptive)
+    if report:
+        report["thresholds"] = {"position": thresholds.position, "orientation_deg": thresholds.orientation_deg,
+                                "force": thresholds.force, "moment": thresholds.moment}
+    return Selection(choices[selector], selector, lik, fits, combined, kinematic, choices, metrics, report,
+                     tuple(notes))
+
+
+POSE_ONLY_NOTE = ("pose-only recording (no wrench, or an all-zero wrench): fitted kinematically and selected with "
+                  "the penalized kinematic selector")
 
 
 def select_many(demos: Sequence[Demonstration], models: Sequence[str] | None = None, selector: str = "combined",
@@ -156,6 +194,10 @@ def select_many(demos: Sequence[Demonstration], models: Sequence[str] | None = N
         config = replace(config, models=tuple(models))
     candidates = config.candidates()
     demos = list(demos)
+    notes = ()
+    if demos and not any(has_wrench(d) for d in demos):  # pose only: a wrench tally would be the kinematic one
+        selector, notes = "penalized", (POSE_ONLY_NOTE,)
+        config = replace(config, default_method="kinematic", methods={})
     done: list[str] = []
 
     def candidate(name):
@@ -174,7 +216,8 @@ def select_many(demos: Sequence[Demonstration], models: Sequence[str] | None = N
     progress.done()
     fits = {m: outcomes[m][0] for m in candidates}
     metrics = {m: outcomes[m][1] for m in candidates}
-    return [_selection({m: fits[m][i] for m in candidates}, {m: metrics[m][i] for m in candidates}, selector, config)
+    return [_selection({m: fits[m][i] for m in candidates}, {m: metrics[m][i] for m in candidates}, selector, config,
+                       estimate_noise(demos[i]), notes)
             for i in range(len(demos))]
 
 

@@ -65,6 +65,18 @@ class SyntheticConfig:
     spin_friction: float = 0.01
     motion_scale: float = 0.12
     rotation_scale: float = 0.35
+    # Effects of real recordings, each off by default:
+    pauses: int = 0  # the hand stops this many times (evenly spread), in contact
+    pause_duration: float = 1.0  # s at rest per pause (plus 0.2 s ramps either side)
+    noise_scale: float = 1.0  # multiplies every noise standard deviation (0.1 to 30 tested)
+    bias: tuple | None = None  # (fx, fy, fz, mx, my, mz) constant sensor bias, sensor axes
+    tool_mass: float = 0.0  # kg below the sensor (its weight is measured too)
+    tool_com: tuple = (0.0, 0.0, 0.0)  # its centre of mass in the sensor frame (m)
+    sensor_pose: tuple | None = None  # (x, y, z, qw, qx, qy, qz): sensor in the body frame
+
+    @property
+    def sensor_effects(self) -> bool:
+        return self.bias is not None or self.tool_mass != 0.0 or self.sensor_pose is not None
 
 
 @dataclass(frozen=True)
@@ -110,7 +122,46 @@ def generate(model: str, seed: int = 0, config: SyntheticConfig | None = None, *
     rng = np.random.default_rng(seed)
     t = np.arange(int(round(cfg.duration * cfg.rate))) / cfg.rate
     position, quat, force, moment, truth = constrained_piece(model, rng, t, cfg)
-    return noisy_demonstration(rng, t, position, quat, force, moment, cfg.noise, wrench_frame), truth
+    noise = cfg.noise if cfg.noise_scale == 1.0 else NoiseConfig(
+        *(cfg.noise_scale * getattr(cfg.noise, f) for f in ("position", "orientation_deg", "force", "moment")))
+    if cfg.sensor_effects:
+        # Returned as a sensor reports it: sensor axes, about the sensor origin, biased and
+        # with the tool's weight; compensate with the same SensorSetup (cinfer_jax.sensor).
+        from cinfer_jax.sensor import SensorSetup  # noqa: PLC0415
+
+        setup = SensorSetup(sensor_pose=cfg.sensor_pose, bias=cfg.bias, tool_mass=cfg.tool_mass,
+                            tool_com=cfg.tool_com)
+        force, moment = setup.measure(quat, force, moment)
+        return noisy_demonstration(rng, t, position, quat, force, moment, noise, "raw"), truth
+    return noisy_demonstration(rng, t, position, quat, force, moment, noise, wrench_frame), truth
+
+
+def pause_time(t: np.ndarray, cfg: SyntheticConfig) -> np.ndarray:
+    """The motion's own clock ``tau(t)``: it stands still during ``cfg.pauses`` pauses of
+    ``cfg.pause_duration`` s (smoothstep ramps of 0.2 s), and covers the same motion as
+    an unpaused demonstration of the moving time."""
+    if cfg.pauses <= 0 or len(t) < 2:
+        return t
+    span = t[-1] - t[0]
+    rate = np.ones_like(t)
+    ramp = 0.2
+    for k in range(cfg.pauses):
+        centre = t[0] + span * (k + 1) / (cfg.pauses + 1)
+        half = cfg.pause_duration / 2.0
+        d = np.abs(t - centre)
+        x = np.clip((d - half) / ramp, 0.0, 1.0)
+        rate = rate * (x * x * (3.0 - 2.0 * x))
+    tau = np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * np.diff(t))])
+    return t[0] + tau
+
+
+def paused_mask(t: np.ndarray, cfg: SyntheticConfig) -> np.ndarray:
+    """(N,) True at the samples where the paused motion is at rest."""
+    tau = pause_time(t, cfg)
+    rest = np.zeros(len(t), dtype=bool)
+    if len(t) > 1:
+        rest[1:] = np.diff(tau) <= 1e-12 * np.diff(t).max()
+    return rest
 
 
 def constrained_piece(model: str, rng: np.random.Generator, t: np.ndarray, cfg: SyntheticConfig):
@@ -119,7 +170,7 @@ def constrained_piece(model: str, rng: np.random.Generator, t: np.ndarray, cfg: 
     if m.sampler is None:
         raise ValueError(f"model {m.name!r} has no synthetic sampler: pass sampler=(rng, t, cfg) -> "
                          "(position, quat, params) to register_model")
-    position, quat, params = m.sampler(rng, t, cfg)
+    position, quat, params = m.sampler(rng, pause_time(t, cfg), cfg)
     params = {k: np.asarray(v, dtype=float) for k, v in params.items()}
     alpha = jax.tree_util.tree_map(jnp.asarray, params)
     velocity = np.gradient(position, t, axis=0)
@@ -144,6 +195,8 @@ def noisy_demonstration(rng, t, position, quat, force, moment, noise: NoiseConfi
     q_noisy = np.asarray(_qmul(dq, jnp.asarray(quat)))
     f = force + rng.normal(scale=noise.force, size=(n, 3))
     mo = moment + rng.normal(scale=noise.moment, size=(n, 3))
-    if wrench_frame == "body":  # a sensor reports in its own axes (with the true orientation)
+    if wrench_frame == "raw":  # already as the sensor reports it
+        wrench_frame = "body"
+    elif wrench_frame == "body":  # a sensor reports in its own axes (with the true orientation)
         f, mo = rotate_wrench(quat, f, mo, to="body")
     return Demonstration.from_arrays(t, pos, q_noisy, f, mo, wrench_frame=wrench_frame)

@@ -50,16 +50,19 @@ class MultiplierFit(NamedTuple):
         return self.force_residual @ self.force_residual + self.moment_residual @ self.moment_residual
 
 
-def multiplier_lsq(phi_r: jnp.ndarray, phi_pi: jnp.ndarray, force: jnp.ndarray, moment: jnp.ndarray) -> MultiplierFit:
-    """Solve ``min_lam |[Phi_r^T; Phi_pi^T] lam + [F; N]|^2`` for one sample.
+def multiplier_lsq(phi_r: jnp.ndarray, phi_pi: jnp.ndarray, force: jnp.ndarray, moment: jnp.ndarray,
+                   moment_weight=1.0) -> MultiplierFit:
+    """Solve ``min_lam |Phi_r^T lam + F|^2 + c^2 |Phi_pi^T lam + N|^2`` for one sample,
+    ``c = moment_weight`` (force scale / moment scale: moments in their own units; 1 is
+    the paper's unweighted least squares).  The residuals returned are unweighted.
 
     Closed form through the k x k normal equations (k <= 5 for the built-in models),
     solved by an unrolled Cholesky (:func:`cinfer_jax.linalg.spd_solve`): under ``vmap``
     far cheaper than a batched SVD or LU (measured: planar-relaxed wrench fits 6x faster
     than with ``jnp.linalg.solve``).
     """
-    a = jnp.concatenate([phi_r.T, phi_pi.T], axis=0)  # (6, k)
-    b = -jnp.concatenate([force, moment])
+    a = jnp.concatenate([phi_r.T, moment_weight * phi_pi.T], axis=0)  # (6, k)
+    b = -jnp.concatenate([force, moment_weight * moment])
     ata = a.T @ a
     k = ata.shape[0]
     ridge = _RIDGE * (jnp.trace(ata) / k + 1e-12)

@@ -1,0 +1,135 @@
+"""Real-recording effects (issue 10): noise model, pauses, sensor bias / tool weight /
+offset compensation, pose-only recordings, no re-trace for other noise."""
+
+import warnings
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+import cinfer_jax as cj
+from cinfer_jax import evaluation, fitting, metrics, noise, programs, selection, sensor, synthetic
+
+FAST = dict(restarts=4, irls_iterations=5)
+BASE = synthetic.SyntheticConfig(duration=5.0)
+
+
+@pytest.mark.parametrize("scale", [0.1, 1.0, 30.0])
+def test_noise_estimate_follows_the_generator(scale):
+    demo, _ = synthetic.generate("planar", seed=3, config=replace(BASE, noise_scale=scale))
+    est = noise.estimate_noise(demo)
+    truth = synthetic.NoiseConfig()
+    for got, want in [(est.position, truth.position), (est.orientation, np.deg2rad(truth.orientation_deg)),
+                      (est.force, truth.force), (est.moment, truth.moment)]:
+        assert abs(got / (scale * want) - 1.0) < 0.25, (got, scale * want)
+    used = noise.derived(est)
+    paper = noise.derived(noise.PAPER)
+    assert all(used[k] >= paper[k] for k in used)  # never below the paper's values
+    if scale <= 1.0:  # clean data: the paper's constants (the rest gate follows the velocity noise always)
+        assert {k: v for k, v in used.items() if not k.startswith("rest")} == \
+            {k: v for k, v in paper.items() if not k.startswith("rest")}
+
+
+@pytest.mark.parametrize("name", ["point_on_plane", "planar", "planar_relaxed", "axial"])
+def test_true_model_tallies_few_paused_samples(name):
+    """With the true parameters, at most 5 % of the paused samples exceed a threshold
+    (before the rest gate: 55-72 % for these models)."""
+    cfg = replace(BASE, pauses=2, pause_duration=1.0)
+    demo, truth = synthetic.generate(name, seed=5, config=cfg)
+    paused = synthetic.paused_mask(demo.time, cfg)
+    assert paused.sum() > 150
+    m = metrics.sample_metrics(demo, name, truth.params)
+    tallied = selection.tallies(m, selection.Thresholds().for_noise(noise.estimate_noise(demo))).any(axis=1)
+    assert tallied[paused].mean() <= 0.05, tallied[paused].mean()
+
+
+def test_friction_gate_is_finite_at_rest():
+    import jax
+    import jax.numpy as jnp
+
+    from cinfer_jax.friction import rest_gate
+
+    g = jax.jacfwd(lambda v: rest_gate(v, 2e-3))(jnp.zeros(3))
+    assert np.all(np.isfinite(g)) and np.all(np.asarray(rest_gate(jnp.zeros(3), 2e-3)) == 0.0)
+    np.testing.assert_allclose(rest_gate(jnp.array([0.1, 0.0, 0.0]), 2e-3), [0.1, 0.0, 0.0], rtol=1e-10)
+
+
+SENSOR = dict(bias=(1.0, -0.5, 0.3, 0.05, -0.02, 0.01), tool_mass=0.4, tool_com=(0.0, 0.01, 0.05),
+              sensor_pose=(0.0, 0.02, 0.05, 0.9238795325, 0.0, 0.0, 0.3826834324))
+
+
+def test_compensation_undoes_bias_weight_and_offset():
+    quiet = replace(BASE, noise=synthetic.NoiseConfig(0.0, 0.0, 0.0, 0.0))
+    clean, _ = synthetic.generate("planar", seed=2, config=quiet)
+    raw, _ = synthetic.generate("planar", seed=2, config=replace(quiet, **SENSOR))
+    assert np.abs(raw.force - clean.force).max() > 1.0  # the effects are there
+    fixed, report = sensor.compensate(raw, sensor.SensorSetup(**SENSOR))
+    np.testing.assert_allclose(fixed.force, clean.force, atol=1e-9)
+    np.testing.assert_allclose(fixed.moment, clean.moment, atol=1e-9)
+    assert report["tool_mass"] == 0.4
+
+
+def test_bias_and_weight_estimated_from_free_space():
+    rng = np.random.default_rng(0)
+    quat = rng.normal(size=(400, 4))
+    quat /= np.linalg.norm(quat, axis=1, keepdims=True)
+    setup = sensor.SensorSetup(**SENSOR)
+    f, n = setup.measure(quat, np.zeros((400, 3)), np.zeros((400, 3)))
+    f[:100] += [0.0, 0.0, 8.0]  # some contact samples, found and left out
+    f += rng.normal(scale=0.05, size=f.shape)
+    n += rng.normal(scale=0.005, size=n.shape)
+    b, mass, com, report = sensor.estimate_bias_weight(setup.gravity_sensor(quat), f, n)
+    np.testing.assert_allclose(b, SENSOR["bias"], atol=0.02)
+    assert abs(mass - 0.4) < 0.01 and np.abs(com - SENSOR["tool_com"]).max() < 3e-3
+    assert report["determinable"] and report["free_samples"] >= 280
+    with pytest.warns(sensor.CompensationWarning):  # one orientation cannot tell mass from bias
+        sensor.estimate_bias_weight(setup.gravity_sensor(np.tile(quat[:1], (50, 1))), f[:50], n[:50])
+
+
+@pytest.mark.parametrize("name", ["point_on_plane", "planar", "prismatic", "axial"])
+def test_recovery_with_pauses_and_compensated_sensor_effects(name):
+    """Pauses + bias + tool weight + sensor offset (compensated with the known setup):
+    directions within 1 deg, offsets and points within 2 mm."""
+    cfg = replace(synthetic.SyntheticConfig(), pauses=2, **SENSOR)
+    raw, truth = synthetic.generate(name, seed=11, config=cfg)
+    demo, _ = sensor.compensate(raw, sensor.SensorSetup(**SENSOR))
+    result = cj.fit(demo, name, **FAST)
+    errors = evaluation.geometry_errors(truth.geometry, result.geometry, name)
+    for key, err in errors.items():
+        limit = 1.0 if evaluation.error_units(name)[key] == "deg" else 2e-3
+        assert err < limit, (key, err, errors)
+    assert result.noise["adaptive"] and "estimate" in result.noise and not result.poor
+
+
+def test_other_noise_does_not_retrace_and_is_reported():
+    config = fitting.FitConfig(restarts=2, irls_iterations=2)
+    a, _ = synthetic.generate("planar_relaxed", seed=4, config=replace(BASE, duration=1.0))
+    b, _ = synthetic.generate("planar_relaxed", seed=4, config=replace(BASE, duration=1.0, noise_scale=10.0))
+    fa = cj.fit(a, "planar_relaxed", config=config)
+    before = dict(programs.traces())
+    fb = cj.fit(b, "planar_relaxed", config=config)
+    assert programs.traces() == before
+    assert fb.noise["used"]["length_scale"] > 5 * fa.noise["used"]["length_scale"]
+    assert fa.to_dict()["noise"]["estimate"]["position"] > 0
+
+
+def test_pose_only_recording_fits_kinematically_and_selects_penalized():
+    demo, _ = synthetic.generate("prismatic", seed=1, config=replace(BASE, duration=3.0))
+    pose_only = cj.Demonstration.from_arrays(demo.time, demo.position, demo.quat, np.zeros((len(demo), 3)),
+                                             np.zeros((len(demo), 3)))
+    sel = cj.select(pose_only, models=["prismatic", "point_on_plane"])
+    assert sel.selector == "penalized" and sel.notes and "pose-only" in sel.to_dict()["notes"][0]
+    assert all(f.method == "kinematic" for f in sel.fits.values())
+    assert sel.model == "prismatic"
+
+
+def test_paper_literal_scales():
+    from cinfer_jax.objectives import ObjectiveScales
+
+    s = ObjectiveScales.paper_literal()
+    assert (s.length, s.force, s.angle, s.moment, s.adaptive) == (1.0, 1.0, 1.0, 1.0, False)
+    paper = selection.SelectionConfig.paper()
+    assert not paper.fit.scales.adaptive and not paper.metrics.adaptive and not paper.thresholds.adaptive
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert paper.thresholds.for_noise(noise.NoiseModel(position=1.0)) == paper.thresholds
