@@ -126,6 +126,34 @@ _BAG_ONLY = ("pose_topic", "wrench_topic", "parent_frame", "child_frame")
 _CSV_ONLY = ("quat_order", "wrench_csv")
 
 
+def _compensate(args, demo, info):
+    """Apply --sensor-pose / --bias / --tool-mass / --tool-com (the wrench as loaded is
+    read back in body axes: the sensor's own with --wrench-frame body)."""
+    from cinfer_jax import sensor  # noqa: PLC0415
+
+    pose, bias = getattr(args, "sensor_pose", None), getattr(args, "bias", "none")
+    mass, com = getattr(args, "tool_mass", None), getattr(args, "tool_com", None)
+    if pose is None and bias == "none" and mass is None and com is None:
+        return demo, info
+    try:
+        setup = sensor.SensorSetup(sensor_pose=sensor.parse_pose(pose) if pose else None, bias=bias,
+                                   tool_mass=mass if (mass is not None or bias != "auto") else None,
+                                   tool_com=sensor.parse_vector(com, "--tool-com") if com else
+                                   (None if bias == "auto" else (0.0, 0.0, 0.0)))
+        if setup.tool_mass is None:
+            setup = sensor.SensorSetup(setup.sensor_pose, setup.bias, None, setup.tool_com)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    import warnings  # noqa: PLC0415
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", sensor.CompensationWarning)
+        demo, report = sensor.compensate(demo, setup)
+    for w in caught:
+        print(f"warning: {w.message}", file=sys.stderr)
+    return demo, info | {"compensation": report}
+
+
 def load_recording(args):
     """``(demo, info)`` from the input options; ``info`` goes into the JSON output."""
     import cinfer_jax as cj  # noqa: PLC0415
@@ -157,6 +185,7 @@ def load_recording(args):
                            quat_order=args.quat_order, units=args.units, time_offset=args.time_offset,
                            rate=args.rate, gap_factor=args.gap_factor)
         info = {"path": str(path), "format": "csv"} | ({"wrench_csv": str(args.wrench_csv)} if args.wrench_csv else {})
+    demo, info = _compensate(args, demo, info)
     gaps = gap_spans(demo.time, args.gap_factor)
     info |= {"samples": len(demo), "duration_s": demo.duration, "gaps": [list(g) for g in gaps]}
     _log(f"read {path}: {len(demo)} samples, {demo.duration:.2f} s"
@@ -176,8 +205,13 @@ def cmd_fit(args) -> int:
                     seed=args.seed)
     _log(f"fitted {model} ({args.method}) to {len(demo)} samples in {time.perf_counter() - t0:.2f} s")
     out = result.to_dict()
+    if result.poor:
+        print(f"warning: the {model} fit explains the data poorly ({result.quality['poor_fraction']:.0%} of samples "
+              "above 5x the noise scales); usual causes: wrong quaternion order (--quat-order), wrench frame "
+              "(--wrench-frame, --sensor-pose), units (--units), or the wrong model", file=sys.stderr)
     print(json.dumps({k: out[k] for k in ("model", "method", "objective", "params", "geometry")} |
-                     {"status": out["status"], "num_samples": out["num_samples"], "recording": info}))
+                     {"status": out["status"], "num_samples": out["num_samples"], "noise": out["noise"],
+                      "quality": out["quality"], "recording": info}))
     return 0
 
 
@@ -392,6 +426,19 @@ def _input_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--wrench-frame", choices=WRENCH_FRAMES, default=None,
                    help="axes of the recorded wrench: world, or body (the sensor's, as an F/T sensor reports; its "
                         "origin is the pose's body origin). Default: world for CSV files (one or two), body for bags")
+    s = p.add_argument_group("wrench sensor compensation (cinfer_jax.sensor)")
+    s.add_argument("--sensor-pose", metavar="x,y,z,qw,qx,qy,qz", default=None,
+                   help="the F/T sensor's origin and axes in the body frame; the wrench (sensor axes, about the "
+                        "sensor origin: use --wrench-frame body) is moved to the body origin, N = N_s + p x F")
+    s.add_argument("--bias", choices=("auto", "none"), default="none",
+                   help="auto: estimate the sensor's constant bias (and the tool weight unless given) by least "
+                        "squares from free-space samples at several orientations; none (default): no bias")
+    s.add_argument("--tool-mass", type=float, metavar="KG", default=None,
+                   help="mass of the tool below the sensor, whose weight is subtracted (default: 0, or estimated "
+                        "with --bias auto)")
+    s.add_argument("--tool-com", metavar="x,y,z", default=None,
+                   help="the tool's centre of mass in the sensor frame, metres (default: origin, or estimated "
+                        "with --bias auto)")
     g = p.add_argument_group("CSV input")
     g.add_argument("--wrench-csv", metavar="WRENCH.csv", default=None,
                    help="wrench on its own clock (t,fx,fy,fz,mx,my,mz); RECORDING is then the pose CSV")
