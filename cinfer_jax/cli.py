@@ -33,9 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-METHODS = ("wrench", "kinematic")
 WRENCH_FRAMES = ("world", "body")
-SELECTORS = ("combined", "kinematic", "penalized")
 QUAT_ORDERS = ("wxyz", "xyzw")
 UNITS = ("m", "mm")
 CLOCKS = ("header", "receive")
@@ -43,7 +41,9 @@ GENERATE_FORMATS = ("csv", "ros1", "ros2-mcap", "ros2-sqlite3", "mcap")
 POSE_TYPES = ("PoseStamped", "TransformStamped", "tf")
 
 
-from cinfer_jax import progress  # noqa: E402  (light: no JAX)
+from cinfer_jax import progress  # noqa: E402
+from cinfer_jax.objectives import METHODS  # noqa: E402  (the names of objectives.Method, checked once there)
+from cinfer_jax.selection import SELECTORS  # noqa: E402
 
 
 class CliError(Exception):
