@@ -107,6 +107,9 @@ class IRLSResult(NamedTuple):
     status: jnp.ndarray  # () int32 solver status of the last minimisation
     num_steps: jnp.ndarray  # () solver iterations, summed over IRLS iterations
     robust_loss: jnp.ndarray  # () mean Cauchy loss log(1 + E_i) over the real samples
+    # Filled by fit_lanes (None elsewhere): what a FitResult reports, computed in the
+    # fitting program itself so a fit needs no second compiled program.
+    summary: tuple | None = None  # (K_error, W_error, geometry, quality (4,)), see _summary
 
 
 jax.export.register_namedtuple_serialization(IRLSResult, serialized_name="cinfer_jax.IRLSResult")
@@ -231,14 +234,18 @@ def fit_lanes(model: ConstraintModel, config: FitConfig, keys: jax.Array, batch:
     stats = jax.vmap(lambda b: data_stats(b, use_wrench))(batch)
     guesses = jax.vmap(lambda k, st: initial_guesses(model, k, st, config.restarts))(keys, stats)
     if not config.explores(int(batch.mask.shape[-1])):
-        return irls_lanes(model, config, guesses, batch, lanes_recordings_restarts)
-    sub = jax.vmap(lambda b: subsample(b, config.explore_samples))(batch)
-    explored = irls_lanes(model, config, guesses, sub, lanes_recordings_restarts)
-    best = jnp.argsort(jnp.where(jnp.isfinite(explored.robust_loss), explored.robust_loss, jnp.inf), axis=1)
-    best = best[:, : config.polish]
-    starts = jax.tree_util.tree_map(
-        lambda p: jnp.take_along_axis(p, best.reshape(best.shape + (1,) * (p.ndim - 2)), axis=1), explored.params)
-    return irls_lanes(model, config, starts, batch, lanes_recordings_restarts)
+        result = irls_lanes(model, config, guesses, batch, lanes_recordings_restarts)
+    else:
+        sub = jax.vmap(lambda b: subsample(b, config.explore_samples))(batch)
+        explored = irls_lanes(model, config, guesses, sub, lanes_recordings_restarts)
+        best = jnp.argsort(jnp.where(jnp.isfinite(explored.robust_loss), explored.robust_loss, jnp.inf), axis=1)
+        best = best[:, : config.polish]
+        starts = jax.tree_util.tree_map(
+            lambda p: jnp.take_along_axis(p, best.reshape(best.shape + (1,) * (p.ndim - 2)), axis=1), explored.params)
+        result = irls_lanes(model, config, starts, batch, lanes_recordings_restarts)
+    summary = lanes_recordings_restarts(functools.partial(_summary, model, config.scales, config.method))(
+        result.params, batch, result.weights)
+    return result._replace(summary=summary)
 
 
 def _fit_many_sharded(model: ConstraintModel, config: FitConfig, devices: tuple):
@@ -351,18 +358,20 @@ class FitResult:
 
 
 def _summaries(model: ConstraintModel, scales: ObjectiveScales, method: Method, alpha, batch, weights):
-    """``(K_error, W_error, geometry, quality (4,))`` of many chosen fits ``(D, ...)`` in
-    one program (eager geometry on the host would compile one tiny program per operation)."""
-    def one(a, b, w):
-        kin, wre = paper_errors(model, Method.WRENCH, a, b, w, scales)
-        k2, f2, n2, eff = sample_terms(model, method, a, b, scales)
-        k2, f2, n2 = k2 / eff.length**2, f2 / eff.force**2, n2 / eff.moment**2
-        n = jnp.maximum(jnp.sum(b.mask), 1.0)
-        rms = [jnp.sqrt(jnp.sum(b.mask * x) / n) for x in (k2, f2, n2)]
-        poor = jnp.sum(b.mask * ((k2 + f2 + n2) > 25.0)) / n
-        return kin, wre, model.geometry(a), jnp.stack(rms + [poor])
+    """:func:`_summary` of many chosen fits ``(D, ...)`` in one program (eager geometry on
+    the host would compile one tiny program per operation)."""
+    return jax.vmap(functools.partial(_summary, model, scales, method))(alpha, batch, weights)
 
-    return jax.vmap(one)(alpha, batch, weights)
+
+def _summary(model: ConstraintModel, scales: ObjectiveScales, method: Method, a, b, w):
+    """``(K_error, W_error, geometry, quality (4,))`` of one fit (traceable)."""
+    kin, wre = paper_errors(model, Method.WRENCH, a, b, w, scales)
+    k2, f2, n2, eff = sample_terms(model, method, a, b, scales)
+    k2, f2, n2 = k2 / eff.length**2, f2 / eff.force**2, n2 / eff.moment**2
+    n = jnp.maximum(jnp.sum(b.mask), 1.0)
+    rms = [jnp.sqrt(jnp.sum(b.mask * x) / n) for x in (k2, f2, n2)]
+    poor = jnp.sum(b.mask * ((k2 + f2 + n2) > 25.0)) / n
+    return kin, wre, model.geometry(a), jnp.stack(rms + [poor])
 
 
 def best_restarts(results: IRLSResult) -> np.ndarray:
@@ -378,8 +387,11 @@ def make_results(model: ConstraintModel, config: FitConfig, batch: SampleBatch, 
     best = best_restarts(results)
     rows = np.arange(len(best))
     chosen = jax.tree_util.tree_map(lambda x: np.asarray(x)[rows, best], results)
-    kin, wre, geometry, quality = _to_numpy(
-        programs.get(_summaries, model, config.scales, config.method)(chosen.params, batch, chosen.weights))
+    if chosen.summary is not None:  # computed by the fitting program
+        kin, wre, geometry, quality = chosen.summary
+    else:
+        kin, wre, geometry, quality = _to_numpy(
+            programs.get(_summaries, model, config.scales, config.method)(chosen.params, batch, chosen.weights))
     noise_rows = np.asarray(batch.noise)[:, 0]
     values = np.asarray(results.objective)
     out = []
