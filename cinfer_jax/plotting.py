@@ -39,13 +39,37 @@ def _save(fig, path) -> Path:
     return path
 
 
+def display_time(time, gap_samples: float = 5.0) -> tuple[np.ndarray, list[tuple[float, float]]]:
+    """Time for a figure's axis with every gap of the recording shown ``gap_samples``
+    sample periods wide (a 1000 s pause would otherwise squeeze the data to a sliver),
+    and ``(display position, real length in s)`` of each gap, to mark it."""
+    from cinfer_jax.data import find_gaps  # noqa: PLC0415
+
+    time = np.asarray(time, dtype=float)
+    gaps = find_gaps(time)
+    if len(gaps) == 0:
+        return time, []
+    step = np.diff(time)
+    shown = step.copy()
+    shown[gaps - 1] = gap_samples * float(np.median(step))
+    display = time[0] + np.concatenate([[0.0], np.cumsum(shown)])
+    return display, [(0.5 * (display[g - 1] + display[g]), float(step[g - 1])) for g in gaps]
+
+
 def plot_inference(demo, inference, path, title: str = "") -> Path:
-    """Save a 3D trajectory figure with segments and fitted constraints to ``path``."""
+    """Save a 3D trajectory figure with segments and fitted constraints to ``path``.
+
+    Gaps in the recording are drawn collapsed on the time axis and marked with their
+    length; the trajectory is not joined across them."""
+    from cinfer_jax.data import find_gaps  # noqa: PLC0415
+
     plt = _pyplot()
 
     fig = plt.figure(figsize=(10, 5))
     ax = fig.add_subplot(1, 2, 1, projection="3d")
-    ax.plot(*demo.position.T, color="0.7", lw=0.8, label="free / unexplained")
+    pieces = np.split(np.arange(len(demo)), find_gaps(demo.time))
+    for k, idx in enumerate(pieces):
+        ax.plot(*demo.position[idx].T, color="0.7", lw=0.8, label="free / unexplained" if k == 0 else None)
     colors = plt.get_cmap("tab10")
     for i, seg in enumerate(inference.segments):
         pts = demo.position[seg.start_index:seg.end_index]
@@ -58,13 +82,20 @@ def plot_inference(demo, inference, path, title: str = "") -> Path:
     ax.set_zlabel("z (m)")
     ax.legend(fontsize=7, loc="upper left")
     ax2 = fig.add_subplot(1, 2, 2)
-    ax2.plot(demo.time, np.linalg.norm(demo.force, axis=1), color="0.3", lw=0.8)
+    shown, gaps = display_time(demo.time)
+    force = np.linalg.norm(demo.force, axis=1)
+    for idx in pieces:
+        ax2.plot(shown[idx], force[idx], color="0.3", lw=0.8)
     ax2.axhline(inference.force_threshold, color="r", lw=0.8, ls="--", label="force threshold")
     for i, seg in enumerate(inference.segments):
-        ax2.axvspan(seg.start_time, seg.end_time, color=colors(i), alpha=0.25, label=seg.model)
+        ax2.axvspan(shown[seg.start_index], shown[seg.end_index - 1], color=colors(i), alpha=0.25, label=seg.model)
     for rej in inference.rejected:
-        ax2.axvspan(demo.time[rej.start_index], demo.time[rej.end_index - 1], color="k", alpha=0.1, label="rejected")
-    ax2.set_xlabel("time (s)")
+        ax2.axvspan(shown[rej.start_index], shown[rej.end_index - 1], color="k", alpha=0.1, label="rejected")
+    for at, length in gaps:
+        ax2.axvline(at, color="k", lw=0.8, ls=":")
+        ax2.annotate(f"gap {length:.3g} s", (at, 1.0), xycoords=("data", "axes fraction"), rotation=90,
+                     fontsize=6, ha="right", va="top")
+    ax2.set_xlabel("time (s)" + (", gaps collapsed" if gaps else ""))
     ax2.set_ylabel("|F| (N)")
     ax2.legend(fontsize=7)
     fig.suptitle(title)
