@@ -228,10 +228,11 @@ def row_scaling(model: ConstraintModel, draws: int = 6, seed: int = 0) -> list[s
         big = {n: lengths[n] * v for n, v in alpha.items()}
         return model.phi(r, q, alpha), model.phi(2.0 * r, q, big)
 
-    # One small compiled program, evaluated now even when asked for inside a trace
-    # (eager per-operation dispatch compiled ~50 tiny programs per model).
-    with jax.ensure_compile_time_eval():
-        phi1, phi2 = (np.asarray(x) for x in jax.jit(jax.vmap(both))(r, q, raw))
+    # One small program, compiled ahead of time and run on these concrete inputs, so
+    # it evaluates now even when asked for inside a trace (eager per-operation dispatch
+    # compiled ~50 tiny programs per model).
+    compiled = jax.jit(jax.vmap(both)).lower(r, q, raw).compile()
+    phi1, phi2 = (np.asarray(x) for x in compiled(r, q, raw))
     ratios = np.where(np.abs(phi1) > 1e-6, phi2 / np.where(np.abs(phi1) > 1e-6, phi1, 1.0), np.nan)
     out = []
     for col in ratios.T:
