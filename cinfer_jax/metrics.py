@@ -100,12 +100,6 @@ def closest_poses(model: ConstraintModel, config: MetricConfig, alpha, position,
     return x[..., :3], x[..., 3:] / jnp.linalg.norm(x[..., 3:], axis=-1, keepdims=True)
 
 
-def closest_pose(model: ConstraintModel, alpha, r, q, config: MetricConfig):
-    """``(r*, q*)`` for one sample (traceable)."""
-    r_star, q_star = closest_poses(model, config, alpha, r[None], q[None])
-    return r_star[0], q_star[0]
-
-
 def _wrench_metrics(model, config, alpha, r, q, v, omega, force, moment, noise):
     fit = sample_wrench_fit(model, alpha, r, q, v, omega, force, moment,
                             effective=effective_scales(config.scales, noise))

@@ -170,21 +170,25 @@ class LevenbergMarquardt:
 
     def minimize(self, fun: Callable, residual_fun: Callable, x0, *args) -> MinimizeResult:
         """One lane, any pytree ``x0`` (the generic interface; batched code uses :func:`run_lanes`)."""
-        from jax.flatten_util import ravel_pytree  # noqa: PLC0415
-
-        flat0, unravel = ravel_pytree(x0)
-
-        def res(flat, *a):
-            return residual_fun(unravel(flat), *a)
-
-        state = run_lanes(self, res, flat0, args, lanes=lambda f: f)
-        out = self.finish(state, flat0)
-        return out._replace(params=unravel(out.params))
+        return _minimize_one_lane(self, residual_fun, x0, args)
 
 
 def _cost(r: jnp.ndarray) -> jnp.ndarray:
     c = r @ r
     return jnp.where(jnp.isfinite(c), c, jnp.inf)
+
+
+def _minimize_one_lane(solver, residual_fun: Callable, x0, args: tuple) -> MinimizeResult:
+    """``minimize`` of a lane solver for one pytree ``x0``: ravel, iterate, finish, unravel."""
+    from jax.flatten_util import ravel_pytree  # noqa: PLC0415
+
+    flat0, unravel = ravel_pytree(x0)
+
+    def res(flat, *a):
+        return residual_fun(unravel(flat), *a)
+
+    out = solver.finish(run_lanes(solver, res, flat0, args, lanes=lambda f: f), flat0)
+    return out._replace(params=unravel(out.params))
 
 
 def run_lanes(solver, residual_fun: Callable, x0, args: tuple, lanes: Callable) -> LMState:
@@ -274,15 +278,7 @@ class LBFGS:
                               status.astype(jnp.int32))
 
     def minimize(self, fun: Callable, residual_fun: Callable, x0, *args) -> MinimizeResult:
-        from jax.flatten_util import ravel_pytree  # noqa: PLC0415
-
-        flat0, unravel = ravel_pytree(x0)
-
-        def res(flat, *a):
-            return residual_fun(unravel(flat), *a)
-
-        out = self.finish(run_lanes(self, res, flat0, args, lanes=lambda f: f), flat0)
-        return out._replace(params=unravel(out.params))
+        return _minimize_one_lane(self, residual_fun, x0, args)
 
 
 SOLVERS: dict[str, Callable[..., object]] = {"bfgs": BFGS, "lm": LevenbergMarquardt, "lbfgs": LBFGS}

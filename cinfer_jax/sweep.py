@@ -26,7 +26,7 @@ import numpy as np
 from cinfer_jax import programs
 from cinfer_jax import progress as progress_lines
 from cinfer_jax.data import Demonstration
-from cinfer_jax.fitting import FitConfig, bucket_size, run_many, stack_batches
+from cinfer_jax.fitting import FitConfig, best_restarts, bucket_size, run_many, stack_batches
 from cinfer_jax.geometry import safe_norm
 from cinfer_jax.metrics import MetricConfig, closest_poses
 from cinfer_jax.models.base import ConstraintModel, get_model
@@ -131,7 +131,7 @@ def fit_vs_samples(model: str | ConstraintModel, recordings: Sequence[Recording]
             demos = [recordings[i].demo[s:s + n] for i, s in windows]
             keys = jax.random.split(jax.random.fold_in(jax.random.PRNGKey(config.seed), n), len(demos))
             out = run_many(model, fit_config, keys, stack_batches(demos, pad_to=sweep_padding(n)))
-            best = np.argmin(np.where(np.isfinite(out.objective), out.objective, np.inf), axis=1)
+            best = best_restarts(out)
             alpha = jax.tree_util.tree_map(lambda x: x[np.arange(len(demos)), best], out.params)
             refs = stack_batches([references[i] for i, _ in windows], pad_to=ref_size)
             errors = np.asarray(programs.get(mean_position_errors, model, config.metric)(alpha, refs))

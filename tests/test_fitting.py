@@ -225,6 +225,15 @@ def test_second_fit_does_not_retrace():
         programs.use_program_dir(previous)
 
 
+def _scaled(factor, x):
+    return factor * x
+
+
 def test_program_cache_is_bounded():
-    live = programs.info()["live"]
-    assert live <= programs.MAX_PROGRAMS
+    """More programs than the bound: the least recently used are dropped, never more live."""
+    evicted = programs.info()["evicted"]
+    for factor in range(programs.MAX_PROGRAMS + 3):
+        programs.get(_scaled, float(factor))  # building a program compiles nothing until it is called
+    info = programs.info()
+    assert info["live"] == programs.MAX_PROGRAMS and info["evicted"] >= evicted + 3
+    assert float(programs.get(_scaled, 2.0)(3.0)) == 6.0
