@@ -374,10 +374,18 @@ def _summary(model: ConstraintModel, scales: ObjectiveScales, method: Method, a,
     return kin, wre, model.geometry(a), jnp.stack(rms + [poor])
 
 
-def best_restarts(results: IRLSResult) -> np.ndarray:
-    """(D,) index of the restart with the lowest finite final objective per recording."""
-    values = np.asarray(results.objective)
-    return np.argmin(np.where(np.isfinite(values), values, np.inf), axis=-1)
+def best_restarts(results: IRLSResult, xp=np) -> np.ndarray:
+    """(D,) index of the restart with the lowest finite final objective per recording
+    (``xp=jax.numpy`` inside a program, so a program that goes on with the chosen fit
+    applies the same rule as the host)."""
+    values = xp.asarray(results.objective)
+    return xp.argmin(xp.where(xp.isfinite(values), values, xp.inf), axis=-1)
+
+
+def chosen_restarts(tree, best, xp=np):
+    """The leaves of a ``(D, R, ...)`` tree at each recording's restart ``best (D,)``."""
+    rows = xp.arange(best.shape[0])
+    return jax.tree_util.tree_map(lambda x: xp.asarray(x)[rows, best], tree)
 
 
 def make_results(model: ConstraintModel, config: FitConfig, batch: SampleBatch, results: IRLSResult,
@@ -385,8 +393,7 @@ def make_results(model: ConstraintModel, config: FitConfig, batch: SampleBatch, 
     """Pick each recording's best restart and assemble :class:`FitResult` s (the paper's
     error terms and the geometry of all of them in one batched call)."""
     best = best_restarts(results)
-    rows = np.arange(len(best))
-    chosen = jax.tree_util.tree_map(lambda x: np.asarray(x)[rows, best], results)
+    chosen = chosen_restarts(results, best)
     if chosen.summary is not None:  # computed by the fitting program
         kin, wre, geometry, quality = chosen.summary
     else:
@@ -465,7 +472,7 @@ DEFAULT_MAX_LANE_SAMPLES = 2**17
 
 
 def run_many(model: ConstraintModel, config: FitConfig, keys: jax.Array, batch: SampleBatch, *,
-             max_lane_samples: int = DEFAULT_MAX_LANE_SAMPLES, devices=None) -> IRLSResult:
+             max_lane_samples: int = DEFAULT_MAX_LANE_SAMPLES, devices=None, program=None) -> IRLSResult:
     """``keys (D,)``, ``batch (D, N, ...)`` -> :class:`IRLSResult` ``(D, R', ...)`` (see
     :func:`fit_lanes` for ``R'``).
 
@@ -475,6 +482,9 @@ def run_many(model: ConstraintModel, config: FitConfig, keys: jax.Array, batch: 
     host devices forced by ``XLA_FLAGS=--xla_force_host_platform_device_count=k``) each
     chunk's recording axis is sharded across them; lanes are independent, so the
     result does not depend on the device count.
+
+    ``program``: a jitted ``(keys, batch) -> pytree with leading axis D`` to run instead
+    of :func:`fit_many_program` (e.g. a fit followed by its scoring), unsharded.
     """
     devices = list(jax.devices()) if devices is None else list(devices)
     total = int(keys.shape[0])
@@ -482,7 +492,10 @@ def run_many(model: ConstraintModel, config: FitConfig, keys: jax.Array, batch: 
     chunk = max(1, max_lane_samples // (samples * config.restarts))
     chunk = min(chunk, total)
     chunk = -(-chunk // len(devices)) * len(devices)  # a multiple of the device count
-    program = fit_many_program(model, config, tuple(devices) if len(devices) > 1 else ())
+    if program is not None:
+        devices = devices[:1]
+    else:
+        program = fit_many_program(model, config, tuple(devices) if len(devices) > 1 else ())
     pieces = []
     for start in range(0, total, chunk):
         idx = np.arange(start, start + chunk)
@@ -500,6 +513,15 @@ def fit_many(demos, model: str | ConstraintModel, config: FitConfig | None = Non
     ``pad_to`` fixes the padded length (default: the bucket of the longest), e.g. to
     share one compiled program across a sweep's sample counts.
     """
+    model, config, batch, keys = prepare_many(demos, model, config, seed=seed, pad_to=pad_to)
+    results = run_many(model, config, keys, batch, max_lane_samples=max_lane_samples)
+    return make_results(model, config, batch, results, [len(d) for d in demos])
+
+
+def prepare_many(demos, model: str | ConstraintModel, config: FitConfig | None = None, *, seed: int = 0,
+                 pad_to: int | None = None):
+    """``(model, config, batch, keys)`` of :func:`fit_many`: checked recordings, the
+    pose-only switch, one padded batch and one key per recording."""
     model = get_model(model)
     config = config or FitConfig()
     demos = list(demos)
@@ -508,5 +530,4 @@ def fit_many(demos, model: str | ConstraintModel, config: FitConfig | None = Non
     config = _pose_only(config, demos)
     batch = stack_batches(demos, pad_to)
     keys = jax.random.split(jax.random.PRNGKey(seed), len(demos))
-    results = run_many(model, config, keys, batch, max_lane_samples=max_lane_samples)
-    return make_results(model, config, batch, results, [len(d) for d in demos])
+    return model, config, batch, keys

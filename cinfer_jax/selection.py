@@ -26,10 +26,13 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from cinfer_jax import progress
+import jax.numpy as jnp
+
+from cinfer_jax import programs, progress
 from cinfer_jax.data import Demonstration
-from cinfer_jax.fitting import FitConfig, FitResult, fit_many
-from cinfer_jax.metrics import MetricConfig, SampleMetrics, sample_metrics_many
+from cinfer_jax.fitting import (FitConfig, FitResult, best_restarts, chosen_restarts, fit_lanes, make_results,
+                                prepare_many, run_many)
+from cinfer_jax.metrics import MetricConfig, SampleMetrics, batch_metrics
 from cinfer_jax.models import BUILTIN_MODELS
 from cinfer_jax.models.base import get_model
 from cinfer_jax.noise import NoiseModel, derived, estimate_noise, has_wrench
@@ -183,6 +186,26 @@ POSE_ONLY_NOTE = ("pose-only recording (no wrench, or an all-zero wrench): fitte
                   "the penalized kinematic selector")
 
 
+def _fit_and_score_lanes(model, fit_config: FitConfig, metric_config: MetricConfig, keys, batch):
+    """:func:`cinfer_jax.fitting.fit_lanes` and the per-sample metrics of each recording's
+    chosen restart, in one program (one compiled program per candidate, not two)."""
+    result = fit_lanes(model, fit_config, keys, batch)
+    alpha = chosen_restarts(result.params, best_restarts(result, xp=jnp), xp=jnp)
+    return result, batch_metrics(model, metric_config, alpha, batch)
+
+
+def fit_and_score(demos: Sequence[Demonstration], model: str, fit_config: FitConfig, metric_config: MetricConfig,
+                  seed: int = 0) -> tuple[list[FitResult], list[SampleMetrics]]:
+    """:func:`cinfer_jax.fitting.fit_many` of one candidate and its per-sample metrics
+    (:mod:`cinfer_jax.metrics`) for every recording."""
+    model, fit_config, batch, keys = prepare_many(demos, model, fit_config, seed=seed)
+    program = programs.get(_fit_and_score_lanes, model, fit_config, metric_config)
+    results, scored = run_many(model, fit_config, keys, batch, program=program)
+    sizes = [len(d) for d in demos]
+    fits = make_results(model, fit_config, batch, results, sizes)
+    return fits, [SampleMetrics(*(np.asarray(x)[i, :n] for x in scored)) for i, n in enumerate(sizes)]
+
+
 def select_many(demos: Sequence[Demonstration], models: Sequence[str] | None = None, selector: str = "combined",
                 config: SelectionConfig | None = None, seed: int = 0) -> list[Selection]:
     """Select a model for each demonstration; each candidate model is fitted to all of
@@ -201,9 +224,8 @@ def select_many(demos: Sequence[Demonstration], models: Sequence[str] | None = N
     done: list[str] = []
 
     def candidate(name):
-        fit_config = replace(config.fit, method=config.method_for(name))
-        fitted = fit_many(demos, name, fit_config, seed=seed)
-        scored = sample_metrics_many(demos, fitted, config.metrics)
+        fitted, scored = fit_and_score(demos, name, replace(config.fit, method=config.method_for(name)),
+                                       config.metrics, seed=seed)
         done.append(name)
         progress.step(f"select: fitted {name} ({len(done)}/{len(candidates)} models, {len(demos)} segments)")
         return fitted, scored
