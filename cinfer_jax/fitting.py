@@ -91,6 +91,17 @@ class FitConfig:
             raise FitError(f"polish must be at least 1 and explore_samples non-negative, got "
                            f"{self.polish} and {self.explore_samples}")
 
+    def program_config(self) -> tuple["FitConfig", np.ndarray]:
+        """``(static, limits)``: the config a compiled program is specialised on, and the
+        iteration limits ``[irls_iterations, solver maxiter]`` (int32) it takes as an
+        argument instead.  Loop bounds are opaque ``while_loop`` conditions anyway, so
+        configs that differ only in them share one program (a sweep over iteration
+        counts compiles once).  Solvers without lanes (jaxopt BFGS) keep theirs static."""
+        lane_solver = hasattr(self.solver, "step") and hasattr(self.solver, "maxiter")
+        maxiter = int(self.solver.maxiter) if lane_solver else 0
+        static = replace(self, irls_iterations=1, solver=replace(self.solver, maxiter=1) if lane_solver else self.solver)
+        return static, np.asarray([self.irls_iterations, maxiter], dtype=np.int32)
+
     def explores(self, padded_samples: int) -> bool:
         """Whether a recording padded to this many samples explores on a subsample."""
         return 0 < self.explore_samples < padded_samples and self.polish < self.restarts
@@ -138,12 +149,14 @@ def _errors_from_residual(r, batch, w):
 
 
 def irls_lanes(model: ConstraintModel, config: FitConfig, alpha0: dict, batch: SampleBatch,
-               lanes: Lanes = lanes_one) -> IRLSResult:
+               lanes: Lanes = lanes_one, limits=None) -> IRLSResult:
     """Algorithm 1 for every lane at once (traceable).
 
     ``alpha0`` holds raw parameters with the lanes' leading axes; ``lanes(f)`` maps a
     per-lane ``f(x, batch, weights)`` to the batched one (:func:`lanes_restarts`,
     :func:`lanes_recordings_restarts`, or :func:`lanes_one` for a single fit).
+    ``limits``: ``[irls_iterations, solver maxiter]`` as a (traced) array instead of the
+    config's values (:meth:`FitConfig.program_config`).
     """
     _, unravel = ravel_pytree(model.zeros())
     method, scales, solver = config.method, config.scales, config.solver
@@ -163,10 +176,12 @@ def irls_lanes(model: ConstraintModel, config: FitConfig, alpha0: dict, batch: S
     mask = _lane_mask(batch.mask, x.shape[:-1])
 
     lane_solver = hasattr(solver, "step")
+    irls_iterations = config.irls_iterations if limits is None else limits[0]
+    maxiter = None if limits is None or not lane_solver else limits[1]
 
     def minimize(x, w):
         if lane_solver:
-            state = solvers.run_lanes(solver, res, x, (batch, w), lanes)
+            state = solvers.run_lanes(solver, res, x, (batch, w), lanes, maxiter)
             out = lanes(lambda s, b, w_: solver.finish(s, s.x))(state, batch, w)
             if hasattr(state, "residual"):  # E_i from the final residual: no extra evaluation
                 return out, lanes(_errors_from_residual)(state.residual, batch, w)
@@ -194,7 +209,7 @@ def irls_lanes(model: ConstraintModel, config: FitConfig, alpha0: dict, batch: S
     # A while loop, not fori_loop: with a static trip count XLA may unroll or clone the
     # body, which tripled compile time here; the bound is opaque this way.
     _, (x, _, value, weights, status, steps, robust) = jax.lax.while_loop(
-        lambda c: c[0] < config.irls_iterations, lambda c: (c[0] + 1, step(c[0], c[1])), (jnp.int32(0), init))
+        lambda c: c[0] < irls_iterations, lambda c: (c[0] + 1, step(c[0], c[1])), (jnp.int32(0), init))
     return IRLSResult(unravel_lane(x), value, weights, status, steps, robust)
 
 
@@ -220,29 +235,31 @@ def initial_guesses(model: ConstraintModel, key: jax.Array, stats: DataStats, re
     return guesses
 
 
-def fit_lanes(model: ConstraintModel, config: FitConfig, keys: jax.Array, batch: SampleBatch) -> IRLSResult:
+def fit_lanes(model: ConstraintModel, config: FitConfig, keys: jax.Array, batch: SampleBatch,
+              limits=None) -> IRLSResult:
     """``keys (D,)``, ``batch (D, N, ...)`` -> :class:`IRLSResult` ``(D, R', ...)``.
 
     ``R'`` is ``restarts``, or ``polish`` when the recordings explore on a subsample
     (:meth:`FitConfig.explores`): then every restart is fitted on ``explore_samples``
     evenly spread samples, the ``polish`` with the lowest robust loss (the Cauchy loss
     of the final errors, the same yardstick for every restart) are refitted on all
-    samples from where they ended, and only those are returned.
+    samples from where they ended, and only those are returned.  ``limits``: see
+    :func:`irls_lanes`.
     """
     programs.traced("fit_lanes")
     use_wrench = config.method.uses_wrench
     stats = jax.vmap(lambda b: data_stats(b, use_wrench))(batch)
     guesses = jax.vmap(lambda k, st: initial_guesses(model, k, st, config.restarts))(keys, stats)
     if not config.explores(int(batch.mask.shape[-1])):
-        result = irls_lanes(model, config, guesses, batch, lanes_recordings_restarts)
+        result = irls_lanes(model, config, guesses, batch, lanes_recordings_restarts, limits)
     else:
         sub = jax.vmap(lambda b: subsample(b, config.explore_samples))(batch)
-        explored = irls_lanes(model, config, guesses, sub, lanes_recordings_restarts)
+        explored = irls_lanes(model, config, guesses, sub, lanes_recordings_restarts, limits)
         best = jnp.argsort(jnp.where(jnp.isfinite(explored.robust_loss), explored.robust_loss, jnp.inf), axis=1)
         best = best[:, : config.polish]
         starts = jax.tree_util.tree_map(
             lambda p: jnp.take_along_axis(p, best.reshape(best.shape + (1,) * (p.ndim - 2)), axis=1), explored.params)
-        result = irls_lanes(model, config, starts, batch, lanes_recordings_restarts)
+        result = irls_lanes(model, config, starts, batch, lanes_recordings_restarts, limits)
     summary = lanes_recordings_restarts(functools.partial(_summary, model, config.scales, config.method))(
         result.params, batch, result.weights)
     return result._replace(summary=summary)
@@ -257,20 +274,43 @@ def _fit_many_sharded(model: ConstraintModel, config: FitConfig, devices: tuple)
     program = programs.lookup(key)
     if program is None:
         mesh = jax.sharding.Mesh(np.asarray(devices), ("batch",))
-        spec = jax.sharding.PartitionSpec("batch")
+        spec, replicated = jax.sharding.PartitionSpec("batch"), jax.sharding.PartitionSpec()
         # check_vma=False: loop carries start from constants (unvarying across devices);
         # every lane is independent, so there is nothing for the check to protect.
-        program = programs.put(key, jax.jit(jax.shard_map(functools.partial(fit_lanes, model, config), mesh=mesh,
-                                                          in_specs=spec, out_specs=spec, check_vma=False)))
+        program = programs.put(key, jax.jit(jax.shard_map(
+            functools.partial(fit_lanes, model, config), mesh=mesh, in_specs=(spec, spec, replicated),
+            out_specs=spec, check_vma=False)))
     return program
 
 
-def fit_many_program(model: ConstraintModel, config: FitConfig, devices: tuple = ()):
+class WithLimits(NamedTuple):
+    """A compiled program called with its iteration limits appended to the arguments
+    (:meth:`FitConfig.program_config`); ``lower``/``trace`` likewise."""
+
+    program: Callable
+    limits: np.ndarray
+
+    def __call__(self, *args):
+        return self.program(*args, self.limits)
+
+    def lower(self, *args):
+        return self.program.lower(*args, self.limits)
+
+    def trace(self, *args):
+        return self.program.trace(*args, self.limits)
+
+    def _cache_size(self) -> int:
+        return self.program._cache_size()
+
+
+def fit_many_program(model: ConstraintModel, config: FitConfig, devices: tuple = ()) -> WithLimits:
     """Jitted ``(keys (D,), batches (D, N, ...)) -> IRLSResult (D, R', ...)``; with two or
-    more ``devices`` the recording axis is sharded across them."""
+    more ``devices`` the recording axis is sharded across them.  One compiled program
+    serves every iteration limit (:meth:`FitConfig.program_config`)."""
+    static, limits = config.program_config()
     if len(devices) >= 2:
-        return _fit_many_sharded(model, config, tuple(devices))
-    return programs.get(fit_lanes, model, config)
+        return WithLimits(_fit_many_sharded(model, static, tuple(devices)), limits)
+    return WithLimits(programs.get(fit_lanes, model, static), limits)
 
 
 def _given_restarts(model, config, guesses, batch):

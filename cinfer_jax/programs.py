@@ -103,6 +103,7 @@ class Program:
             data = exported.serialize()
         except Exception:  # noqa: BLE001  (not exportable here: stay in memory)
             return self.jitted
+        _log_build(self._key, signature)
         try:
             directory.mkdir(parents=True, exist_ok=True)
             with tempfile.NamedTemporaryFile(dir=directory, delete=False, suffix=".tmp") as fh:
@@ -203,6 +204,15 @@ def use_program_dir(directory: str | os.PathLike | None) -> str | None:
     previous = _PERSIST["dir"]
     _PERSIST["dir"] = None if directory is None else str(directory)
     return previous
+
+
+def _log_build(key: str, signature: str) -> None:
+    """Append one line per program traced to ``$CINFER_PROGRAM_LOG`` (if set): which
+    programs a run builds, e.g. to find tests that could share one."""
+    path = os.environ.get("CINFER_PROGRAM_LOG")
+    if path:
+        with open(path, "a") as fh:
+            fh.write(f"{key}\t{signature}\n")
 
 
 def _signature(args) -> str:

@@ -191,21 +191,24 @@ def _minimize_one_lane(solver, residual_fun: Callable, x0, args: tuple) -> Minim
     return out._replace(params=unravel(out.params))
 
 
-def run_lanes(solver, residual_fun: Callable, x0, args: tuple, lanes: Callable) -> LMState:
+def run_lanes(solver, residual_fun: Callable, x0, args: tuple, lanes: Callable, maxiter=None) -> LMState:
     """Iterate ``solver.step`` over many independent lanes: the loop outside, ``vmap`` inside.
 
     ``residual_fun(x, *args)`` and ``x0`` are per lane; ``lanes(f)`` maps a per-lane
     function ``f(x_or_state, *args)`` to the batched one (compositions of ``jax.vmap``
     with the caller's axes; the identity for a single lane).  The loop stops after
-    ``maxiter`` steps or once no lane is active.  Returns the batched :class:`LMState`.
+    ``maxiter`` steps (default ``solver.maxiter``; may be a traced value, so one
+    program serves every step limit) or once no lane is active.  Returns the batched
+    :class:`LMState`.
     """
+    limit = solver.maxiter if maxiter is None else maxiter
     state = lanes(lambda x, *a: solver.init(residual_fun, x, *a))(x0, *args)
     step = lanes(lambda s, *a: solver.step(residual_fun, s, *a))
     active = lanes(lambda s, *a: solver.active(s))
 
     def cond(carry):
         k, st = carry
-        return (k < solver.maxiter) & jnp.any(active(st, *args))
+        return (k < limit) & jnp.any(active(st, *args))
 
     def body(carry):
         k, st = carry

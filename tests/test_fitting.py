@@ -212,7 +212,8 @@ def test_second_fit_does_not_retrace():
     """The same model, config and padding bucket reuse the traced and compiled program:
     a second fit traces nothing (counted by JAX's own tracing of the program body)."""
     demo, _ = demo_and_truth("planar_relaxed", seed=4)
-    config = fitting.FitConfig(restarts=2, irls_iterations=2)
+    # 3 restarts: no other test builds this program, so the bucket-192 trace is this test's
+    config = fitting.FitConfig(restarts=3, irls_iterations=2)
     previous = programs.use_program_dir(None)  # in memory only: a program loaded from disk is not traced at all
     try:
         cj.fit(demo[:100], "planar_relaxed", config=config)
@@ -223,6 +224,26 @@ def test_second_fit_does_not_retrace():
         assert programs.traces()["fit_lanes"] == before["fit_lanes"] + 1
     finally:
         programs.use_program_dir(previous)
+
+
+def test_iteration_limits_share_one_program():
+    """Configs that differ only in IRLS iterations and LM steps run one compiled program
+    (the limits are arguments), and the limits still act: more iterations, more steps."""
+    demo, _ = demo_and_truth("planar_relaxed", seed=4)
+    short = fitting.FitConfig(restarts=2, irls_iterations=1, solver=solvers.LevenbergMarquardt(maxiter=3))
+    long = fitting.FitConfig(restarts=2, irls_iterations=4, solver=solvers.LevenbergMarquardt(maxiter=12))
+    previous = programs.use_program_dir(None)
+    try:
+        a = fitting.fit_many([demo[:60]], "planar_relaxed", short)[0]
+        before = dict(programs.traces())
+        b = fitting.fit_many([demo[:60]], "planar_relaxed", long)[0]
+        assert programs.traces() == before
+    finally:
+        programs.use_program_dir(previous)
+    run = fitting.run_many(cj.get_model("planar_relaxed"), short, jax.random.split(jax.random.PRNGKey(0), 1),
+                           fitting.stack_batches([demo[:60]]))
+    assert int(np.max(run.num_steps)) <= 3
+    assert b.objective <= a.objective + 1e-12 and not np.allclose(a.weights, b.weights)
 
 
 def _scaled(factor, x):
