@@ -19,7 +19,7 @@ converged.
   and only the ``polish`` best by a common robust loss are refitted on all samples;
   recordings that fit in the subsample run every restart on every sample.
 * :func:`fit` is the user entry point: Demonstration in, :class:`FitResult` out, the best
-  restart chosen by final objective.  Programs come from :mod:`cinfer_jax.programs`
+  restart chosen by the common robust loss (:func:`best_restarts`).  Programs come from :mod:`cinfer_jax.programs`
   (one per model and config; ``jax.jit`` keeps one executable per padded size).
 """
 
@@ -313,8 +313,11 @@ class FitResult:
     kinematic_error, wrench_error: the paper's ``K_error`` (m^2) and ``W_error`` (N^2)
         with the final weights (``wrench_error`` is also reported for kinematic fits).
     weights: (n,) final normalised IRLS weights of the samples.
-    restart_objectives: final objective of every restart fitted on all samples (all
-        ``restarts``, or the ``polish`` best after exploring on a subsample).
+    restart_objectives: final objective ``sum w_i E_i`` of every restart fitted on all
+        samples (all ``restarts``, or the ``polish`` best after exploring on a subsample),
+        each with its *own* weights, so not comparable across restarts.
+    restart_losses: the common yardstick the restart is chosen by: the mean Cauchy loss
+        ``log(1 + E_i)`` over all samples (what IRLS with ``a = 1`` minimises), per restart.
     status: solver status of the chosen restart (see :mod:`cinfer_jax.solvers`).
     noise: the recording's noise estimate and the scales used (:func:`cinfer_jax.noise.report`).
     quality: fit-quality signal, RMS residuals over the samples in units of the noise
@@ -336,6 +339,7 @@ class FitResult:
     num_samples: int
     noise: dict = field(default_factory=dict)
     quality: dict = field(default_factory=dict)
+    restart_losses: np.ndarray | None = None
 
     @property
     def poor(self) -> bool:
@@ -354,6 +358,7 @@ class FitResult:
                 "kinematic_error": self.kinematic_error, "wrench_error": self.wrench_error,
                 "status": self.status_name, "num_samples": self.num_samples,
                 "restart_objectives": [float(x) for x in self.restart_objectives],
+                "restart_losses": None if self.restart_losses is None else [float(x) for x in self.restart_losses],
                 "noise": self.noise, "quality": self.quality}
 
 
@@ -375,9 +380,24 @@ def _summary(model: ConstraintModel, scales: ObjectiveScales, method: Method, a,
 
 
 def best_restarts(results: IRLSResult) -> np.ndarray:
-    """(D,) index of the restart with the lowest finite final objective per recording."""
-    values = np.asarray(results.objective)
-    return np.argmin(np.where(np.isfinite(values), values, np.inf), axis=-1)
+    """(D,) index of the restart with the lowest finite robust loss per recording.
+
+    Each restart ends with its own IRLS weights, so its final ``J = sum w_i E_i`` is
+    measured on its own yardstick: a restart that down-weights most of the data (a
+    degenerate fit that explains a few samples) can have the lowest ``J``.  The common
+    yardstick is the loss of the M-estimator that IRLS minimises, ``mean_i log(1 + E_i)``
+    over every real sample (the Cauchy loss; the weights ``1 / (1 + E)`` are its IRLS
+    weights), which ``IRLSResult.robust_loss`` carries.  Ties (equal to the last bit)
+    go to the lower objective, then to the lower index.
+    """
+    loss = np.asarray(results.robust_loss, dtype=float)
+    values = np.asarray(results.objective, dtype=float)
+    loss = np.where(np.isfinite(loss), loss, np.inf)
+    values = np.where(np.isfinite(values), values, np.inf)
+    # lexsort: last key primary; per row over the restart axis
+    flat_l, flat_v = loss.reshape(-1, loss.shape[-1]), values.reshape(-1, values.shape[-1])
+    best = np.array([np.lexsort((v, l))[0] for l, v in zip(flat_l, flat_v)], dtype=int)
+    return best.reshape(loss.shape[:-1])
 
 
 def make_results(model: ConstraintModel, config: FitConfig, batch: SampleBatch, results: IRLSResult,
@@ -401,7 +421,7 @@ def make_results(model: ConstraintModel, config: FitConfig, batch: SampleBatch, 
             geometry={k: v[d] for k, v in geometry.items()}, objective=float(values[d, best[d]]),
             kinematic_error=float(kin[d]), wrench_error=float(wre[d]),
             weights=np.asarray(chosen.weights[d])[:n], restart_objectives=values[d],
-            status=int(chosen.status[d]), num_samples=int(n),
+            restart_losses=np.asarray(results.robust_loss)[d], status=int(chosen.status[d]), num_samples=int(n),
             noise=noise_report(noise_rows[d], config.scales),
             quality=dict(zip(("kinematic_rms", "force_rms", "moment_rms", "poor_fraction"),
                              (float(x) for x in quality[d])))))

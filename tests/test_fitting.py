@@ -87,11 +87,31 @@ def test_best_restart_is_returned():
     config = fitting.FitConfig()
     assert config.explores(fitting.bucket_size(len(demo))) and not config.explores(fitting.bucket_size(200))
     result = cj.fit(demo, "axial_relaxed", "wrench")
-    assert result.objective == pytest.approx(np.nanmin(result.restart_objectives))
-    assert len(result.restart_objectives) == config.polish
+    best = int(np.nanargmin(result.restart_losses))
+    assert result.objective == pytest.approx(result.restart_objectives[best])
+    assert len(result.restart_objectives) == len(result.restart_losses) == config.polish
     short = cj.fit(demo[:200], "axial_relaxed", "wrench")
     assert len(short.restart_objectives) == 8
-    assert short.objective == pytest.approx(np.nanmin(short.restart_objectives))
+    assert short.objective == pytest.approx(short.restart_objectives[int(np.nanargmin(short.restart_losses))])
+
+
+def test_restart_choice_by_common_robust_loss_not_own_weighted_objective():
+    """A degenerate restart that down-weights half the samples has the lowest
+    ``sum w_i E_i`` (its weights sit on the few samples it explains) but a far higher
+    robust loss ``mean log(1 + E_i)`` on all samples: the old rule (lowest objective)
+    picks it, the robust-loss rule does not.  The errors are what IRLS would produce."""
+    rng = np.random.default_rng(0)
+    good = rng.chisquare(3, 200)  # the right fit on noisy data: E ~ 3 (three residual rows at the scale)
+    bad = np.concatenate([np.full(100, 1e-3), np.full(100, 1e4)])  # explains half the samples exactly
+    errors = np.stack([good, bad])[None]  # (D=1, R=2, N)
+    raw = 1.0 / (1.0 + errors)
+    weights = raw / raw.sum(-1, keepdims=True)
+    objective = (weights * errors).sum(-1)
+    assert objective[0, 1] < objective[0, 0]  # today's yardstick prefers the degenerate restart
+    results = fitting.IRLSResult(params={}, objective=objective, weights=weights, status=np.zeros((1, 2)),
+                                 num_steps=np.zeros((1, 2)), robust_loss=np.log1p(errors).mean(-1))
+    assert int(np.argmin(objective, axis=-1)[0]) == 1
+    assert fitting.best_restarts(results).tolist() == [0]
 
 
 def test_exploring_on_a_subsample_finds_the_same_fit():
