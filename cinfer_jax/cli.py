@@ -1,8 +1,8 @@
 """``cinfer``: the command line.
 
     cinfer fit RECORDING --model NAME [--method wrench|kinematic] [--restarts N] [--wrench-frame world|body]
-    cinfer select RECORDING [--models a,b] [--selector combined|kinematic|penalized]
-    cinfer infer RECORDING [--models a,b] [--figure FIG.png]
+    cinfer select RECORDING [--models a,b] [--selector combined|kinematic|penalized|bic|bic_kinematic]
+    cinfer infer RECORDING [--models a,b] [--selector NAME] [--figure FIG.png]
     cinfer topics BAG                     (pose and wrench topics of a ROS bag / MCAP file)
     cinfer generate --model NAME --out DEMO.csv|DEMO.bag|DEMO.mcap|DIR [--seed S] [--duration T]
     cinfer demo [--seed S] [--figure FIG.png]
@@ -235,7 +235,9 @@ def cmd_infer(args) -> int:
 
     models = _models_arg(args.models)
     demo, info = load_recording(args)
-    inference = cj.infer(demo, models)
+    from cinfer_jax.segmentation import InferenceConfig  # noqa: PLC0415
+
+    inference = cj.infer(demo, models, config=InferenceConfig(selector=args.selector))
     if args.figure:
         from cinfer_jax.plotting import plot_inference  # noqa: PLC0415
 
@@ -503,10 +505,10 @@ def build_parser() -> argparse.ArgumentParser:
         _input_options(p)
         p.add_argument("--models", default=None, metavar="A,B,...",
                        help=f"comma-separated candidate models (default: all of {', '.join(models)})")
-        if name == "select":
-            p.add_argument("--selector", default="combined", choices=SELECTORS,
-                           help="combined (kinematic + wrench tallies, default), kinematic, or penalized")
-        else:
+        p.add_argument("--selector", default="combined", choices=SELECTORS,
+                       help="combined (kinematic + wrench tallies, default), kinematic, penalized, bic (robust "
+                            "BIC on kinematic + wrench residuals) or bic_kinematic (poses only)")
+        if name != "select":
             p.add_argument("--figure", default=None, metavar="FIG.png", help="write a figure of the inference here")
         p.set_defaults(func=func)
 

@@ -67,12 +67,17 @@ class MetricConfig:
 
 
 class SampleMetrics(NamedTuple):
-    """Per-sample metrics (n,) each: D_r (m), D_q (rad), E_F, E_N (dimensionless)."""
+    """Per-sample metrics (n,) each: D_r (m), D_q (rad), E_F, E_N (dimensionless), and
+    the norms of the friction-resolved force and moment residuals ``|Phi_r^T lam + F_r|``
+    (N) and ``|Phi_pi^T lam + N_r|`` (N m) that E_F and E_N are ratios of (the BIC
+    selector's wrench likelihood, :func:`cinfer_jax.selection.log_likelihoods`)."""
 
     d_r: np.ndarray
     d_q: np.ndarray
     e_f: np.ndarray
     e_n: np.ndarray
+    f_res: np.ndarray | None = None
+    n_res: np.ndarray | None = None
 
 
 def _closest_pose_residual(model: ConstraintModel, penalty_weight: float, x, r, q, alpha):
@@ -110,7 +115,7 @@ def _wrench_metrics(model, config, alpha, r, q, v, omega, force, moment, noise):
     moment_floor = jnp.maximum(config.moment_floor, k["moment_floor"] * use[3])
     e_f = jnp.where(res_f > force_floor, res_f / jnp.maximum(safe_norm(force), force_floor), 0.0)
     e_n = jnp.where(res_n > moment_floor, res_n / jnp.maximum(safe_norm(moment), moment_floor), 0.0)
-    return e_f, e_n
+    return e_f, e_n, res_f, res_n
 
 
 def pose_distances(r, q, r_star, q_star):
@@ -121,16 +126,16 @@ def pose_distances(r, q, r_star, q_star):
 
 
 def batch_metrics(model: ConstraintModel, config: MetricConfig, alpha, batch):
-    """``(d_r, d_q, e_f, e_n)``, (D, N) each, of fits ``alpha (D, ...)`` over stacked
+    """``(d_r, d_q, e_f, e_n, f_res, n_res)``, (D, N) each, of fits ``alpha (D, ...)`` over stacked
     (padded) batches ``(D, N, ...)`` (traceable)."""
     lanes = lambda f: jax.vmap(jax.vmap(f, in_axes=(0, 0, 0, None)), in_axes=(0, 0, 0, 0))  # noqa: E731
     r_star, q_star = closest_poses(model, config, alpha, batch.position, batch.quat, lanes)
     d_r, d_q = jax.vmap(jax.vmap(pose_distances))(batch.position, batch.quat, r_star, q_star)
     per_sample = functools.partial(_wrench_metrics, model, config)
-    e_f, e_n = jax.vmap(jax.vmap(per_sample, in_axes=(None, 0, 0, 0, 0, 0, 0, 0)))(
+    e_f, e_n, f_res, n_res = jax.vmap(jax.vmap(per_sample, in_axes=(None, 0, 0, 0, 0, 0, 0, 0)))(
         alpha, batch.position, batch.quat, batch.velocity, batch.angular_velocity, batch.force, batch.moment,
         batch.noise)
-    return d_r, d_q, e_f, e_n
+    return d_r, d_q, e_f, e_n, f_res, n_res
 
 
 def sample_metrics(demo: Demonstration, fit: FitResult | str, params: dict | None = None,

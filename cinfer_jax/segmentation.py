@@ -23,7 +23,7 @@ from cinfer_jax import progress
 from cinfer_jax.data import Demonstration, find_gaps, split_runs
 from cinfer_jax.noise import estimate_noise, inherit_noise
 from cinfer_jax.noise import report as noise_report
-from cinfer_jax.selection import Selection, SelectionConfig, select_many, tallies
+from cinfer_jax.selection import SELECTORS, Selection, SelectionConfig, select_many, tallies
 
 METRIC_NAMES = ("position", "orientation", "force", "moment")
 
@@ -79,7 +79,8 @@ class Segment:
 
     def to_dict(self) -> dict:
         return {"start_index": self.start_index, "end_index": self.end_index, "start_time": self.start_time,
-                "end_time": self.end_time, "model": self.model, "likelihoods": self.likelihoods,
+                "end_time": self.end_time, "model": self.model, "tie": self.selection.tie,
+                "selector": self.selection.selector, "likelihoods": self.likelihoods,
                 "geometry": {k: np.asarray(v).tolist() for k, v in self.geometry.items()}}
 
 
@@ -122,26 +123,43 @@ def null_hypothesis(selection: Selection, config: InferenceConfig) -> str | None
 def infer(demo: Demonstration, models=None, config: InferenceConfig | None = None, seed: int = 0) -> Inference:
     """Which constraints occur in a recording, when, and where."""
     config = config or InferenceConfig()
+    return infer_selectors(demo, models, config, seed, (config.selector,))[config.selector]
+
+
+def infer_selectors(demo: Demonstration, models=None, config: InferenceConfig | None = None, seed: int = 0,
+                    selectors=SELECTORS) -> dict[str, Inference]:
+    """:func:`infer` under several selectors from one fit of every candidate to every
+    segment (the selector changes the chosen model, and with it the null hypothesis,
+    not the fits): ``{selector: Inference}``."""
+    config = config or InferenceConfig()
+    for name in selectors:
+        if name not in SELECTORS:
+            raise ValueError(f"unknown selector {name!r}; expected one of {', '.join(SELECTORS)}")
     if models is not None:
         config = replace(config, selection=replace(config.selection, models=tuple(models)))
     config.selection.candidates()  # unknown model names fail before any work
     runs, threshold = force_segments(demo, config.force_threshold, config.min_segment_samples)
-    segments, rejected = [], []
     whole = estimate_noise(demo)
     noise = noise_report(whole, adaptive=config.selection.thresholds.adaptive)
     if not runs:
-        return Inference(segments, rejected, threshold, noise)
+        return {name: Inference([], [], threshold, noise) for name in selectors}
     progress.step(f"infer: {len(runs)} force-contact segments in {demo.duration:.1f} s")
     pieces = [inherit_noise(demo[a:b], whole) for a, b in runs]  # the whole recording's estimate
-    selections = select_many(pieces, selector=config.selector, config=config.selection, seed=seed)
-    for (a, b), sel in zip(runs, selections):
-        reason = null_hypothesis(sel, config)
-        if reason:
-            rejected.append(Rejected(a, b, reason, sel.model))
-        else:
-            segments.append(Segment(a, b, float(demo.time[a]), float(demo.time[b - 1]), sel.model, sel.likelihoods,
-                                    sel.fits[sel.model].geometry, sel))
-    return Inference(segments, rejected, threshold, noise)
+    selections = select_many(pieces, selector=selectors[0], config=config.selection, seed=seed)
+    out = {}
+    for name in selectors:
+        segments, rejected = [], []
+        for (a, b), sel in zip(runs, selections):
+            if sel.selector != name and name in sel.choices and selectors[0] == sel.selector:
+                sel = sel.as_selector(name)
+            reason = null_hypothesis(sel, config)
+            if reason:
+                rejected.append(Rejected(a, b, reason, sel.model))
+            else:
+                segments.append(Segment(a, b, float(demo.time[a]), float(demo.time[b - 1]), sel.model,
+                                        sel.likelihoods, sel.fits[sel.model].geometry, sel))
+        out[name] = Inference(segments, rejected, threshold, noise)
+    return out
 
 
 def span_iou(a: tuple[int, int], b: tuple[int, int]) -> float:

@@ -5,14 +5,26 @@ metrics exceed the thresholds (``r_SE, q_SE, f_SE, n_SE``: 2 mm, 2 deg, 0.06, 0.
 
     CE = sum_n [(D_r > r_SE) + (D_q > q_SE) + (E_F > f_SE) + (E_N > n_SE)] + 1,
 
-and turn the CEs into likelihoods ``L_m = CE_m^-1 / sum_m CE_m^-1``.  Three selectors:
+and turn the CEs into likelihoods ``L_m = CE_m^-1 / sum_m CE_m^-1``.  Five selectors:
 
 * ``"combined"``: kinematic + wrench tallies (the paper's method);
 * ``"kinematic"``: D_r and D_q tallies only (the paper's baseline);
 * ``"penalized"``: ``argmin_m beta DOF(m) + gamma chi(m) - ln L_kin(m)`` with the paper's
   ``beta = 1.69, gamma = 0.40``; :func:`fit_penalty` grid-searches them on labelled data.
+  ``chi`` is the model's effective parameter count (free scalars after the unit and
+  orthogonality conditions: 6 for axial_relaxed) or, with ``param_counts="paper"``, the
+  paper's count (8 for axial_relaxed);
+* ``"bic"``: a robust Bayesian information criterion on the kinematic *and* wrench
+  residuals (:func:`bic_scores`), turned into posterior model probabilities;
+* ``"bic_kinematic"``: the same on the pose residuals alone (the selector for pose-only
+  recordings).
 
-Ties go to the model with fewer effective parameters, then to the one listed first.  All candidates are fitted in one go: one jitted,
+**Ties** (equal likelihoods, e.g. equal tallies) are reported (``Selection.ties``, and
+``"tie"`` in :meth:`Selection.to_dict`) and broken, with ``tie_break="parsimony"``
+(default), towards the more constrained model (fewer degrees of freedom: the one whose
+extra constraints the data did not refute), then fewer effective parameters, then the
+candidate listed first; ``tie_break="order"`` takes the first listed (the paper's
+arbitrary order).  All candidates are fitted in one go: one jitted,
 vmapped program per model type over every segment and restart
 (:func:`cinfer_jax.fitting.fit_many`).
 """
@@ -32,11 +44,13 @@ from cinfer_jax.fitting import FitConfig, FitResult, fit_many
 from cinfer_jax.metrics import MetricConfig, SampleMetrics, sample_metrics_many
 from cinfer_jax.models import BUILTIN_MODELS
 from cinfer_jax.models.base import get_model
-from cinfer_jax.noise import NoiseModel, derived, estimate_noise, has_wrench
+from cinfer_jax.noise import MULTIPLES, NoiseModel, derived, estimate_noise, has_wrench
 from cinfer_jax.noise import report as noise_report
 from cinfer_jax.objectives import ObjectiveScales, check_method
 
-SELECTORS = ("combined", "kinematic", "penalized")
+SELECTORS = ("combined", "kinematic", "penalized", "bic", "bic_kinematic")
+TIE_BREAKS = ("parsimony", "order")
+PARAM_COUNTS = ("effective", "paper")
 
 
 @dataclass(frozen=True)
@@ -69,7 +83,11 @@ class Thresholds:
 class SelectionConfig:
     """models: candidates (default: the eight built-in models).  methods: fitting method
     per model (default ``"wrench"`` for all; the paper fits 1-DOF models kinematically in
-    the situated task).  beta, gamma: the penalised selector's weights."""
+    the situated task).  beta, gamma: the penalised selector's weights.
+    tie_break: ``"parsimony"`` (fewer DOF, then fewer effective parameters, then order)
+    or ``"order"`` (the first listed, as the paper).  param_counts: the penalised
+    selector's ``chi``, ``"effective"`` (:attr:`ConstraintModel.num_effective_params`) or
+    ``"paper"`` (the paper's counts)."""
 
     models: tuple[str, ...] | None = None
     methods: Mapping[str, str] = field(default_factory=dict)
@@ -79,10 +97,20 @@ class SelectionConfig:
     thresholds: Thresholds = field(default_factory=Thresholds)
     beta: float = 1.69
     gamma: float = 0.40
+    tie_break: str = "parsimony"
+    param_counts: str = "effective"
+
+    def __post_init__(self):
+        if self.tie_break not in TIE_BREAKS:
+            raise ValueError(f"unknown tie_break {self.tie_break!r}; expected one of {', '.join(TIE_BREAKS)}")
+        if self.param_counts not in PARAM_COUNTS:
+            raise ValueError(f"unknown param_counts {self.param_counts!r}; expected one of {', '.join(PARAM_COUNTS)}")
 
     @classmethod
     def paper(cls, **kwargs) -> "SelectionConfig":
-        """The paper's constants everywhere (no noise model): for reproduction studies."""
+        """The paper's constants everywhere (no noise model, the paper's parameter counts,
+        ties to the first listed): for reproduction studies."""
+        kwargs = {"tie_break": "order", "param_counts": "paper"} | kwargs
         return cls(fit=FitConfig(restarts=4, irls_iterations=5, scales=ObjectiveScales.paper()),
                    metrics=MetricConfig.paper(), thresholds=Thresholds(adaptive=False), **kwargs)
 
@@ -115,23 +143,158 @@ def likelihoods(errors: Mapping[str, int]) -> dict[str, float]:
     return {m: v / total for m, v in inv.items()}
 
 
-def penalized_choice(kinematic_likelihoods: Mapping[str, float], beta: float, gamma: float) -> str:
-    """``argmin_m beta DOF(m) + gamma chi(m) - ln L_kin(m)`` (chi: the paper's parameter count)."""
-    def score(m):
+def param_count(model: str, counts: str = "effective") -> int:
+    """``chi(m)``: effective parameters, or the paper's count where it has one."""
+    m = get_model(model)
+    if counts == "paper" and m.paper_param_count is not None:
+        return m.paper_param_count
+    return m.num_effective_params
+
+
+def penalized_scores(kinematic_likelihoods: Mapping[str, float], beta: float, gamma: float,
+                     counts: str = "effective") -> dict[str, float]:
+    """``beta DOF(m) + gamma chi(m) - ln L_kin(m)`` per model (lower is better)."""
+    return {m: beta * get_model(m).dof + gamma * param_count(m, counts) - np.log(lik)
+            for m, lik in kinematic_likelihoods.items()}
+
+
+def penalized_choice(kinematic_likelihoods: Mapping[str, float], beta: float, gamma: float,
+                     counts: str = "effective", tie_break: str = "parsimony") -> str:
+    """``argmin_m beta DOF(m) + gamma chi(m) - ln L_kin(m)`` (ties: see :func:`pick`)."""
+    scores = penalized_scores(kinematic_likelihoods, beta, gamma, counts)
+    return pick({m: -v for m, v in scores.items()}, tie_break)[0]
+
+
+def pick(scores: Mapping[str, float], tie_break: str = "parsimony") -> tuple[str, list[str]]:
+    """``(best, tied)``: the highest score and the models tied with it (``[]`` if none).
+
+    Equal to 1e-12 relative counts as a tie.  ``"parsimony"``: the tie goes to the model
+    with fewer degrees of freedom (the most constrained model that explains the data as
+    well: a relaxed constraint contains its rigid version, so on rigid data they tie,
+    and the rigid one is the claim the data support), then fewer effective parameters,
+    then the one listed first.  ``"order"``: the one listed first (the paper)."""
+    if tie_break not in TIE_BREAKS:
+        raise ValueError(f"unknown tie_break {tie_break!r}; expected one of {', '.join(TIE_BREAKS)}")
+    names = list(scores)
+    top = max(scores.values())
+    tied = [m for m in names if scores[m] >= top - 1e-12 * max(1.0, abs(top))]
+    if tie_break == "parsimony":
+        tied.sort(key=lambda m: (get_model(m).dof, get_model(m).num_effective_params, names.index(m)))
+    return tied[0], (tied if len(tied) > 1 else [])
+
+
+def _argmax(lik: Mapping[str, float], tie_break: str = "parsimony") -> str:
+    """Most likely model (ties: :func:`pick`)."""
+    return pick(lik, tie_break)[0]
+
+
+# -- BIC ----------------------------------------------------------------------------------
+
+def residual_scales(scales: ObjectiveScales, noise: NoiseModel | None) -> tuple[float, float, float, float]:
+    """``(length m, angle rad, force N, moment N m)``: the fit's effective noise scales on
+    a recording with this noise estimate (:func:`cinfer_jax.objectives.effective_scales`
+    on the host), the units the BIC residuals are measured in."""
+    n = noise if (scales.adaptive and noise is not None) else NoiseModel()
+    k = MULTIPLES
+    return (max(scales.length, k["length_scale"] * n.position), max(scales.angle, k["angle_scale"] * n.orientation),
+            max(scales.force, k["force_scale"] * n.force), max(scales.moment, k["moment_scale"] * n.moment))
+
+
+def standardized_errors(metrics: SampleMetrics, units) -> tuple[np.ndarray, np.ndarray]:
+    """Per sample ``(z_kin, z_wrench)``: ``(D_r / length)^2 + (D_q / angle)^2`` and
+    ``(|F_res| / force)^2 + (|N_res| / moment)^2`` (squared standardized residuals)."""
+    length, angle, force, moment = units
+    z_k = (np.asarray(metrics.d_r) / length) ** 2 + (np.asarray(metrics.d_q) / angle) ** 2
+    if metrics.f_res is None:
+        return z_k, np.zeros_like(z_k)
+    z_w = (np.asarray(metrics.f_res) / force) ** 2 + (np.asarray(metrics.n_res) / moment) ** 2
+    return z_k, z_w
+
+
+def latent_width(demo: Demonstration, units) -> float:
+    """``ln W``: log prior width, in noise-scale units, of one latent coordinate.
+
+    The uniform prior of a latent pose coordinate spans the recording: its width is
+    ``sqrt(12)`` x the spread (the width of a uniform with that standard deviation) of
+    the positions (RMS over axes) over the length scale and of the orientations (RMS
+    angle from the mean) over the angle scale; a coordinate may be either, so ``ln W``
+    is the mean of the two logs, each floored at ``ln sqrt(pi)`` (a width below the
+    Occam factor's own ``sqrt(pi)`` carries no penalty)."""
+    length, angle = units[0], units[1]
+    r = np.asarray(demo.position, dtype=float)
+    spread_r = float(np.sqrt(np.mean(np.var(r, axis=0)))) if len(r) > 1 else 0.0
+    q = np.asarray(demo.quat, dtype=float)
+    q = q * np.where(q @ q[0] < 0.0, -1.0, 1.0)[:, None]
+    mean = q.mean(axis=0)
+    mean = mean / max(np.linalg.norm(mean), 1e-300)
+    angles = 2.0 * np.arccos(np.clip(np.abs(q @ mean), 0.0, 1.0))
+    spread_q = float(np.sqrt(np.mean(angles**2)))
+    floor = 0.5 * np.log(np.pi)
+    logs = [max(floor, np.log(max(np.sqrt(12.0) * x / u, 1e-300))) for x, u in ((spread_r, length), (spread_q, angle))]
+    return float(np.mean(logs)) - floor
+
+
+def bic_scores(metrics: Mapping[str, SampleMetrics], units, log_width: float,
+               wrench: bool = True) -> tuple[dict[str, float], dict[str, float]]:
+    """``(with wrench, kinematic only)`` BIC log-evidence per model (higher is better).
+
+    **Likelihood.**  Per sample ``i`` the data are a pose (6-D) and, with a sensor, a
+    wrench (6-D).  Model ``m`` explains the pose by its closest pose on the constraint
+    (``D_r, D_q``, :mod:`cinfer_jax.metrics`) and the wrench by the best constraint
+    force ``Phi^T lam`` plus friction (the residual norms ``|F_res|, |N_res|``).  Both are
+    measured in the fit's noise scales (:func:`residual_scales`: 2.5-4x the recording's
+    estimated per-axis noise), giving squared standardized residuals ``z``
+    (:func:`standardized_errors`).  The log-likelihood is robust, with the M-estimator
+    the fit uses: ``ln L = -sum_i rho(z_i)``, ``rho(z) = ln(1 + z)`` (Cauchy; IRLS with
+    weights ``1 / (1 + E)`` minimises it).  ``rho(z) ~ z`` for small ``z``, the Gaussian
+    ``exp(-|r|^2 / s^2)``, and grows only logarithmically for outliers (free-space
+    samples, a slip), so one bad stretch cannot decide a selection.  It is a
+    pseudo-likelihood (its density is not normalisable in 3 or more dimensions); the
+    normaliser would be the same for every model, as the data and the scales are.
+    With wrench ``z = z_kin + z_wrench`` (the fit's ``E_i``); kinematic only ``z = z_kin``.
+
+    **Penalty.**  ``-(k_m / 2) ln n`` with ``k_m`` the model's *effective* parameter
+    count and ``n`` the number of samples (each sample is one observation of the pose,
+    and of the wrench; counting residual rows instead would treat the rows of one
+    sample as independent observations of the parameters, which they are not).
+
+    **Latent coordinates** (the statistics of geometric fitting, Kanatani's geometric
+    AIC/MDL).  The closest pose has ``DOF(m)`` free coordinates per sample and the
+    constraint force ``k_eq(m)`` multipliers, all fitted to that one sample.  Profile
+    likelihood over them always favours more of them (a relaxed constraint is never
+    further from the data than its rigid version), and the BIC's ``ln n`` is wrong for a
+    parameter fitted to one observation.  Each such coordinate is integrated out
+    instead under a uniform prior of width ``W`` (:func:`latent_width`, the recording's
+    extent in noise-scale units), an Occam factor ``sqrt(pi) / W`` per coordinate per
+    sample: ``-n c_m ln W`` with ``c_m = DOF(m)`` kinematic only, ``DOF(m) + k_eq(m)``
+    with wrench.  For the built-in models ``DOF + k_eq = 6`` for every model (the
+    constraint splits the 6-D twist and wrench spaces in complementary parts), so with
+    wrench this term is the same for all and the BIC is the ordinary one; without
+    wrench it is what stops the relaxed model from always winning.
+    """
+    z_parts = {m: standardized_errors(metrics[m], units) for m in metrics}
+    with_wrench, kinematic = {}, {}
+    for m, (z_k, z_w) in z_parts.items():
         model = get_model(m)
-        chi = model.paper_param_count if model.paper_param_count is not None else model.num_effective_params
-        return beta * model.dof + gamma * chi - np.log(kinematic_likelihoods[m])
+        n = max(len(z_k), 1)
+        penalty = 0.5 * model.num_effective_params * np.log(n)
+        k_ll = -float(np.sum(np.log1p(z_k)))
+        kinematic[m] = k_ll - penalty - n * model.dof * log_width
+        if wrench:
+            with_wrench[m] = -float(np.sum(np.log1p(z_k + z_w))) - penalty \
+                - n * (model.dof + model.num_equations) * log_width
+        else:
+            with_wrench[m] = kinematic[m]
+    return with_wrench, kinematic
 
-    return min(kinematic_likelihoods, key=score)
 
-
-def _argmax(lik: Mapping[str, float]) -> str:
-    """Most likely model; ties go to the simpler model (fewer effective parameters), then
-    to the candidate listed first.  A line is a circle of infinite radius and a relaxed
-    constraint contains its rigid version, so exact ties are common and Occam's choice
-    is the one the data cannot refute."""
-    order = {m: i for i, m in enumerate(lik)}
-    return min(lik, key=lambda m: (-lik[m], get_model(m).num_effective_params, order[m]))
+def posterior(scores: Mapping[str, float]) -> dict[str, float]:
+    """Posterior model probabilities from log-evidences (equal priors): a softmax."""
+    names = list(scores)
+    v = np.array([scores[m] for m in names], dtype=float)
+    v = np.exp(v - np.max(v))
+    v = v / v.sum()
+    return {m: float(x) for m, x in zip(names, v)}
 
 
 @dataclass(frozen=True)
@@ -139,9 +302,12 @@ class Selection:
     """Result of selecting among candidate models for one demonstration (segment).
 
     model: the choice of ``selector``.  likelihoods: per model, of that selector (for
-    ``"penalized"``, the kinematic likelihoods it penalises).  fits: per model FitResult.
+    ``"penalized"``, the kinematic likelihoods it penalises; for the BIC selectors the
+    posterior model probabilities).  fits: per model FitResult.
     combined_errors / kinematic_errors: per model CE.  choices: what each selector picks.
-    metrics: per model SampleMetrics.
+    metrics: per model SampleMetrics.  ties: per selector, the models tied for its
+    choice (absent when there was no tie); :attr:`tie` is the one of ``selector``.
+    bic, bic_kinematic: per model BIC log-evidence (:func:`bic_scores`).
     """
 
     model: str
@@ -154,33 +320,64 @@ class Selection:
     metrics: dict
     noise: dict = field(default_factory=dict)
     notes: tuple = ()
+    ties: dict = field(default_factory=dict)
+    bic: dict = field(default_factory=dict)
+    bic_kinematic: dict = field(default_factory=dict)
+
+    def as_selector(self, selector: str) -> "Selection":
+        """The same fits and scores, chosen by another selector."""
+        if selector not in SELECTORS:
+            raise ValueError(f"unknown selector {selector!r}; expected one of {', '.join(SELECTORS)}")
+        lik = {"bic": lambda: posterior(self.bic), "bic_kinematic": lambda: posterior(self.bic_kinematic),
+               "combined": lambda: likelihoods(self.combined_errors)}.get(
+            selector, lambda: likelihoods(self.kinematic_errors))()
+        return replace(self, selector=selector, model=self.choices[selector], likelihoods=lik)
+
+    @property
+    def tie(self) -> list:
+        """Models tied for this selection's choice (``[]``: no tie)."""
+        return list(self.ties.get(self.selector, []))
 
     def to_dict(self) -> dict:
-        return {"model": self.model, "selector": self.selector, "likelihoods": self.likelihoods,
+        return {"model": self.model, "selector": self.selector, "tie": self.tie, "likelihoods": self.likelihoods,
+                "choices": self.choices, "ties": {k: list(v) for k, v in self.ties.items()},
+                "bic": self.bic, "bic_kinematic": self.bic_kinematic,
                 "noise": self.noise, "notes": list(self.notes),
                 "fits": {m: {"geometry": f.to_dict()["geometry"], "objective": f.objective,
                              "quality": f.quality} for m, f in self.fits.items()}}
 
 
 def _selection(fits: dict[str, FitResult], metrics: dict[str, SampleMetrics], selector: str,
-               config: SelectionConfig, noise: NoiseModel | None = None, notes=()) -> Selection:
+               config: SelectionConfig, noise: NoiseModel | None = None, notes=(), demo: Demonstration | None = None,
+               wrench: bool = True) -> Selection:
     thresholds = config.thresholds.for_noise(noise)
     combined = {m: combined_error(metrics[m], thresholds) for m in fits}
     kinematic = {m: combined_error(metrics[m], thresholds, kinematic_only=True) for m in fits}
     lik_c, lik_k = likelihoods(combined), likelihoods(kinematic)
-    choices = {"combined": _argmax(lik_c), "kinematic": _argmax(lik_k),
-               "penalized": penalized_choice(lik_k, config.beta, config.gamma)}
-    lik = lik_c if selector == "combined" else lik_k
+    units = residual_scales(config.fit.scales, noise)
+    log_width = latent_width(demo, units) if demo is not None else 0.0
+    bic_w, bic_k = bic_scores(metrics, units, log_width, wrench=wrench)
+    post = {"bic": posterior(bic_w), "bic_kinematic": posterior(bic_k)}
+    tb = config.tie_break
+    picked = {"combined": pick(lik_c, tb), "kinematic": pick(lik_k, tb),
+              "penalized": pick({m: -v for m, v in penalized_scores(lik_k, config.beta, config.gamma,
+                                                                    config.param_counts).items()}, tb),
+              "bic": pick(bic_w, tb), "bic_kinematic": pick(bic_k, tb)}
+    choices = {k: v[0] for k, v in picked.items()}
+    ties = {k: v[1] for k, v in picked.items() if v[1]}
+    lik = post.get(selector) or (lik_c if selector == "combined" else lik_k)
     report = {} if noise is None else noise_report(noise, adaptive=config.thresholds.adaptive)
     if report:
         report["thresholds"] = {"position": thresholds.position, "orientation_deg": thresholds.orientation_deg,
                                 "force": thresholds.force, "moment": thresholds.moment}
     return Selection(choices[selector], selector, lik, fits, combined, kinematic, choices, metrics, report,
-                     tuple(notes))
+                     tuple(notes), ties, bic_w, bic_k)
 
 
 POSE_ONLY_NOTE = ("pose-only recording (no wrench, or an all-zero wrench): fitted kinematically and selected with "
                   "the penalized kinematic selector")
+POSE_ONLY_BIC_NOTE = ("pose-only recording (no wrench, or an all-zero wrench): fitted kinematically and selected with "
+                      "the kinematic-only BIC")
 
 
 def select_many(demos: Sequence[Demonstration], models: Sequence[str] | None = None, selector: str = "combined",
@@ -195,8 +392,12 @@ def select_many(demos: Sequence[Demonstration], models: Sequence[str] | None = N
     candidates = config.candidates()
     demos = list(demos)
     notes = ()
-    if demos and not any(has_wrench(d) for d in demos):  # pose only: a wrench tally would be the kinematic one
-        selector, notes = "penalized", (POSE_ONLY_NOTE,)
+    wrench = bool(demos) and any(has_wrench(d) for d in demos)
+    if demos and not wrench:  # pose only: a wrench tally would be the kinematic one
+        if selector in ("bic", "bic_kinematic"):
+            selector, notes = "bic_kinematic", (POSE_ONLY_BIC_NOTE,)
+        else:
+            selector, notes = "penalized", (POSE_ONLY_NOTE,)
         config = replace(config, default_method="kinematic", methods={})
     done: list[str] = []
 
@@ -217,7 +418,7 @@ def select_many(demos: Sequence[Demonstration], models: Sequence[str] | None = N
     fits = {m: outcomes[m][0] for m in candidates}
     metrics = {m: outcomes[m][1] for m in candidates}
     return [_selection({m: fits[m][i] for m in candidates}, {m: metrics[m][i] for m in candidates}, selector, config,
-                       estimate_noise(demos[i]), notes)
+                       estimate_noise(demos[i]), notes, demos[i], wrench and has_wrench(demos[i]))
             for i in range(len(demos))]
 
 
@@ -228,13 +429,15 @@ def select(demo: Demonstration, models: Sequence[str] | None = None, selector: s
 
 
 def fit_penalty(selections: Sequence[Selection], labels: Sequence[str],
-                betas=np.linspace(0.0, 3.0, 31), gammas=np.linspace(0.0, 1.0, 21)) -> tuple[float, float, float]:
+                betas=np.linspace(0.0, 3.0, 31), gammas=np.linspace(0.0, 1.0, 21),
+                counts: str = "effective", tie_break: str = "parsimony") -> tuple[float, float, float]:
     """Grid-search ``(beta, gamma)`` maximising penalised-selector accuracy on labelled
     selections; returns ``(beta, gamma, accuracy)`` (first best in grid order)."""
     kinematic = [likelihoods(s.kinematic_errors) for s in selections]
     best = (0.0, 0.0, -1.0)
     for beta, gamma in itertools.product(betas, gammas):
-        acc = float(np.mean([penalized_choice(lik, beta, gamma) == y for lik, y in zip(kinematic, labels)]))
+        acc = float(np.mean([penalized_choice(lik, beta, gamma, counts, tie_break) == y
+                             for lik, y in zip(kinematic, labels)]))
         if acc > best[2]:
             best = (float(beta), float(gamma), acc)
     return best

@@ -98,8 +98,8 @@ def selection_recordings(models: Sequence[str], population: Population | None = 
 
 def selection_study(recordings: Mapping[str, Sequence[Demonstration]] | None = None,
                     config: SelectionStudyConfig | None = None, progress: Progress = None) -> dict:
-    """Model selection by kinematic tallies, penalised kinematic likelihood and combined
-    tallies, on ``recordings`` (``{true model: demonstrations}``; default: the synthetic
+    """Model selection by kinematic tallies, penalised kinematic likelihood, combined
+    tallies, BIC (kinematic + wrench) and BIC (kinematic only), on ``recordings`` (``{true model: demonstrations}``; default: the synthetic
     population of ``config``).  Every candidate in ``config.models`` is fitted to every
     segment.  Returns labels, per-segment choices, the split, (beta, gamma), accuracies on
     the test split and its confusion matrices (rows: true model, columns: selected, in
@@ -128,14 +128,21 @@ def selection_study(recordings: Mapping[str, Sequence[Demonstration]] | None = N
             progress(f"selection study: {model} done ({len(idx)} segments)")
     train = [j for j, s in enumerate(split) if s == "train"]
     test = [j for j, s in enumerate(split) if s == "test"] or train
+    counts, tie_break = selection.param_counts, selection.tie_break
     beta, gamma, train_acc = fit_penalty([selections[j] for j in train], [labels[j] for j in train],
-                                         np.asarray(config.betas), np.asarray(config.gammas))
+                                         np.asarray(config.betas), np.asarray(config.gammas), counts, tie_break)
     choices = {"kinematic": [s.choices["kinematic"] for s in selections],
-               "penalized": [penalized_choice(likelihoods(s.kinematic_errors), beta, gamma) for s in selections],
-               "combined": [s.choices["combined"] for s in selections]}
+               "penalized": [penalized_choice(likelihoods(s.kinematic_errors), beta, gamma, counts, tie_break)
+                             for s in selections],
+               "combined": [s.choices["combined"] for s in selections],
+               "bic": [s.choices["bic"] for s in selections],
+               "bic_kinematic": [s.choices["bic_kinematic"] for s in selections]}
+    ties = {name: sum(1 for j in test if selections[j].ties.get(name)) for name in ("kinematic", "combined", "bic",
+                                                                                      "bic_kinematic")}
     classes = list(dict.fromkeys(list(config.models) + list(recordings)))
     result = {"classes": classes, "labels": labels, "split": split, "choices": choices,
-              "beta": beta, "gamma": gamma, "penalty_training_accuracy": train_acc, "accuracy": {}, "confusion": {}}
+              "beta": beta, "gamma": gamma, "penalty_training_accuracy": train_acc, "accuracy": {}, "confusion": {},
+              "test_segments_with_ties": ties}
     for name, picks in choices.items():
         result["accuracy"][name] = float(np.mean([picks[j] == labels[j] for j in test]))
         result["confusion"][name] = confusion_matrix([labels[j] for j in test], [picks[j] for j in test],

@@ -1,0 +1,83 @@
+"""Ties, parameter counts and the BIC selector's statistics (issue 14).  Host-only: no
+fitting, nothing compiled."""
+
+import numpy as np
+import pytest
+
+from cinfer_jax import selection
+from cinfer_jax.metrics import SampleMetrics
+
+
+def test_ties_are_reported_and_go_to_the_more_constrained_model():
+    choice, tied = selection.pick({"planar_relaxed": 0.5, "planar": 0.5})
+    assert choice == "planar" and set(tied) == {"planar", "planar_relaxed"}
+    # fewer DOF first (prismatic 1 DOF, 7 effective parameters beats prismatic_relaxed 4 DOF, 4)
+    assert selection.pick({"prismatic_relaxed": 0.5, "prismatic": 0.5})[0] == "prismatic"
+    # the paper's arbitrary order: the first listed, still reported as a tie
+    assert selection.pick({"planar_relaxed": 0.5, "planar": 0.5}, "order") == ("planar_relaxed",
+                                                                               ["planar_relaxed", "planar"])
+    assert selection.pick({"planar_relaxed": 0.6, "planar": 0.4}) == ("planar_relaxed", [])
+    with pytest.raises(ValueError, match="unknown tie_break"):
+        selection.pick({"planar": 1.0}, "coin")
+
+
+def test_penalty_counts_effective_or_paper_and_paper_config():
+    assert selection.param_count("axial_relaxed") == 6 and selection.param_count("axial_relaxed", "paper") == 8
+    lik = {"axial_relaxed": 0.5, "prismatic_relaxed": 0.5}
+    eff = selection.penalized_scores(lik, 0.0, 1.0)
+    paper = selection.penalized_scores(lik, 0.0, 1.0, "paper")
+    assert eff["axial_relaxed"] - paper["axial_relaxed"] == pytest.approx(-2.0)
+    cfg = selection.SelectionConfig.paper()
+    assert (cfg.tie_break, cfg.param_counts) == ("order", "paper")
+    assert selection.SelectionConfig().tie_break == "parsimony"
+    with pytest.raises(ValueError, match="unknown param_counts"):
+        selection.SelectionConfig(param_counts="chi")
+
+
+def _metrics(d_r, d_q, f_res, n_res):
+    z = np.zeros_like(d_r)
+    return SampleMetrics(d_r, d_q, z, z, f_res, n_res)
+
+
+UNITS = (1e-3, np.deg2rad(1.0), 0.3, 0.03)
+
+
+def test_bic_prefers_the_constrained_model_when_both_fit_and_the_relaxed_when_it_misfits():
+    """Planar data: planar_relaxed (1 residual row) fits the poses a little closer than
+    planar (3 rows) at the noise, but kinematic only the latent-coordinate Occam factor
+    (2 more DOF per sample) outweighs that, and with wrench the constraint moments about
+    the in-plane axes (0.05 N m here), which a point contact cannot transmit, do;
+    planar-relaxed data (rotation out of the plane): planar is far off and loses."""
+    rng = np.random.default_rng(0)
+    n = 400
+    noise = lambda rows: np.sqrt(np.sum(rng.normal(scale=0.3, size=(n, rows)) ** 2, axis=1))  # noqa: E731
+    zero = np.zeros(n)
+    planar_data = {"planar": _metrics(1e-3 * noise(1), np.deg2rad(1.0) * noise(2), 0.3 * noise(3), 0.03 * noise(3)),
+                   "planar_relaxed": _metrics(1e-3 * noise(1), zero, 0.3 * noise(3), 0.05 + 0.03 * noise(5))}
+    bic, kin = selection.bic_scores(planar_data, UNITS, log_width=2.0)
+    assert kin["planar"] > kin["planar_relaxed"] and bic["planar"] > bic["planar_relaxed"]
+    probs = selection.posterior(bic)
+    assert probs["planar"] > 0.99 and sum(probs.values()) == pytest.approx(1.0)
+    relaxed_data = dict(planar_data, planar=_metrics(1e-3 * noise(1), np.deg2rad(15.0) * np.abs(rng.normal(size=n)),
+                                                     0.3 * noise(3), 0.03 * noise(3)))
+    bic, kin = selection.bic_scores(relaxed_data, UNITS, log_width=2.0)
+    assert kin["planar_relaxed"] > kin["planar"] and bic["planar_relaxed"] > bic["planar"]
+    # pose only: the "with wrench" score is the kinematic one
+    bic, kin = selection.bic_scores(relaxed_data, UNITS, log_width=2.0, wrench=False)
+    assert bic == kin
+
+
+def test_bic_penalty_uses_effective_parameters_and_samples():
+    """Identical residuals: the scores differ by exactly (k_a - k_b) / 2 ln n (with
+    wrench, where DOF + k_eq = 6 for both)."""
+    n = 100
+    m = _metrics(np.full(n, 1e-4), np.zeros(n), np.full(n, 0.01), np.zeros(n))
+    bic, _ = selection.bic_scores({"axial_relaxed": m, "prismatic_relaxed": m}, UNITS, log_width=1.0)
+    assert bic["prismatic_relaxed"] - bic["axial_relaxed"] == pytest.approx(0.5 * (6 - 4) * np.log(n))
+
+
+def test_selection_output_names_ties():
+    sel = selection.Selection("planar", "combined", {"planar": 0.5, "planar_relaxed": 0.5}, {}, {}, {},
+                              {"combined": "planar"}, {}, ties={"combined": ["planar", "planar_relaxed"]})
+    assert sel.to_dict()["tie"] == ["planar", "planar_relaxed"]
+    assert sel.as_selector("combined").tie == ["planar", "planar_relaxed"]
