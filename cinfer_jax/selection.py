@@ -14,8 +14,10 @@ and turn the CEs into likelihoods ``L_m = CE_m^-1 / sum_m CE_m^-1``.  Five selec
   ``chi`` is the model's effective parameter count (free scalars after the unit and
   orthogonality conditions: 6 for axial_relaxed) or, with ``param_counts="paper"``, the
   paper's count (8 for axial_relaxed);
-* ``"bic"``: a robust Bayesian information criterion on the kinematic *and* wrench
-  residuals (:func:`bic_scores`), turned into posterior model probabilities;
+* ``"bic"``: a Bayesian information criterion on the kinematic *and* wrench residuals,
+  with a robust (Gaussian + uniform outlier) likelihood and the per-sample latent
+  coordinates integrated out (:func:`bic_scores`), turned into posterior model
+  probabilities;
 * ``"bic_kinematic"``: the same on the pose residuals alone (the selector for pose-only
   recordings).
 
@@ -211,78 +213,98 @@ def standardized_errors(metrics: SampleMetrics, units) -> tuple[np.ndarray, np.n
     return z_k, z_w
 
 
-def latent_width(demo: Demonstration, units) -> float:
-    """``ln W``: log prior width, in noise-scale units, of one latent coordinate.
+def _spread_log_width(values: np.ndarray, unit: float) -> float:
+    spread = float(np.sqrt(np.mean(np.var(values, axis=0)))) if len(values) > 1 else 0.0
+    return np.log(max(np.sqrt(12.0) * spread / unit, 1e-300))
 
-    The uniform prior of a latent pose coordinate spans the recording: its width is
-    ``sqrt(12)`` x the spread (the width of a uniform with that standard deviation) of
-    the positions (RMS over axes) over the length scale and of the orientations (RMS
-    angle from the mean) over the angle scale; a coordinate may be either, so ``ln W``
-    is the mean of the two logs, each floored at ``ln sqrt(pi)`` (a width below the
-    Occam factor's own ``sqrt(pi)`` carries no penalty)."""
-    length, angle = units[0], units[1]
-    r = np.asarray(demo.position, dtype=float)
-    spread_r = float(np.sqrt(np.mean(np.var(r, axis=0)))) if len(r) > 1 else 0.0
+
+def log_widths(demo: Demonstration, units) -> tuple[float, float]:
+    """``(ln W_pose, ln W_wrench)``: log prior widths, in noise-scale units, of one latent
+    coordinate of the pose and of the wrench, and of the outlier box per dimension.
+
+    A latent coordinate's uniform prior spans the recording: ``sqrt(12)`` x the spread
+    (the width of a uniform with that standard deviation) of the positions (RMS over
+    axes) over the length scale and of the orientations (RMS angle from the mean) over
+    the angle scale; a coordinate may be either, so ``ln W_pose`` is the mean of the two
+    logs.  Likewise forces and moments for ``ln W_wrench``.  Each log is floored at
+    ``ln sqrt(2 pi)``, where a Gaussian inlier is no more likely than the uniform."""
+    length, angle, force, moment = units
+    floor = 0.5 * np.log(2.0 * np.pi)
     q = np.asarray(demo.quat, dtype=float)
     q = q * np.where(q @ q[0] < 0.0, -1.0, 1.0)[:, None]
     mean = q.mean(axis=0)
     mean = mean / max(np.linalg.norm(mean), 1e-300)
     angles = 2.0 * np.arccos(np.clip(np.abs(q @ mean), 0.0, 1.0))
-    spread_q = float(np.sqrt(np.mean(angles**2)))
-    floor = 0.5 * np.log(np.pi)
-    logs = [max(floor, np.log(max(np.sqrt(12.0) * x / u, 1e-300))) for x, u in ((spread_r, length), (spread_q, angle))]
-    return float(np.mean(logs)) - floor
+    rot = np.log(max(np.sqrt(12.0) * float(np.sqrt(np.mean(angles**2))) / angle, 1e-300))
+    pose = [_spread_log_width(np.asarray(demo.position, dtype=float), length), rot]
+    wrench = [_spread_log_width(np.asarray(demo.force, dtype=float), force),
+              _spread_log_width(np.asarray(demo.moment, dtype=float), moment)]
+    return float(np.mean([max(floor, x) for x in pose])), float(np.mean([max(floor, x) for x in wrench]))
 
 
-def bic_scores(metrics: Mapping[str, SampleMetrics], units, log_width: float,
-               wrench: bool = True) -> tuple[dict[str, float], dict[str, float]]:
+OUTLIER_FRACTION = 0.05
+
+
+def bic_scores(metrics: Mapping[str, SampleMetrics], units, widths: tuple[float, float],
+               wrench: bool = True, outlier_fraction: float = OUTLIER_FRACTION) -> tuple[dict, dict]:
     """``(with wrench, kinematic only)`` BIC log-evidence per model (higher is better).
 
-    **Likelihood.**  Per sample ``i`` the data are a pose (6-D) and, with a sensor, a
-    wrench (6-D).  Model ``m`` explains the pose by its closest pose on the constraint
-    (``D_r, D_q``, :mod:`cinfer_jax.metrics`) and the wrench by the best constraint
-    force ``Phi^T lam`` plus friction (the residual norms ``|F_res|, |N_res|``).  Both are
-    measured in the fit's noise scales (:func:`residual_scales`: 2.5-4x the recording's
-    estimated per-axis noise), giving squared standardized residuals ``z``
-    (:func:`standardized_errors`).  The log-likelihood is robust, with the M-estimator
-    the fit uses: ``ln L = -sum_i rho(z_i)``, ``rho(z) = ln(1 + z)`` (Cauchy; IRLS with
-    weights ``1 / (1 + E)`` minimises it).  ``rho(z) ~ z`` for small ``z``, the Gaussian
-    ``exp(-|r|^2 / s^2)``, and grows only logarithmically for outliers (free-space
-    samples, a slip), so one bad stretch cannot decide a selection.  It is a
-    pseudo-likelihood (its density is not normalisable in 3 or more dimensions); the
-    normaliser would be the same for every model, as the data and the scales are.
-    With wrench ``z = z_kin + z_wrench`` (the fit's ``E_i``); kinematic only ``z = z_kin``.
+    **Data and residuals.**  Per sample ``i`` the data are a pose (6-D) and, with a
+    sensor, a wrench (6-D).  Model ``m`` explains the pose by its closest pose on the
+    constraint (``D_r, D_q``, :mod:`cinfer_jax.metrics`) and the wrench by the best
+    constraint force ``Phi^T lam`` plus friction (residual norms ``|F_res|, |N_res|``),
+    all at the fitted geometry.  Residuals are measured in the fit's noise scales ``s``
+    (:func:`residual_scales`: 2.5-4x the recording's estimated per-axis noise, what the
+    fit treats as a typical residual), giving ``z = |r|^2 / s^2``
+    (:func:`standardized_errors`).
 
-    **Penalty.**  ``-(k_m / 2) ln n`` with ``k_m`` the model's *effective* parameter
-    count and ``n`` the number of samples (each sample is one observation of the pose,
-    and of the wrench; counting residual rows instead would treat the rows of one
-    sample as independent observations of the parameters, which they are not).
+    **Likelihood (robust).**  Each sample is, with probability ``1 - eps``, Gaussian
+    about the model (per-axis standard deviation ``s``) and otherwise an outlier, uniform
+    over the recording's extent (``eps`` = ``outlier_fraction``, 5 %).  This is the
+    robust likelihood used; the fit's Cauchy M-estimator (``rho = ln(1 + z)``) was
+    tried first and measured unusable for selection: its tail is so light a penalty
+    that a 1-DOF model "explained" every pose-only demonstration at the cost of
+    ``ln z`` per sample (24-segment development set, seeds 200-202: kinematic-only BIC
+    accuracy 0.25).  The mixture's per-sample cost of an outlier is bounded, and the
+    same for every model, so a slip or a free-space stretch cannot decide a selection.
 
-    **Latent coordinates** (the statistics of geometric fitting, Kanatani's geometric
-    AIC/MDL).  The closest pose has ``DOF(m)`` free coordinates per sample and the
-    constraint force ``k_eq(m)`` multipliers, all fitted to that one sample.  Profile
+    **Latent coordinates** (the statistics of geometric fitting: Kanatani's geometric
+    AIC / MDL).  The closest pose has ``DOF(m)`` free coordinates per sample and the
+    constraint force ``k_eq(m)`` multipliers, each fitted to one sample.  Profile
     likelihood over them always favours more of them (a relaxed constraint is never
-    further from the data than its rigid version), and the BIC's ``ln n`` is wrong for a
-    parameter fitted to one observation.  Each such coordinate is integrated out
-    instead under a uniform prior of width ``W`` (:func:`latent_width`, the recording's
-    extent in noise-scale units), an Occam factor ``sqrt(pi) / W`` per coordinate per
-    sample: ``-n c_m ln W`` with ``c_m = DOF(m)`` kinematic only, ``DOF(m) + k_eq(m)``
-    with wrench.  For the built-in models ``DOF + k_eq = 6`` for every model (the
-    constraint splits the 6-D twist and wrench spaces in complementary parts), so with
-    wrench this term is the same for all and the BIC is the ordinary one; without
-    wrench it is what stops the relaxed model from always winning.
+    further from the data than its rigid version) and the BIC's ``ln n`` is wrong for a
+    parameter of one observation, so each is integrated out under a uniform prior of
+    width ``W`` (:func:`log_widths`).  Per sample, in units of ``s``::
+
+        ln p_in  = -z_pose / 2 - (6 - DOF) ln sqrt(2 pi) - DOF ln W_pose
+                   [- z_wrench / 2 - (6 - k_eq) ln sqrt(2 pi) - k_eq ln W_wrench]
+        ln p_out = -6 ln W_pose [- 6 ln W_wrench]
+        ln L_i   = ln((1 - eps) p_in + eps p_out)
+
+    (the bracketed wrench terms with wrench).  **Penalty**: ``-(k_m / 2) ln n``, ``k_m``
+    the model's *effective* parameter count (:attr:`ConstraintModel.num_effective_params`),
+    ``n`` the number of samples: each sample is one observation of the parameters (the
+    rows of one sample are not independent observations of them).  The score is
+    ``sum_i ln L_i - (k_m / 2) ln n``; :func:`posterior` turns scores into posterior model
+    probabilities (equal priors).
     """
-    z_parts = {m: standardized_errors(metrics[m], units) for m in metrics}
+    c = 0.5 * np.log(2.0 * np.pi)
+    w_pose, w_wrench = widths
+    log_in_weight, log_out_weight = np.log1p(-outlier_fraction), np.log(outlier_fraction)
     with_wrench, kinematic = {}, {}
-    for m, (z_k, z_w) in z_parts.items():
+    for m, sample in metrics.items():
         model = get_model(m)
+        z_k, z_w = standardized_errors(sample, units)
         n = max(len(z_k), 1)
         penalty = 0.5 * model.num_effective_params * np.log(n)
-        k_ll = -float(np.sum(np.log1p(z_k)))
-        kinematic[m] = k_ll - penalty - n * model.dof * log_width
+        dof, k_eq = model.dof, model.num_equations
+        kin_in = -0.5 * z_k - (6 - dof) * c - dof * w_pose
+        kin_out = -6.0 * w_pose
+        kinematic[m] = float(np.sum(np.logaddexp(log_in_weight + kin_in, log_out_weight + kin_out))) - penalty
         if wrench:
-            with_wrench[m] = -float(np.sum(np.log1p(z_k + z_w))) - penalty \
-                - n * (model.dof + model.num_equations) * log_width
+            both_in = kin_in - 0.5 * z_w - (6 - k_eq) * c - k_eq * w_wrench
+            both_out = kin_out - 6.0 * w_wrench
+            with_wrench[m] = float(np.sum(np.logaddexp(log_in_weight + both_in, log_out_weight + both_out))) - penalty
         else:
             with_wrench[m] = kinematic[m]
     return with_wrench, kinematic
@@ -355,8 +377,8 @@ def _selection(fits: dict[str, FitResult], metrics: dict[str, SampleMetrics], se
     kinematic = {m: combined_error(metrics[m], thresholds, kinematic_only=True) for m in fits}
     lik_c, lik_k = likelihoods(combined), likelihoods(kinematic)
     units = residual_scales(config.fit.scales, noise)
-    log_width = latent_width(demo, units) if demo is not None else 0.0
-    bic_w, bic_k = bic_scores(metrics, units, log_width, wrench=wrench)
+    widths = log_widths(demo, units) if demo is not None else (0.5 * np.log(2 * np.pi),) * 2
+    bic_w, bic_k = bic_scores(metrics, units, widths, wrench=wrench)
     post = {"bic": posterior(bic_w), "bic_kinematic": posterior(bic_k)}
     tb = config.tie_break
     picked = {"combined": pick(lik_c, tb), "kinematic": pick(lik_k, tb),

@@ -167,7 +167,11 @@ class SituatedStudyConfig:
 MISSED, REJECTED, EXTRANEOUS = "missed", "rejected", "extraneous"
 
 
-def situated_study(config: SituatedStudyConfig | None = None, progress: Progress = None) -> dict:
+STUDY_SELECTORS = ("combined", "penalized", "bic", "bic_kinematic")
+
+
+def situated_study(config: SituatedStudyConfig | None = None, progress: Progress = None,
+                   selectors: Sequence[str] | None = None, pose_only: bool = False) -> dict:
     """End-to-end inference on espresso-like composites.
 
     Each true constraint is matched to the found or rejected segment that overlaps it
@@ -176,45 +180,83 @@ def situated_study(config: SituatedStudyConfig | None = None, progress: Progress
     Segments overlapping no true constraint are extraneous: the matrix's last row,
     ``"extraneous"``, counts them under ``"rejected"`` (correct) or under the model
     wrongly kept for them (false positives).
+
+    ``selectors``: also score these selectors on the same fits (one fit per segment,
+    :func:`cinfer_jax.segmentation.infer_selectors`); their results are under
+    ``"by_selector"``.  ``pose_only``: also select, with the pose-only selectors
+    (penalized kinematic and kinematic-only BIC), on each true constraint span stripped
+    of its wrench (segmentation needs the wrench, so the spans are given), under
+    ``"pose_only"``.
     """
+    from cinfer_jax.segmentation import infer_selectors  # noqa: PLC0415
+
     config = config or SituatedStudyConfig()
+    main = config.inference.selector
+    names = list(dict.fromkeys([main] + list(selectors or ())))
     classes = list(config.inference.selection.models or ESPRESSO_MODELS)
     columns = classes + [MISSED, REJECTED]
     rows = classes + [EXTRANEOUS]
-    matrix = np.zeros((len(rows), len(columns)), dtype=int)
-    correct = total = extraneous_rejected = false_positives = 0
+    tally = {n: {"matrix": np.zeros((len(rows), len(columns)), dtype=int), "correct": 0, "total": 0,
+                 "extraneous_rejected": 0, "false_positives": 0, "ties": 0} for n in names}
     per_demo = []
+    pose_pieces, pose_labels = [], []
     seeds = config.population.seeds("espresso")
     for k, seed in enumerate(seeds):
         demo, spans = espresso_task(seed, config.lift_cup_probability, config.population.synthetic,
                                     duration=config.piece_seconds)
-        inference = infer(demo, config=config.inference, seed=k)
-        found = [((s.start_index, s.end_index), s.model) for s in inference.segments]
-        dropped = [((r.start_index, r.end_index), REJECTED) for r in inference.rejected]
+        inferences = infer_selectors(demo, config=config.inference, seed=k, selectors=tuple(names))
         truths = [s for s in spans if s.kind == "constraint"]
-        for span in truths:
-            best, best_iou = (None, MISSED), 0.0
-            for seg in found + dropped:
-                iou = span_iou(seg[0], (span.start_index, span.end_index))
-                if iou > best_iou:
-                    best, best_iou = seg, iou
-            label = best[1] if best_iou >= config.min_iou else MISSED
-            matrix[classes.index(span.model), columns.index(label)] += 1
-            total += 1
-            correct += label == span.model
         true_spans = [(s.start_index, s.end_index) for s in truths]
-        for seg in found + dropped:
-            if all(span_iou(seg[0], t) < config.min_iou for t in true_spans):
-                matrix[-1, columns.index(seg[1])] += 1
-                if seg[1] == REJECTED:
-                    extraneous_rejected += 1
-                else:
-                    false_positives += 1
-        per_demo.append({"seed": seed, "constraints": [s.model for s in truths],
-                         "segments": [m for _, m in found], "rejected": len(dropped)})
-        if progress:
-            progress(f"situated study: demonstration {k + 1}/{len(seeds)}: true {[s.model for s in truths]}, "
-                     f"found {[m for _, m in found]}, {len(dropped)} rejected")
-    return {"classes": classes, "rows": rows, "columns": columns, "confusion": matrix.tolist(), "correct": correct,
-            "constraints": total, "extraneous_rejected": extraneous_rejected, "false_positives": false_positives,
-            "demonstrations": per_demo}
+        for name, inference in inferences.items():
+            t = tally[name]
+            found = [((s.start_index, s.end_index), s.model) for s in inference.segments]
+            dropped = [((r.start_index, r.end_index), REJECTED) for r in inference.rejected]
+            t["ties"] += sum(1 for s in inference.segments if s.selection.tie)
+            for span in truths:
+                best, best_iou = (None, MISSED), 0.0
+                for seg in found + dropped:
+                    iou = span_iou(seg[0], (span.start_index, span.end_index))
+                    if iou > best_iou:
+                        best, best_iou = seg, iou
+                label = best[1] if best_iou >= config.min_iou else MISSED
+                t["matrix"][classes.index(span.model), columns.index(label)] += 1
+                t["total"] += 1
+                t["correct"] += label == span.model
+            for seg in found + dropped:
+                if all(span_iou(seg[0], s) < config.min_iou for s in true_spans):
+                    t["matrix"][-1, columns.index(seg[1])] += 1
+                    if seg[1] == REJECTED:
+                        t["extraneous_rejected"] += 1
+                    else:
+                        t["false_positives"] += 1
+            if name == main:
+                per_demo.append({"seed": seed, "constraints": [s.model for s in truths],
+                                 "segments": [m for _, m in found], "rejected": len(dropped)})
+                if progress:
+                    progress(f"situated study: demonstration {k + 1}/{len(seeds)}: true {[s.model for s in truths]}, "
+                             f"found {[m for _, m in found]}, {len(dropped)} rejected")
+        if pose_only:
+            for span in truths:
+                piece = demo[span.start_index:span.end_index]
+                zero = np.zeros((len(piece), 3))
+                pose_pieces.append(Demonstration.from_arrays(piece.time, piece.position, piece.quat, zero, zero))
+                pose_labels.append(span.model)
+
+    def summary(t):
+        return {"confusion": t["matrix"].tolist(), "correct": t["correct"], "constraints": t["total"],
+                "extraneous_rejected": t["extraneous_rejected"], "false_positives": t["false_positives"],
+                "segments_with_ties": t["ties"]}
+
+    result = {"classes": classes, "rows": rows, "columns": columns, **summary(tally[main]), "selector": main,
+              "demonstrations": per_demo}
+    if selectors:
+        result["by_selector"] = {n: summary(tally[n]) for n in names}
+    if pose_only and pose_pieces:
+        selection = dataclasses.replace(config.inference.selection, models=tuple(classes))
+        sels = select_many(pose_pieces, selector="bic_kinematic", config=selection)
+        result["pose_only"] = {
+            "spans": len(pose_pieces),
+            "correct": {n: int(sum(s.choices[n] == y for s, y in zip(sels, pose_labels)))
+                        for n in ("penalized", "bic_kinematic")},
+            "ties": {n: int(sum(1 for s in sels if s.ties.get(n))) for n in ("penalized", "bic_kinematic")}}
+    return result

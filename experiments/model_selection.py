@@ -7,7 +7,8 @@
 Segments of 3.33 s from demonstrations of every model, every candidate fitted
 kinematically (as in the paper), then selected by kinematic tallies, by the penalised
 kinematic likelihood (beta, gamma grid-searched on a training split of 10 segments per
-model) and by combined kinematic + wrench tallies.  Writes ``results.json`` (accuracies,
+model), by combined kinematic + wrench tallies and by the robust BIC on kinematic + wrench
+and on kinematic residuals (:mod:`cinfer_jax.selection`).  Writes ``results.json`` (accuracies,
 beta, gamma, confusion matrices on the test split), ``choices.csv`` and
 ``model_selection.png`` in the Hydra output directory.
 """
@@ -25,7 +26,8 @@ from launch import launch
 import schema
 from cinfer_jax import plotting, studies
 
-TITLES = {"kinematic": "kinematic", "penalized": "penalised kinematic", "combined": "kinematic + wrench"}
+TITLES = {"kinematic": "kinematic", "penalized": "penalised kinematic", "combined": "kinematic + wrench",
+          "bic": "BIC (kinematic + wrench)", "bic_kinematic": "BIC (kinematic only)"}
 
 
 def study_config(cfg: DictConfig) -> studies.SelectionStudyConfig:
@@ -51,7 +53,7 @@ def run(cfg: DictConfig, out_dir: Path) -> dict:
         panels = [(result["confusion"][k], classes, classes,
                    f"{TITLES[k]}: {result['accuracy'][k]:.2f}"
                    + (f"\n(beta {result['beta']:.2f}, gamma {result['gamma']:.2f})" if k == "penalized" else ""))
-                  for k in ("kinematic", "penalized", "combined")]
+                  for k in TITLES]
         result["figure"] = plotting.plot_confusions(panels, out_dir / "model_selection.png",
                                                     "model selection accuracy (test split)")
     return result

@@ -54,16 +54,16 @@ def test_bic_prefers_the_constrained_model_when_both_fit_and_the_relaxed_when_it
     zero = np.zeros(n)
     planar_data = {"planar": _metrics(1e-3 * noise(1), np.deg2rad(1.0) * noise(2), 0.3 * noise(3), 0.03 * noise(3)),
                    "planar_relaxed": _metrics(1e-3 * noise(1), zero, 0.3 * noise(3), 0.05 + 0.03 * noise(5))}
-    bic, kin = selection.bic_scores(planar_data, UNITS, log_width=2.0)
+    bic, kin = selection.bic_scores(planar_data, UNITS, widths=(4.0, 4.0))
     assert kin["planar"] > kin["planar_relaxed"] and bic["planar"] > bic["planar_relaxed"]
     probs = selection.posterior(bic)
     assert probs["planar"] > 0.99 and sum(probs.values()) == pytest.approx(1.0)
     relaxed_data = dict(planar_data, planar=_metrics(1e-3 * noise(1), np.deg2rad(15.0) * np.abs(rng.normal(size=n)),
                                                      0.3 * noise(3), 0.03 * noise(3)))
-    bic, kin = selection.bic_scores(relaxed_data, UNITS, log_width=2.0)
+    bic, kin = selection.bic_scores(relaxed_data, UNITS, widths=(4.0, 4.0))
     assert kin["planar_relaxed"] > kin["planar"] and bic["planar_relaxed"] > bic["planar"]
     # pose only: the "with wrench" score is the kinematic one
-    bic, kin = selection.bic_scores(relaxed_data, UNITS, log_width=2.0, wrench=False)
+    bic, kin = selection.bic_scores(relaxed_data, UNITS, widths=(4.0, 4.0), wrench=False)
     assert bic == kin
 
 
@@ -72,7 +72,7 @@ def test_bic_penalty_uses_effective_parameters_and_samples():
     wrench, where DOF + k_eq = 6 for both)."""
     n = 100
     m = _metrics(np.full(n, 1e-4), np.zeros(n), np.full(n, 0.01), np.zeros(n))
-    bic, _ = selection.bic_scores({"axial_relaxed": m, "prismatic_relaxed": m}, UNITS, log_width=1.0)
+    bic, _ = selection.bic_scores({"axial_relaxed": m, "prismatic_relaxed": m}, UNITS, widths=(3.0, 3.0))
     assert bic["prismatic_relaxed"] - bic["axial_relaxed"] == pytest.approx(0.5 * (6 - 4) * np.log(n))
 
 
