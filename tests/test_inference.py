@@ -92,6 +92,10 @@ def test_select_api_and_unknown_names():
     sel = cj.select(demo[:400], models=["prismatic", "prismatic_relaxed"], config=FAST)
     assert sel.model == "prismatic" and set(sel.likelihoods) == {"prismatic", "prismatic_relaxed"}
     assert abs(sum(sel.likelihoods.values()) - 1) < 1e-12
+    out = sel.to_dict()
+    assert out["tie"] == sel.tie and set(out["choices"]) == set(selection.SELECTORS)
+    bic = sel.as_selector("bic")
+    assert bic.model == sel.choices["bic"] == "prismatic" and abs(sum(bic.likelihoods.values()) - 1) < 1e-12
     with pytest.raises(cj.UnknownModelError):
         cj.select(demo, models=["drawer"])
     with pytest.raises(ValueError, match="unknown selector"):

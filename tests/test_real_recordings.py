@@ -130,6 +130,11 @@ def test_pose_only_recording_fits_kinematically_and_selects_penalized():
     assert sel.selector == "penalized" and sel.notes and "pose-only" in sel.to_dict()["notes"][0]
     assert all(f.method == "kinematic" for f in sel.fits.values())
     assert sel.model == "prismatic"
+    # the BIC selector on a pose-only recording: the kinematic-only BIC, said so
+    bic = cj.select(pose_only, models=["prismatic", "point_on_plane"], selector="bic")
+    assert bic.selector == "bic_kinematic" and "BIC" in bic.to_dict()["notes"][0]
+    assert bic.model == "prismatic" and bic.bic == bic.bic_kinematic
+    assert abs(sum(bic.likelihoods.values()) - 1) < 1e-12 and bic.to_dict()["tie"] == []
 
 
 def test_paper_literal_scales():

@@ -81,3 +81,24 @@ def test_selection_output_names_ties():
                               {"combined": "planar"}, {}, ties={"combined": ["planar", "planar_relaxed"]})
     assert sel.to_dict()["tie"] == ["planar", "planar_relaxed"]
     assert sel.as_selector("combined").tie == ["planar", "planar_relaxed"]
+
+
+def test_bic_outliers_cost_a_bounded_amount_the_same_for_every_model():
+    """A stretch of free-space samples (far from every model) shifts every model's score
+    by about the same bounded amount (at most the outlier cost ``6 ln W + ln(1/eps)``
+    per sample), so it does not change the choice."""
+    rng = np.random.default_rng(1)
+    n = 300
+    noise = lambda rows: np.sqrt(np.sum(rng.normal(scale=0.3, size=(n, rows)) ** 2, axis=1))  # noqa: E731
+    truth = _metrics(1e-3 * noise(1), np.deg2rad(1.0) * noise(2), 0.3 * noise(3), 0.03 * noise(3))
+    other = _metrics(1e-3 * noise(1), np.deg2rad(1.0) * noise(2), 0.3 * noise(3), 0.03 * (1.5 + noise(3)))
+    clean, _ = selection.bic_scores({"planar": truth, "planar_relaxed": other}, UNITS, widths=(4.0, 4.0))
+    far = np.zeros(n, dtype=bool)
+    far[:60] = True  # 20 % free space: 5 cm / 40 deg away for planar, 3 cm for the relaxed model
+    truth_far = truth._replace(d_r=np.where(far, 0.05, truth.d_r), d_q=np.where(far, np.deg2rad(40), truth.d_q))
+    other_far = other._replace(d_r=np.where(far, 0.03, other.d_r))
+    dirty, _ = selection.bic_scores({"planar": truth_far, "planar_relaxed": other_far}, UNITS, widths=(4.0, 4.0))
+    assert clean["planar"] > clean["planar_relaxed"] and dirty["planar"] > dirty["planar_relaxed"]
+    shift = {m: clean[m] - dirty[m] for m in clean}
+    assert 0 < shift["planar"] < 60 * (6 * 4.0 + np.log(20.0)) + 1e-9
+    assert abs(shift["planar"] - shift["planar_relaxed"]) < 0.2 * shift["planar"]
