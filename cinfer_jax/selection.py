@@ -202,6 +202,28 @@ def residual_scales(scales: ObjectiveScales, noise: NoiseModel | None) -> tuple[
             max(scales.force, k["force_scale"] * n.force), max(scales.moment, k["moment_scale"] * n.moment))
 
 
+def bic_units(scales: ObjectiveScales, noise: NoiseModel | None) -> tuple[float, float, float, float]:
+    """``(length m, angle rad, force N, moment N m)``: the per-axis standard deviations
+    the BIC's Gaussian assumes.
+
+    Pose: the recording's estimated per-axis noise (:func:`cinfer_jax.noise.estimate_noise`),
+    floored at the fit's constant scales over their noise multiples (1 mm / 2.5 = 0.4 mm,
+    1 deg / 2.5 = 0.4 deg): the true model's closest-pose residual *is* the motion-capture
+    noise.  Wrench: the fit's effective scales (:func:`residual_scales`, 0.3 N and
+    0.03 N m at the synthetic noise), because the true model's wrench residual is not the
+    sensor noise (0.05 N) but that plus the error of removing friction along an estimated
+    direction of motion (0.35 N for a 5 deg direction error on 4 N; see
+    :mod:`cinfer_jax.objectives`), which the sensor-noise estimate does not see.
+    (The first version measured the pose residuals in the fit's scales too, 2.5-3.3x the
+    noise: at 10x noise it took out-of-plane rotations of a few scales for noise and chose
+    the rigid model; see the README's selector section.)"""
+    k = MULTIPLES
+    n = noise if (scales.adaptive and noise is not None) else NoiseModel()
+    fit_units = residual_scales(scales, noise)
+    return (max(scales.length / k["length_scale"], n.position), max(scales.angle / k["angle_scale"], n.orientation),
+            fit_units[2], fit_units[3])
+
+
 def standardized_errors(metrics: SampleMetrics, units) -> tuple[np.ndarray, np.ndarray]:
     """Per sample ``(z_kin, z_wrench)``: ``(D_r / length)^2 + (D_q / angle)^2`` and
     ``(|F_res| / force)^2 + (|N_res| / moment)^2`` (squared standardized residuals)."""
@@ -253,10 +275,9 @@ def bic_scores(metrics: Mapping[str, SampleMetrics], units, widths: tuple[float,
     sensor, a wrench (6-D).  Model ``m`` explains the pose by its closest pose on the
     constraint (``D_r, D_q``, :mod:`cinfer_jax.metrics`) and the wrench by the best
     constraint force ``Phi^T lam`` plus friction (residual norms ``|F_res|, |N_res|``),
-    all at the fitted geometry.  Residuals are measured in the fit's noise scales ``s``
-    (:func:`residual_scales`: 2.5-4x the recording's estimated per-axis noise, what the
-    fit treats as a typical residual), giving ``z = |r|^2 / s^2``
-    (:func:`standardized_errors`).
+    all at the fitted geometry.  Residuals are measured in per-axis standard deviations
+    ``s`` (:func:`bic_units`: the recording's estimated noise for the pose, the fit's
+    wrench scales for the wrench), giving ``z = |r|^2 / s^2`` (:func:`standardized_errors`).
 
     **Likelihood (robust).**  Each sample is, with probability ``1 - eps``, Gaussian
     about the model (per-axis standard deviation ``s``) and otherwise an outlier, uniform
@@ -376,7 +397,7 @@ def _selection(fits: dict[str, FitResult], metrics: dict[str, SampleMetrics], se
     combined = {m: combined_error(metrics[m], thresholds) for m in fits}
     kinematic = {m: combined_error(metrics[m], thresholds, kinematic_only=True) for m in fits}
     lik_c, lik_k = likelihoods(combined), likelihoods(kinematic)
-    units = residual_scales(config.fit.scales, noise)
+    units = bic_units(config.fit.scales, noise)
     widths = log_widths(demo, units) if demo is not None else (0.5 * np.log(2 * np.pi),) * 2
     bic_w, bic_k = bic_scores(metrics, units, widths, wrench=wrench)
     post = {"bic": posterior(bic_w), "bic_kinematic": posterior(bic_k)}
