@@ -73,6 +73,7 @@ def test_combined_selection_accuracy(selections):
     sels, labels = selections
     acc = {k: np.mean([s.choices[k] == y for s, y in zip(sels, labels)]) for k in selection.SELECTORS}
     assert acc["combined"] >= 0.9, acc
+    assert acc["bic"] >= acc["combined"], acc  # the likelihood-based selector, with wrench
     # the kinematic-only selector confuses rigid models with their more general relatives
     assert acc["kinematic"] < acc["combined"] - 0.3, acc
     confused = {(y, s.choices["kinematic"]) for s, y in zip(sels, labels) if s.choices["kinematic"] != y}
