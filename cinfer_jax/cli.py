@@ -360,7 +360,8 @@ def cmd_demo(args) -> int:
         lik = ", ".join(f"{m}={p:.2f}" for m, p in sorted(seg.likelihoods.items(), key=lambda kv: -kv[1])[:3])
         geo = "; ".join(f"{k}=" + np.array2string(np.asarray(v), precision=3, suppress_small=True)
                         for k, v in seg.geometry.items())
-        print(f"  {seg.start_time:6.2f}-{seg.end_time:6.2f}    {seg.model:<18} {lik:<44} {geo}")
+        name = seg.model + (f" (tie: {', '.join(seg.selection.tie)})" if seg.selection.tie else "")
+        print(f"  {seg.start_time:6.2f}-{seg.end_time:6.2f}    {name:<18} {lik:<44} {geo}")
     for rej in inference.rejected:
         print(f"  {demo.time[rej.start_index]:6.2f}-{demo.time[rej.end_index - 1]:6.2f}    rejected: {rej.reason}")
     print(f"time: {elapsed:.1f} s")
