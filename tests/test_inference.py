@@ -74,10 +74,15 @@ def test_combined_selection_accuracy(selections):
     acc = {k: np.mean([s.choices[k] == y for s, y in zip(sels, labels)]) for k in selection.SELECTORS}
     assert acc["combined"] >= 0.9, acc
     assert acc["bic"] >= acc["combined"], acc  # the likelihood-based selector, with wrench
-    # the kinematic-only selector confuses rigid models with their more general relatives
-    assert acc["kinematic"] < acc["combined"] - 0.3, acc
-    confused = {(y, s.choices["kinematic"]) for s, y in zip(sels, labels) if s.choices["kinematic"] != y}
-    assert ("planar", "point_on_plane") in confused or ("planar", "planar_relaxed") in confused
+    # the kinematic tallies tie rigid models with their more general relatives: reported as
+    # ties, and broken towards the rigid one (issue 14); the paper's first-listed
+    # tie-break confuses them
+    assert acc["kinematic"] < acc["combined"], acc
+    assert sum(1 for s in sels if s.ties.get("kinematic")) >= len(sels) // 3
+    order = [selection.pick(selection.likelihoods(s.kinematic_errors), "order")[0] for s in sels]
+    assert np.mean([p == y for p, y in zip(order, labels)]) < acc["combined"] - 0.3, acc
+    confused = {(y, p) for p, y in zip(order, labels) if p != y}
+    assert ("planar", "point_on_plane") in confused or ("planar_relaxed", "point_on_plane") in confused
 
 
 def test_fit_penalty_grid_search(selections):
