@@ -73,10 +73,16 @@ def test_combined_selection_accuracy(selections):
     sels, labels = selections
     acc = {k: np.mean([s.choices[k] == y for s, y in zip(sels, labels)]) for k in selection.SELECTORS}
     assert acc["combined"] >= 0.9, acc
-    # the kinematic-only selector confuses rigid models with their more general relatives
-    assert acc["kinematic"] < acc["combined"] - 0.3, acc
-    confused = {(y, s.choices["kinematic"]) for s, y in zip(sels, labels) if s.choices["kinematic"] != y}
-    assert ("planar", "point_on_plane") in confused or ("planar", "planar_relaxed") in confused
+    assert acc["bic"] >= acc["combined"], acc  # the likelihood-based selector, with wrench
+    # the kinematic tallies tie rigid models with their more general relatives: reported as
+    # ties, and broken towards the rigid one (issue 14); the paper's first-listed
+    # tie-break confuses them
+    assert acc["kinematic"] < acc["combined"], acc
+    assert sum(1 for s in sels if s.ties.get("kinematic")) >= len(sels) // 3
+    order = [selection.pick(selection.likelihoods(s.kinematic_errors), "order")[0] for s in sels]
+    assert np.mean([p == y for p, y in zip(order, labels)]) < acc["combined"] - 0.3, acc
+    confused = {(y, p) for p, y in zip(order, labels) if p != y}
+    assert ("planar", "point_on_plane") in confused or ("planar_relaxed", "point_on_plane") in confused
 
 
 def test_fit_penalty_grid_search(selections):
@@ -92,6 +98,10 @@ def test_select_api_and_unknown_names():
     sel = cj.select(demo[:400], models=["prismatic", "prismatic_relaxed"], config=FAST)
     assert sel.model == "prismatic" and set(sel.likelihoods) == {"prismatic", "prismatic_relaxed"}
     assert abs(sum(sel.likelihoods.values()) - 1) < 1e-12
+    out = sel.to_dict()
+    assert out["tie"] == sel.tie and set(out["choices"]) == set(selection.SELECTORS)
+    bic = sel.as_selector("bic")
+    assert bic.model == sel.choices["bic"] == "prismatic" and abs(sum(bic.likelihoods.values()) - 1) < 1e-12
     with pytest.raises(cj.UnknownModelError):
         cj.select(demo, models=["drawer"])
     with pytest.raises(ValueError, match="unknown selector"):
