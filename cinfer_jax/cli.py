@@ -216,7 +216,11 @@ def cmd_fit(args) -> int:
               "(--wrench-frame, --sensor-pose), units (--units), or the wrong model", file=sys.stderr)
     print(json.dumps({k: out[k] for k in ("model", "method", "objective", "params", "geometry")} |
                      {"status": out["status"], "num_samples": out["num_samples"], "noise": out["noise"],
-                      "quality": out["quality"], "recording": info}))
+                      "quality": out["quality"], "uncertainty": out["uncertainty"], "recording": info}))
+    if args.figure:
+        from cinfer_jax.plotting import plot_fit  # noqa: PLC0415
+
+        _log(f"figure: {plot_fit(demo, result, args.figure)}")
     return 0
 
 
@@ -495,6 +499,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--irls-iterations", type=_positive_int, default=10, metavar="N",
                    help="robust reweighting iterations (default 10)")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the restarts (default 0)")
+    p.add_argument("--figure", default=None, metavar="FIG.png",
+                   help="write a figure of the fit here (trajectory, constraint, 95%% error cones of its directions)")
     p.set_defaults(func=cmd_fit)
 
     for name, func, text in [("select", cmd_select, "select the best model for a recording (one segment)"),

@@ -39,6 +39,7 @@ from cinfer_jax.batch import (  # noqa: F401  (re-exported: the fitting API take
     DataStats, SampleBatch, batch_from_demo, bucket_size, data_stats, stack_batches, subsample, take)
 from cinfer_jax.data import Demonstration
 from cinfer_jax.models.base import ConstraintModel, get_model
+from cinfer_jax.uncertainty import param_names, standard_errors
 from cinfer_jax.objectives import (
     Method, ObjectiveScales, combined_errors, objective, paper_errors, residuals, sample_terms)
 
@@ -109,7 +110,7 @@ class IRLSResult(NamedTuple):
     robust_loss: jnp.ndarray  # () mean Cauchy loss log(1 + E_i) over the real samples
     # Filled by fit_lanes (None elsewhere): what a FitResult reports, computed in the
     # fitting program itself so a fit needs no second compiled program.
-    summary: tuple | None = None  # (K_error, W_error, geometry, quality (4,)), see _summary
+    summary: tuple | None = None  # (K_error, W_error, geometry, quality (4,), covariances), see _summary
 
 
 jax.export.register_namedtuple_serialization(IRLSResult, serialized_name="cinfer_jax.IRLSResult")
@@ -321,6 +322,16 @@ class FitResult:
         scales used (``kinematic_rms``, ``force_rms``, ``moment_rms``: 1 is a residual at
         the scale, which is 2.5-4x the estimated per-axis noise) and ``poor_fraction``,
         the share of samples with a total error above 5x the scales.
+    uncertainty: standard errors of the geometry from the Laplace / Gauss-Newton
+        covariance at the optimum (:mod:`cinfer_jax.uncertainty`), keyed by item and unit:
+        ``"normal_deg"`` (directions: sqrt(trace) of the 2x2 tangent covariance, degrees),
+        ``"offset_mm"``, ``"radius_mm"``, ``"center_mm"``, ``"contact_point_body_mm"``
+        (lengths and points, mm; points sqrt(trace) of the 3x3 covariance), ``"pitch"``
+        (m/rad); ``"unidentified"`` lists the items the data do not determine (their
+        standard errors are then large and not to be trusted as numbers).
+    covariance: ``{"param_names", "params" (p, p)`` covariance of the flattened
+        constrained parameters, ``"geometry": {key: (d, d)}`` (SI units), ``"classical"``
+        (the ``s^2 (J^T J)^+`` alternative, for comparison), ``"s2"}``.
     """
 
     model: str
@@ -336,6 +347,8 @@ class FitResult:
     num_samples: int
     noise: dict = field(default_factory=dict)
     quality: dict = field(default_factory=dict)
+    uncertainty: dict = field(default_factory=dict)
+    covariance: dict = field(default_factory=dict)
 
     @property
     def poor(self) -> bool:
@@ -354,7 +367,9 @@ class FitResult:
                 "kinematic_error": self.kinematic_error, "wrench_error": self.wrench_error,
                 "status": self.status_name, "num_samples": self.num_samples,
                 "restart_objectives": [float(x) for x in self.restart_objectives],
-                "noise": self.noise, "quality": self.quality}
+                "noise": self.noise, "quality": self.quality, "uncertainty": self.uncertainty,
+                "param_covariance": {"names": list(self.covariance.get("param_names", [])),
+                                     "matrix": _jsonable(self.covariance.get("params", np.zeros((0, 0))))}}
 
 
 def _summaries(model: ConstraintModel, scales: ObjectiveScales, method: Method, alpha, batch, weights):
@@ -364,14 +379,17 @@ def _summaries(model: ConstraintModel, scales: ObjectiveScales, method: Method, 
 
 
 def _summary(model: ConstraintModel, scales: ObjectiveScales, method: Method, a, b, w):
-    """``(K_error, W_error, geometry, quality (4,))`` of one fit (traceable)."""
+    """``(K_error, W_error, geometry, quality (4,), covariances)`` of one fit (traceable);
+    the covariances are :func:`cinfer_jax.uncertainty.laplace` at the final weights."""
+    from cinfer_jax.uncertainty import laplace  # noqa: PLC0415
+
     kin, wre = paper_errors(model, Method.WRENCH, a, b, w, scales)
     k2, f2, n2, eff = sample_terms(model, method, a, b, scales)
     k2, f2, n2 = k2 / eff.length**2, f2 / eff.force**2, n2 / eff.moment**2
     n = jnp.maximum(jnp.sum(b.mask), 1.0)
     rms = [jnp.sqrt(jnp.sum(b.mask * x) / n) for x in (k2, f2, n2)]
     poor = jnp.sum(b.mask * ((k2 + f2 + n2) > 25.0)) / n
-    return kin, wre, model.geometry(a), jnp.stack(rms + [poor])
+    return kin, wre, model.geometry(a), jnp.stack(rms + [poor]), laplace(model, method, scales, a, b, w)
 
 
 def best_restarts(results: IRLSResult) -> np.ndarray:
@@ -388,23 +406,29 @@ def make_results(model: ConstraintModel, config: FitConfig, batch: SampleBatch, 
     rows = np.arange(len(best))
     chosen = jax.tree_util.tree_map(lambda x: np.asarray(x)[rows, best], results)
     if chosen.summary is not None:  # computed by the fitting program
-        kin, wre, geometry, quality = chosen.summary
+        kin, wre, geometry, quality, cov = chosen.summary
     else:
-        kin, wre, geometry, quality = _to_numpy(
+        kin, wre, geometry, quality, cov = _to_numpy(
             programs.get(_summaries, model, config.scales, config.method)(chosen.params, batch, chosen.weights))
     noise_rows = np.asarray(batch.noise)[:, 0]
     values = np.asarray(results.objective)
     out = []
+    names = param_names(model)
     for d, n in enumerate(num_samples):
+        geo_d = {k: v[d] for k, v in geometry.items()}
+        cov_d = jax.tree_util.tree_map(lambda x: np.asarray(x[d]), cov)
         out.append(FitResult(
             model=model.name, method=config.method.value, params=jax.tree_util.tree_map(lambda x: x[d], chosen.params),
-            geometry={k: v[d] for k, v in geometry.items()}, objective=float(values[d, best[d]]),
+            geometry=geo_d, objective=float(values[d, best[d]]),
             kinematic_error=float(kin[d]), wrench_error=float(wre[d]),
             weights=np.asarray(chosen.weights[d])[:n], restart_objectives=values[d],
             status=int(chosen.status[d]), num_samples=int(n),
             noise=noise_report(noise_rows[d], config.scales),
             quality=dict(zip(("kinematic_rms", "force_rms", "moment_rms", "poor_fraction"),
-                             (float(x) for x in quality[d])))))
+                             (float(x) for x in quality[d]))),
+            uncertainty=standard_errors(model, geo_d, cov_d["geometry"], cov_d["weak"]),
+            covariance={"param_names": names, "params": cov_d["params"], "geometry": cov_d["geometry"],
+                        "classical": cov_d["classical"], "s2": float(cov_d["s2"])}))
     return out
 
 

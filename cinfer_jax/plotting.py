@@ -173,3 +173,99 @@ def plot_confusions(panels, path, title: str = "") -> Path:
     path = _save(fig, path)
     plt.close(fig)
     return path
+
+
+def _cone(ax, apex, direction, half_angle_rad, length, color):
+    """A wireframe cone about ``direction`` (both ways: a line's direction has no sign)."""
+    from cinfer_jax.models.geometry_types import _basis  # noqa: PLC0415
+
+    d = np.asarray(direction, float) / max(np.linalg.norm(direction), 1e-300)
+    a, b = _basis(d)
+    th = np.linspace(0, 2 * np.pi, 40)
+    radius = length * np.tan(min(half_angle_rad, np.radians(80.0)))
+    for sign in (1.0, -1.0):
+        tip = apex + sign * length * d
+        rim = tip + radius * (np.cos(th)[:, None] * a + np.sin(th)[:, None] * b)
+        ax.plot(*rim.T, color=color, lw=1.0)
+        for j in range(0, 40, 5):
+            ax.plot(*np.stack([apex, rim[j]]).T, color=color, lw=0.6, alpha=0.7)
+        ax.plot(*np.stack([apex, tip]).T, color=color, lw=2.0)
+
+
+def plot_fit(demo, result, path, title: str = "", min_cone_deg: float = 3.0) -> Path:
+    """Save a figure of one :class:`~cinfer_jax.fitting.FitResult`: the trajectory, the
+    fitted constraint, and for each world direction (normal, axis, direction) its 95 %
+    error cone (half-angle ``sqrt(chi2_2(0.95)) sigma``, ``sigma`` the per-axis standard
+    error ``sqrt(trace / 2)`` of the tangent covariance), with the standard errors
+    listed.  Cones narrower than ``min_cone_deg`` are drawn widened to it, and say so."""
+    from cinfer_jax import uncertainty as unc  # noqa: PLC0415
+    from cinfer_jax.models.base import get_model  # noqa: PLC0415
+    from cinfer_jax.models.geometry_types import Direction  # noqa: PLC0415
+
+    plt = _pyplot()
+    model = get_model(result.model)
+    fig = plt.figure(figsize=(10, 5.2))
+    ax = fig.add_subplot(1, 2, 1, projection="3d")
+    pts = np.asarray(demo.position, float)
+    ax.plot(*pts.T, color="0.6", lw=0.8)
+    draw_constraint(ax, model.name, result.geometry, pts, "tab:blue")
+    centre, extent = pts.mean(axis=0), max(float(np.ptp(pts, axis=0).max()), 0.05)
+    lines = []
+    for key, kind in model.geometry_types.items():
+        se = result.uncertainty.get(unc.key_name(key, kind))
+        if se is None:
+            continue
+        name = unc.key_name(key, kind)
+        flag = "  (unidentified)" if key in result.uncertainty.get("unidentified", []) else ""
+        lines.append(f"{name}: {se:.3g}{flag}")
+        if isinstance(kind, Direction) and kind.frame == "world":
+            half = float(np.sqrt(unc.CHI2_95[2]) * se / np.sqrt(2.0))
+            shown = max(half, min_cone_deg)
+            apex = np.asarray(result.geometry[kind.through], float) if kind.through else centre
+            _cone(ax, apex, result.geometry[key], np.radians(shown), 0.5 * extent, "tab:red")
+            lines.append(f"   95% cone {half:.3g} deg" + (f" (drawn at {shown:g} deg)" if shown > half else ""))
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_zlabel("z (m)")
+    ax.set_title(title or f"{model.name} fit, {result.num_samples} samples")
+    tx = fig.add_subplot(1, 2, 2)
+    tx.axis("off")
+    text = ["geometry:"] + [f"  {k}: {np.round(np.asarray(v, float), 4).tolist()}" for k, v in result.geometry.items()]
+    text += ["", "standard errors:"] + ["  " + s for s in lines]
+    tx.text(0.0, 1.0, "\n".join(text), va="top", family="monospace", fontsize=8.5)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_predicted_vs_actual(rows, path, title: str = "") -> Path:
+    """Predicted standard error against actual error, one panel per unit (deg, mm),
+    each fit's item a dot (the sweep or :mod:`experiments.calibration` rows:
+    ``predicted``, ``actual``, ``unit``, ``model``), with the lines ``actual = predicted``
+    and the 95 % bound of a 1-D error (``1.96 x``)."""
+    plt = _pyplot()
+    units = [u for u in ("deg", "mm") if any(r["unit"] == u for r in rows)]
+    fig, axes = plt.subplots(1, max(len(units), 1), figsize=(5.2 * max(len(units), 1), 4.6), squeeze=False)
+    models = sorted({r["model"] for r in rows})
+    colors = {m: plt.cm.tab10(i % 10) for i, m in enumerate(models)}
+    for ax, unit in zip(axes[0], units):
+        sel = [r for r in rows if r["unit"] == unit and not r.get("unidentified") and r["predicted"] > 0
+               and r["actual"] > 0]
+        for m in models:
+            pts = np.array([(r["predicted"], r["actual"]) for r in sel if r["model"] == m])
+            if len(pts):
+                ax.scatter(pts[:, 0], pts[:, 1], s=9, alpha=0.7, color=colors[m], label=m)
+        if sel:
+            lo = min(min(r["predicted"] for r in sel), min(r["actual"] for r in sel))
+            hi = max(max(r["predicted"] for r in sel), max(r["actual"] for r in sel))
+            xs = np.array([lo, hi])
+            ax.plot(xs, xs, "k-", lw=1, label="actual = predicted")
+            ax.plot(xs, 1.96 * xs, "k--", lw=1, label="1.96 x predicted")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel(f"predicted standard error ({unit})")
+        ax.set_ylabel(f"actual error ({unit})")
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0][0].legend(fontsize=7)
+    fig.suptitle(title or "predicted vs actual error")
+    fig.tight_layout()
+    return _save(fig, path)

@@ -1,0 +1,261 @@
+r"""Uncertainty of a fit: the Laplace / Gauss-Newton covariance at the optimum.
+
+**Objective.**  The final IRLS minimisation is a weighted least squares with the final
+(normalised) weights ``w_i`` held fixed::
+
+    J(alpha) = sum_i w_i E_i(alpha) = |r(alpha)|^2,   r_i = sqrt(w_i) e_i(alpha)
+
+where ``e_i`` are sample ``i``'s rows of :func:`cinfer_jax.objectives.residuals`
+(kinematic rows over the length / angle scale, and for the wrench method the
+friction-resolved force and moment residuals over their scales).  Here the residual is
+differentiated *through* the per-sample multiplier least squares (the full
+variable-projection Jacobian: ``lam(alpha)`` re-optimised, not held fixed as in the
+solver's residual), so information the multipliers can absorb is not counted.
+
+**Tangent space.**  Parameters are flattened constrained values ``x`` (unit vectors unit,
+``t`` orthogonal to ``s``).  ``r`` is evaluated at ``constrain(x)``, so it does not change
+along the directions the retraction removes (a unit vector's length, ``t``'s component
+along ``s``).  The tangent basis ``T`` (``p x m``, ``m = model.num_effective_params``) is
+the ``m`` leading left singular vectors of ``d constrain / dx`` at the optimum (its
+singular values are 1 on the tangent space and 0 across it).  ``J_T = (dr/dx) T``.
+
+**Covariance.**  With columns equilibrated (``D = diag |J_T columns|``, so lengths and
+angles are comparable), ``B = D^-1 J_T^T J_T D^-1 = V diag(lam) V^T``.  Directions with
+``lam > RTOL lam_max`` are *identified*; on them the covariance is the robust
+(heteroscedasticity-consistent, HC1) **sandwich** with the weights held fixed::
+
+    Cov = B^+ M B^+,   M = n / (n - m) sum_i g_i g_i^T,   g_i = J_{T,i}^T r_i
+
+(``g_i`` one sample's score: its rows are summed first, so correlations between a
+sample's force, moment and kinematic rows are kept).  Why the sandwich and not
+``s^2 (J^T J)^-1``: the Cauchy weights are not precision weights, the noise scales are
+2.5-4x the estimated noise and differ between kinematic and wrench rows (so no single
+``s^2`` fits all rows), and friction-direction errors make wrench residuals
+heteroscedastic; the sandwich needs no noise level at all.  The classical
+``s^2 B^+``, ``s^2 = |r|^2 / (n_rows - m)``, is also returned (``classical``) for
+comparison.  The sandwich gives *zero* variance where the data carry no information
+(its score is zero there), so on the unidentified directions (``lam <= RTOL lam_max``)
+the covariance is ``s^2 / max(lam, RTOL lam_max)`` along them: huge, finite, and the
+geometry that depends on them is flagged (see :func:`standard_errors`).
+
+**Geometry.**  ``Cov_g = G Cov G^T`` with ``G = d geometry / dx T`` (``jacfwd``).  Reported
+per type (:mod:`cinfer_jax.models.geometry_types`): a direction as ``sqrt(trace)`` of its
+covariance projected on the plane normal to it (the 2x2 tangent covariance), in degrees;
+a point as ``sqrt(trace)`` of its 3x3 covariance in millimetres (a line's point: across
+the line, the 2x2 part that matters); lengths, plane offsets in millimetres; a pitch in
+its own unit (m/rad).
+
+Everything is traceable and vmapped with the fit (no extra compiled program); values
+stay finite for degenerate data (zero residuals, zero columns, rank-deficient ``B``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.flatten_util import ravel_pytree
+
+from cinfer_jax.models.base import ConstraintModel
+from cinfer_jax.models.geometry_types import Direction, Pitch, PlaneOffset, Point, Scalar
+from cinfer_jax.objectives import Method, ObjectiveScales, effective_scales, sample_wrench_fit
+
+RTOL = 1e-10  # identified eigen-directions of the equilibrated information: lam > RTOL lam_max
+Z95 = 1.959963984540054
+CHI2_95 = {1: 3.841458820694124, 2: 5.991464547107979, 3: 7.814727903251178}
+# A standard error past these bounds means the data do not determine the item (flagged).
+UNIDENTIFIED_LIMITS = {"deg": 30.0, "mm": 100.0, "": 0.1}
+import os
+FULL_JACOBIAN = os.environ.get("CINFER_UNC_FULL", "1") == "1"
+HAC_LAGS = int(os.environ.get("CINFER_UNC_LAGS", "0"))
+MAX_VARIANCE = 1e12  # caps a variance (in the item's unit squared) so JSON stays finite
+
+
+def full_residuals(model: ConstraintModel, method, scales: ObjectiveScales, alpha, batch, weights):
+    """``(N, rows)``: :func:`cinfer_jax.objectives.residuals` per sample for constrained
+    ``alpha``, differentiable through the multiplier least squares (``lam(alpha)``)."""
+    root_w = jnp.sqrt(weights)
+    angular = scales.angular_mask(model)
+
+    def one(r, q, v, omega, force, moment, noise, rw):
+        eff = effective_scales(scales, noise)
+        kin = model.phi(r, q, alpha) * (rw / jnp.where(angular, eff.angle, eff.length))
+        if method == Method.KINEMATIC:
+            return kin
+        fit = sample_wrench_fit(model, alpha, r, q, v, omega, force, moment, effective=eff,
+                                fixed_multipliers=not FULL_JACOBIAN)
+        return jnp.concatenate([kin, fit.force_residual * (rw / eff.force), fit.moment_residual * (rw / eff.moment)])
+
+    return jax.vmap(one)(batch.position, batch.quat, batch.velocity, batch.angular_velocity, batch.force,
+                         batch.moment, batch.noise, root_w)
+
+
+def laplace(model: ConstraintModel, method, scales: ObjectiveScales, alpha, batch, weights) -> dict:
+    """Covariances of one fit (traceable; see the module docstring).
+
+    Returns ``{"params": (p, p)`` sandwich covariance of the flattened constrained
+    parameters (:func:`param_names` order), ``"geometry": {key: (d, d)}``,
+    ``"classical": {key: (d, d)}`` (``s^2 B^+`` propagated), ``"weak": {key: ()}`` (the
+    variance trace contributed by unidentified directions), ``"s2": ()}``.
+    """
+    method = Method.parse(method)
+    flat, unravel = ravel_pytree(alpha)
+    p, m = flat.shape[0], model.num_effective_params
+
+    def constrained(x):
+        return model.constrain(unravel(x))
+
+    def res(x):
+        return full_residuals(model, method, scales, constrained(x), batch, weights)
+
+    rows = res(flat)  # (N, k)
+    n_samples, k = rows.shape
+    jac = jax.jacfwd(res)(flat)  # (N, k, p)
+    cjac = jax.jacfwd(lambda x: ravel_pytree(constrained(x))[0])(flat)
+    u, _, _ = jnp.linalg.svd(cjac)
+    basis = u[:, :m]  # (p, m) tangent space of the parameter constraints
+    jt = jnp.einsum("nkp,pm->nkm", jac, basis)
+    jt = jnp.where(jnp.isfinite(jt), jt, 0.0)
+    rows = jnp.where(jnp.isfinite(rows), rows, 0.0)
+
+    cols = jnp.sqrt(jnp.sum(jt * jt, axis=(0, 1)))
+    cols = jnp.maximum(cols, 1e-8 * jnp.max(cols) + 1e-300)
+    js = jt / cols
+    info = jnp.einsum("nkm,nkl->ml", js, js)
+    lam, vec = jnp.linalg.eigh(info)
+    top = jnp.maximum(jnp.max(lam), 1e-300)
+    ident = lam > RTOL * top
+    inv_ident = jnp.where(ident, 1.0 / jnp.where(ident, lam, 1.0), 0.0)
+    inv_weak = jnp.where(ident, 0.0, 1.0 / jnp.maximum(lam, RTOL * top))
+    binv = (vec * inv_ident) @ vec.T
+
+    mask = batch.mask
+    n = jnp.maximum(jnp.sum(mask), 1.0)
+    n_rows = n * k
+    score = jnp.einsum("nkm,nk->nm", js, rows)
+    meat = score.T @ score
+    for lag in range(1, min(HAC_LAGS, n_samples)):  # Bartlett-weighted autocovariances of the scores
+        cross = score[lag:].T @ score[:-lag]
+        meat = meat + (1.0 - lag / HAC_LAGS) * (cross + cross.T)
+    meat = meat * (n / jnp.maximum(n - m, 1.0))
+    s2 = jnp.sum(rows * rows) / jnp.maximum(n_rows - m, 1.0)
+    weak = s2 * (vec * inv_weak) @ vec.T
+    sandwich = binv @ meat @ binv
+    unscale = 1.0 / cols
+    cov_t = (sandwich + weak) * jnp.outer(unscale, unscale)
+    classical_t = s2 * (binv + (vec * inv_weak) @ vec.T) * jnp.outer(unscale, unscale)
+    weak_t = weak * jnp.outer(unscale, unscale)
+
+    geo_jac = jax.jacfwd(lambda x: {key: jnp.reshape(v, (-1,)) for key, v in model.geometry(constrained(x)).items()})(flat)
+    geometry, classical, weak_var = {}, {}, {}
+    for key, g in geo_jac.items():
+        gt = jnp.where(jnp.isfinite(g), g, 0.0) @ basis  # (d, m)
+        geometry[key] = gt @ cov_t @ gt.T
+        classical[key] = gt @ classical_t @ gt.T
+        weak_var[key] = jnp.trace(gt @ weak_t @ gt.T)
+    return {"params": basis @ cov_t @ basis.T, "geometry": geometry, "classical": classical, "weak": weak_var,
+            "s2": s2}
+
+
+def param_names(model: ConstraintModel) -> list[str]:
+    """Labels of the flattened parameters (``ravel_pytree`` order: sorted names)."""
+    out = []
+    for name in sorted(model.params):
+        size = model.params[name].size
+        out += [name] if size == 1 and not model.params[name].shape else [f"{name}[{i}]" for i in range(size)]
+    return out
+
+
+def _unit_of(kind) -> str:
+    if isinstance(kind, Direction):
+        return "deg"
+    if isinstance(kind, (Pitch, Scalar)):
+        return ""
+    return "mm"
+
+
+def key_name(key: str, kind) -> str:
+    """The JSON key of an item's standard error: ``normal_deg``, ``offset_mm``, ``pitch``."""
+    unit = _unit_of(kind)
+    return f"{key}_{unit}" if unit else key
+
+
+def tangent_projector(key: str, kind, geometry: dict) -> np.ndarray | None:
+    """The projector an item's covariance is read through: normal to a direction,
+    across a line for a line's point, ``None`` (all of it) otherwise."""
+    if isinstance(kind, Direction):
+        d = np.asarray(geometry[key], float)
+        d = d / max(np.linalg.norm(d), 1e-300)
+        return np.eye(3) - np.outer(d, d)
+    if isinstance(kind, Point) and kind.along is not None:
+        d = np.asarray(geometry[kind.along], float)
+        d = d / max(np.linalg.norm(d), 1e-300)
+        return np.eye(3) - np.outer(d, d)
+    return None
+
+
+def item_covariance(key: str, kind, cov, geometry: dict) -> np.ndarray:
+    """An item's covariance in its reported unit (rad -> deg, m -> mm), projected."""
+    cov = np.atleast_2d(np.asarray(cov, float))
+    proj = tangent_projector(key, kind, geometry)
+    if proj is not None:
+        cov = proj @ cov @ proj
+    unit = _unit_of(kind)
+    factor = {"deg": math.degrees(1.0), "mm": 1e3, "": 1.0}[unit]
+    return np.clip(cov * factor**2, -MAX_VARIANCE, MAX_VARIANCE)
+
+
+def standard_errors(model: ConstraintModel, geometry: dict, cov: dict, weak: dict | None = None) -> dict:
+    """``{"normal_deg": ..., "offset_mm": ..., "unidentified": [keys]}`` from geometry
+    covariances (``sqrt(trace)`` of each item's projected covariance).  An item is
+    *unidentified* when its standard error passes :data:`UNIDENTIFIED_LIMITS` (30 deg,
+    100 mm, 0.1 for a pitch) or most of its variance comes from directions the data do
+    not determine (``weak``)."""
+    out, flagged = {}, []
+    for key, kind in model.geometry_types.items():
+        c = item_covariance(key, kind, cov[key], geometry)
+        se = float(np.sqrt(max(float(np.trace(c)), 0.0)))
+        out[key_name(key, kind)] = se
+        weak_fraction = 0.0
+        if weak is not None:
+            total = float(np.trace(np.atleast_2d(np.asarray(cov[key], float))))
+            weak_fraction = float(weak[key]) / total if total > 0 else 0.0
+        if se > UNIDENTIFIED_LIMITS[_unit_of(kind)] or weak_fraction > 0.5 or not np.isfinite(se):
+            flagged.append(key)
+    out["unidentified"] = flagged
+    return out
+
+
+def covers(model: ConstraintModel, truth: dict, geometry: dict, cov: dict, level: str = "95") -> dict[str, bool]:
+    """Per item: whether the truth lies in the nominal 95 % confidence region of the fit,
+    ``delta^T Cov^+ delta <= chi2_95(rank)`` with ``delta`` the item's error (directions
+    sign-aligned and taken in the tangent plane, a line's point across the line, a
+    plane offset after aligning the normals)."""
+    out = {}
+    for key, kind in model.geometry_types.items():
+        fit = np.atleast_1d(np.asarray(geometry[key], float))
+        true = np.atleast_1d(np.asarray(truth[key], float))
+        if isinstance(kind, Direction):
+            fit_u, true_u = fit / np.linalg.norm(fit), true / np.linalg.norm(true)
+            true_u = true_u * (np.sign(true_u @ fit_u) or 1.0)
+            delta = np.degrees(true_u - fit_u)
+        elif isinstance(kind, PlaneOffset):
+            sign = np.sign(np.asarray(geometry[kind.normal], float) @ np.asarray(truth[kind.normal], float)) or 1.0
+            delta = 1e3 * (sign * true - fit)
+        elif isinstance(kind, (Pitch, Scalar)):
+            delta = true - fit
+        else:
+            delta = 1e3 * (true - fit)
+        c = item_covariance(key, kind, cov[key], geometry)
+        proj = tangent_projector(key, kind, geometry)
+        if proj is not None:
+            delta = proj @ delta
+        w, v = np.linalg.eigh(c)
+        keep = w > 1e-12 * max(w.max(), 1e-300)
+        rank = int(max(1, keep.sum()))
+        z = (v.T @ delta)[keep]
+        d2 = float(np.sum(z * z / w[keep])) if keep.any() else (0.0 if np.allclose(delta, 0) else np.inf)
+        out[key] = bool(d2 <= CHI2_95[min(rank, 3)])
+    return out
