@@ -244,7 +244,8 @@ def fit_lanes(model: ConstraintModel, config: FitConfig, keys: jax.Array, batch:
         starts = jax.tree_util.tree_map(
             lambda p: jnp.take_along_axis(p, best.reshape(best.shape + (1,) * (p.ndim - 2)), axis=1), explored.params)
         result = irls_lanes(model, config, starts, batch, lanes_recordings_restarts)
-    summary = lanes_recordings_restarts(functools.partial(_summary, model, config.scales, config.method))(
+    summary = lanes_recordings_restarts(functools.partial(_summary, model, config.scales, config.method,
+                                                          _robust_exponent(config)))(
         result.params, batch, result.weights)
     return result._replace(summary=summary)
 
@@ -372,13 +373,19 @@ class FitResult:
                                      "matrix": _jsonable(self.covariance.get("params", np.zeros((0, 0))))}}
 
 
-def _summaries(model: ConstraintModel, scales: ObjectiveScales, method: Method, alpha, batch, weights):
+def _robust_exponent(config: FitConfig) -> float | None:
+    """The M-estimator the fit is (for its covariance): IRLS exponent ``a``, or ``None``
+    for plain weighted least squares (one IRLS iteration)."""
+    return float(config.irls_exponent) if config.irls_iterations > 1 else None
+
+
+def _summaries(model: ConstraintModel, scales: ObjectiveScales, method: Method, exponent, alpha, batch, weights):
     """:func:`_summary` of many chosen fits ``(D, ...)`` in one program (eager geometry on
     the host would compile one tiny program per operation)."""
-    return jax.vmap(functools.partial(_summary, model, scales, method))(alpha, batch, weights)
+    return jax.vmap(functools.partial(_summary, model, scales, method, exponent))(alpha, batch, weights)
 
 
-def _summary(model: ConstraintModel, scales: ObjectiveScales, method: Method, a, b, w):
+def _summary(model: ConstraintModel, scales: ObjectiveScales, method: Method, exponent, a, b, w):
     """``(K_error, W_error, geometry, quality (4,), covariances)`` of one fit (traceable);
     the covariances are :func:`cinfer_jax.uncertainty.laplace` at the final weights."""
     from cinfer_jax.uncertainty import laplace  # noqa: PLC0415
@@ -389,7 +396,7 @@ def _summary(model: ConstraintModel, scales: ObjectiveScales, method: Method, a,
     n = jnp.maximum(jnp.sum(b.mask), 1.0)
     rms = [jnp.sqrt(jnp.sum(b.mask * x) / n) for x in (k2, f2, n2)]
     poor = jnp.sum(b.mask * ((k2 + f2 + n2) > 25.0)) / n
-    return kin, wre, model.geometry(a), jnp.stack(rms + [poor]), laplace(model, method, scales, a, b, w)
+    return kin, wre, model.geometry(a), jnp.stack(rms + [poor]), laplace(model, method, scales, a, b, w, exponent)
 
 
 def best_restarts(results: IRLSResult) -> np.ndarray:
@@ -409,7 +416,7 @@ def make_results(model: ConstraintModel, config: FitConfig, batch: SampleBatch, 
         kin, wre, geometry, quality, cov = chosen.summary
     else:
         kin, wre, geometry, quality, cov = _to_numpy(
-            programs.get(_summaries, model, config.scales, config.method)(chosen.params, batch, chosen.weights))
+            programs.get(_summaries, model, config.scales, config.method, _robust_exponent(config))(chosen.params, batch, chosen.weights))
     noise_rows = np.asarray(batch.noise)[:, 0]
     values = np.asarray(results.objective)
     out = []

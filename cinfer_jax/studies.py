@@ -62,9 +62,9 @@ def sweep_recordings(model: str, population: Population | None = None) -> list[R
     half = int(round(cfg.duration * cfg.rate))
     out = []
     for seed in population.seeds(model):
-        demo, _ = generate(model, seed=seed, config=long)
+        demo, truth = generate(model, seed=seed, config=long)
         first, second = demo[:half], demo[half:]
-        out.append(Recording(first, second if independent_reference(model) else first))
+        out.append(Recording(first, second if independent_reference(model) else first, truth.geometry))
     return out
 
 

@@ -42,10 +42,12 @@ def independent_reference(model: str | ConstraintModel) -> bool:
 
 class Recording(NamedTuple):
     """A demonstration to cut windows from, and the recording that scores fits on it
-    (the same demonstration, or an independent one of the same constraint)."""
+    (the same demonstration, or an independent one of the same constraint); ``truth``:
+    the true geometry where known (synthetic data), to score the predicted uncertainty."""
 
     demo: Demonstration
     reference: Demonstration
+    truth: dict | None = None
 
 
 @dataclass(frozen=True)
@@ -111,6 +113,10 @@ def fit_vs_samples(model: str | ConstraintModel, recordings: Sequence[Recording]
     """Tidy rows ``{model, method, n_samples, window, recording, start, error_m, ...}``.
 
     ``error_m`` is the mean ``D_r`` of the window's best-restart fit over its reference.
+    Each row also has the fit's predicted standard errors ``se_<item>_<unit>`` (the keys
+    of ``FitResult.uncertainty``, :mod:`cinfer_jax.uncertainty`), ``unidentified`` (the
+    flagged items, comma-separated), and where the recording's ``truth`` is known the
+    actual errors ``err_<item>_<unit>`` in the same units (a pitch: absolute, m/rad).
     Sample counts below the model's minimum are skipped (reported through ``progress``).
     """
     model = get_model(model)
@@ -138,17 +144,59 @@ def fit_vs_samples(model: str | ConstraintModel, recordings: Sequence[Recording]
             for w, ((rec, start), err) in enumerate(zip(windows, errors)):
                 rows.append({"model": model.name, "method": method, "n_samples": n, "window": w, "recording": rec,
                              "start": start, "error_m": float(err),
-                             "objective": float(out.objective[w, best[w]]), "status": int(out.status[w, best[w]])})
+                             "objective": float(out.objective[w, best[w]]), "status": int(out.status[w, best[w]]),
+                             **_uncertainty_columns(model, out, w, int(best[w]), recordings[rec].truth)})
             if progress:
                 progress(f"{model.name} {method}: N={n} mean error {1e3 * float(np.mean(errors)):.2f} mm "
                          f"over {len(demos)} windows")
     return rows
 
 
+def _uncertainty_columns(model: ConstraintModel, out, w: int, b: int, truth: dict | None) -> dict:
+    """``se_*`` (predicted standard errors), ``unidentified`` and, with a truth, ``err_*``
+    of window ``w``'s chosen restart ``b`` (the covariances come from the fit program)."""
+    from cinfer_jax import evaluation, uncertainty  # noqa: PLC0415
+
+    if out.summary is None:
+        return {}
+    _, _, geometry, _, cov = out.summary
+    geometry = {k: np.asarray(v)[w, b] for k, v in geometry.items()}
+    cov = jax.tree_util.tree_map(lambda x: np.asarray(x)[w, b], cov)
+    se = uncertainty.standard_errors(model, geometry, cov["geometry"], cov["weak"])
+    cols = {f"se_{k}": v for k, v in se.items() if k != "unidentified"}
+    cols["unidentified"] = ",".join(se["unidentified"])
+    if truth is not None:
+        errors = evaluation.geometry_errors(truth, geometry, model)
+        for key, kind in model.geometry_types.items():
+            name, unit = uncertainty.key_name(key, kind), uncertainty._unit_of(kind)
+            err = errors[key] * (1e3 if unit == "mm" else 1.0)
+            if kind.unit == "ratio":
+                err = abs(float(geometry[key]) - float(truth[key]))
+            cols[f"err_{name}"] = float(err)
+    return cols
+
+
 def summarize(rows: Sequence[dict]) -> list[dict]:
-    """Mean and standard deviation of the error per (model, method, n_samples)."""
-    groups: dict[tuple, list[float]] = {}
+    """Mean and standard deviation of the error per (model, method, n_samples), and per
+    uncertainty item the RMS predicted standard error ``pred_<item>`` and, where the
+    truth is known, the RMS actual error ``actual_<item>`` (the predicted-vs-actual curve:
+    for a calibrated fit they agree, as ``E|err|^2 = trace Cov``); windows whose item is
+    flagged unidentified are left out of both."""
+    groups: dict[tuple, list[dict]] = {}
     for row in rows:
-        groups.setdefault((row["model"], row["method"], row["n_samples"]), []).append(row["error_m"])
-    return [{"model": m, "method": k, "n_samples": n, "mean_error_m": float(np.mean(v)),
-             "std_error_m": float(np.std(v)), "windows": len(v)} for (m, k, n), v in sorted(groups.items())]
+        groups.setdefault((row["model"], row["method"], row["n_samples"]), []).append(row)
+    out = []
+    for (m, k, n), group in sorted(groups.items()):
+        v = [r["error_m"] for r in group]
+        entry = {"model": m, "method": k, "n_samples": n, "mean_error_m": float(np.mean(v)),
+                 "std_error_m": float(np.std(v)), "windows": len(v)}
+        for col in (c for c in group[0] if c.startswith("se_")):
+            name = col[3:]
+            item = name.rsplit("_", 1)[0] if name.endswith(("_deg", "_mm")) else name
+            ok = [r for r in group if item not in str(r.get("unidentified", "")).split(",")]
+            entry[f"pred_{name}"] = float(np.sqrt(np.mean([r[col] ** 2 for r in ok]))) if ok else float("nan")
+            if f"err_{name}" in group[0]:
+                entry[f"actual_{name}"] = float(np.sqrt(np.mean([r[f"err_{name}"] ** 2 for r in ok]))) if ok \
+                    else float("nan")
+        out.append(entry)
+    return out

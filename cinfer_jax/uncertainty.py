@@ -69,7 +69,6 @@ CHI2_95 = {1: 3.841458820694124, 2: 5.991464547107979, 3: 7.814727903251178}
 UNIDENTIFIED_LIMITS = {"deg": 30.0, "mm": 100.0, "": 0.1}
 import os
 FULL_JACOBIAN = os.environ.get("CINFER_UNC_FULL", "1") == "1"
-HAC_LAGS = int(os.environ.get("CINFER_UNC_LAGS", "0"))
 MAX_VARIANCE = 1e12  # caps a variance (in the item's unit squared) so JSON stays finite
 
 
@@ -92,25 +91,33 @@ def full_residuals(model: ConstraintModel, method, scales: ObjectiveScales, alph
                          batch.moment, batch.noise, root_w)
 
 
-def laplace(model: ConstraintModel, method, scales: ObjectiveScales, alpha, batch, weights) -> dict:
+def laplace(model: ConstraintModel, method, scales: ObjectiveScales, alpha, batch, weights=None,
+            exponent: float | None = 1.0) -> dict:
     """Covariances of one fit (traceable; see the module docstring).
 
-    Returns ``{"params": (p, p)`` sandwich covariance of the flattened constrained
-    parameters (:func:`param_names` order), ``"geometry": {key: (d, d)}``,
-    ``"classical": {key: (d, d)}`` (``s^2 B^+`` propagated), ``"weak": {key: ()}`` (the
+    ``exponent``: the IRLS exponent ``a`` (the fit is the M-estimator of
+    ``rho'(E) = 1 / (1 + E^a)``), or ``None`` for plain least squares (one IRLS
+    iteration).  ``weights`` is unused (the weights are recomputed from the final errors,
+    which is what IRLS converges to); kept for the summary's signature.
+
+    Returns ``{"params": (p, p)`` covariance of the flattened constrained parameters
+    (:func:`param_names` order), ``"geometry": {key: (d, d)}``, ``"classical": {key:
+    (d, d)}`` (``s^2 (J^T W J)^+`` propagated, for comparison), ``"weak": {key: ()}`` (the
     variance trace contributed by unidentified directions), ``"s2": ()}``.
     """
+    del weights
     method = Method.parse(method)
     flat, unravel = ravel_pytree(alpha)
-    p, m = flat.shape[0], model.num_effective_params
+    m = model.num_effective_params
+    mask = batch.mask
 
     def constrained(x):
         return model.constrain(unravel(x))
 
     def res(x):
-        return full_residuals(model, method, scales, constrained(x), batch, weights)
+        return full_residuals(model, method, scales, constrained(x), batch, mask)
 
-    rows = res(flat)  # (N, k)
+    rows = res(flat)  # (N, k) unweighted e_i (zero for padding)
     n_samples, k = rows.shape
     jac = jax.jacfwd(res)(flat)  # (N, k, p)
     cjac = jax.jacfwd(lambda x: ravel_pytree(constrained(x))[0])(flat)
@@ -120,33 +127,41 @@ def laplace(model: ConstraintModel, method, scales: ObjectiveScales, alpha, batc
     jt = jnp.where(jnp.isfinite(jt), jt, 0.0)
     rows = jnp.where(jnp.isfinite(rows), rows, 0.0)
 
-    cols = jnp.sqrt(jnp.sum(jt * jt, axis=(0, 1)))
+    err = jnp.sum(rows * rows, axis=1)  # E_i
+    if exponent is None:
+        rho1, rho2 = mask, jnp.zeros_like(err)
+    else:
+        a = float(exponent)
+        e = jnp.maximum(err, 1e-12)
+        ea = e**a
+        rho1 = mask / (1.0 + ea)  # rho'(E): the IRLS weight
+        rho2 = -mask * a * ea / (e * (1.0 + ea) ** 2)  # rho''(E)
+    cols = jnp.sqrt(jnp.einsum("n,nkm->m", rho1, jt * jt))
     cols = jnp.maximum(cols, 1e-8 * jnp.max(cols) + 1e-300)
     js = jt / cols
-    info = jnp.einsum("nkm,nkl->ml", js, js)
-    lam, vec = jnp.linalg.eigh(info)
-    top = jnp.maximum(jnp.max(lam), 1e-300)
+    grad = 2.0 * jnp.einsum("nkm,nk->nm", js, rows)  # dE_i / dtheta
+    gn = 2.0 * jnp.einsum("n,nkm,nkl->ml", rho1, js, js)
+    bread = gn + jnp.einsum("n,nm,nl->ml", rho2, grad, grad)
+    bread = 0.5 * (bread + bread.T)
+    lam, vec = jnp.linalg.eigh(bread)
+    top = jnp.maximum(jnp.max(jnp.abs(lam)), 1e-300)
     ident = lam > RTOL * top
     inv_ident = jnp.where(ident, 1.0 / jnp.where(ident, lam, 1.0), 0.0)
     inv_weak = jnp.where(ident, 0.0, 1.0 / jnp.maximum(lam, RTOL * top))
     binv = (vec * inv_ident) @ vec.T
 
-    mask = batch.mask
     n = jnp.maximum(jnp.sum(mask), 1.0)
-    n_rows = n * k
-    score = jnp.einsum("nkm,nk->nm", js, rows)
-    meat = score.T @ score
-    for lag in range(1, min(HAC_LAGS, n_samples)):  # Bartlett-weighted autocovariances of the scores
-        cross = score[lag:].T @ score[:-lag]
-        meat = meat + (1.0 - lag / HAC_LAGS) * (cross + cross.T)
-    meat = meat * (n / jnp.maximum(n - m, 1.0))
-    s2 = jnp.sum(rows * rows) / jnp.maximum(n_rows - m, 1.0)
-    weak = s2 * (vec * inv_weak) @ vec.T
+    score = rho1[:, None] * grad
+    meat = score.T @ score * (n / jnp.maximum(n - m, 1.0))
+    s2 = jnp.sum(rho1 * err) / jnp.maximum(n * k - m, 1.0)
+    weak = 2.0 * s2 * (vec * inv_weak) @ vec.T
     sandwich = binv @ meat @ binv
-    unscale = 1.0 / cols
-    cov_t = (sandwich + weak) * jnp.outer(unscale, unscale)
-    classical_t = s2 * (binv + (vec * inv_weak) @ vec.T) * jnp.outer(unscale, unscale)
-    weak_t = weak * jnp.outer(unscale, unscale)
+    unscale = jnp.outer(1.0 / cols, 1.0 / cols)
+    cov_t = (sandwich + weak) * unscale
+    glam, gvec = jnp.linalg.eigh(0.5 * gn)
+    gtop = jnp.maximum(jnp.max(glam), 1e-300)
+    classical_t = s2 * (gvec / jnp.maximum(glam, RTOL * gtop)) @ gvec.T * unscale
+    weak_t = weak * unscale
 
     geo_jac = jax.jacfwd(lambda x: {key: jnp.reshape(v, (-1,)) for key, v in model.geometry(constrained(x)).items()})(flat)
     geometry, classical, weak_var = {}, {}, {}

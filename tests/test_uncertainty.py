@@ -1,0 +1,114 @@
+"""Uncertainty of every fit (:mod:`cinfer_jax.uncertainty`): keys and units, JSON,
+degenerate data stay finite, unidentifiable geometry is flagged, and calibration (the
+nominal 95 % regions cover the truth 85-99 % of the time; the full check is slow).
+
+The fast tests reuse the programs of ``test_fitting.test_recovers_every_model`` (10 s
+demonstrations, 4 restarts x 5 IRLS iterations), so they add no compilation there."""
+
+import json
+
+import numpy as np
+import pytest
+
+import cinfer_jax as cj
+from cinfer_jax import evaluation, fitting, synthetic, uncertainty
+from conftest import demo_and_truth
+
+CONFIG = {"restarts": 4, "irls_iterations": 5}
+
+
+def _fit(demo, name, method="wrench"):
+    return cj.fit(demo, name, method, **CONFIG)
+
+
+def test_planar_uncertainty_keys_units_and_json():
+    demo, truth = demo_and_truth("planar", seed=11)
+    res = _fit(demo, "planar")
+    unc = res.uncertainty
+    assert set(unc) == {"normal_deg", "offset_mm", "body_normal_deg", "unidentified"}
+    assert unc["unidentified"] == []
+    for key in ("normal_deg", "offset_mm", "body_normal_deg"):
+        assert np.isfinite(unc[key]) and 0.0 < unc[key]
+    assert unc["normal_deg"] < 0.5 and unc["offset_mm"] < 1.0  # 10 s of clean-ish data
+    errors = evaluation.geometry_errors(truth.geometry, res.geometry, "planar")
+    assert errors["normal"] < 5 * unc["normal_deg"] + 1e-3, (errors, unc)
+    assert 1e3 * errors["offset"] < 5 * unc["offset_mm"] + 1e-3, (errors, unc)
+    # The parameter covariance: symmetric PSD, rank = effective parameters.
+    cov = res.covariance["params"]
+    assert cov.shape == (len(res.covariance["param_names"]),) * 2
+    assert np.allclose(cov, cov.T, atol=1e-12 * np.abs(cov).max())
+    eig = np.linalg.eigvalsh(cov)
+    assert eig.min() > -1e-9 * eig.max()
+    out = json.loads(json.dumps(res.to_dict()))
+    assert out["uncertainty"]["normal_deg"] == pytest.approx(unc["normal_deg"])
+    assert len(out["param_covariance"]["names"]) == len(out["param_covariance"]["matrix"])
+
+
+@pytest.mark.parametrize("name", ["point_on_line", "axial_relaxed", "screw"])
+def test_every_item_has_a_finite_standard_error(name):
+    demo, truth = demo_and_truth(name, seed=11)
+    res = _fit(demo, name)
+    model = cj.get_model(name)
+    assert set(res.uncertainty) == {uncertainty.key_name(k, t) for k, t in model.geometry_types.items()} | {
+        "unidentified"}
+    errors = evaluation.geometry_errors(truth.geometry, res.geometry, name)
+    for key, kind in model.geometry_types.items():
+        se = res.uncertainty[uncertainty.key_name(key, kind)]
+        assert np.isfinite(se) and se >= 0.0
+        if kind.unit in ("deg", "m") and key not in res.uncertainty["unidentified"]:
+            actual = errors[key] * (1e3 if kind.unit == "m" else 1.0)
+            assert actual < 6 * se + 1e-3, (key, actual, se)
+
+
+def test_point_on_plane_contact_without_rotation_is_flagged():
+    """Kinematically, a contact point that never turns is only known along the normal:
+    the fit must say so, not give a confident number."""
+    cfg = synthetic.SyntheticConfig(duration=10.0, rotation_scale=0.0)
+    demo, truth = synthetic.generate("point_on_plane", seed=11, config=cfg)
+    res = _fit(demo, "point_on_plane", "kinematic")
+    assert "contact_point_body" in res.uncertainty["unidentified"], res.uncertainty
+    assert res.uncertainty["contact_point_body_mm"] > 100.0
+    assert "normal" not in res.uncertainty["unidentified"]
+    assert all(np.isfinite(v) for k, v in res.uncertainty.items() if k != "unidentified")
+
+
+def test_static_and_wrench_free_recordings_stay_finite():
+    """Zero velocity and zero force (a recording at rest): nothing is determined but the
+    offset; every value finite, the directions flagged."""
+    demo, _ = demo_and_truth("planar", seed=11)
+    n = len(demo)
+    still = cj.Demonstration.from_arrays(demo.time, np.repeat(demo.position[:1], n, 0), np.repeat(demo.quat[:1], n, 0),
+                                         np.zeros((n, 3)), np.zeros((n, 3)))
+    res = _fit(still, "planar")
+    assert res.method == "kinematic"
+    values = [v for k, v in res.uncertainty.items() if k != "unidentified"]
+    assert all(np.isfinite(v) for v in values), res.uncertainty
+    assert np.all(np.isfinite(res.covariance["params"]))
+    assert "normal" in res.uncertainty["unidentified"], res.uncertainty
+
+
+def test_calibration_fast():
+    """A small version of the calibration check: six planar fits (18 items)."""
+    covered = []
+    for seed in range(6):
+        demo, truth = demo_and_truth("planar", seed=200 + seed)
+        res = _fit(demo, "planar")
+        covered += list(uncertainty.covers(cj.get_model("planar"), truth.geometry, res.geometry,
+                                           res.covariance["geometry"]).values())
+    assert np.mean(covered) >= 0.7, covered
+
+
+@pytest.mark.slow
+def test_calibration_over_200_fits():
+    """>= 200 synthetic fits across models and sample counts: nominal 95 % regions cover
+    the truth 85-99 % of the time (overall; measured per model in the report)."""
+    import importlib.util  # noqa: PLC0415
+    from pathlib import Path  # noqa: PLC0415
+
+    spec = importlib.util.spec_from_file_location("calibration", Path(__file__).parent.parent / "experiments"
+                                                  / "calibration.py")
+    calibration = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(calibration)
+    out = calibration.run(calibration.DEFAULT_MODELS, durations=(1.5, 4.0, 8.0), seeds=9)
+    assert out["fits"] >= 200
+    assert 0.85 <= out["coverage"] <= 0.99, {k: v for k, v in out.items() if k != "rows"}
