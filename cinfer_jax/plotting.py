@@ -265,7 +265,48 @@ def plot_predicted_vs_actual(rows, path, title: str = "") -> Path:
         ax.set_xlabel(f"predicted standard error ({unit})")
         ax.set_ylabel(f"actual error ({unit})")
         ax.grid(True, which="both", alpha=0.3)
-    axes[0][0].legend(fontsize=7)
+    for ax in axes[0]:
+        ax.legend(fontsize=7)
+    fig.suptitle(title or "predicted vs actual error")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def _as_float(x) -> float:
+    """A number from a summary cell (``""`` or missing, as read back from CSV: NaN)."""
+    try:
+        return float(x)
+    except (TypeError, ValueError):
+        return float("nan")
+
+
+def plot_uncertainty_vs_samples(summary, models, path, title: str = "", method: str = "wrench") -> Path:
+    """Predicted vs actual error against the sample count (the sweep's
+    :func:`cinfer_jax.sweep.summarize` rows with ``pred_*`` / ``actual_*``): per model a
+    panel, per item the RMS predicted standard error (dashed) and the RMS actual error
+    (solid, where the truth is known); for a calibrated fit the pairs coincide."""
+    plt = _pyplot()
+    models = [m for m in models if any(r["model"] == m and r["method"] == method for r in summary)]
+    fig, axes = plt.subplots(1, max(len(models), 1), figsize=(4.6 * max(len(models), 1), 4.0), squeeze=False)
+    for ax, model in zip(axes[0], models):
+        cells = sorted((r for r in summary if r["model"] == model and r["method"] == method),
+                       key=lambda r: r["n_samples"])
+        items = [k[5:] for k in cells[0] if k.startswith("pred_")] if cells else []
+        for i, item in enumerate(items):
+            color = plt.cm.tab10(i % 10)
+            n = np.array([r["n_samples"] for r in cells], float)
+            pred = np.array([_as_float(r.get(f"pred_{item}")) for r in cells], float)
+            ax.plot(n, pred, ls="--", color=color, label=f"{item} predicted")
+            if f"actual_{item}" in cells[0]:
+                actual = np.array([_as_float(r.get(f"actual_{item}")) for r in cells], float)
+                ax.plot(n, actual, ls="-", marker="o", ms=3, color=color, label=f"{item} actual")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("samples N")
+        ax.set_ylabel("RMS error (deg or mm)")
+        ax.set_title(f"{model} ({method})")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=6)
     fig.suptitle(title or "predicted vs actual error")
     fig.tight_layout()
     return _save(fig, path)

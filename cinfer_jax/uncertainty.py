@@ -1,52 +1,56 @@
 r"""Uncertainty of a fit: the Laplace / Gauss-Newton covariance at the optimum.
 
-**Objective.**  The final IRLS minimisation is a weighted least squares with the final
-(normalised) weights ``w_i`` held fixed::
+**Objective.**  IRLS with ``w_i = 1 / (1 + E_i^a)`` (paper Algorithm 1, ``a = 1`` by
+default) converges to a stationary point of the robust objective
+``sum_i rho(E_i)`` with ``rho'(E) = 1 / (1 + E^a)`` (for ``a = 1`` the Cauchy loss
+``log(1 + E)``), where ``E_i = |e_i|^2`` and ``e_i`` are sample ``i``'s rows of
+:func:`cinfer_jax.objectives.residuals` *without* the weights (kinematic rows over the
+length / angle scale and, for the wrench method, the friction-resolved force and moment
+residuals over their scales).  The fit is therefore an M-estimator and its covariance is
+the **M-estimator sandwich** of that objective (with one IRLS iteration, plain least
+squares: ``rho' = 1``, ``rho'' = 0``)::
 
-    J(alpha) = sum_i w_i E_i(alpha) = |r(alpha)|^2,   r_i = sqrt(w_i) e_i(alpha)
+    H = sum_i [ 2 rho'(E_i) J_i^T J_i + rho''(E_i) g_i g_i^T ],   g_i = 2 J_i^T e_i
+    M = n / (n - m) sum_i rho'(E_i)^2 g_i g_i^T
+    Cov = H^+ M H^+
 
-where ``e_i`` are sample ``i``'s rows of :func:`cinfer_jax.objectives.residuals`
-(kinematic rows over the length / angle scale, and for the wrench method the
-friction-resolved force and moment residuals over their scales).  Here the residual is
-differentiated *through* the per-sample multiplier least squares (the full
-variable-projection Jacobian: ``lam(alpha)`` re-optimised, not held fixed as in the
-solver's residual), so information the multipliers can absorb is not counted.
+``J_i = de_i / dtheta`` is differentiated *through* the per-sample multiplier least
+squares (the full variable-projection Jacobian, ``lam(alpha)`` re-optimised rather than
+held fixed as in the solver's residual).  ``H`` is the Gauss-Newton Hessian of the robust
+objective at the final errors (the weights recomputed there, which is where IRLS
+converges).  Measured: the fixed-weight sandwich (``rho'' = 0``) covered the truth only
+69 % of the time for ``ball_joint`` (its ``rho''`` term is negative: down-weighting
+flattens the objective, so the fixed-weight bread overstates the information); with it,
+94 %.  The sandwich needs no noise level: the scales are 2.5-4x the estimated noise and
+differ between kinematic and wrench rows, so no single ``s^2`` would fit all rows.  The
+classical ``s^2 (J^T W J)^+``, ``s^2 = sum_i w_i E_i / (n k - m)``, is also returned
+(``classical``) for comparison: it under-covers badly (see ``experiments/calibration.py``).
 
 **Tangent space.**  Parameters are flattened constrained values ``x`` (unit vectors unit,
-``t`` orthogonal to ``s``).  ``r`` is evaluated at ``constrain(x)``, so it does not change
+``t`` orthogonal to ``s``).  ``e`` is evaluated at ``constrain(x)``, so it does not change
 along the directions the retraction removes (a unit vector's length, ``t``'s component
 along ``s``).  The tangent basis ``T`` (``p x m``, ``m = model.num_effective_params``) is
-the ``m`` leading left singular vectors of ``d constrain / dx`` at the optimum (its
-singular values are 1 on the tangent space and 0 across it).  ``J_T = (dr/dx) T``.
+the ``m`` leading left singular vectors of ``d constrain / dx`` at the optimum (singular
+values 1 on the tangent space, 0 across it); ``J_i`` above is ``(de_i/dx) T``, and the
+parameter covariance reported is ``T Cov T^T`` (``p x p``, rank ``m``).
 
-**Covariance.**  With columns equilibrated (``D = diag |J_T columns|``, so lengths and
-angles are comparable), ``B = D^-1 J_T^T J_T D^-1 = V diag(lam) V^T``.  Directions with
-``lam > RTOL lam_max`` are *identified*; on them the covariance is the robust
-(heteroscedasticity-consistent, HC1) **sandwich** with the weights held fixed::
-
-    Cov = B^+ M B^+,   M = n / (n - m) sum_i g_i g_i^T,   g_i = J_{T,i}^T r_i
-
-(``g_i`` one sample's score: its rows are summed first, so correlations between a
-sample's force, moment and kinematic rows are kept).  Why the sandwich and not
-``s^2 (J^T J)^-1``: the Cauchy weights are not precision weights, the noise scales are
-2.5-4x the estimated noise and differ between kinematic and wrench rows (so no single
-``s^2`` fits all rows), and friction-direction errors make wrench residuals
-heteroscedastic; the sandwich needs no noise level at all.  The classical
-``s^2 B^+``, ``s^2 = |r|^2 / (n_rows - m)``, is also returned (``classical``) for
-comparison.  The sandwich gives *zero* variance where the data carry no information
-(its score is zero there), so on the unidentified directions (``lam <= RTOL lam_max``)
-the covariance is ``s^2 / max(lam, RTOL lam_max)`` along them: huge, finite, and the
-geometry that depends on them is flagged (see :func:`standard_errors`).
+**Unidentified directions.**  With the columns of ``J`` equilibrated (lengths and angles
+made comparable), ``H = V diag(lam) V^T``; directions with ``lam <= RTOL max|lam|`` (or
+negative) are not determined by the data.  The sandwich would give them *zero* variance
+(their score is zero too), so along them the covariance is ``2 s^2 / max(lam, RTOL
+max|lam|)`` instead: huge, finite, and an item whose variance comes mostly from them (or
+whose standard error passes :data:`UNIDENTIFIED_LIMITS`) is flagged ``unidentified``.
 
 **Geometry.**  ``Cov_g = G Cov G^T`` with ``G = d geometry / dx T`` (``jacfwd``).  Reported
 per type (:mod:`cinfer_jax.models.geometry_types`): a direction as ``sqrt(trace)`` of its
 covariance projected on the plane normal to it (the 2x2 tangent covariance), in degrees;
 a point as ``sqrt(trace)`` of its 3x3 covariance in millimetres (a line's point: across
-the line, the 2x2 part that matters); lengths, plane offsets in millimetres; a pitch in
-its own unit (m/rad).
+the line, the 2x2 part that matters); lengths and plane offsets in millimetres; a pitch
+in its own unit (m/rad).
 
-Everything is traceable and vmapped with the fit (no extra compiled program); values
-stay finite for degenerate data (zero residuals, zero columns, rank-deficient ``B``).
+Everything is traceable and computed inside the fitting program, vmapped over its lanes
+(no extra compiled program); values stay finite for degenerate data (zero residuals,
+zero Jacobian columns, rank-deficient or indefinite ``H``).
 """
 
 from __future__ import annotations
@@ -67,8 +71,6 @@ Z95 = 1.959963984540054
 CHI2_95 = {1: 3.841458820694124, 2: 5.991464547107979, 3: 7.814727903251178}
 # A standard error past these bounds means the data do not determine the item (flagged).
 UNIDENTIFIED_LIMITS = {"deg": 30.0, "mm": 100.0, "": 0.1}
-import os
-FULL_JACOBIAN = os.environ.get("CINFER_UNC_FULL", "1") == "1"
 MAX_VARIANCE = 1e12  # caps a variance (in the item's unit squared) so JSON stays finite
 
 
@@ -83,8 +85,7 @@ def full_residuals(model: ConstraintModel, method, scales: ObjectiveScales, alph
         kin = model.phi(r, q, alpha) * (rw / jnp.where(angular, eff.angle, eff.length))
         if method == Method.KINEMATIC:
             return kin
-        fit = sample_wrench_fit(model, alpha, r, q, v, omega, force, moment, effective=eff,
-                                fixed_multipliers=not FULL_JACOBIAN)
+        fit = sample_wrench_fit(model, alpha, r, q, v, omega, force, moment, effective=eff)
         return jnp.concatenate([kin, fit.force_residual * (rw / eff.force), fit.moment_residual * (rw / eff.moment)])
 
     return jax.vmap(one)(batch.position, batch.quat, batch.velocity, batch.angular_velocity, batch.force,

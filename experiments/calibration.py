@@ -87,15 +87,28 @@ def main(argv=None):
     ap.add_argument("--seeds", type=int, default=9)
     ap.add_argument("--method", default="wrench")
     ap.add_argument("--out", default=None)
+    ap.add_argument("--figure", default=None, help="predicted-vs-actual error figure (PNG)")
+    ap.add_argument("--from-json", default=None, help="re-plot / re-summarise a previous --out instead of fitting")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
-    out = run(args.models, args.durations, args.seeds, args.method)
-    out["total_s"] = time.perf_counter() - t0
+    if args.from_json:
+        with open(args.from_json) as f:
+            out = json.load(f)
+        out.update(coverage(out["rows"]))
+    else:
+        out = run(args.models, args.durations, args.seeds, args.method)
+        out["total_s"] = time.perf_counter() - t0
     summary = {k: v for k, v in out.items() if k != "rows"}
     print(json.dumps(summary, indent=1))
     if args.out:
         with open(args.out, "w") as f:
             json.dump(out, f, indent=1)
+    if args.figure:
+        from cinfer_jax.plotting import plot_predicted_vs_actual  # noqa: PLC0415
+
+        title = (f"{out['fits']} synthetic fits: nominal 95 % regions cover the truth "
+                 f"{100 * out['coverage']:.1f} % of the time")
+        print(plot_predicted_vs_actual(out["rows"], args.figure, title))
 
 
 if __name__ == "__main__":

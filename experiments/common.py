@@ -87,7 +87,9 @@ def sweep_recordings(cfg: DictConfig, model: str) -> list[Recording]:
 def write_csv(rows: list[dict], path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path, "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(rows[0]) if rows else ["empty"])
+        # The union of the rows' columns: models differ in their uncertainty columns.
+        names = list(dict.fromkeys(k for row in rows for k in row)) if rows else ["empty"]
+        writer = csv.DictWriter(handle, fieldnames=names, restval="")
         writer.writeheader()
         writer.writerows(rows)
     return path

@@ -8,7 +8,9 @@
 
 Writes ``fit_vs_samples.csv`` (one row per window: model, method, n_samples, window,
 recording, start, error_m, ...), ``summary.csv`` (mean and std per model, method, N) and
-the figures (high-DOF and low-DOF models) in the Hydra output directory.  Windows and
+the figures (high-DOF and low-DOF models, and ``uncertainty_vs_samples_<method>.png``: the
+fits' predicted standard errors against their actual errors, per item and N) in the Hydra
+output directory.  Windows and
 restarts depend only on (seed, N), so a multirun gives the same rows as the fast path.
 """
 
@@ -41,6 +43,12 @@ def figures(summary: list[dict], out_dir: Path, rate: float) -> list[Path]:
                                ("fit_vs_samples_low_dof.png", low_dof, "low-DOF models")):
         if any(r["model"] in group for r in summary):
             paths.append(plotting.plot_fit_vs_samples(summary, group, out_dir / name, title, rate))
+    models = list(dict.fromkeys(r["model"] for r in summary))
+    for method in dict.fromkeys(r["method"] for r in summary):
+        if any(k.startswith("pred_") for r in summary if r["method"] == method for k in r):
+            paths.append(plotting.plot_uncertainty_vs_samples(
+                summary, models, out_dir / f"uncertainty_vs_samples_{method}.png",
+                f"predicted vs actual error ({method})", method))
     return paths
 
 

@@ -27,6 +27,9 @@ def test_fit_prints_json(demo_csv, capsys, monkeypatch):
     assert set(out) >= {"model", "method", "objective", "params", "geometry"}
     assert out["method"] == "wrench" and out["model"] == "planar_relaxed"
     assert abs(abs(sum(a * b for a, b in zip(out["geometry"]["normal"], truth.geometry["normal"]))) - 1) < 1e-4
+    unc = out["uncertainty"]  # standard errors keyed by item and unit
+    assert set(unc) == {"normal_deg", "offset_mm", "unidentified"} and unc["unidentified"] == []
+    assert 0 < unc["normal_deg"] < 1.0 and 0 < unc["offset_mm"] < 1.0
 
 
 @pytest.mark.parametrize("argv, message", [

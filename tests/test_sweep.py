@@ -15,6 +15,8 @@ def test_wrench_beats_kinematic_for_point_on_plane_at_small_n():
     summary = {r["method"]: r for r in sweep.summarize(sweep.fit_vs_samples("point_on_plane", recordings, config))}
     assert summary["wrench"]["mean_error_m"] < 0.5 * summary["kinematic"]["mean_error_m"], summary
     assert all(np.isfinite(r["mean_error_m"]) for r in summary.values())
+    # Predicted (RMS standard error) and actual (RMS error against the truth) per item.
+    assert {"pred_normal_deg", "actual_normal_deg", "pred_contact_point_body_mm"} <= set(summary["wrench"])
 
 
 def test_independent_reference_shares_the_constraint():
