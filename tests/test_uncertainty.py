@@ -48,6 +48,7 @@ SCREW_AXIS_BIAS = ("measured: the screw axis is off by 4-7x its predicted standa
                    "fits covered), a bias of the screw fit the covariance does not model; see the report")
 
 
+@pytest.mark.slow  # three more models' programs (compiled by test_fitting too, but not always first)
 @pytest.mark.parametrize("name", ["point_on_line", "axial_relaxed",
                                   pytest.param("screw", marks=pytest.mark.xfail(strict=True, reason=SCREW_AXIS_BIAS))])
 def test_every_item_has_a_finite_standard_error(name):
