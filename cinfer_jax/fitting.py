@@ -68,6 +68,10 @@ class FitConfig:
     explore_samples: recordings padded to more samples than this explore their restarts
         on this many evenly spread samples first (0: never).
     polish: how many of the explored restarts are then refitted on all samples.
+    uncertainty: compute each fit's covariance and standard errors in the fitting program
+        (:mod:`cinfer_jax.uncertainty`).  Costs ~30 % more compile time per program
+        (planar, measured: 15 s -> 19-20 s of CPU time) and ~6 % per fit; ``False`` leaves
+        ``FitResult.uncertainty`` and ``covariance`` empty.
     """
 
     method: Method = Method.WRENCH
@@ -78,6 +82,7 @@ class FitConfig:
     scales: ObjectiveScales = field(default_factory=ObjectiveScales)
     explore_samples: int = 256
     polish: int = 2
+    uncertainty: bool = True
 
     def __post_init__(self):
         try:
@@ -245,7 +250,7 @@ def fit_lanes(model: ConstraintModel, config: FitConfig, keys: jax.Array, batch:
             lambda p: jnp.take_along_axis(p, best.reshape(best.shape + (1,) * (p.ndim - 2)), axis=1), explored.params)
         result = irls_lanes(model, config, starts, batch, lanes_recordings_restarts)
     summary = lanes_recordings_restarts(functools.partial(_summary, model, config.scales, config.method,
-                                                          _robust_exponent(config)))(
+                                                          _robust_exponent(config), config.uncertainty))(
         result.params, batch, result.weights)
     return result._replace(summary=summary)
 
@@ -379,13 +384,14 @@ def _robust_exponent(config: FitConfig) -> float | None:
     return float(config.irls_exponent) if config.irls_iterations > 1 else None
 
 
-def _summaries(model: ConstraintModel, scales: ObjectiveScales, method: Method, exponent, alpha, batch, weights):
+def _summaries(model: ConstraintModel, scales: ObjectiveScales, method: Method, exponent, uncertain, alpha, batch,
+               weights):
     """:func:`_summary` of many chosen fits ``(D, ...)`` in one program (eager geometry on
     the host would compile one tiny program per operation)."""
-    return jax.vmap(functools.partial(_summary, model, scales, method, exponent))(alpha, batch, weights)
+    return jax.vmap(functools.partial(_summary, model, scales, method, exponent, uncertain))(alpha, batch, weights)
 
 
-def _summary(model: ConstraintModel, scales: ObjectiveScales, method: Method, exponent, a, b, w):
+def _summary(model: ConstraintModel, scales: ObjectiveScales, method: Method, exponent, uncertain, a, b, w):
     """``(K_error, W_error, geometry, quality (4,), covariances)`` of one fit (traceable);
     the covariances are :func:`cinfer_jax.uncertainty.laplace` at the final weights."""
     from cinfer_jax.uncertainty import laplace  # noqa: PLC0415
@@ -396,7 +402,8 @@ def _summary(model: ConstraintModel, scales: ObjectiveScales, method: Method, ex
     n = jnp.maximum(jnp.sum(b.mask), 1.0)
     rms = [jnp.sqrt(jnp.sum(b.mask * x) / n) for x in (k2, f2, n2)]
     poor = jnp.sum(b.mask * ((k2 + f2 + n2) > 25.0)) / n
-    return kin, wre, model.geometry(a), jnp.stack(rms + [poor]), laplace(model, method, scales, a, b, w, exponent)
+    cov = laplace(model, method, scales, a, b, w, exponent) if uncertain else None
+    return kin, wre, model.geometry(a), jnp.stack(rms + [poor]), cov
 
 
 def best_restarts(results: IRLSResult) -> np.ndarray:
@@ -416,14 +423,15 @@ def make_results(model: ConstraintModel, config: FitConfig, batch: SampleBatch, 
         kin, wre, geometry, quality, cov = chosen.summary
     else:
         kin, wre, geometry, quality, cov = _to_numpy(
-            programs.get(_summaries, model, config.scales, config.method, _robust_exponent(config))(chosen.params, batch, chosen.weights))
+            programs.get(_summaries, model, config.scales, config.method, _robust_exponent(config),
+                         config.uncertainty)(chosen.params, batch, chosen.weights))
     noise_rows = np.asarray(batch.noise)[:, 0]
     values = np.asarray(results.objective)
     out = []
     names = param_names(model)
     for d, n in enumerate(num_samples):
         geo_d = {k: v[d] for k, v in geometry.items()}
-        cov_d = jax.tree_util.tree_map(lambda x: np.asarray(x[d]), cov)
+        cov_d = None if cov is None else jax.tree_util.tree_map(lambda x: np.asarray(x[d]), cov)
         out.append(FitResult(
             model=model.name, method=config.method.value, params=jax.tree_util.tree_map(lambda x: x[d], chosen.params),
             geometry=geo_d, objective=float(values[d, best[d]]),
@@ -433,9 +441,10 @@ def make_results(model: ConstraintModel, config: FitConfig, batch: SampleBatch, 
             noise=noise_report(noise_rows[d], config.scales),
             quality=dict(zip(("kinematic_rms", "force_rms", "moment_rms", "poor_fraction"),
                              (float(x) for x in quality[d]))),
-            uncertainty=standard_errors(model, geo_d, cov_d["geometry"], cov_d["weak"]),
-            covariance={"param_names": names, "params": cov_d["params"], "geometry": cov_d["geometry"],
-                        "classical": cov_d["classical"], "s2": float(cov_d["s2"])}))
+            uncertainty={} if cov_d is None else standard_errors(model, geo_d, cov_d["geometry"], cov_d["weak"]),
+            covariance={} if cov_d is None else {
+                "param_names": names, "params": cov_d["params"], "geometry": cov_d["geometry"],
+                "classical": cov_d["classical"], "s2": float(cov_d["s2"])}))
     return out
 
 

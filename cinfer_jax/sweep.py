@@ -157,7 +157,7 @@ def _uncertainty_columns(model: ConstraintModel, out, w: int, b: int, truth: dic
     of window ``w``'s chosen restart ``b`` (the covariances come from the fit program)."""
     from cinfer_jax import evaluation, uncertainty  # noqa: PLC0415
 
-    if out.summary is None:
+    if out.summary is None or out.summary[4] is None:
         return {}
     _, _, geometry, _, cov = out.summary
     geometry = {k: np.asarray(v)[w, b] for k, v in geometry.items()}

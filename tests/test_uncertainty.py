@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import cinfer_jax as cj
-from cinfer_jax import evaluation, fitting, synthetic, uncertainty
+from cinfer_jax import evaluation, synthetic, uncertainty
 from conftest import demo_and_truth
 
 CONFIG = {"restarts": 4, "irls_iterations": 5}
