@@ -21,7 +21,7 @@ def _fit(demo, name, method="wrench"):
     return cj.fit(demo, name, method, **CONFIG)
 
 
-def test_planar_uncertainty_keys_units_and_json():
+def test_planar_uncertainty_keys_units_and_json(tmp_path):
     demo, truth = demo_and_truth("planar", seed=11)
     res = _fit(demo, "planar")
     unc = res.uncertainty
@@ -42,6 +42,9 @@ def test_planar_uncertainty_keys_units_and_json():
     out = json.loads(json.dumps(res.to_dict()))
     assert out["uncertainty"]["normal_deg"] == pytest.approx(unc["normal_deg"])
     assert len(out["param_covariance"]["names"]) == len(out["param_covariance"]["matrix"])
+    from cinfer_jax.plotting import plot_fit  # noqa: PLC0415  (the error-cone figure)
+
+    assert plot_fit(demo, res, tmp_path / "fit.png").stat().st_size > 10_000
 
 
 SCREW_AXIS_BIAS = ("measured: the screw axis is off by 4-7x its predicted standard error (calibration: 1 of 27 "
