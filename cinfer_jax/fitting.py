@@ -39,7 +39,7 @@ from cinfer_jax.batch import (  # noqa: F401  (re-exported: the fitting API take
     DataStats, SampleBatch, batch_from_demo, bucket_size, data_stats, stack_batches, subsample, take)
 from cinfer_jax.data import Demonstration
 from cinfer_jax.models.base import ConstraintModel, get_model
-from cinfer_jax.uncertainty import param_names, standard_errors
+from cinfer_jax.uncertainty import laplace, param_names, standard_errors
 from cinfer_jax.objectives import (
     Method, ObjectiveScales, combined_errors, objective, paper_errors, residuals, sample_terms)
 
@@ -393,8 +393,8 @@ def _summaries(model: ConstraintModel, scales: ObjectiveScales, method: Method, 
 
 def _summary(model: ConstraintModel, scales: ObjectiveScales, method: Method, exponent, uncertain, a, b, w):
     """``(K_error, W_error, geometry, quality (4,), covariances)`` of one fit (traceable);
-    the covariances are :func:`cinfer_jax.uncertainty.laplace` at the final weights."""
-    from cinfer_jax.uncertainty import laplace  # noqa: PLC0415
+    the covariances are :func:`cinfer_jax.uncertainty.laplace` of the M-estimator with
+    IRLS exponent ``exponent`` at the fit (``None`` when not ``uncertain``)."""
 
     kin, wre = paper_errors(model, Method.WRENCH, a, b, w, scales)
     k2, f2, n2, eff = sample_terms(model, method, a, b, scales)
