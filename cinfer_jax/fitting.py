@@ -39,6 +39,7 @@ from cinfer_jax.batch import (  # noqa: F401  (re-exported: the fitting API take
     DataStats, SampleBatch, batch_from_demo, bucket_size, data_stats, stack_batches, subsample, take)
 from cinfer_jax.data import Demonstration
 from cinfer_jax.models.base import ConstraintModel, get_model
+from cinfer_jax.uncertainty import laplace, param_names, standard_errors
 from cinfer_jax.objectives import (
     Method, ObjectiveScales, combined_errors, objective, paper_errors, residuals, sample_terms)
 
@@ -67,6 +68,10 @@ class FitConfig:
     explore_samples: recordings padded to more samples than this explore their restarts
         on this many evenly spread samples first (0: never).
     polish: how many of the explored restarts are then refitted on all samples.
+    uncertainty: compute each fit's covariance and standard errors in the fitting program
+        (:mod:`cinfer_jax.uncertainty`).  Costs ~30 % more compile time per program
+        (planar, measured: 15 s -> 19-20 s of CPU time) and ~6 % per fit; ``False`` leaves
+        ``FitResult.uncertainty`` and ``covariance`` empty.
     """
 
     method: Method = Method.WRENCH
@@ -77,6 +82,7 @@ class FitConfig:
     scales: ObjectiveScales = field(default_factory=ObjectiveScales)
     explore_samples: int = 256
     polish: int = 2
+    uncertainty: bool = True
 
     def __post_init__(self):
         try:
@@ -99,7 +105,10 @@ class FitConfig:
         counts compiles once).  Solvers without lanes (jaxopt BFGS) keep theirs static."""
         lane_solver = hasattr(self.solver, "step") and hasattr(self.solver, "maxiter")
         maxiter = int(self.solver.maxiter) if lane_solver else 0
-        static = replace(self, irls_iterations=1, solver=replace(self.solver, maxiter=1) if lane_solver else self.solver)
+        # irls_iterations stays 1 or 2 in the key: whether the fit is robust at all
+        # decides its covariance (see _robust_exponent).
+        solver = replace(self.solver, maxiter=1) if lane_solver else self.solver
+        static = replace(self, irls_iterations=min(self.irls_iterations, 2), solver=solver)
         return static, np.asarray([self.irls_iterations, maxiter], dtype=np.int32)
 
     def explores(self, padded_samples: int) -> bool:
@@ -120,7 +129,7 @@ class IRLSResult(NamedTuple):
     robust_loss: jnp.ndarray  # () mean Cauchy loss log(1 + E_i) over the real samples
     # Filled by fit_lanes (None elsewhere): what a FitResult reports, computed in the
     # fitting program itself so a fit needs no second compiled program.
-    summary: tuple | None = None  # (K_error, W_error, geometry, quality (4,)), see _summary
+    summary: tuple | None = None  # (K_error, W_error, geometry, quality (4,), covariances), see _summary
 
 
 jax.export.register_namedtuple_serialization(IRLSResult, serialized_name="cinfer_jax.IRLSResult")
@@ -260,7 +269,8 @@ def fit_lanes(model: ConstraintModel, config: FitConfig, keys: jax.Array, batch:
         starts = jax.tree_util.tree_map(
             lambda p: jnp.take_along_axis(p, best.reshape(best.shape + (1,) * (p.ndim - 2)), axis=1), explored.params)
         result = irls_lanes(model, config, starts, batch, lanes_recordings_restarts, limits)
-    summary = lanes_recordings_restarts(functools.partial(_summary, model, config.scales, config.method))(
+    summary = lanes_recordings_restarts(functools.partial(_summary, model, config.scales, config.method,
+                                                          _robust_exponent(config), config.uncertainty))(
         result.params, batch, result.weights)
     return result._replace(summary=summary)
 
@@ -364,6 +374,16 @@ class FitResult:
         scales used (``kinematic_rms``, ``force_rms``, ``moment_rms``: 1 is a residual at
         the scale, which is 2.5-4x the estimated per-axis noise) and ``poor_fraction``,
         the share of samples with a total error above 5x the scales.
+    uncertainty: standard errors of the geometry from the Laplace / Gauss-Newton
+        covariance at the optimum (:mod:`cinfer_jax.uncertainty`), keyed by item and unit:
+        ``"normal_deg"`` (directions: sqrt(trace) of the 2x2 tangent covariance, degrees),
+        ``"offset_mm"``, ``"radius_mm"``, ``"center_mm"``, ``"contact_point_body_mm"``
+        (lengths and points, mm; points sqrt(trace) of the 3x3 covariance), ``"pitch"``
+        (m/rad); ``"unidentified"`` lists the items the data do not determine (their
+        standard errors are then large and not to be trusted as numbers).
+    covariance: ``{"param_names", "params" (p, p)`` covariance of the flattened
+        constrained parameters, ``"geometry": {key: (d, d)}`` (SI units), ``"classical"``
+        (the ``s^2 (J^T J)^+`` alternative, for comparison), ``"s2"}``.
     """
 
     model: str
@@ -380,6 +400,8 @@ class FitResult:
     noise: dict = field(default_factory=dict)
     quality: dict = field(default_factory=dict)
     restart_losses: np.ndarray | None = None
+    uncertainty: dict = field(default_factory=dict)
+    covariance: dict = field(default_factory=dict)
 
     @property
     def poor(self) -> bool:
@@ -399,24 +421,37 @@ class FitResult:
                 "status": self.status_name, "num_samples": self.num_samples,
                 "restart_objectives": [float(x) for x in self.restart_objectives],
                 "restart_losses": None if self.restart_losses is None else [float(x) for x in self.restart_losses],
-                "noise": self.noise, "quality": self.quality}
+                "noise": self.noise, "quality": self.quality, "uncertainty": self.uncertainty,
+                "param_covariance": {"names": list(self.covariance.get("param_names", [])),
+                                     "matrix": _jsonable(self.covariance.get("params", np.zeros((0, 0))))}}
 
 
-def _summaries(model: ConstraintModel, scales: ObjectiveScales, method: Method, alpha, batch, weights):
+def _robust_exponent(config: FitConfig) -> float | None:
+    """The M-estimator the fit is (for its covariance): IRLS exponent ``a``, or ``None``
+    for plain weighted least squares (one IRLS iteration)."""
+    return float(config.irls_exponent) if config.irls_iterations > 1 else None
+
+
+def _summaries(model: ConstraintModel, scales: ObjectiveScales, method: Method, exponent, uncertain, alpha, batch,
+               weights):
     """:func:`_summary` of many chosen fits ``(D, ...)`` in one program (eager geometry on
     the host would compile one tiny program per operation)."""
-    return jax.vmap(functools.partial(_summary, model, scales, method))(alpha, batch, weights)
+    return jax.vmap(functools.partial(_summary, model, scales, method, exponent, uncertain))(alpha, batch, weights)
 
 
-def _summary(model: ConstraintModel, scales: ObjectiveScales, method: Method, a, b, w):
-    """``(K_error, W_error, geometry, quality (4,))`` of one fit (traceable)."""
+def _summary(model: ConstraintModel, scales: ObjectiveScales, method: Method, exponent, uncertain, a, b, w):
+    """``(K_error, W_error, geometry, quality (4,), covariances)`` of one fit (traceable);
+    the covariances are :func:`cinfer_jax.uncertainty.laplace` of the M-estimator with
+    IRLS exponent ``exponent`` at the fit (``None`` when not ``uncertain``)."""
+
     kin, wre = paper_errors(model, Method.WRENCH, a, b, w, scales)
     k2, f2, n2, eff = sample_terms(model, method, a, b, scales)
     k2, f2, n2 = k2 / eff.length**2, f2 / eff.force**2, n2 / eff.moment**2
     n = jnp.maximum(jnp.sum(b.mask), 1.0)
     rms = [jnp.sqrt(jnp.sum(b.mask * x) / n) for x in (k2, f2, n2)]
     poor = jnp.sum(b.mask * ((k2 + f2 + n2) > 25.0)) / n
-    return kin, wre, model.geometry(a), jnp.stack(rms + [poor])
+    cov = laplace(model, method, scales, a, b, w, exponent) if uncertain else None
+    return kin, wre, model.geometry(a), jnp.stack(rms + [poor]), cov
 
 
 def best_restarts(results: IRLSResult, xp=np) -> np.ndarray:
@@ -453,23 +488,31 @@ def make_results(model: ConstraintModel, config: FitConfig, batch: SampleBatch, 
     best = best_restarts(results)
     chosen = chosen_restarts(results, best)
     if chosen.summary is not None:  # computed by the fitting program
-        kin, wre, geometry, quality = chosen.summary
+        kin, wre, geometry, quality, cov = chosen.summary
     else:
-        kin, wre, geometry, quality = _to_numpy(
-            programs.get(_summaries, model, config.scales, config.method)(chosen.params, batch, chosen.weights))
+        kin, wre, geometry, quality, cov = _to_numpy(
+            programs.get(_summaries, model, config.scales, config.method, _robust_exponent(config),
+                         config.uncertainty)(chosen.params, batch, chosen.weights))
     noise_rows = np.asarray(batch.noise)[:, 0]
     values = np.asarray(results.objective)
     out = []
+    names = param_names(model)
     for d, n in enumerate(num_samples):
+        geo_d = {k: v[d] for k, v in geometry.items()}
+        cov_d = None if cov is None else jax.tree_util.tree_map(lambda x: np.asarray(x[d]), cov)
         out.append(FitResult(
             model=model.name, method=config.method.value, params=jax.tree_util.tree_map(lambda x: x[d], chosen.params),
-            geometry={k: v[d] for k, v in geometry.items()}, objective=float(values[d, best[d]]),
+            geometry=geo_d, objective=float(values[d, best[d]]),
             kinematic_error=float(kin[d]), wrench_error=float(wre[d]),
             weights=np.asarray(chosen.weights[d])[:n], restart_objectives=values[d],
             restart_losses=np.asarray(results.robust_loss)[d], status=int(chosen.status[d]), num_samples=int(n),
             noise=noise_report(noise_rows[d], config.scales),
             quality=dict(zip(("kinematic_rms", "force_rms", "moment_rms", "poor_fraction"),
-                             (float(x) for x in quality[d])))))
+                             (float(x) for x in quality[d]))),
+            uncertainty={} if cov_d is None else standard_errors(model, geo_d, cov_d["geometry"], cov_d["weak"]),
+            covariance={} if cov_d is None else {
+                "param_names": names, "params": cov_d["params"], "geometry": cov_d["geometry"],
+                "classical": cov_d["classical"], "s2": float(cov_d["s2"])}))
     return out
 
 
