@@ -88,7 +88,11 @@ class Thresholds:
 class SelectionConfig:
     """models: candidates (default: the eight built-in models).  methods: fitting method
     per model (default ``"wrench"`` for all; the paper fits 1-DOF models kinematically in
-    the situated task).  beta, gamma: the penalised selector's weights.
+    the situated task).  fit: the candidates' fitting settings; without the fit
+    uncertainty (``uncertainty=False``), which selection does not use and which costs
+    ~30 % more compile time per candidate: refit the chosen model with
+    :func:`cinfer_jax.fit` for its standard errors.  beta, gamma: the penalised
+    selector's weights.
     tie_break: ``"parsimony"`` (fewer DOF, then fewer effective parameters, then order)
     or ``"order"`` (the first listed, as the paper).  param_counts: the penalised
     selector's ``chi``, ``"effective"`` (:attr:`ConstraintModel.num_effective_params`) or
@@ -97,7 +101,7 @@ class SelectionConfig:
     models: tuple[str, ...] | None = None
     methods: Mapping[str, str] = field(default_factory=dict)
     default_method: str = "wrench"
-    fit: FitConfig = field(default_factory=lambda: FitConfig(restarts=4, irls_iterations=5))
+    fit: FitConfig = field(default_factory=lambda: FitConfig(restarts=4, irls_iterations=5, uncertainty=False))
     metrics: MetricConfig = field(default_factory=MetricConfig)
     thresholds: Thresholds = field(default_factory=Thresholds)
     beta: float = 1.69
@@ -116,7 +120,7 @@ class SelectionConfig:
         """The paper's constants everywhere (no noise model, the paper's parameter counts,
         ties to the first listed): for reproduction studies."""
         kwargs = {"tie_break": "order", "param_counts": "paper"} | kwargs
-        return cls(fit=FitConfig(restarts=4, irls_iterations=5, scales=ObjectiveScales.paper()),
+        return cls(fit=FitConfig(restarts=4, irls_iterations=5, uncertainty=False, scales=ObjectiveScales.paper()),
                    metrics=MetricConfig.paper(), thresholds=Thresholds(adaptive=False), **kwargs)
 
     def candidates(self) -> tuple[str, ...]:

@@ -161,7 +161,7 @@ class SituatedStudyConfig:
     piece_seconds: float = 3.0
     min_iou: float = 0.5
     inference: InferenceConfig = field(default_factory=lambda: InferenceConfig(selection=SelectionConfig(
-        models=ESPRESSO_MODELS, methods=ESPRESSO_METHODS, fit=FitConfig(restarts=4, irls_iterations=5))))
+        models=ESPRESSO_MODELS, methods=ESPRESSO_METHODS, fit=FitConfig(restarts=4, irls_iterations=5, uncertainty=False))))
 
 
 MISSED, REJECTED, EXTRANEOUS = "missed", "rejected", "extraneous"

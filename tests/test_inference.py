@@ -12,7 +12,8 @@ from cinfer_jax.models import BUILTIN_MODELS
 from conftest import demo_and_truth
 
 # Reduced fitting effort keeps the suite fast; the data-driven restart does most of the work.
-FAST_FIT = fitting.FitConfig(restarts=2, irls_iterations=3, solver=solvers.LevenbergMarquardt(maxiter=15))
+FAST_FIT = fitting.FitConfig(restarts=2, irls_iterations=3, solver=solvers.LevenbergMarquardt(maxiter=15),
+                             uncertainty=False)  # as selection runs it (SelectionConfig)
 FAST = selection.SelectionConfig(fit=FAST_FIT)
 ESPRESSO = segmentation.InferenceConfig(selection=selection.SelectionConfig(
     models=composite.ESPRESSO_MODELS, methods=composite.ESPRESSO_METHODS, fit=FAST_FIT))
