@@ -171,13 +171,16 @@ def _jacobian_program(model):
     return jax.jit(jax.vmap(lambda r, q, alpha: constraint_jacobians(model.phi, r, q, alpha), in_axes=(0, 0, None)))
 
 
-def constrained_piece(model: str, rng: np.random.Generator, t: np.ndarray, cfg: SyntheticConfig):
-    """Noise-free ``(position, quat, force, moment, truth)`` of one constrained motion."""
+def constrained_piece(model: str, rng: np.random.Generator, t: np.ndarray, cfg: SyntheticConfig, motion=None):
+    """Noise-free ``(position, quat, force, moment, truth)`` of one constrained motion.
+
+    ``motion``: a given ``(position, quat, params)`` on the constraint instead of the
+    model's sampler (e.g. one that starts where the previous piece ended)."""
     m = get_model(model)
-    if m.sampler is None:
+    if motion is None and m.sampler is None:
         raise ValueError(f"model {m.name!r} has no synthetic sampler: pass sampler=(rng, t, cfg) -> "
                          "(position, quat, params) to register_model")
-    position, quat, params = m.sampler(rng, pause_time(t, cfg), cfg)
+    position, quat, params = motion if motion is not None else m.sampler(rng, pause_time(t, cfg), cfg)
     params = {k: np.asarray(v, dtype=float) for k, v in params.items()}
     alpha = jax.tree_util.tree_map(jnp.asarray, params)
     velocity = np.gradient(position, t, axis=0)

@@ -1,0 +1,274 @@
+"""Changepoint segmentation inside force-contact runs: where the constraint changes
+while the force never drops (a pen sliding on paper and then along a ruler's edge, a
+cup slid and then lifted while still loaded, a drawer pulled and then turned).
+
+Within one force run of ``n`` samples, boundaries are chosen by **optimal partitioning**
+(exact dynamic programming over candidate boundaries on a grid):
+
+    F(j) = min_i  F(i) + C(i, j) + beta,        F(0) = 0,
+
+* **cost** ``C(a, b) = min_m n_ab * L_m(a, b)``: over the candidate models ``m``, the
+  robust fit error of a wrench-aware fit (the selection's fitting method) of the window
+  ``[a, b)``: ``L_m`` is the mean Cauchy loss ``log(1 + E_i)`` of the fit's per-sample
+  errors ``E_i`` (:attr:`cinfer_jax.fitting.IRLSResult.robust_loss`, the yardstick the
+  fitter itself ranks restarts by).  ``E_i`` is the squared residual in units of the
+  *recording's* noise scales (every window inherits the whole recording's noise
+  estimate), so costs of different windows and models are in one unit.  The Cauchy loss
+  grows only logarithmically, so a window straddling two constraints costs about
+  ``log(1 + E)`` per sample of the part its model cannot explain, and a few outliers do
+  not force a boundary.  Each window is fitted on ``window_samples`` evenly spread
+  samples and its mean loss scaled by its true length, so every window of every run is
+  one padded size: **one compiled program per model**, all windows of a recording in
+  one batched call per model (:func:`cinfer_jax.fitting.run_many`).
+* **penalty** ``beta = penalty * log(n)`` per segment: the BIC form (a segment costs its
+  boundary plus the parameters of its model, each ``~ log n / 2`` in log-likelihood
+  units).  ``log(1 + E)`` is not a Gaussian log-likelihood (``E`` is in units of noise
+  *scales*, 2.5-4 x the per-axis noise, so for small residuals it understates
+  ``-log p`` by a factor of about 3-8), so the constant is not the textbook ``k / 2``:
+  the default 3 (about 20 for a 3 s run at 120 Hz) was chosen on pilot recordings made
+  with seeds outside those the tests and study evaluate, as the smallest value that did
+  not split single-constraint runs whose fit error drifts (friction, velocity
+  estimation); a true change costs ``O(1)`` per sample of the shorter side, so hundreds.
+* **grid**: boundaries every ``grid_s`` seconds (coarser on long runs, at most
+  ``max_grid`` points per run, so a run costs ``O(max_grid^2)`` windows), pieces at least
+  ``min_piece_s`` long; then each boundary is **refined** to ``refine_step`` samples by
+  refitting the two adjacent pieces with the boundary moved within one grid step.
+
+Each boundary is reported with its time, sample index and **cost drop**
+``C(left + right) - C(left) - C(right)``: how much the best single-model cost of the two
+neighbouring pieces joined exceeds that of the two apart (>= beta when it was chosen).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import jax
+import numpy as np
+
+from cinfer_jax import programs, progress
+from cinfer_jax.batch import bucket_size
+from cinfer_jax.data import Demonstration
+from cinfer_jax.fitting import FitConfig, _pose_only, run_many, stack_batches
+from cinfer_jax.objectives import combined_errors
+from cinfer_jax.models.base import get_model
+from cinfer_jax.noise import NoiseModel, inherit_noise
+
+
+@dataclass(frozen=True)
+class ChangepointConfig:
+    """grid_s: candidate boundary spacing (s).  min_piece_s: shortest piece (s).
+    max_grid: most grid points per run (longer runs get a coarser grid).
+    window_samples: samples each window is fitted on (evenly spread; one padded size).
+    penalty: beta = penalty * log(n) per segment (see the module docstring).
+    restarts, irls_iterations: of the window fits (cheaper than selection's).
+    refine_step: samples between refined boundary positions (0: no refinement).
+    chunk: windows per compiled call (calls are padded to whole chunks, one shape)."""
+
+    grid_s: float = 0.2
+    min_piece_s: float = 0.6
+    max_grid: int = 200
+    window_samples: int = 64
+    penalty: float = 3.0
+    restarts: int = 2
+    irls_iterations: int = 3
+    refine_step: int = 3
+    chunk: int = 64
+
+    def __post_init__(self):
+        if not (self.grid_s > 0 and self.min_piece_s > 0 and self.penalty >= 0):
+            raise ValueError(f"changepoint grid_s and min_piece_s must be positive and penalty non-negative, got "
+                             f"{self.grid_s}, {self.min_piece_s}, {self.penalty}")
+        if self.max_grid < 2 or self.window_samples < 16 or self.restarts < 1 or self.irls_iterations < 1 \
+                or self.refine_step < 0:
+            raise ValueError("changepoint max_grid >= 2, window_samples >= 16, restarts >= 1, irls_iterations >= 1 "
+                             "and refine_step >= 0 are required")
+
+
+@dataclass(frozen=True)
+class Boundary:
+    """A changepoint: sample ``index`` (first sample of the later piece), its ``time``
+    (s), and the ``cost_drop`` of splitting there (see the module docstring)."""
+
+    index: int
+    time: float
+    cost_drop: float
+
+    def to_dict(self) -> dict:
+        return {"time": self.time, "index": self.index, "cost_drop": self.cost_drop}
+
+
+class WindowCosts:
+    """``C(a, b)`` of many windows of one recording, every candidate model fitted to all
+    of them in one batched call per model (one compiled program per model)."""
+
+    def __init__(self, demo: Demonstration, noise: NoiseModel, models, methods, config: ChangepointConfig,
+                 seed: int = 0):
+        self.demo, self.noise, self.config, self.seed = demo, noise, config, seed
+        self.models = [get_model(m) for m in models]
+        self.methods = methods
+        self.fits = 0
+
+    def __call__(self, windows) -> np.ndarray:
+        """(W,) costs of ``[a, b)`` windows (sample indices of the recording)."""
+        windows = [(int(a), int(b)) for a, b in windows]
+        if not windows:
+            return np.zeros(0)
+        count = len(windows)
+        chunk = self.config.chunk
+        windows = windows + [windows[0]] * (-count % chunk)  # whole chunks: one program shape
+        size = self.config.window_samples
+        pieces = []
+        for a, b in windows:
+            idx = np.unique(np.linspace(a, b - 1, min(size, b - a)).round().astype(int))
+            pieces.append(inherit_noise(self.demo[idx], self.noise))
+        lengths = np.array([b - a for a, b in windows], dtype=float)
+        batch = stack_batches(pieces, pad_to=size)
+        keys = jax.random.split(jax.random.PRNGKey(self.seed), len(pieces))
+        best = np.full(len(windows), np.inf)
+        self.last = [None] * len(windows)  # (model, method, params) of each window's best fit
+        for model in self.models:
+            if any(len(p) < model.min_samples for p in pieces):
+                continue
+            fit = FitConfig(method=self.methods(model.name), restarts=self.config.restarts,
+                            irls_iterations=self.config.irls_iterations)
+            fit = _pose_only(fit, pieces)
+            out = run_many(model, fit, keys, batch, max_lane_samples=chunk * size * fit.restarts)
+            loss = np.asarray(out.robust_loss)
+            loss = np.where(np.isfinite(loss), loss, np.inf)
+            pick = np.argmin(loss, axis=1)
+            loss = loss[np.arange(len(loss)), pick]
+            for w in np.flatnonzero(loss < best):
+                params = jax.tree_util.tree_map(lambda x: np.asarray(x[w, pick[w]]), out.params)
+                self.last[w] = (model, fit.method, fit.scales, params)
+            best = np.minimum(best, loss)
+            self.fits += len(windows)
+        self.last = self.last[:count]
+        return (lengths * best)[:count]
+
+    def sample_losses(self, fit, start: int, end: int) -> np.ndarray:
+        """Per-sample Cauchy loss ``log(1 + E_i)`` of samples ``[start, end)`` under a
+        window's best fit (as recorded in :attr:`last`)."""
+        model, method, scales, params = fit
+        piece = inherit_noise(self.demo[start:end], self.noise)
+        size = bucket_size(end - start)
+        batch = stack_batches([piece], pad_to=size)
+        errors = programs.get(_sample_errors, model, method, scales)(
+            jax.tree_util.tree_map(lambda x: x[None], params), batch)
+        return np.log1p(np.maximum(np.asarray(errors)[0, : end - start], 0.0))
+
+
+def _sample_errors(model, method, scales, alpha, batch):
+    """(D, N) per-sample errors ``E_i`` of given constrained parameters (traceable)."""
+    return jax.vmap(lambda a, b: combined_errors(model, method, a, b, scales))(alpha, batch)
+
+def grid(start: int, end: int, rate: float, config: ChangepointConfig) -> np.ndarray:
+    """Candidate boundaries of run ``[start, end)``, including both ends."""
+    n = end - start
+    step = max(int(round(config.grid_s * rate)), int(np.ceil(n / config.max_grid)), 1)
+    points = np.arange(start, end, step)
+    if end - points[-1] < step / 2 and len(points) > 1:
+        points = points[:-1]
+    return np.append(points, end)
+
+
+def run_changepoints(demo: Demonstration, runs, noise: NoiseModel, models, methods,
+                     config: ChangepointConfig | None = None, seed: int = 0) -> list[list[Boundary]]:
+    """Boundaries inside each force run ``[a, b)`` of ``demo`` (a list per run), by
+    binary segmentation with the cost and penalty of the module docstring: every piece
+    is split at the grid point that lowers ``C`` most, if by more than ``beta``, level by
+    level (all runs' pieces of a level in one batched call per model), then each
+    boundary is refined and boundaries whose final cost drop is below ``beta`` are
+    merged away."""
+    config = config or ChangepointConfig()
+    rate = demo.sample_rate
+    min_len = max(int(round(config.min_piece_s * rate)), max(get_model(m).min_samples for m in models))
+    cost = CachedCosts(WindowCosts(demo, noise, models, methods, config, seed))
+    grids = [grid(a, b, rate, config) for a, b in runs]
+    betas = [config.penalty * np.log(max(b - a, 2)) for a, b in runs]
+    cuts = [[] for _ in runs]
+    level = [(r, a, b) for r, (a, b) in enumerate(runs)]
+    while level:
+        options = []
+        for r, x, y in level:
+            ts = [int(t) for t in grids[r] if x + min_len <= t <= y - min_len]
+            options.append(ts)
+        windows = [(x, y) for (r, x, y), ts in zip(level, options) if ts]
+        windows += [w for (r, x, y), ts in zip(level, options) for t in ts for w in ((x, t), (t, y))]
+        progress.step(f"changepoint: {len(windows)} windows, {len(level)} pieces")
+        cost.prefetch(windows)
+        nxt = []
+        for (r, x, y), ts in zip(level, options):
+            if not ts:
+                continue
+            split = [cost[(x, t)] + cost[(t, y)] for t in ts]
+            k = int(np.argmin(split))
+            if cost[(x, y)] - split[k] > betas[r]:
+                cuts[r].append(ts[k])
+                nxt += [(r, x, ts[k]), (r, ts[k], y)]
+        level = nxt
+    chosen = [[a] + sorted(c) + [b] for (a, b), c in zip(runs, cuts)]
+    if config.refine_step > 0:
+        chosen = _refine(chosen, grids, cost, config, min_len)
+    while True:  # merge boundaries that no longer pay for themselves
+        triples = [(c[k - 1], c[k], c[k + 1]) for c in chosen for k in range(1, len(c) - 1)]
+        cost.prefetch([w for x, y, z in triples for w in ((x, z), (x, y), (y, z))])
+        drops = [[cost[(c[k - 1], c[k + 1])] - cost[(c[k - 1], c[k])] - cost[(c[k], c[k + 1])]
+                  for k in range(1, len(c) - 1)] for c in chosen]
+        weak = [(d[k] - betas[r], r, k) for r, d in enumerate(drops) for k in range(len(d)) if d[k] < betas[r]]
+        if not weak:
+            break
+        _, r, k = min(weak)
+        del chosen[r][k + 1]
+    progress.done()
+    return [[Boundary(int(c[k]), float(demo.time[c[k]]), float(d[k - 1])) for k in range(1, len(c) - 1)]
+            for c, d in zip(chosen, drops)]
+
+
+class CachedCosts:
+    """Window costs computed once: :meth:`prefetch` fits the missing ones in one call."""
+
+    def __init__(self, costs: WindowCosts):
+        self.costs, self.values, self.fits = costs, {}, {}
+
+    def prefetch(self, windows):
+        missing = sorted({(int(a), int(b)) for a, b in windows} - set(self.values))
+        for w, v, f in zip(missing, self.costs(missing), self.costs.last if missing else []):
+            self.values[w], self.fits[w] = float(v), f
+
+    def __getitem__(self, window):
+        if window not in self.values:
+            self.prefetch([window])
+        return self.values[window]
+
+
+def _refine(chosen, grids, cost, config, min_len):
+    """Move each inner boundary ``y`` (between pieces ``[x, y)`` and ``[y, z)``) to the
+    sample where the per-sample Cauchy losses under the two pieces' best fits cross
+    best: ``argmin_t sum_{i<t} rho_left(i) + sum_{i>=t} rho_right(i)`` over ``t`` within
+    two grid steps.  The fits are those already made for the pieces, so this costs one
+    evaluation (no fit) per boundary and resolves single samples, where refitting
+    windows on a subsample would be limited by the fits' own scatter."""
+    out = [list(c) for c in chosen]
+    for r, c in enumerate(chosen):
+        step = int(grids[r][1] - grids[r][0]) if len(grids[r]) > 1 else 1
+        for k in range(1, len(c) - 1):
+            x, y, z = c[k - 1], c[k], c[k + 1]
+            lo, hi = max(y - 2 * step, x + min_len), min(y + 2 * step, z - min_len)
+            left, right = cost.fits.get((x, y)), cost.fits.get((y, z))
+            if hi <= lo or left is None or right is None:
+                continue
+            rho_l = cost.costs.sample_losses(left, lo, hi)
+            rho_r = cost.costs.sample_losses(right, lo, hi)
+            total = np.concatenate([[0.0], np.cumsum(rho_l)]) + np.concatenate([np.cumsum(rho_r[::-1])[::-1], [0.0]])
+            out[r][k] = lo + int(np.argmin(total))
+    return out
+
+
+def split_runs_at(runs, boundaries) -> list[tuple[int, int]]:
+    """The pieces ``[a, b)`` of the runs cut at their boundaries."""
+    pieces = []
+    for (a, b), cuts in zip(runs, boundaries):
+        edges = [a] + [c.index for c in cuts] + [b]
+        pieces.extend(zip(edges[:-1], edges[1:]))
+    return pieces
