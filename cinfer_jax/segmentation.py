@@ -1,16 +1,22 @@
-"""Segmentation by force thresholding, the constraint null hypothesis, and end-to-end
-inference (paper Section VII).
+"""Segmentation by force thresholding (and, by default, changepoints inside force runs),
+the constraint null hypothesis, and end-to-end inference (paper Section VII).
 
 1. **Threshold.**  ``|F|`` smoothed over 5 samples is compared with a threshold; by
    default twice the noise magnitude of the recording itself, ``2 sqrt(3) sigma_F``, with
    ``sigma_F`` estimated robustly from second differences of the force (1.4826 MAD / sqrt 6;
    a smooth contact force barely changes in 1/60 s, white noise does).  Contiguous runs
    above it are candidate segments; runs of five samples or fewer are discarded.
+   With ``segmentation="changepoint"`` (the default) each run is further cut where the
+   constraint changes while the force stays on (:mod:`cinfer_jax.changepoint`: binary
+   segmentation by the best candidate model's robust fit cost plus a BIC-like penalty
+   per piece); ``"force"`` keeps the paper's runs as they are.
 2. **Selection** of every candidate model for every segment (:mod:`cinfer_jax.selection`).
 3. **Null hypothesis.**  For the selected model, each metric's per-sample tallies
    ``V_r, V_q, V_f, V_n`` (the selection thresholds, which sit above the noise); if any
    metric's share of tallied samples exceeds 75 %, the segment is rejected as a false
-   positive (e.g. carrying an object while accelerating).
+   positive (e.g. carrying an object while accelerating).  Adjacent rejected pieces
+   of one run are reported as one rejected span (a carry is no constraint at all, so
+   the changepoint search may cut it where different models fit its parts least badly).
 """
 
 from __future__ import annotations
@@ -20,12 +26,14 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from cinfer_jax import progress
+from cinfer_jax.changepoint import Boundary, ChangepointConfig, run_changepoints, split_runs_at
 from cinfer_jax.data import Demonstration, find_gaps, split_runs
 from cinfer_jax.noise import estimate_noise, inherit_noise
 from cinfer_jax.noise import report as noise_report
 from cinfer_jax.selection import Selection, SelectionConfig, select_many, tallies
 
 METRIC_NAMES = ("position", "orientation", "force", "moment")
+SEGMENTATIONS = ("force", "changepoint")
 
 
 def estimate_force_noise(force: np.ndarray) -> float:
@@ -57,13 +65,22 @@ def force_segments(demo: Demonstration, threshold: float | None = None, min_samp
 class InferenceConfig:
     """force_threshold: N (None: twice the recording's noise magnitude).
     min_segment_samples: shorter segments are discarded (paper: five or fewer).
-    null_share: reject when any metric's tallied share exceeds this (paper: 75 %)."""
+    null_share: reject when any metric's tallied share exceeds this (paper: 75 %).
+    segmentation: ``"changepoint"`` (force runs cut where the constraint changes, see
+    :mod:`cinfer_jax.changepoint`) or ``"force"`` (the force runs only, the paper's).
+    changepoint: its grid, penalty and window fits."""
 
     force_threshold: float | None = None
     min_segment_samples: int = 6
     null_share: float = 0.75
     selection: SelectionConfig = field(default_factory=SelectionConfig)
     selector: str = "combined"
+    segmentation: str = "changepoint"
+    changepoint: ChangepointConfig = field(default_factory=ChangepointConfig)
+
+    def __post_init__(self):
+        if self.segmentation not in SEGMENTATIONS:
+            raise ValueError(f"unknown segmentation {self.segmentation!r}; expected one of {', '.join(SEGMENTATIONS)}")
 
 
 @dataclass(frozen=True)
@@ -100,9 +117,12 @@ class Inference:
     rejected: list
     force_threshold: float
     noise: dict = field(default_factory=dict)
+    boundaries: list = field(default_factory=list)  # changepoint Boundary s inside force runs
+    segmentation: str = "force"
 
     def to_dict(self) -> dict:
         return {"segments": [s.to_dict() for s in self.segments], "rejected": [r.to_dict() for r in self.rejected],
+                "boundaries": [b.to_dict() for b in self.boundaries], "segmentation": self.segmentation,
                 "noise": self.noise}
 
 
@@ -119,29 +139,43 @@ def null_hypothesis(selection: Selection, config: InferenceConfig) -> str | None
     return None
 
 
-def infer(demo: Demonstration, models=None, config: InferenceConfig | None = None, seed: int = 0) -> Inference:
-    """Which constraints occur in a recording, when, and where."""
+def infer(demo: Demonstration, models=None, config: InferenceConfig | None = None, seed: int = 0,
+          segmentation: str | None = None) -> Inference:
+    """Which constraints occur in a recording, when, and where.
+
+    ``segmentation`` (``"changepoint"`` or ``"force"``) overrides ``config.segmentation``."""
     config = config or InferenceConfig()
     if models is not None:
         config = replace(config, selection=replace(config.selection, models=tuple(models)))
-    config.selection.candidates()  # unknown model names fail before any work
+    if segmentation is not None:
+        config = replace(config, segmentation=segmentation)
+    candidates = config.selection.candidates()  # unknown model names fail before any work
     runs, threshold = force_segments(demo, config.force_threshold, config.min_segment_samples)
     segments, rejected = [], []
     whole = estimate_noise(demo)
     noise = noise_report(whole, adaptive=config.selection.thresholds.adaptive)
     if not runs:
-        return Inference(segments, rejected, threshold, noise)
+        return Inference(segments, rejected, threshold, noise, segmentation=config.segmentation)
     progress.step(f"infer: {len(runs)} force-contact segments in {demo.duration:.1f} s")
-    pieces = [inherit_noise(demo[a:b], whole) for a, b in runs]  # the whole recording's estimate
-    selections = select_many(pieces, selector=config.selector, config=config.selection, seed=seed)
-    for (a, b), sel in zip(runs, selections):
+    boundaries: list[Boundary] = []
+    pieces = runs
+    if config.segmentation == "changepoint":
+        cuts = run_changepoints(demo, runs, whole, candidates, lambda m: "wrench", config.changepoint, seed=seed)
+        boundaries = [b for run in cuts for b in run]
+        pieces = split_runs_at(runs, cuts)
+    demos = [inherit_noise(demo[a:b], whole) for a, b in pieces]  # the whole recording's estimate
+    selections = select_many(demos, selector=config.selector, config=config.selection, seed=seed)
+    for (a, b), sel in zip(pieces, selections):
         reason = null_hypothesis(sel, config)
         if reason:
-            rejected.append(Rejected(a, b, reason, sel.model))
+            if rejected and rejected[-1].end_index == a:  # one rejected span, not its pieces
+                rejected[-1] = replace(rejected[-1], end_index=b)
+            else:
+                rejected.append(Rejected(a, b, reason, sel.model))
         else:
             segments.append(Segment(a, b, float(demo.time[a]), float(demo.time[b - 1]), sel.model, sel.likelihoods,
                                     sel.fits[sel.model].geometry, sel))
-    return Inference(segments, rejected, threshold, noise)
+    return Inference(segments, rejected, threshold, noise, boundaries, config.segmentation)
 
 
 def span_iou(a: tuple[int, int], b: tuple[int, int]) -> float:
