@@ -91,6 +91,8 @@ def plot_inference(demo, inference, path, title: str = "") -> Path:
         ax2.axvspan(shown[seg.start_index], shown[seg.end_index - 1], color=colors(i), alpha=0.25, label=seg.model)
     for rej in inference.rejected:
         ax2.axvspan(shown[rej.start_index], shown[rej.end_index - 1], color="k", alpha=0.1, label="rejected")
+    for k, b in enumerate(getattr(inference, "boundaries", [])):
+        ax2.axvline(shown[b.index], color="b", lw=1.0, ls="-.", label="changepoint" if k == 0 else None)
     for at, length in gaps:
         ax2.axvline(at, color="k", lw=0.8, ls=":")
         ax2.annotate(f"gap {length:.3g} s", (at, 1.0), xycoords=("data", "axes fraction"), rotation=90,
