@@ -14,7 +14,7 @@ stand in (see ``experiments/``).  Hydra-free: the experiment scripts are thin wr
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable, Mapping, Sequence
 
 import numpy as np
@@ -23,7 +23,7 @@ from cinfer_jax.composite import ESPRESSO_METHODS, ESPRESSO_MODELS, espresso_tas
 from cinfer_jax.data import Demonstration
 from cinfer_jax.fitting import FitConfig
 from cinfer_jax.models import BUILTIN_MODELS
-from cinfer_jax.segmentation import InferenceConfig, infer, span_iou
+from cinfer_jax.segmentation import InferenceConfig, Rejected, infer, span_iou
 from cinfer_jax.selection import (
     SelectionConfig, confusion_matrix, fit_penalty, likelihoods, penalized_choice, select_many)
 from cinfer_jax.sweep import Recording, independent_reference
@@ -211,3 +211,94 @@ def situated_study(config: SituatedStudyConfig | None = None, progress: Progress
     return {"classes": classes, "rows": rows, "columns": columns, "confusion": matrix.tolist(), "correct": correct,
             "constraints": total, "extraneous_rejected": extraneous_rejected, "false_positives": false_positives,
             "demonstrations": per_demo}
+
+
+@dataclass(frozen=True)
+class ContiguousStudyConfig:
+    """Changepoint evaluation on composites whose constraints follow each other without
+    free space (:func:`cinfer_jax.composite.contiguous_composite`).  tasks: names of
+    :data:`cinfer_jax.composite.CONTIGUOUS_TASKS`; seeds: one recording per task and
+    seed.  models: candidates per task (None: the inference config's).  match_s: a
+    found boundary farther than this from every true one is spurious, a true one with no
+    found one this close is missed.  min_iou: overlap for a piece to count as found."""
+
+    tasks: tuple = ("pen_ruler", "slide_carry_drawer", "drawer_turn")
+    seeds: tuple = (0, 1, 2)
+    models: dict | None = None
+    match_s: float = 0.5
+    min_iou: float = 0.5
+    segmentation: str = "changepoint"
+    inference: InferenceConfig = field(default_factory=InferenceConfig)
+
+
+def contiguous_study(config: ContiguousStudyConfig | None = None, progress: Progress = None) -> dict:
+    """Boundary errors and per-piece accuracy on contiguous composites.
+
+    True boundaries are the joints between consecutive non-free pieces.  A found edge is
+    any changepoint or any edge of a found or rejected segment; each true boundary's
+    error is the distance to the nearest found edge (missed beyond ``match_s``).  A
+    constraint piece is right when the segment overlapping it most (IoU >= ``min_iou``)
+    has its model; a carry piece when a rejected span overlaps it that well (or no
+    segment does: nothing was claimed).  Reports the median and largest boundary error
+    (s, over matched boundaries), missed and spurious boundary counts, accuracy, and the
+    inference time per recording."""
+    import time as _time  # noqa: PLC0415
+
+    from cinfer_jax.composite import CONTIGUOUS_TASKS, contiguous_composite  # noqa: PLC0415
+
+    config = config or ContiguousStudyConfig()
+    errors, rows = [], []
+    missed = spurious = right = pieces = 0
+    for task in config.tasks:
+        inference_config = config.inference
+        if config.models and task in config.models:
+            inference_config = replace(inference_config, selection=replace(inference_config.selection,
+                                                                           models=tuple(config.models[task])))
+        for seed in config.seeds:
+            demo, spans = contiguous_composite(CONTIGUOUS_TASKS[task], seed=seed)
+            start = _time.perf_counter()
+            inference = infer(demo, config=inference_config, seed=seed, segmentation=config.segmentation)
+            seconds = _time.perf_counter() - start
+            edges = sorted({b.index for b in inference.boundaries}
+                           | {i for s in inference.segments + inference.rejected for i in (s.start_index, s.end_index)})
+            body = [s for s in spans if s.kind != "free"]
+            truth = [s.start_index for s in body[1:]]
+            t_edges = demo.time[np.minimum(edges, len(demo) - 1)] if edges else np.zeros(0)
+            errs = []
+            for index in truth:
+                err = float(np.min(np.abs(t_edges - demo.time[index]))) if len(t_edges) else np.inf
+                if err <= config.match_s:
+                    errs.append(err)
+                else:
+                    missed += 1
+            errors += errs
+            t_true = demo.time[truth]
+            spurious_here = sum(1 for b in inference.boundaries
+                                if not len(t_true) or np.min(np.abs(t_true - b.time)) > config.match_s)
+            spurious += spurious_here
+            labels = []
+            for span in body:
+                best, best_iou = None, 0.0
+                for seg in inference.segments + inference.rejected:
+                    iou = span_iou((seg.start_index, seg.end_index), (span.start_index, span.end_index))
+                    if iou > best_iou:
+                        best, best_iou = seg, iou
+                if best_iou < config.min_iou:
+                    label = REJECTED if span.kind == "carry" and best is None else MISSED
+                else:
+                    label = REJECTED if isinstance(best, Rejected) else best.model
+                want = REJECTED if span.kind == "carry" else span.model
+                labels.append((want, label))
+                right += label == want
+                pieces += 1
+            rows.append({"task": task, "seed": seed, "seconds": seconds, "duration": demo.duration,
+                         "boundary_errors": errs, "spurious": spurious_here, "pieces": labels,
+                         "found_boundaries": [b.to_dict() for b in inference.boundaries]})
+            if progress:
+                progress(f"contiguous study: {task} seed {seed}: errors {[round(e, 3) for e in errs]}, "
+                         f"pieces {labels}, {seconds:.1f} s")
+    return {"segmentation": config.segmentation,
+            "median_boundary_error_s": float(np.median(errors)) if errors else None,
+            "max_boundary_error_s": float(np.max(errors)) if errors else None,
+            "boundaries": len(errors) + missed, "missed": missed, "spurious": spurious,
+            "accuracy": right / pieces if pieces else None, "pieces": pieces, "recordings": rows}

@@ -1,0 +1,87 @@
+"""Changepoint segmentation inside force-contact runs (issue 13): constraints that follow
+each other without the force dropping."""
+
+import json
+
+import numpy as np
+import pytest
+
+import cinfer_jax as cj
+from cinfer_jax import changepoint, cli, composite, fitting, segmentation, selection, solvers, studies
+
+FAST_FIT = fitting.FitConfig(restarts=2, irls_iterations=3, solver=solvers.LevenbergMarquardt(maxiter=15))
+ESPRESSO = segmentation.InferenceConfig(selection=selection.SelectionConfig(
+    models=composite.ESPRESSO_MODELS, methods=composite.ESPRESSO_METHODS, fit=FAST_FIT))
+
+
+def test_contiguous_composite_is_one_force_run_with_continuous_pose():
+    demo, spans = composite.contiguous_composite(composite.CONTIGUOUS_TASKS["pen_ruler"], seed=3)
+    runs, _ = segmentation.force_segments(demo)
+    assert len(runs) == 1  # the force never drops between the two constraints
+    joint = spans[2].start_index
+    step = np.linalg.norm(np.diff(demo.position, axis=0), axis=1)
+    assert step[joint - 1] < 5 * np.median(step) + 0.002  # no jump at the joint
+    assert [s.model for s in spans if s.kind == "constraint"] == ["point_on_plane", "point_on_line"]
+
+
+def test_slide_carry_drawer_found_inside_one_force_run():
+    """The issue's failure: a planar slide, a loaded carry lifting straight off it, and a
+    drawer pull, with the force on throughout.  Force thresholding sees one segment;
+    changepoints must split it into the slide, the (rejected) carry and the drawer."""
+    demo, spans = composite.contiguous_composite(composite.CONTIGUOUS_TASKS["slide_carry_drawer"], seed=5)
+    force_only = cj.infer(demo, config=ESPRESSO, segmentation="force")
+    assert len(force_only.segments) + len(force_only.rejected) == 1 and force_only.boundaries == []
+    inference = cj.infer(demo, config=ESPRESSO)  # changepoint is the default
+    assert inference.segmentation == "changepoint"
+    body = [s for s in spans if s.kind != "free"]
+    edges = np.array(sorted({b.index for b in inference.boundaries}))
+    for span in body[1:]:
+        assert np.min(np.abs(demo.time[edges] - demo.time[span.start_index])) <= 0.1, inference.to_dict()["boundaries"]
+    for span in body:
+        if span.kind == "constraint":
+            ious = [segmentation.span_iou((s.start_index, s.end_index), (span.start_index, span.end_index))
+                    for s in inference.segments]
+            assert max(ious) >= 0.8 and inference.segments[int(np.argmax(ious))].model == span.model
+        else:
+            assert any(segmentation.span_iou((r.start_index, r.end_index), (span.start_index, span.end_index)) >= 0.8
+                       for r in inference.rejected)
+    out = json.loads(json.dumps(inference.to_dict()))
+    assert out["segmentation"] == "changepoint"
+    assert all(set(b) == {"time", "index", "cost_drop"} and b["cost_drop"] > 0 for b in out["boundaries"])
+
+
+def test_options_fail_with_one_line_errors(tmp_path, capsys):
+    demo, _ = composite.contiguous_composite(composite.CONTIGUOUS_TASKS["drawer_turn"], seed=0)
+    with pytest.raises(ValueError, match="unknown segmentation 'pelt'"):
+        cj.infer(demo, segmentation="pelt")
+    with pytest.raises(ValueError, match="grid_s and min_piece_s must be positive"):
+        changepoint.ChangepointConfig(grid_s=0)
+    with pytest.raises(ValueError, match="no contiguous continuation for 'planar'"):
+        composite.contiguous_composite([("prismatic", 1.0), ("planar", 1.0)])
+    path = cj.save_csv(demo, tmp_path / "d.csv")
+    with pytest.raises(SystemExit):
+        cli.main(["infer", str(path), "--segmentation", "pelt"])
+    assert "invalid choice: 'pelt'" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_contiguous_study_meets_the_issue_goals():
+    """Every contiguous task of the issue, seeds not used while developing (101, 102 were):
+    median boundary error <= 0.1 s and the right model (or rejection, for carries) for
+    >= 90 % of pieces, with the library's default inference settings."""
+    models = {"pen_ruler": ["point_on_plane", "point_on_line", "planar_relaxed"],
+              "slide_carry_drawer": list(composite.ESPRESSO_MODELS),
+              "drawer_turn": ["prismatic", "axial", "prismatic_relaxed"]}
+    result = studies.contiguous_study(studies.ContiguousStudyConfig(seeds=(0, 1, 2), models=models))
+    assert result["median_boundary_error_s"] <= 0.1, result
+    assert result["accuracy"] >= 0.9, result
+
+
+@pytest.mark.slow
+def test_espresso_not_worse_with_changepoints():
+    cfg = studies.SituatedStudyConfig(population=studies.Population(trials=4))
+    with_cp = studies.situated_study(cfg)
+    force = studies.situated_study(studies.SituatedStudyConfig(
+        population=cfg.population, inference=segmentation.InferenceConfig(
+            selection=cfg.inference.selection, segmentation="force")))
+    assert with_cp["correct"] >= force["correct"] and with_cp["false_positives"] <= force["false_positives"]
