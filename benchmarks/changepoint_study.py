@@ -29,6 +29,7 @@ sys.path.insert(0, str(ROOT))
 
 from cinfer_jax import composite, segmentation, selection, studies  # noqa: E402
 from cinfer_jax.fitting import FitConfig  # noqa: E402
+from cinfer_jax.solvers import LevenbergMarquardt  # noqa: E402
 
 MODELS = {"pen_ruler": ["point_on_plane", "point_on_line", "planar_relaxed"],
           "slide_carry_drawer": list(composite.ESPRESSO_MODELS),
@@ -41,18 +42,20 @@ def main(argv=None) -> int:
     parser.add_argument("--seeds", default="0,1,2")
     parser.add_argument("--espresso-trials", type=int, default=2, help="situated study: 9 demonstrators x this")
     parser.add_argument("--quick", action="store_true", help="selection fits with fewer restarts (2, 3 IRLS)")
+    parser.add_argument("--contiguous-segmentations", default="changepoint,force")
     parser.add_argument("--skip", default="", help="comma list of parts to skip: contiguous,espresso,long,figure")
     parser.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "changepoint.json"))
     args = parser.parse_args(argv)
     skip = set(filter(None, args.skip.split(",")))
     seeds = tuple(int(s) for s in args.seeds.split(","))
-    fit = FitConfig(restarts=2, irls_iterations=3) if args.quick else None
+    # --quick: the test suite's reduced selection fits
+    fit = FitConfig(restarts=2, irls_iterations=3, solver=LevenbergMarquardt(maxiter=15)) if args.quick else None
     base = segmentation.InferenceConfig() if fit is None else segmentation.InferenceConfig(
         selection=selection.SelectionConfig(fit=fit))
     log = lambda m: print(m, file=sys.stderr, flush=True)  # noqa: E731
     out = {"seeds": seeds, "quick": args.quick}
     if "contiguous" not in skip:
-        for seg in ("changepoint", "force"):
+        for seg in args.contiguous_segmentations.split(","):
             result = studies.contiguous_study(studies.ContiguousStudyConfig(
                 seeds=seeds, models=MODELS, segmentation=seg, inference=base), progress=log)
             out[f"contiguous_{seg}"] = result
@@ -98,6 +101,7 @@ def main(argv=None) -> int:
         plot_inference(demo, inference, ROOT / "docs" / "changepoint.png",
                        title="slide, loaded carry, drawer: one force run, cut at changepoints")
         out["figure"] = {"path": "docs/changepoint.png", "inference": inference.to_dict()}
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=1, default=float))
     log(f"wrote {args.out}")
     return 0

@@ -59,8 +59,7 @@ def test_options_fail_with_one_line_errors(tmp_path, capsys):
     with pytest.raises(ValueError, match="no contiguous continuation for 'planar'"):
         composite.contiguous_composite([("prismatic", 1.0), ("planar", 1.0)])
     path = cj.save_csv(demo, tmp_path / "d.csv")
-    with pytest.raises(SystemExit):
-        cli.main(["infer", str(path), "--segmentation", "pelt"])
+    assert cli.main(["infer", str(path), "--segmentation", "pelt"]) == 2
     assert "invalid choice: 'pelt'" in capsys.readouterr().err
 
 
