@@ -2,10 +2,13 @@
 while the force never drops (a pen sliding on paper and then along a ruler's edge, a
 cup slid and then lifted while still loaded, a drawer pulled and then turned).
 
-Within one force run of ``n`` samples, boundaries are chosen by **optimal partitioning**
-(exact dynamic programming over candidate boundaries on a grid):
-
-    F(j) = min_i  F(i) + C(i, j) + beta,        F(0) = 0,
+Within one force run of ``n`` samples, boundaries are chosen by **binary segmentation**
+over candidate boundaries on a grid: a piece ``[x, y)`` is split at the grid point ``t``
+minimising ``C(x, t) + C(t, y)`` if that is below ``C(x, y) - beta``, and the halves are
+searched again, level by level, every piece of every run of a level in one batched call
+per model (optimal partitioning over all ``O(G^2)`` grid windows was tried first: on a
+6 s run it fitted 400-750 windows per model and was 10-20x slower, for the same
+boundaries on the pilot recordings).
 
 * **cost** ``C(a, b) = min_m n_ab * L_m(a, b)``: over the candidate models ``m``, the
   robust fit error of a wrench-aware fit (the selection's fitting method) of the window
@@ -25,14 +28,17 @@ Within one force run of ``n`` samples, boundaries are chosen by **optimal partit
   units).  ``log(1 + E)`` is not a Gaussian log-likelihood (``E`` is in units of noise
   *scales*, 2.5-4 x the per-axis noise, so for small residuals it understates
   ``-log p`` by a factor of about 3-8), so the constant is not the textbook ``k / 2``:
-  the default 3 (about 20 for a 3 s run at 120 Hz) was chosen on pilot recordings made
-  with seeds outside those the tests and study evaluate, as the smallest value that did
-  not split single-constraint runs whose fit error drifts (friction, velocity
-  estimation); a true change costs ``O(1)`` per sample of the shorter side, so hundreds.
+  the default 3 (about 20 for an 8 s run at 120 Hz) was set before evaluation and
+  checked on pilot recordings (seeds 101 and 102, which the tests and study do not use):
+  true changes dropped the cost by 380-5000, spurious splits inside a constraint by at
+  most 35 (merged away after refinement), inside a loaded carry by 75-770 (a carry is no
+  constraint, so its parts fit different models least badly; those pieces are rejected
+  by the null hypothesis and reported as one rejected span).
 * **grid**: boundaries every ``grid_s`` seconds (coarser on long runs, at most
-  ``max_grid`` points per run, so a run costs ``O(max_grid^2)`` windows), pieces at least
-  ``min_piece_s`` long; then each boundary is **refined** to ``refine_step`` samples by
-  refitting the two adjacent pieces with the boundary moved within one grid step.
+  ``max_grid`` points per run), pieces at least ``min_piece_s`` long; then each boundary
+  is **refined** to one sample from the per-sample losses under the two neighbouring
+  pieces' fits (:func:`_refine`), and boundaries whose cost drop no longer exceeds
+  ``beta`` are merged away, weakest first.
 
 Each boundary is reported with its time, sample index and **cost drop**
 ``C(left + right) - C(left) - C(right)``: how much the best single-model cost of the two
@@ -62,7 +68,7 @@ class ChangepointConfig:
     window_samples: samples each window is fitted on (evenly spread; one padded size).
     penalty: beta = penalty * log(n) per segment (see the module docstring).
     restarts, irls_iterations: of the window fits (cheaper than selection's).
-    refine_step: samples between refined boundary positions (0: no refinement).
+    refine_step: 0 turns the per-sample refinement off (any positive value: on).
     chunk: windows per compiled call (calls are padded to whole chunks, one shape)."""
 
     grid_s: float = 0.2
