@@ -6,9 +6,9 @@ Within one force run of ``n`` samples, boundaries are chosen by **binary segment
 over candidate boundaries on a grid: a piece ``[x, y)`` is split at the grid point ``t``
 minimising ``C(x, t) + C(t, y)`` if that is below ``C(x, y) - beta``, and the halves are
 searched again, level by level, every piece of every run of a level in one batched call
-per model (optimal partitioning over all ``O(G^2)`` grid windows was tried first: on a
-6 s run it fitted 400-750 windows per model and was 10-20x slower, for the same
-boundaries on the pilot recordings).
+per model.  (The first version was optimal partitioning over all ``O(G^2)`` grid
+windows: 400-750 windows per model for a 6-8 s run, against about 100-150 here; it was
+replaced for that count, not compared at equal settings.)
 
 * **cost** ``C(a, b) = min_m n_ab * L_m(a, b)``: over the candidate models ``m``, the
   robust fit error of a wrench-aware fit (the selection's fitting method) of the window
