@@ -2,7 +2,7 @@
 
     cinfer fit RECORDING --model NAME [--method wrench|kinematic] [--restarts N] [--wrench-frame world|body]
     cinfer select RECORDING [--models a,b] [--selector combined|kinematic|penalized]
-    cinfer infer RECORDING [--models a,b] [--segmentation changepoint|force] [--figure FIG.png]
+    cinfer infer RECORDING [--models a,b] [--segmentation force|changepoint] [--figure FIG.png]
     cinfer topics BAG                     (pose and wrench topics of a ROS bag / MCAP file)
     cinfer generate --model NAME --out DEMO.csv|DEMO.bag|DEMO.mcap|DIR [--seed S] [--duration T]
     cinfer demo [--seed S] [--figure FIG.png]
@@ -508,9 +508,9 @@ def build_parser() -> argparse.ArgumentParser:
                            help="combined (kinematic + wrench tallies, default), kinematic, or penalized")
         else:
             p.add_argument("--figure", default=None, metavar="FIG.png", help="write a figure of the inference here")
-            p.add_argument("--segmentation", default="changepoint", choices=("changepoint", "force"),
-                           help="changepoint (default: force runs also cut where the constraint changes) or force "
-                                "(cut only where the force drops, the paper's)")
+            p.add_argument("--segmentation", default="force", choices=("force", "changepoint"),
+                           help="force (default: cut only where the force drops, the paper's) or changepoint "
+                                "(force runs also cut where the constraint changes)")
         p.set_defaults(func=func)
 
     p = sub.add_parser("topics", parents=[common], help="list the pose and wrench topics of a bag or MCAP file (JSON)")

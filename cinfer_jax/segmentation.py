@@ -6,10 +6,13 @@ the constraint null hypothesis, and end-to-end inference (paper Section VII).
    ``sigma_F`` estimated robustly from second differences of the force (1.4826 MAD / sqrt 6;
    a smooth contact force barely changes in 1/60 s, white noise does).  Contiguous runs
    above it are candidate segments; runs of five samples or fewer are discarded.
-   With ``segmentation="changepoint"`` (the default) each run is further cut where the
+   With ``segmentation="changepoint"`` each run is further cut where the
    constraint changes while the force stays on (:mod:`cinfer_jax.changepoint`: binary
    segmentation by the best candidate model's robust fit cost plus a BIC-like penalty
-   per piece); ``"force"`` keeps the paper's runs as they are.
+   per piece); ``"force"`` (the default) keeps the paper's runs as they are.  Not the
+   default because on the espresso study (9 recordings) it kept 2 extraneous segments
+   (an axial piece cut in two, a piece of a carry accepted as axial-relaxed) where
+   ``"force"`` kept none; on contiguous constraints it is the only one that works.
 2. **Selection** of every candidate model for every segment (:mod:`cinfer_jax.selection`).
 3. **Null hypothesis.**  For the selected model, each metric's per-sample tallies
    ``V_r, V_q, V_f, V_n`` (the selection thresholds, which sit above the noise); if any
@@ -66,8 +69,9 @@ class InferenceConfig:
     """force_threshold: N (None: twice the recording's noise magnitude).
     min_segment_samples: shorter segments are discarded (paper: five or fewer).
     null_share: reject when any metric's tallied share exceeds this (paper: 75 %).
-    segmentation: ``"changepoint"`` (force runs cut where the constraint changes, see
-    :mod:`cinfer_jax.changepoint`) or ``"force"`` (the force runs only, the paper's).
+    segmentation: ``"force"`` (the force runs only, the paper's; default) or
+    ``"changepoint"`` (force runs also cut where the constraint changes, see
+    :mod:`cinfer_jax.changepoint`).
     changepoint: its grid, penalty and window fits."""
 
     force_threshold: float | None = None
@@ -75,7 +79,7 @@ class InferenceConfig:
     null_share: float = 0.75
     selection: SelectionConfig = field(default_factory=SelectionConfig)
     selector: str = "combined"
-    segmentation: str = "changepoint"
+    segmentation: str = "force"
     changepoint: ChangepointConfig = field(default_factory=ChangepointConfig)
 
     def __post_init__(self):

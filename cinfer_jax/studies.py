@@ -228,7 +228,7 @@ class ContiguousStudyConfig:
     match_s: float = 0.5
     min_iou: float = 0.5
     segmentation: str = "changepoint"
-    inference: InferenceConfig = field(default_factory=InferenceConfig)
+    inference: InferenceConfig = field(default_factory=InferenceConfig)  # its segmentation is overridden
 
 
 def contiguous_study(config: ContiguousStudyConfig | None = None, progress: Progress = None) -> dict:
