@@ -29,9 +29,9 @@ def test_slide_carry_drawer_found_inside_one_force_run():
     drawer pull, with the force on throughout.  Force thresholding sees one segment;
     changepoints must split it into the slide, the (rejected) carry and the drawer."""
     demo, spans = composite.contiguous_composite(composite.CONTIGUOUS_TASKS["slide_carry_drawer"], seed=5)
-    force_only = cj.infer(demo, config=ESPRESSO, segmentation="force")
+    force_only = cj.infer(demo, config=ESPRESSO)  # "force" is the default (see segmentation.py)
+    assert force_only.segmentation == "force"
     assert len(force_only.segments) + len(force_only.rejected) == 1 and force_only.boundaries == []
-    assert cj.infer(demo, config=ESPRESSO).segmentation == "force"  # the default (see segmentation.py)
     inference = cj.infer(demo, config=ESPRESSO, segmentation="changepoint")
     body = [s for s in spans if s.kind != "free"]
     edges = np.array(sorted({b.index for b in inference.boundaries}))
