@@ -2,7 +2,7 @@
 
     cinfer fit RECORDING --model NAME [--method wrench|kinematic] [--restarts N] [--wrench-frame world|body]
     cinfer select RECORDING [--models a,b] [--selector combined|kinematic|penalized|bic|bic_kinematic]
-    cinfer infer RECORDING [--models a,b] [--selector NAME] [--figure FIG.png]
+    cinfer infer RECORDING [--models a,b] [--selector NAME] [--segmentation force|changepoint] [--figure FIG.png]
     cinfer topics BAG                     (pose and wrench topics of a ROS bag / MCAP file)
     cinfer generate --model NAME --out DEMO.csv|DEMO.bag|DEMO.mcap|DIR [--seed S] [--duration T]
     cinfer demo [--seed S] [--figure FIG.png]
@@ -241,7 +241,7 @@ def cmd_infer(args) -> int:
     demo, info = load_recording(args)
     from cinfer_jax.segmentation import InferenceConfig  # noqa: PLC0415
 
-    inference = cj.infer(demo, models, config=InferenceConfig(selector=args.selector))
+    inference = cj.infer(demo, models, config=InferenceConfig(selector=args.selector), segmentation=args.segmentation)
     if args.figure:
         from cinfer_jax.plotting import plot_inference  # noqa: PLC0415
 
@@ -517,6 +517,9 @@ def build_parser() -> argparse.ArgumentParser:
                             "BIC on kinematic + wrench residuals) or bic_kinematic (poses only)")
         if name != "select":
             p.add_argument("--figure", default=None, metavar="FIG.png", help="write a figure of the inference here")
+            p.add_argument("--segmentation", default="force", choices=("force", "changepoint"),
+                           help="force (default: cut only where the force drops, the paper's) or changepoint "
+                                "(force runs also cut where the constraint changes)")
         p.set_defaults(func=func)
 
     p = sub.add_parser("topics", parents=[common], help="list the pose and wrench topics of a bag or MCAP file (JSON)")
