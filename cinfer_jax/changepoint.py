@@ -137,7 +137,7 @@ class WindowCosts:
             if any(len(p) < model.min_samples for p in pieces):
                 continue
             fit = FitConfig(method=self.methods(model.name), restarts=self.config.restarts,
-                            irls_iterations=self.config.irls_iterations)
+                            irls_iterations=self.config.irls_iterations, uncertainty=False)
             fit = _pose_only(fit, pieces)
             out = run_many(model, fit, keys, batch, max_lane_samples=chunk * size * fit.restarts)
             loss = np.asarray(out.robust_loss)

@@ -9,7 +9,8 @@ import pytest
 import cinfer_jax as cj
 from cinfer_jax import changepoint, cli, composite, fitting, segmentation, selection, solvers, studies
 
-FAST_FIT = fitting.FitConfig(restarts=2, irls_iterations=3, solver=solvers.LevenbergMarquardt(maxiter=15))
+FAST_FIT = fitting.FitConfig(restarts=2, irls_iterations=3, solver=solvers.LevenbergMarquardt(maxiter=15),
+                             uncertainty=False)  # as in test_inference: the same programs
 ESPRESSO = segmentation.InferenceConfig(selection=selection.SelectionConfig(
     models=composite.ESPRESSO_MODELS, methods=composite.ESPRESSO_METHODS, fit=FAST_FIT))
 
