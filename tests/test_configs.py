@@ -290,8 +290,10 @@ def test_fit_vs_samples_tiny_and_multirun_equal(tmp_path):
 
     fast = fit_vs_samples.run(composed("fit_vs_samples", TINY_SWEEP), tmp_path / "fast")
     assert (tmp_path / "fast" / "fit_vs_samples.csv").exists() and (tmp_path / "fast" / "summary.csv").exists()
-    assert [p.name for p in fast["figures"]] == ["fit_vs_samples_high_dof.png"]
-    assert fast["figures"][0].stat().st_size > 10_000
+    names = [p.name for p in fast["figures"]]
+    assert names[0] == "fit_vs_samples_high_dof.png" and set(names[1:]) <= {"uncertainty_vs_samples_wrench.png",
+                                                                             "uncertainty_vs_samples_kinematic.png"}
+    assert all(p.stat().st_size > 10_000 for p in fast["figures"])
     assert len(fast["rows"]) == 2 * 2 * 2 and all(math.isfinite(r["error_m"]) for r in fast["rows"])
     # One multirun job: one (method, N).  Same windows, restarts and padding -> same numbers.
     jobs = tmp_path / "multirun"

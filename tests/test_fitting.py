@@ -250,7 +250,9 @@ def test_iteration_limits_share_one_program():
     """Configs that differ only in IRLS iterations and LM steps run one compiled program
     (the limits are arguments), and the limits still act: more iterations, more steps."""
     demo, _ = demo_and_truth("planar_relaxed", seed=4)
-    short = fitting.FitConfig(restarts=2, irls_iterations=1, solver=solvers.LevenbergMarquardt(maxiter=3))
+    # (irls_iterations >= 2 on both: one iteration is plain least squares, whose
+    # covariance differs, so it has a program of its own)
+    short = fitting.FitConfig(restarts=2, irls_iterations=2, solver=solvers.LevenbergMarquardt(maxiter=3))
     long = fitting.FitConfig(restarts=2, irls_iterations=4, solver=solvers.LevenbergMarquardt(maxiter=12))
     previous = programs.use_program_dir(None)
     try:
@@ -262,7 +264,7 @@ def test_iteration_limits_share_one_program():
         programs.use_program_dir(previous)
     run = fitting.run_many(cj.get_model("planar_relaxed"), short, jax.random.split(jax.random.PRNGKey(0), 1),
                            fitting.stack_batches([demo[:60]]))
-    assert int(np.max(run.num_steps)) <= 3
+    assert int(np.max(run.num_steps)) <= 2 * 3  # summed over the IRLS iterations
     assert b.objective <= a.objective + 1e-12 and not np.allclose(a.weights, b.weights)
 
 
