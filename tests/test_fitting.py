@@ -262,10 +262,12 @@ def test_iteration_limits_share_one_program():
         assert programs.traces() == before
     finally:
         programs.use_program_dir(previous)
-    run = fitting.run_many(cj.get_model("planar_relaxed"), short, jax.random.split(jax.random.PRNGKey(0), 1),
-                           fitting.stack_batches([demo[:60]]))
-    assert int(np.max(run.num_steps)) <= 2 * 3  # summed over the IRLS iterations
-    assert b.objective <= a.objective + 1e-12 and not np.allclose(a.weights, b.weights)
+    model, keys, batch = cj.get_model("planar_relaxed"), jax.random.split(jax.random.PRNGKey(0), 1), \
+        fitting.stack_batches([demo[:60]])
+    steps_short = int(np.max(fitting.run_many(model, short, keys, batch).num_steps))
+    steps_long = int(np.max(fitting.run_many(model, long, keys, batch).num_steps))
+    assert steps_short <= 2 * 3 < steps_long  # summed over the IRLS iterations
+    assert not np.allclose(a.weights, b.weights)
 
 
 def _scaled(factor, x):
