@@ -152,12 +152,12 @@ class WindowCosts:
         self.last = self.last[:count]
         return (lengths * best)[:count]
 
-    def sample_losses(self, fit, start: int, end: int) -> np.ndarray:
+    def sample_losses(self, fit, start: int, end: int, pad_to: int | None = None) -> np.ndarray:
         """Per-sample Cauchy loss ``log(1 + E_i)`` of samples ``[start, end)`` under a
         window's best fit (as recorded in :attr:`last`)."""
         model, method, scales, params = fit
         piece = inherit_noise(self.demo[start:end], self.noise)
-        size = bucket_size(end - start)
+        size = max(bucket_size(end - start), pad_to or 0)
         batch = stack_batches([piece], pad_to=size)
         errors = programs.get(_sample_errors, model, method, scales)(
             jax.tree_util.tree_map(lambda x: x[None], params), batch)
@@ -264,8 +264,9 @@ def _refine(chosen, grids, cost, config, min_len):
             left, right = cost.fits.get((x, y)), cost.fits.get((y, z))
             if hi <= lo or left is None or right is None:
                 continue
-            rho_l = cost.costs.sample_losses(left, lo, hi)
-            rho_r = cost.costs.sample_losses(right, lo, hi)
+            pad = bucket_size(4 * step + 1)  # every refinement of a run: one program per model
+            rho_l = cost.costs.sample_losses(left, lo, hi, pad)
+            rho_r = cost.costs.sample_losses(right, lo, hi, pad)
             total = np.concatenate([[0.0], np.cumsum(rho_l)]) + np.concatenate([np.cumsum(rho_r[::-1])[::-1], [0.0]])
             out[r][k] = lo + int(np.argmin(total))
     return out
