@@ -32,6 +32,7 @@ import hashlib
 import inspect
 import os
 import tempfile
+import threading
 from collections import OrderedDict
 from pathlib import Path
 from typing import Callable
@@ -45,6 +46,12 @@ _CACHE: "OrderedDict[tuple, Program]" = OrderedDict()
 _STATS = {"built": 0, "evicted": 0, "exported": 0, "loaded": 0, "load_failed": 0}
 _TRACES: dict = {}
 _PERSIST = {"dir": None}
+# XLA compilations (and the compilation-cache writes that follow them) run one at a
+# time: a cache write serialising one executable while another thread compiled aborted
+# the process (measured once in the slow tests, select's two worker threads).  Tracing
+# and exporting, the Python half of a new program, stay outside the lock, so one thread
+# still traces while the other compiles.
+_COMPILE_LOCK = threading.RLock()  # re-entrant: a program built while building another
 
 
 def traced(name: str) -> None:
@@ -66,15 +73,25 @@ class Program:
         self.jitted = jax.jit(functools.partial(fn, *static), **jit_options)
         self._key = _static_key(fn, static) if not jit_options else None
         self._exported: dict = {}
+        self._compiled: set = set()  # signatures the in-memory program has been called with
 
     def __call__(self, *args):
         directory = _PERSIST["dir"]
-        if directory is None or self._key is None:
-            return self.jitted(*args)
         signature = _signature(args)
+        if directory is None or self._key is None:
+            if signature in self._compiled:
+                return self.jitted(*args)
+            with _COMPILE_LOCK:  # first call: trace and compile, one at a time
+                out = self.jitted(*args)
+            self._compiled.add(signature)
+            return out
         program = self._exported.get(signature)
         if program is None:
-            program = self._exported[signature] = self._load_or_export(Path(directory), signature, args)
+            program = self._load_or_export(Path(directory), signature, args)  # trace + export: no lock
+            with _COMPILE_LOCK:  # first call: XLA compile or cache load, one at a time
+                out = program(*args)
+            self._exported[signature] = program
+            return out
         return program(*args)
 
     def trace(self, *args):
