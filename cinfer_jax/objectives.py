@@ -232,7 +232,14 @@ def residuals(alpha_raw, batch: SampleBatch, weights: jnp.ndarray, model: Constr
     projection the gradient of the minimum over ``lam`` equals the gradient at fixed
     optimal ``lam``, so this residual's ``J^T r`` is the exact gradient of the objective.
     """
-    alpha = model.constrain(alpha_raw)
+    return residual_rows(model.constrain(alpha_raw), batch, weights, model, method, scales).reshape(-1)
+
+
+def residual_rows(alpha, batch: SampleBatch, weights: jnp.ndarray, model: ConstraintModel, method: str,
+                  scales: ObjectiveScales, fixed_multipliers: bool = True) -> jnp.ndarray:
+    """``(N, rows)``: the rows of :func:`residuals` per sample for *constrained*
+    ``alpha``; ``fixed_multipliers=False`` differentiates through the multiplier least
+    squares (``lam(alpha)``, for the covariance in :mod:`cinfer_jax.uncertainty`)."""
     root_w = jnp.sqrt(weights)
     angular = scales.angular_mask(model)
 
@@ -241,13 +248,12 @@ def residuals(alpha_raw, batch: SampleBatch, weights: jnp.ndarray, model: Constr
         kin = model.phi(r, q, alpha) * (rw / jnp.where(angular, eff.angle, eff.length))
         if method == Method.KINEMATIC:
             return kin
-        fit = sample_wrench_fit(model, alpha, r, q, v, omega, force, moment, fixed_multipliers=True, effective=eff)
-        wrench = jnp.concatenate([fit.force_residual * (rw / eff.force), fit.moment_residual * (rw / eff.moment)])
-        return jnp.concatenate([kin, wrench])
+        fit = sample_wrench_fit(model, alpha, r, q, v, omega, force, moment, fixed_multipliers=fixed_multipliers,
+                                effective=eff)
+        return jnp.concatenate([kin, fit.force_residual * (rw / eff.force), fit.moment_residual * (rw / eff.moment)])
 
-    rows = jax.vmap(one)(batch.position, batch.quat, batch.velocity, batch.angular_velocity, batch.force,
+    return jax.vmap(one)(batch.position, batch.quat, batch.velocity, batch.angular_velocity, batch.force,
                          batch.moment, _noise_rows(batch), root_w)
-    return rows.reshape(-1)
 
 
 def paper_errors(model, method, alpha, batch, weights, scales) -> tuple[jnp.ndarray, jnp.ndarray]:

@@ -64,7 +64,7 @@ from jax.flatten_util import ravel_pytree
 
 from cinfer_jax.models.base import ConstraintModel
 from cinfer_jax.models.geometry_types import Direction, Pitch, PlaneOffset, Point, Scalar
-from cinfer_jax.objectives import Method, ObjectiveScales, effective_scales, sample_wrench_fit
+from cinfer_jax.objectives import Method, ObjectiveScales, residual_rows
 
 RTOL = 1e-10  # identified eigen-directions of the equilibrated information: lam > RTOL lam_max
 Z95 = 1.959963984540054
@@ -77,19 +77,7 @@ MAX_VARIANCE = 1e12  # caps a variance (in the item's unit squared) so JSON stay
 def full_residuals(model: ConstraintModel, method, scales: ObjectiveScales, alpha, batch, weights):
     """``(N, rows)``: :func:`cinfer_jax.objectives.residuals` per sample for constrained
     ``alpha``, differentiable through the multiplier least squares (``lam(alpha)``)."""
-    root_w = jnp.sqrt(weights)
-    angular = scales.angular_mask(model)
-
-    def one(r, q, v, omega, force, moment, noise, rw):
-        eff = effective_scales(scales, noise)
-        kin = model.phi(r, q, alpha) * (rw / jnp.where(angular, eff.angle, eff.length))
-        if method == Method.KINEMATIC:
-            return kin
-        fit = sample_wrench_fit(model, alpha, r, q, v, omega, force, moment, effective=eff)
-        return jnp.concatenate([kin, fit.force_residual * (rw / eff.force), fit.moment_residual * (rw / eff.moment)])
-
-    return jax.vmap(one)(batch.position, batch.quat, batch.velocity, batch.angular_velocity, batch.force,
-                         batch.moment, batch.noise, root_w)
+    return residual_rows(alpha, batch, weights, model, method, scales, fixed_multipliers=False)
 
 
 def laplace(model: ConstraintModel, method, scales: ObjectiveScales, alpha, batch, weights=None,
