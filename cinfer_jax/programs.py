@@ -7,10 +7,16 @@ its computation and the static values it is specialised on (a model, a config)::
     out = program(keys, batch)                          # data as arguments, never closed over
 
 ``jax.jit`` keeps one executable per argument shape (padding bucket) inside a program.
-The cache is bounded (least recently used programs are dropped beyond
-:data:`MAX_PROGRAMS`): each live XLA:CPU executable keeps its machine code mapped, and a
-paper-size sweep once held ~200 of them until LLVM failed with "Cannot allocate memory"
-(the kernel's map-count limit).  :func:`clear` drops everything, including JAX's caches.
+The cache is bounded twice.  Least recently used programs are dropped beyond
+:data:`MAX_PROGRAMS`.  And each XLA:CPU executable keeps every kernel's machine code in
+its own mapped pages (measured: 600 to 1,700 memory maps per fitting program), while a
+process may hold only ``vm.max_map_count`` maps (65,530 by default): a paper-size sweep
+once failed in LLVM with "Cannot allocate memory", and a long slow test aborted inside
+XLA.  Dropping a program does not unmap it (JAX's own caches still hold the
+executable), so before each new executable the process's map count is read and, above
+:data:`MAP_BUDGET` of the limit, everything is cleared first (:func:`clear`: this cache
+and JAX's); programs in use are rebuilt on their next call, from the persistent cache
+when it is on.  :func:`clear` drops everything at any time.
 
 **Across processes** (:func:`enable_persistent_cache`, on in the CLI): JAX's persistent
 compilation cache skips only XLA compilation; tracing and lowering (seconds per program
@@ -28,6 +34,7 @@ Static values must be hashable; models hash by identity, configs are frozen data
 from __future__ import annotations
 
 import functools
+import gc
 import hashlib
 import inspect
 import os
@@ -41,9 +48,10 @@ import jax
 import numpy as np
 
 MAX_PROGRAMS = 48
+MAP_BUDGET = 0.5  # fraction of vm.max_map_count the process may map before a clear()
 
 _CACHE: "OrderedDict[tuple, Program]" = OrderedDict()
-_STATS = {"built": 0, "evicted": 0, "exported": 0, "loaded": 0, "load_failed": 0}
+_STATS = {"built": 0, "evicted": 0, "exported": 0, "loaded": 0, "load_failed": 0, "cleared": 0}
 _TRACES: dict = {}
 _PERSIST = {"dir": None}
 # XLA compilations (and the compilation-cache writes that follow them) run one at a
@@ -70,6 +78,7 @@ class Program:
 
     def __init__(self, fn: Callable, static: tuple, jit_options: dict):
         self.fn, self.static = fn, static
+        self._jit_options = jit_options
         self.jitted = jax.jit(functools.partial(fn, *static), **jit_options)
         self._key = _static_key(fn, static) if not jit_options else None
         self._exported: dict = {}
@@ -82,17 +91,25 @@ class Program:
             if signature in self._compiled:
                 return self.jitted(*args)
             with _COMPILE_LOCK:  # first call: trace and compile, one at a time
+                _guard_maps(keep=self)
                 out = self.jitted(*args)
-            self._compiled.add(signature)
+                self._compiled.add(signature)
             return out
         program = self._exported.get(signature)
         if program is None:
             program = self._load_or_export(Path(directory), signature, args)  # trace + export: no lock
             with _COMPILE_LOCK:  # first call: XLA compile or cache load, one at a time
+                _guard_maps(keep=self)
                 out = program(*args)
-            self._exported[signature] = program
+                self._exported[signature] = program
             return out
         return program(*args)
+
+    def _forget(self) -> None:
+        """Drop this program's executables (it rebuilds them on its next call)."""
+        self.jitted = jax.jit(functools.partial(self.fn, *self.static), **self._jit_options)
+        self._exported.clear()
+        self._compiled.clear()
 
     def trace(self, *args):
         """``jax.jit(...).trace`` of the in-memory program (ahead-of-time use, timing)."""
@@ -138,6 +155,7 @@ def get(fn: Callable, *static, **jit_options) -> Program:
     program = _CACHE.get(key)
     if program is None:
         program = _CACHE[key] = Program(fn, static, jit_options)
+        program._cache_key = key
         _STATS["built"] += 1
         _bound()
     else:
@@ -168,13 +186,48 @@ def _bound() -> None:
 
 
 def clear() -> None:
-    """Drop every compiled program this package and JAX hold in memory."""
+    """Drop every compiled program this package and JAX hold in memory (programs that
+    callers still hold rebuild on their next call)."""
+    for program in list(_CACHE.values()):
+        if isinstance(program, Program):
+            program._forget()
     _CACHE.clear()
     jax.clear_caches()
+    gc.collect()  # the executables' maps go with their last reference
+
+
+def map_count() -> int:
+    """Memory maps this process holds (``/proc/self/maps``; 0 where there is none)."""
+    try:
+        with open("/proc/self/maps", "rb") as fh:
+            return fh.read().count(b"\n")
+    except OSError:
+        return 0
+
+
+@functools.lru_cache(maxsize=None)
+def map_limit() -> int:
+    """The kernel's per-process map limit (``vm.max_map_count``; 65,530 if unreadable)."""
+    try:
+        return int(Path("/proc/sys/vm/max_map_count").read_text())
+    except (OSError, ValueError):
+        return 65530
+
+
+def _guard_maps(keep: "Program") -> None:
+    """Before a new executable: :func:`clear` when the process maps over its budget (a
+    new program adds up to ~2,000 maps, so the budget leaves room for many)."""
+    if map_count() > MAP_BUDGET * map_limit():
+        clear()
+        _STATS["cleared"] += 1
+        key = getattr(keep, "_cache_key", None)
+        if key is not None:  # the program being built stays cached (it lost nothing)
+            _CACHE[key] = keep
 
 
 def info() -> dict:
-    """``{"live": programs held, "built", "evicted", "exported", "loaded", "load_failed"}``."""
+    """``{"live": programs held, "built", "evicted", "exported", "loaded", "load_failed",
+    "cleared" (times the map budget cleared everything)}``."""
     return {"live": len(_CACHE), **_STATS}
 
 

@@ -274,6 +274,26 @@ def _scaled(factor, x):
     return factor * x
 
 
+def test_map_budget_clears_compiled_programs_before_the_process_runs_out(monkeypatch):
+    """Each XLA:CPU executable maps pages per kernel and the kernel limits maps per
+    process: over the budget, a new program first clears every compiled one (they
+    rebuild on their next call), so a long run cannot abort in XLA."""
+    for factor in (5.0, 6.0, 7.0):
+        assert float(programs.get(_scaled, factor)(1.0)) == factor
+    mapped = programs.map_count()
+    assert 0 < mapped < programs.map_limit()
+    cleared = programs.info()["cleared"]
+    monkeypatch.setattr(programs, "MAP_BUDGET", (mapped - 1) / programs.map_limit())  # over budget now
+    assert float(programs.get(_scaled, 8.0)(2.0)) == 16.0  # cleared, then built
+    assert programs.info()["cleared"] == cleared + 1
+    assert programs.info()["live"] == 1  # only the program being built survives the clear
+    monkeypatch.setattr(programs, "MAP_BUDGET", 0.5)
+    assert float(programs.get(_scaled, 5.0)(2.0)) == 10.0  # a cleared program rebuilds
+    before = programs.map_count()
+    programs.clear()
+    assert programs.map_count() < before  # clearing really unmaps executables
+
+
 def test_program_cache_is_bounded():
     """More programs than the bound: the least recently used are dropped, never more live."""
     evicted = programs.info()["evicted"]
