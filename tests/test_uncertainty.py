@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import cinfer_jax as cj
-from cinfer_jax import evaluation, synthetic, uncertainty
+from cinfer_jax import evaluation, fitting, synthetic, uncertainty
 from conftest import demo_and_truth
 
 CONFIG = {"restarts": 4, "irls_iterations": 5}
@@ -47,13 +47,8 @@ def test_planar_uncertainty_keys_units_and_json(tmp_path):
     assert plot_fit(demo, res, tmp_path / "fit.png").stat().st_size > 10_000
 
 
-SCREW_AXIS_BIAS = ("measured: the screw axis is off by 4-7x its predicted standard error (calibration: 1 of 27 "
-                   "fits covered), a bias of the screw fit the covariance does not model; see the report")
-
-
 @pytest.mark.slow  # three more models' programs (compiled by test_fitting too, but not always first)
-@pytest.mark.parametrize("name", ["point_on_line", "axial_relaxed",
-                                  pytest.param("screw", marks=pytest.mark.xfail(strict=True, reason=SCREW_AXIS_BIAS))])
+@pytest.mark.parametrize("name", ["point_on_line", "axial_relaxed", "screw"])
 def test_every_item_has_a_finite_standard_error(name):
     demo, truth = demo_and_truth(name, seed=11)
     res = _fit(demo, name)
@@ -107,9 +102,28 @@ def test_calibration_fast():
     assert np.mean(covered) >= 0.7, covered
 
 
+@pytest.mark.slow  # a kinematic screw program of its own
+def test_screw_axis_error_matches_its_standard_error():
+    """The screw's axis was biased (off by 1.2-7x its standard error, covered in 2 of 10
+    fits) while its helix phase was t_bar's along-axis part, a lever of 0.1-0.7 m that
+    multiplied the orientation noise; with the phase its own parameter: 0.1-1.4x."""
+    model = cj.get_model("screw")
+    demos, truths = zip(*(synthetic.generate("screw", seed=1000 + s, config=synthetic.SyntheticConfig(duration=4.0))
+                          for s in range(5)))
+    results = fitting.fit_many(list(demos), model, cj.FitConfig(method="kinematic"))
+    ratios, covered = [], []
+    for res, truth in zip(results, truths):
+        actual = evaluation.geometry_errors(truth.geometry, res.geometry, model)["axis"]
+        ratios.append(actual / res.uncertainty["axis_deg"])
+        covered.append(uncertainty.covers(model, truth.geometry, res.geometry, res.covariance["geometry"])["axis"])
+    assert max(ratios) < 3.0 and sum(covered) >= 4, (ratios, covered)
+
+
 @pytest.mark.slow
 @pytest.mark.xfail(strict=False, reason="measured 84.3 % overall (216 fits; screw axis covered 1 of 27, point-on-line "
-                                        "75 %), under the 85 % floor: docs/results/uncertainty_calibration.json")
+                                        "75 %), under the 85 % floor: docs/results/uncertainty_calibration.json; "
+                                        "measured before the screw's helix phase became its own parameter (its axis "
+                                        "then 26 of 27, screw 95 %), not re-run since")
 def test_calibration_over_200_fits():
     """>= 200 synthetic fits across models and sample counts: nominal 95 % regions cover
     the truth 85-99 % of the time (overall; measured per model in the report)."""

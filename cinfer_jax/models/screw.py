@@ -6,12 +6,23 @@ the body point ``c = r + A(q) t_bar`` and the turn angle
 ``theta = atan2((A u_bar) . e2, (A u_bar) . e1)`` of a body reference ``u_bar``::
 
     Phi_1,2 = (c - p)^T [e1 e2] = 0            (metres: c on the axis)
-    Phi_3   = c^T a - h theta = 0              (metres: the helix, pitch h, signed)
+    Phi_3   = c^T a - h theta - d = 0          (metres: the helix, pitch h, signed)
     Phi_4,5 = (A(q) s_bar)^T [e1 e2] = 0       (angles: s_bar stays along the axis)
 
 ``s_bar`` (unit) is the body vector along the axis, ``u_bar`` (unit, perpendicular to it)
-where the angle is measured from; ``t_bar`` the body vector to the point on the axis
-that is at ``p`` when ``theta = 0`` (its along-axis part is the helix' phase).
+where the angle is measured from; ``t_bar`` the body vector from the origin to the axis,
+kept perpendicular to ``s_bar`` (as the cylindrical joint's), so ``c`` is the axis point
+nearest the body origin; ``d`` (the helix' phase) is where ``c`` is along the axis,
+``c^T a``, when ``theta = 0``.  The phase is a parameter of its own rather than
+``t_bar``'s along-axis part: ``c`` moves with orientation noise by ``|t_bar|`` times it,
+and an along-axis part would be an arbitrary lever (the distance to the point nearest
+the world origin, 0.1-0.7 m in the synthetic recordings) the fit could shorten by
+tilting the axis (errors in the variables).  Measured on 10 synthetic fits (4 s and 8 s,
+kinematic): with the phase in ``t_bar`` the axis was off by 1.2-7x its standard error
+(median error 0.16 deg; plain least squares put all noise draws of one recording 5 deg
+off the same way) and its 95 % region covered the truth in 2 of 10 fits; with it
+separate, 0.03 deg, 0.1-1.4x, 10 of 10 (median pitch error 3x smaller); by the wrench
+method, 27 fits at 1.5-8 s, 26 of 27 instead of 1 (``experiments/calibration.py``).
 ``theta`` lies in ``(-pi, pi]``, so ``u_bar`` is held where the initial guess puts it
 (``stop_gradient``: at ``e1`` for the first sample) and the optimiser cannot move the cut
 into the data; a recording should turn less than half a turn either way from its first
@@ -48,9 +59,13 @@ def _atan2(y, x):
 def _start(stats, direction):
     line = line_params(direction, stats.circle_center)
     frame = plane_frame(line["line_rotvec"])
+    axis = frame[:, 2]
+    to_axis = frame[:, :2] @ line["line_offset"] - stats.position_ref
+    to_axis = to_axis - (to_axis @ axis) * axis  # from the first sample's origin across to the axis
     return {"axis_rotvec": line["line_rotvec"], "axis_offset": line["line_offset"], "pitch": 0.0 * stats.scale,
-            "body_axis": body_vector(stats, frame[:, 2]), "body_ref": body_vector(stats, frame[:, 0]),
-            "body_offset": body_vector(stats, frame[:, :2] @ line["line_offset"] - stats.position_ref)}
+            "phase": (stats.position_ref + to_axis) @ axis,
+            "body_axis": body_vector(stats, axis), "body_ref": body_vector(stats, frame[:, 0]),
+            "body_offset": body_vector(stats, to_axis)}
 
 
 def _sample(rng, t, cfg):
@@ -60,12 +75,12 @@ def _sample(rng, t, cfg):
     axis, base = frame[:, 2], S.random_quat(rng)
     rot0, u = S.rotation(base), S.orthonormal_pair(axis)[0]
     pitch = rng.choice([-1.0, 1.0]) * rng.uniform(0.003, 0.008)
-    foot = frame[:, :2] @ line["line_offset"]
-    offset = rot0.T @ (foot - center - rng.uniform(0.03, 0.12) * u)
+    offset = rot0.T @ (-rng.uniform(0.03, 0.12) * u)  # origin to the axis, across it
     angle = S.turn_angle(rng, t)  # RMS 0.6 rad: within 2.94 rad of any sample, no wrap of theta
     quat = S.rotate_about(axis, angle, base)
-    position = S.body_origin(foot + pitch * angle[:, None] * axis, quat, offset)
+    position = S.body_origin(center + pitch * angle[:, None] * axis, quat, offset)
     params = {"axis_rotvec": line["line_rotvec"], "axis_offset": line["line_offset"], "pitch": pitch,
+              "phase": center @ axis,
               "body_axis": rot0.T @ axis, "body_ref": rot0.T @ frame[:, 0], "body_offset": offset}
     return position, quat, params
 
@@ -74,10 +89,12 @@ def _sample(rng, t, cfg):
     "screw",
     params={"axis_rotvec": LINE_ROTVEC, "axis_offset": LINE_OFFSET,
             "pitch": Param((), length=True, doc="h: advance along the axis per radian (m/rad, signed)"),
+            "phase": Param((), length=True, doc="d: where the body point is along the axis (c . a, m) at theta = 0"),
             "body_axis": Param((3,), unit=True, init="direction", doc="s_bar: body vector along the axis"),
             "body_ref": Param((3,), unit=True, orthogonal_to="body_axis", init="direction",
                               doc="u_bar: body vector the turn angle is measured from"),
-            "body_offset": Param((3,), init="body_vector", doc="t_bar: body vector to the axis point")},
+            "body_offset": Param((3,), orthogonal_to="body_axis", init="body_vector",
+                                 doc="t_bar: body vector from the origin to the axis")},
     friction=friction.Thread(_axis, _point, lambda alpha: alpha["pitch"]),
     geometry={"axis": Direction(_axis), "point": Point(_point, along="axis"), "pitch": Pitch()},
     sampler=_sample,
@@ -91,5 +108,5 @@ def screw(r, q, alpha):
     ref = rot @ (held - (held @ s) * s)  # the same vector, its dependence on s_bar kept
     theta = _atan2(ref @ frame[:, 1], ref @ frame[:, 0])
     return jnp.concatenate([(c - frame[:, :2] @ alpha["axis_offset"]) @ frame[:, :2],
-                            jnp.stack([c @ frame[:, 2] - alpha["pitch"] * theta]),
+                            jnp.stack([c @ frame[:, 2] - alpha["pitch"] * theta - alpha["phase"]]),
                             (rot @ alpha["body_axis"]) @ frame[:, :2]])
