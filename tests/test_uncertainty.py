@@ -119,11 +119,7 @@ def test_screw_axis_error_matches_its_standard_error():
     assert max(ratios) < 3.0 and sum(covered) >= 4, (ratios, covered)
 
 
-@pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="measured 84.3 % overall (216 fits; screw axis covered 1 of 27, point-on-line "
-                                        "75 %), under the 85 % floor: docs/results/uncertainty_calibration.json; "
-                                        "measured before the screw's helix phase became its own parameter (its axis "
-                                        "then 26 of 27, screw 95 %), not re-run since")
+@pytest.mark.slow  # 216 fits: ~8 min on 2 cores (docs/results/uncertainty_calibration.json: 88.5 %)
 def test_calibration_over_200_fits():
     """>= 200 synthetic fits across models and sample counts: nominal 95 % regions cover
     the truth 85-99 % of the time (overall; measured per model in the report)."""
