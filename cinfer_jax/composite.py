@@ -73,53 +73,63 @@ def loaded_carry(rng, t, p0, q0, mass=0.2, load_offset=(0.0, 0.0, -0.06), travel
     return position, quat, force, moment
 
 
+class _Recording:
+    """Pieces of a composite recording appended in order, with their spans; noise is
+    added once, to the whole, by :meth:`finish`."""
+
+    def __init__(self, cfg: SyntheticConfig):
+        self.cfg, self.dt, self.parts, self.spans, self.count = cfg, 1.0 / cfg.rate, [], [], 0
+
+    def times(self, duration):
+        return np.arange(max(int(round(duration * self.cfg.rate)), 2)) * self.dt
+
+    def add(self, arrays, kind, model=None, geometry=None):
+        n = len(arrays[0])
+        self.spans.append(Span(self.count, self.count + n, kind, model, geometry or {}))
+        self.parts.append(arrays)
+        self.count += n
+
+    def hold(self, position, quat, duration):
+        """Still at ``position``/``quat`` (3,)/(4,) for ``duration`` s, unloaded."""
+        n = len(self.times(duration))
+        self.add((np.repeat(position[None], n, 0), np.repeat(quat[None], n, 0), np.zeros((n, 3)), np.zeros((n, 3))),
+                 "free")
+
+    def finish(self, rng) -> tuple[Demonstration, list[Span]]:
+        position, quat, force, moment = (np.concatenate([p[j] for p in self.parts]) for j in range(4))
+        t = np.arange(len(position)) * self.dt
+        return noisy_demonstration(rng, t, position, quat, force, moment, self.cfg.noise), self.spans
+
+
 def composite(pieces, seed: int = 0, config: SyntheticConfig | None = None, free_duration: float = 1.0,
               lead_duration: float = 0.5) -> tuple[Demonstration, list[Span]]:
     """A recording of ``pieces``, each ``(kind_or_model, duration_s)``: a model name, or
     ``"carry"``; joined by ``free_duration`` seconds of free motion."""
     cfg = config or SyntheticConfig()
     rng = np.random.default_rng(seed)
-    dt = 1.0 / cfg.rate
-    parts, spans = [], []
-    count = 0
-
-    def times(duration):
-        return np.arange(max(int(round(duration * cfg.rate)), 2)) * dt
-
-    def add(arrays, kind, model=None, geometry=None):
-        nonlocal count
-        n = len(arrays[0])
-        spans.append(Span(count, count + n, kind, model, geometry or {}))
-        parts.append(arrays)
-        count += n
-
+    rec = _Recording(cfg)
     for i, (kind, duration) in enumerate(pieces):
-        t = times(duration)
+        t = rec.times(duration)
         if kind == "carry":
-            p0, q0 = (parts[-1][0][-1], parts[-1][1][-1]) if parts else (np.array([0.0, 0.0, 0.5]), np.array([1.0, 0, 0, 0]))
+            p0, q0 = ((rec.parts[-1][0][-1], rec.parts[-1][1][-1]) if rec.parts
+                      else (np.array([0.0, 0.0, 0.5]), np.array([1.0, 0, 0, 0])))
             arrays = loaded_carry(rng, t, p0, q0)
             truth = None
         else:
             position, quat, force, moment, truth = constrained_piece(kind, rng, t, cfg)
             arrays = (position, quat, force, moment)
-        if parts:  # free transition from the previous piece's end to this one's start
-            prev = parts[-1]
-            add(free_transition(times(free_duration), prev[0][-1], prev[1][-1], arrays[0][0], arrays[1][0]), "free")
+        if rec.parts:  # free transition from the previous piece's end to this one's start
+            prev = rec.parts[-1]
+            rec.add(free_transition(rec.times(free_duration), prev[0][-1], prev[1][-1], arrays[0][0], arrays[1][0]),
+                    "free")
         else:
-            still = times(lead_duration)
-            add((np.repeat(arrays[0][:1], len(still), 0), np.repeat(arrays[1][:1], len(still), 0),
-                 np.zeros((len(still), 3)), np.zeros((len(still), 3))), "free")
+            rec.hold(arrays[0][0], arrays[1][0], lead_duration)
         if kind == "carry":
-            add(arrays, "carry")
+            rec.add(arrays, "carry")
         else:
-            add(arrays, "constraint", kind, truth.geometry)
-    still = times(lead_duration)
-    last = parts[-1]
-    add((np.repeat(last[0][-1:], len(still), 0), np.repeat(last[1][-1:], len(still), 0),
-         np.zeros((len(still), 3)), np.zeros((len(still), 3))), "free")
-    position, quat, force, moment = (np.concatenate([p[j] for p in parts]) for j in range(4))
-    t = np.arange(len(position)) * dt
-    return noisy_demonstration(rng, t, position, quat, force, moment, cfg.noise), spans
+            rec.add(arrays, "constraint", kind, truth.geometry)
+    rec.hold(rec.parts[-1][0][-1], rec.parts[-1][1][-1], lead_duration)
+    return rec.finish(rng)
 
 
 ESPRESSO_MODELS = ("planar_relaxed", "prismatic_relaxed", "axial_relaxed")
@@ -220,24 +230,11 @@ def contiguous_composite(pieces, seed: int = 0, config: SyntheticConfig | None =
     after; noise is added once to the whole recording."""
     cfg = config or SyntheticConfig()
     rng = np.random.default_rng(seed)
-    dt = 1.0 / cfg.rate
-    parts, spans = [], []
-    count = 0
+    rec = _Recording(cfg)
     previous = None
-
-    def times(duration):
-        return np.arange(max(int(round(duration * cfg.rate)), 2)) * dt
-
-    def add(arrays, kind, model=None, geometry=None):
-        nonlocal count
-        n = len(arrays[0])
-        spans.append(Span(count, count + n, kind, model, geometry or {}))
-        parts.append(arrays)
-        count += n
-
     body = []
     for kind, duration in pieces:
-        t = times(duration)
+        t = rec.times(duration)
         if kind == "carry":
             p0, q0 = (previous[1], previous[2]) if previous else (np.array([0.0, 0.0, 0.5]), np.array([1.0, 0, 0, 0]))
             arrays = loaded_carry(rng, t, p0, q0)
@@ -249,16 +246,11 @@ def contiguous_composite(pieces, seed: int = 0, config: SyntheticConfig | None =
         body.append(((position, quat, force, moment), "constraint", kind, truth.geometry))
         previous = (kind, position[-1], quat[-1], truth.params)
     first, last = body[0][0], body[-1][0]
-    still = times(lead_duration)
-    add((np.repeat(first[0][:1], len(still), 0), np.repeat(first[1][:1], len(still), 0),
-         np.zeros((len(still), 3)), np.zeros((len(still), 3))), "free")
+    rec.hold(first[0][0], first[1][0], lead_duration)
     for arrays, kind, model, geometry in body:
-        add(arrays, kind, model, geometry)
-    add((np.repeat(last[0][-1:], len(still), 0), np.repeat(last[1][-1:], len(still), 0),
-         np.zeros((len(still), 3)), np.zeros((len(still), 3))), "free")
-    position, quat, force, moment = (np.concatenate([p[j] for p in parts]) for j in range(4))
-    t = np.arange(len(position)) * dt
-    return noisy_demonstration(rng, t, position, quat, force, moment, cfg.noise), spans
+        rec.add(arrays, kind, model, geometry)
+    rec.hold(last[0][-1], last[1][-1], lead_duration)
+    return rec.finish(rng)
 
 
 CONTIGUOUS_TASKS = {
