@@ -46,3 +46,12 @@ def clean_demo_and_truth(model: str, seed: int = 0):
 @pytest.fixture
 def demo_cache():
     return demo_and_truth
+
+
+@pytest.fixture
+def steady_programs(monkeypatch):
+    """Tests that count traces or compiled executables: the map budget of
+    :mod:`cinfer_jax.programs` must not clear compiled programs in the middle of the
+    count (it can, in a worker that has already compiled many programs).  The budget is
+    raised for the test; a test adds a few thousand maps, far from the kernel's limit."""
+    monkeypatch.setattr(programs, "MAP_BUDGET", 0.9)

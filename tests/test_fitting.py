@@ -190,7 +190,7 @@ def test_a_ninth_model_defined_outside_the_package():
         cj.models.unregister_model(name)
 
 
-def test_no_recompilation_within_a_size_bucket():
+def test_no_recompilation_within_a_size_bucket(steady_programs):
     """Sample counts in one padding bucket share one compiled program; a new bucket adds one."""
     demo, _ = demo_and_truth("planar_relaxed", seed=11)
     config = fitting.FitConfig(restarts=2, irls_iterations=1)
@@ -228,7 +228,7 @@ def test_clear_programs_then_fit_again():
     np.testing.assert_allclose(after.objective, before.objective, rtol=1e-12)
 
 
-def test_second_fit_does_not_retrace():
+def test_second_fit_does_not_retrace(steady_programs):
     """The same model, config and padding bucket reuse the traced and compiled program:
     a second fit traces nothing (counted by JAX's own tracing of the program body)."""
     demo, _ = demo_and_truth("planar_relaxed", seed=4)
@@ -246,7 +246,7 @@ def test_second_fit_does_not_retrace():
         programs.use_program_dir(previous)
 
 
-def test_iteration_limits_share_one_program():
+def test_iteration_limits_share_one_program(steady_programs):
     """Configs that differ only in IRLS iterations and LM steps run one compiled program
     (the limits are arguments), and the limits still act: more iterations, more steps."""
     demo, _ = demo_and_truth("planar_relaxed", seed=4)

@@ -110,7 +110,7 @@ def test_recovery_with_pauses_and_compensated_sensor_effects(name):
     assert result.noise["adaptive"] and "estimate" in result.noise and not result.poor
 
 
-def test_other_noise_does_not_retrace_and_is_reported():
+def test_other_noise_does_not_retrace_and_is_reported(steady_programs):
     config = fitting.FitConfig(restarts=2, irls_iterations=2)
     a, _ = synthetic.generate("planar_relaxed", seed=4, config=replace(BASE, duration=1.0))
     b, _ = synthetic.generate("planar_relaxed", seed=4, config=replace(BASE, duration=1.0, noise_scale=10.0))
