@@ -44,6 +44,7 @@ import jax.numpy as jnp
 
 from cinfer_jax import programs, progress
 from cinfer_jax.data import Demonstration
+from cinfer_jax.friction import ANGULAR_SPEED_FLOOR, LINEAR_SPEED_FLOOR
 from cinfer_jax.fitting import (FitConfig, FitResult, WithLimits, best_restarts, chosen_restarts, fit_lanes,
                                 make_results, prepare_many, run_many)
 from cinfer_jax.metrics import MetricConfig, SampleMetrics, batch_metrics
@@ -274,8 +275,37 @@ def log_widths(demo: Demonstration, units) -> tuple[float, float]:
 OUTLIER_FRACTION = 0.05
 
 
+def moving_samples(demo: Demonstration, scales: ObjectiveScales, noise: NoiseModel | None) -> np.ndarray:
+    """(n,) booleans: the samples whose wrench enters the BIC, those whose linear *and*
+    angular speeds are above the friction rest gate's thresholds (``|v| > c_v`` and
+    ``|omega| > c_w``, :func:`cinfer_jax.friction.rest_gate`: ``max(floor, 6 x`` the
+    estimated velocity noise ``)``), where the gate passes more than half the velocity.
+
+    Why: Coulomb friction is set-valued at rest.  Every candidate's friction law removes
+    kinetic friction along the measured direction of motion (``(F . v^) v^``,
+    ``(N . w^) w^``, the work about ``omega``); below the gate that direction is noise,
+    the law removes nothing, and a static friction force of any direction up to the
+    cone's bound is left in the residual of the models whose free directions it acts
+    along.  A model with *fewer* free directions has that force in its reaction span
+    instead and explains it with a multiplier, so at rest the wrench likelihood is not
+    a comparison of like with like: it rewards the rigid model for the friction that no
+    candidate models (measured: a creeping axial_relaxed segment, 2/3 of its samples
+    below 1 cm/s, chosen as axial by 675 nats of wrench evidence while its poses favour
+    axial_relaxed).  The subset depends on the measured velocities only, so it is the
+    same data for every candidate and the scores stay comparable; the poses of every
+    sample are always used."""
+    n = noise if (scales.adaptive and noise is not None) else NoiseModel()
+    k = MULTIPLES
+    c_v = max(LINEAR_SPEED_FLOOR, k["rest_speed"] * n.linear_speed)
+    c_w = max(ANGULAR_SPEED_FLOOR, k["rest_speed"] * n.angular_speed)
+    v = np.linalg.norm(np.asarray(demo.velocity, dtype=float), axis=-1)
+    w = np.linalg.norm(np.asarray(demo.angular_velocity, dtype=float), axis=-1)
+    return (v > c_v) & (w > c_w)
+
+
 def bic_scores(metrics: Mapping[str, SampleMetrics], units, widths: tuple[float, float],
-               wrench: bool = True, outlier_fraction: float = OUTLIER_FRACTION) -> tuple[dict, dict]:
+               wrench: bool = True, outlier_fraction: float = OUTLIER_FRACTION,
+               moving: np.ndarray | None = None) -> tuple[dict, dict]:
     """``(with wrench, kinematic only)`` BIC log-evidence per model (higher is better).
 
     **Data and residuals.**  Per sample ``i`` the data are a pose (6-D) and, with a
@@ -309,7 +339,9 @@ def bic_scores(metrics: Mapping[str, SampleMetrics], units, widths: tuple[float,
         ln p_out = -6 ln W_pose [- 6 ln W_wrench]
         ln L_i   = ln((1 - eps) p_in + eps p_out)
 
-    (the bracketed wrench terms with wrench).  **Penalty**: ``-(k_m / 2) ln n``, ``k_m``
+    (the bracketed wrench terms with wrench, on the samples in motion only: ``moving``,
+    (n,) booleans, :func:`moving_samples`; the other samples contribute their pose term,
+    as without wrench; ``None``: all samples).  **Penalty**: ``-(k_m / 2) ln n``, ``k_m``
     the model's *effective* parameter count (:attr:`ConstraintModel.num_effective_params`),
     ``n`` the number of samples: each sample is one observation of the parameters (the
     rows of one sample are not independent observations of them).  The score is
@@ -332,7 +364,11 @@ def bic_scores(metrics: Mapping[str, SampleMetrics], units, widths: tuple[float,
         if wrench:
             both_in = kin_in - 0.5 * z_w - (6 - k_eq) * c - k_eq * w_wrench
             both_out = kin_out - 6.0 * w_wrench
-            with_wrench[m] = float(np.sum(np.logaddexp(log_in_weight + both_in, log_out_weight + both_out))) - penalty
+            both = np.logaddexp(log_in_weight + both_in, log_out_weight + both_out)
+            if moving is not None:
+                pose = np.logaddexp(log_in_weight + kin_in, log_out_weight + kin_out)
+                both = np.where(np.asarray(moving, dtype=bool)[:len(both)], both, pose)
+            with_wrench[m] = float(np.sum(both)) - penalty
         else:
             with_wrench[m] = kinematic[m]
     return with_wrench, kinematic
@@ -406,7 +442,8 @@ def _selection(fits: dict[str, FitResult], metrics: dict[str, SampleMetrics], se
     lik_c, lik_k = likelihoods(combined), likelihoods(kinematic)
     units = bic_units(config.fit.scales, noise)
     widths = log_widths(demo, units) if demo is not None else (0.5 * np.log(2 * np.pi),) * 2
-    bic_w, bic_k = bic_scores(metrics, units, widths, wrench=wrench)
+    moving = moving_samples(demo, config.fit.scales, noise) if demo is not None else None
+    bic_w, bic_k = bic_scores(metrics, units, widths, wrench=wrench, moving=moving)
     post = {"bic": posterior(bic_w), "bic_kinematic": posterior(bic_k)}
     tb = config.tie_break
     picked = {"combined": pick(lik_c, tb), "kinematic": pick(lik_k, tb),

@@ -102,3 +102,45 @@ def test_bic_outliers_cost_a_bounded_amount_the_same_for_every_model():
     shift = {m: clean[m] - dirty[m] for m in clean}
     assert 0 < shift["planar"] < 60 * (6 * 4.0 + np.log(20.0)) + 1e-9
     assert abs(shift["planar"] - shift["planar_relaxed"]) < 0.2 * shift["planar"]
+
+
+def test_bic_wrench_of_samples_at_rest_does_not_decide_against_the_relaxed_model():
+    """A creeping axial_relaxed segment: the poses favour axial_relaxed (axial misses by
+    ~4 sigma: 3 mm and 3 deg plus noise); at rest (2/3 of the samples) the static friction along the circle (2 N)
+    is left in axial_relaxed's wrench residual, while axial's reaction span absorbs it.
+    With the rest samples' wrench dropped (the same samples for both models) the choice
+    is axial_relaxed; with every sample's wrench the rigid model wins on the friction."""
+    rng = np.random.default_rng(2)
+    n = 400
+    noise = lambda rows: np.sqrt(np.sum(rng.normal(scale=0.3, size=(n, rows)) ** 2, axis=1))  # noqa: E731
+    rest = np.arange(n) < 260
+    relaxed = _metrics(1e-3 * noise(2), np.zeros(n), np.where(rest, 2.0, 0.0) + 0.3 * noise(4), 0.03 * noise(3))
+    rigid = _metrics(3e-3 + 1e-3 * noise(5), np.deg2rad(3.0) + np.deg2rad(1.0) * noise(5), 0.3 * noise(1),
+                     0.03 * noise(1))
+    metrics = {"axial": rigid, "axial_relaxed": relaxed}
+    every, kin = selection.bic_scores(metrics, UNITS, widths=(4.8, 1.8))
+    moving, kin_moving = selection.bic_scores(metrics, UNITS, widths=(4.8, 1.8), moving=~rest)
+    assert kin == kin_moving and kin["axial_relaxed"] > kin["axial"]
+    assert every["axial"] > every["axial_relaxed"]  # the failure mode (measured on the selector study)
+    assert moving["axial_relaxed"] > moving["axial"]
+    # all samples moving: the same as no mask
+    assert selection.bic_scores(metrics, UNITS, widths=(4.8, 1.8), moving=np.ones(n, bool))[0] == every
+
+
+def test_moving_samples_uses_the_rest_gate_thresholds():
+    from cinfer_jax.data import Demonstration
+    from cinfer_jax.noise import NoiseModel
+    from cinfer_jax.objectives import ObjectiveScales
+
+    n = 6
+    t = np.arange(n) / 120.0
+    speed = np.array([0.0, 1e-3, 5e-3, 5e-3, 5e-2, 5e-2])  # m/s along x; rad/s along z below
+    spin = np.array([1.0, 1.0, 1.0, 1e-3, 1.0, 0.0])
+    demo = Demonstration.from_arrays(t, np.zeros((n, 3)), np.tile([1.0, 0, 0, 0], (n, 1)), np.zeros((n, 3)),
+                                     np.zeros((n, 3)), velocity=np.column_stack([speed, 0 * t, 0 * t]),
+                                     angular_velocity=np.column_stack([0 * t, 0 * t, spin]))
+    quiet = NoiseModel(linear_speed=1e-4, angular_speed=1e-3)  # thresholds: the floors, 2 mm/s and 0.03 rad/s
+    assert selection.moving_samples(demo, ObjectiveScales(), quiet).tolist() == [False, False, True, False, True,
+                                                                                  False]
+    loud = NoiseModel(linear_speed=2e-3, angular_speed=1e-3)  # 6 x 2 mm/s = 12 mm/s
+    assert selection.moving_samples(demo, ObjectiveScales(), loud).tolist() == [False] * 4 + [True, False]
