@@ -10,7 +10,7 @@ A reduced population (sized to finish in minutes on one core): experiment 2 with
 ``demonstrators x trials`` recordings of 10 s per true model (3 segments of 3.33 s each),
 half of every model's segments for the penalised selector's (beta, gamma) grid search and
 half for the test; experiment 3 with ``--situated`` espresso demonstrations.  Writes
-``benchmarks/results/selector_study.json`` and ``benchmarks/results/selector_study.png``.
+``benchmarks/results/selector_study.json`` and ``docs/selector_study.png`` (``--figure``).
 """
 
 from __future__ import annotations
@@ -121,6 +121,7 @@ def main(argv=None):
     p.add_argument("--noise", default="1,10")
     p.add_argument("--skip-experiment2", action="store_true")
     p.add_argument("--out", default="benchmarks/results/selector_study.json")
+    p.add_argument("--figure", default="docs/selector_study.png", help="PNG (docs/ is where figures are tracked)")
     args = p.parse_args(argv)
     from cinfer_jax import programs  # noqa: PLC0415
 
@@ -145,7 +146,7 @@ def main(argv=None):
     results["seconds"] = round(time.perf_counter() - t0, 1)
     Path(args.out).write_text(json.dumps(results, indent=1))
     if args.situated:
-        log(f"figure: {figure(results, Path(args.out).with_suffix('.png'))}")
+        log(f"figure: {figure(results, Path(args.figure))}")
     log(f"done in {results['seconds']} s")
 
 
