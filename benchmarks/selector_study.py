@@ -41,8 +41,8 @@ def log(msg):
     print(f"[{time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
 
 
-def experiment2(noise_scale, demonstrators, trials, training):
-    population = studies.Population(demonstrators=demonstrators, trials=trials,
+def experiment2(noise_scale, demonstrators, trials, training, seed=0):
+    population = studies.Population(demonstrators=demonstrators, trials=trials, seed=seed,
                                      synthetic=SyntheticConfig(noise_scale=noise_scale))
     config = studies.SelectionStudyConfig(population=population, training_per_model=training)
     recordings = studies.selection_recordings(config.models, population)
@@ -119,6 +119,7 @@ def main(argv=None):
     p.add_argument("--training", type=int, default=3, help="segments per true model for the penalty grid search")
     p.add_argument("--situated", type=int, default=3, help="espresso demonstrations per noise level (0: skip)")
     p.add_argument("--noise", default="1,10")
+    p.add_argument("--population-seed", type=int, default=0, help="experiment 2's population (0: the committed one)")
     p.add_argument("--skip-experiment2", action="store_true")
     p.add_argument("--out", default="benchmarks/results/selector_study.json")
     p.add_argument("--figure", default="docs/selector_study.png", help="PNG (docs/ is where figures are tracked)")
@@ -128,13 +129,14 @@ def main(argv=None):
     programs.enable_persistent_cache("/tmp/cinfer-selector-study-cache")
     results = {"population": {"experiment2": f"{args.demonstrators} demonstrators x {args.trials} trials x 10 s per "
                                              f"true model, 8 true models, segments of 3.33 s, {args.training} per model "
-                                             "for training", "experiment3": f"{args.situated} espresso demonstrations"},
+                                             f"for training, population seed {args.population_seed}", "experiment3": f"{args.situated} espresso demonstrations"},
                "experiment2": {}, "experiment3": {}}
     t0 = time.perf_counter()
     for noise in [float(x) for x in args.noise.split(",")]:
         key = f"x{noise:g}"
         if not args.skip_experiment2:
-            results["experiment2"][key] = experiment2(noise, args.demonstrators, args.trials, args.training)
+            results["experiment2"][key] = experiment2(noise, args.demonstrators, args.trials, args.training,
+                                                      args.population_seed)
         if args.situated:
             try:
                 results["experiment3"][key] = experiment3(noise, args.situated)
