@@ -44,13 +44,12 @@ import jax.numpy as jnp
 
 from cinfer_jax import programs, progress
 from cinfer_jax.data import Demonstration
-from cinfer_jax.friction import ANGULAR_SPEED_FLOOR, LINEAR_SPEED_FLOOR
 from cinfer_jax.fitting import (FitConfig, FitResult, WithLimits, best_restarts, chosen_restarts, fit_lanes,
                                 make_results, prepare_many, run_many)
 from cinfer_jax.metrics import MetricConfig, SampleMetrics, batch_metrics
 from cinfer_jax.models import BUILTIN_MODELS
 from cinfer_jax.models.base import get_model
-from cinfer_jax.noise import MULTIPLES, NoiseModel, derived, estimate_noise, has_wrench
+from cinfer_jax.noise import MULTIPLES, PAPER, NoiseModel, derived, estimate_noise, has_wrench
 from cinfer_jax.noise import report as noise_report
 from cinfer_jax.objectives import ObjectiveScales, check_method
 
@@ -204,10 +203,8 @@ def residual_scales(scales: ObjectiveScales, noise: NoiseModel | None) -> tuple[
     """``(length m, angle rad, force N, moment N m)``: the fit's effective noise scales on
     a recording with this noise estimate (:func:`cinfer_jax.objectives.effective_scales`
     on the host), the units the BIC residuals are measured in."""
-    n = noise if (scales.adaptive and noise is not None) else NoiseModel()
-    k = MULTIPLES
-    return (max(scales.length, k["length_scale"] * n.position), max(scales.angle, k["angle_scale"] * n.orientation),
-            max(scales.force, k["force_scale"] * n.force), max(scales.moment, k["moment_scale"] * n.moment))
+    used = derived(noise if (scales.adaptive and noise is not None) else PAPER, scales)
+    return used["length_scale"], used["angle_scale"], used["force_scale"], used["moment_scale"]
 
 
 def bic_units(scales: ObjectiveScales, noise: NoiseModel | None) -> tuple[float, float, float, float]:
@@ -290,14 +287,12 @@ def moving_samples(demo: Demonstration, scales: ObjectiveScales, noise: NoiseMod
     instead and explains it with a multiplier, so at rest the wrench likelihood is not
     a comparison of like with like: it rewards the rigid model for the friction that no
     candidate models (measured: a creeping axial_relaxed segment, 2/3 of its samples
-    below 1 cm/s, chosen as axial by 675 nats of wrench evidence while its poses favour
-    axial_relaxed).  The subset depends on the measured velocities only, so it is the
+    below 1 cm/s, chosen as axial by 666 nats: 1,290 of wrench evidence for axial against
+    615 of pose evidence for axial_relaxed).  The subset depends on the measured velocities only, so it is the
     same data for every candidate and the scores stay comparable; the poses of every
     sample are always used."""
-    n = noise if (scales.adaptive and noise is not None) else NoiseModel()
-    k = MULTIPLES
-    c_v = max(LINEAR_SPEED_FLOOR, k["rest_speed"] * n.linear_speed)
-    c_w = max(ANGULAR_SPEED_FLOOR, k["rest_speed"] * n.angular_speed)
+    used = derived(noise if (scales.adaptive and noise is not None) else PAPER)  # the objective's rest gate
+    c_v, c_w = used["rest_linear_speed"], used["rest_angular_speed"]
     v = np.linalg.norm(np.asarray(demo.velocity, dtype=float), axis=-1)
     w = np.linalg.norm(np.asarray(demo.angular_velocity, dtype=float), axis=-1)
     return (v > c_v) & (w > c_w)
