@@ -7,9 +7,10 @@ squares as one batched ``np.linalg.solve``.  Three models (``point_on_plane``,
 
 The objective, for raw (unconstrained) parameters ``x`` retracted to ``alpha``::
 
-    J(x) = sum_i w_i E_i,    E_i = |Phi_i|^2 / length^2 + |F_res|^2 / force^2 + |N_res|^2 / moment^2
+    J(x) = sum_i w_i E_i,    E_i = sum_j Phi_ij^2 / S_ij + |F_res|^2 / force^2 + |N_res|^2 / moment^2
 
-(the wrench term only for ``method="wrench"``), where for each sample
+(the wrench term only for ``method="wrench"``; ``S_i`` the effective variance of
+``Phi_i``, see :func:`sample_terms`), where for each sample
 
     LSQ_i = min_lam |[Phi_r^T; Phi_pi^T] lam + [F_r; N_r]|^2,
     Phi_r = d phi / d r,   Phi_pi = Phi_q (1/2) G(q)^T A(q)^T,
@@ -176,7 +177,7 @@ def _remove_along(x: np.ndarray, d: np.ndarray) -> np.ndarray:
 
 # -- the three models: phi, Jacobians, friction ----------------------------------------------
 # Each returns (phi (N, k), Phi_r (N, k, 3), Phi_pi (N, k, 3), F_r (N, 3), N_r (N, 3)),
-# the Jacobians and friction only when ``wrench`` is true.
+# the friction-resolved wrench only when ``wrench`` is true (None otherwise).
 
 def _point_on_plane(alpha, r, q, v, omega, force, moment, wrench):
     """``phi = (d n - (r + A s_bar)) . n``; ``Phi_r = -n^T``, ``Phi_pi = |q|^2 n x s`` with
@@ -187,10 +188,10 @@ def _point_on_plane(alpha, r, q, v, omega, force, moment, wrench):
     s_bar = alpha["contact_body"]
     s = rotate(q, s_bar)
     phi = ((alpha["offset"] * n - (r + s)) @ n)[:, None]
-    if not wrench:
-        return phi, None, None, None, None
     phi_r = np.broadcast_to(-n, r.shape)[:, None, :]
     phi_pi = phi_pi_row(q, s, -n)[:, None, :]
+    if not wrench:
+        return phi, phi_r, phi_pi, None, None
     v_s = _soft_unit(v + _cross(omega, s), LINEAR_SPEED_FLOOR)
     f_mu = _dot(force, v_s)[:, None] * v_s
     return phi, phi_r, phi_pi, force - f_mu, moment - _cross(s, f_mu)
@@ -201,10 +202,10 @@ def _planar_relaxed(alpha, r, q, v, omega, force, moment, wrench):
     ``F_r = F - (F . v^) v^``, ``N_r = N - (N . w^) w^`` (floors 2e-3 m/s, 3e-2 rad/s)."""
     n = plane_frame(alpha["normal_rotvec"])[:, 2]
     phi = ((alpha["offset"] * n - r) @ n)[:, None]
-    if not wrench:
-        return phi, None, None, None, None
     phi_r = np.broadcast_to(-n, r.shape)[:, None, :]
     phi_pi = np.zeros_like(phi_r)
+    if not wrench:
+        return phi, phi_r, phi_pi, None, None
     force_r = _remove_along(force, _soft_unit(v, LINEAR_SPEED_FLOOR))
     moment_r = _remove_along(moment, _soft_unit(omega, ANGULAR_SPEED_FLOOR))
     return phi, phi_r, phi_pi, force_r, moment_r
@@ -224,8 +225,6 @@ def _prismatic(alpha, r, q, v, omega, force, moment, wrench):
     s, t = rotate(q, s_bar), rotate(q, t_bar)
     rel = frame[:, :2] @ alpha["line_offset"] - r
     phi = np.stack([rel @ ex, rel @ ey, s @ ex, s @ ey, t @ ex], axis=1)
-    if not wrench:
-        return phi, None, None, None, None
     n = r.shape[0]
     phi_r = np.zeros((n, 5, 3))
     phi_r[:, 0] = -ex
@@ -235,6 +234,8 @@ def _prismatic(alpha, r, q, v, omega, force, moment, wrench):
     phi_pi[:, 2] = q_sq * _cross(s, ex)
     phi_pi[:, 3] = q_sq * _cross(s, ey)
     phi_pi[:, 4] = q_sq * _cross(t, ex)
+    if not wrench:
+        return phi, phi_r, phi_pi, None, None
     force_r = _remove_along(force, _soft_unit(v, LINEAR_SPEED_FLOOR))
     return phi, phi_r, phi_pi, force_r, moment
 
@@ -296,41 +297,75 @@ ANGULAR_ROWS = {"prismatic": (2, 3, 4)}
 ANGLE_SCALE = math.radians(1.0)
 
 
+def admissible_twist(phi_r, phi_pi, v, omega, rest_linear, rest_angular):
+    """cinfer_jax.objectives.admissible_twist row-wise: ``t - S C^T (C S C^T + rho I)^{-1} C t``
+    with ``C = [Phi_r Phi_pi]`` (N, k, 6), ``S = diag(c_v^2 I, c_w^2 I)``,
+    ``rho = 1e-10 (tr/k + tiny^0.5)``."""
+    c = np.concatenate([phi_r, phi_pi], axis=2)
+    metric = np.concatenate([np.repeat(rest_linear[:, None] ** 2, 3, 1), np.repeat(rest_angular[:, None] ** 2, 3, 1)], 1)
+    twist = np.concatenate([v, omega], axis=1)
+    cs = c * metric[:, None, :]
+    gram = cs @ c.transpose(0, 2, 1)
+    k = gram.shape[1]
+    ridge = 1e-10 * (np.trace(gram, axis1=1, axis2=2) / k + np.sqrt(np.finfo(float).tiny))
+    rhs = np.einsum("nkj,nj->nk", c, twist)
+    y = np.linalg.solve(gram + ridge[:, None, None] * np.eye(k), rhs[:, :, None])[:, :, 0]
+    twist = twist - np.einsum("nkj,nk->nj", cs, y)
+    return twist[:, :3], twist[:, 3:]
+
+
 def sample_terms(model_name: str, alpha: dict, batch: dict, method: str, length: float = 1e-3,
                  angle: float = ANGLE_SCALE, force: float = 0.3, moment: float = 0.03):
-    """Per-sample ``(|Phi_i|^2, |F_res|^2, |N_res|^2, effective scales)``; velocities
-    gated at rest, moment rows weighted by ``force / moment`` scale, as in cinfer_jax."""
+    """Per-sample ``(|Phi_i|^2 (m^2), kinematic error (dimensionless), |F_res|^2,
+    |N_res|^2, effective scales)``; the kinematic error is the effective-variance form
+    ``sum_j Phi_j^2 / S_j``, ``S_j = length^2 (angle^2) + s_p^2 |Phi_r,j|^2 + s_o^2
+    |Phi_pi,j|^2``; velocities gated at rest and projected onto the admissible
+    twists, moment rows weighted by ``force / moment`` scale, as in cinfer_jax."""
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; expected one of {', '.join(METHODS)}")
     wrench = method == "wrench"
     eff = effective(batch, length, force, angle, moment)
+    n = len(batch["position"])
+    noise = np.asarray(batch.get("noise", np.zeros((n, 6))), dtype=float)
+    fn = _MODEL_FNS[model_name]
+    # Phi at the measured pose; the Jacobians and the friction rule (the wrench term's
+    # regressors) at the smoothed pose, as cinfer_jax.objectives.kinematic_rows.
+    smooth = (batch.get("smooth_position", batch["position"]), batch.get("smooth_quat", batch["quat"]))
+    phi = fn(alpha, batch["position"], batch["quat"], None, None, None, None, False)[0]
+    _, phi_r, phi_pi, _, _ = fn(alpha, *smooth, None, None, None, None, False)
+    angular = list(ANGULAR_ROWS.get(model_name, ()))
+    rows = np.full(phi.shape[1], length)
+    rows[angular] = angle
+    variance = (rows[None] ** 2 + noise[:, :1] ** 2 * np.sum(phi_r**2, axis=2)
+                + noise[:, 1:2] ** 2 * np.sum(phi_pi**2, axis=2))
+    kin = np.sum(phi**2 / variance, axis=1)
+    to_length = np.ones((n, phi.shape[1]))
+    to_length[:, angular] = (eff[0] / eff[1])[:, None]
+    kin_m2 = _dot(phi * to_length, phi * to_length)  # dimensionless rows in metres at 1 mm per degree
+    if not wrench:
+        return kin_m2, kin, np.zeros_like(kin), np.zeros_like(kin), eff
     v = rest_gate(np.asarray(batch["velocity"], dtype=float), eff[4])
     omega = rest_gate(np.asarray(batch["angular_velocity"], dtype=float), eff[5])
-    phi, phi_r, phi_pi, force_r, moment_r = _MODEL_FNS[model_name](
-        alpha, batch["position"], batch["quat"], v, omega, batch["force"], batch["moment"], wrench)
-    to_length = np.ones((len(phi), phi.shape[1]))
-    to_length[:, list(ANGULAR_ROWS.get(model_name, ()))] = (eff[0] / eff[1])[:, None]
-    phi = phi * to_length  # dimensionless rows in metres at 1 mm per degree, as cinfer_jax
-    kin = _dot(phi, phi)
-    if not wrench:
-        return kin, np.zeros_like(kin), np.zeros_like(kin), eff
+    v, omega = admissible_twist(phi_r, phi_pi, v, omega, eff[4], eff[5])
+    _, _, _, force_r, moment_r = fn(alpha, *smooth, v, omega, batch["force"], batch["moment"], True)
     f2, n2 = multiplier_lsq(phi_r, phi_pi, force_r, moment_r, eff[2] / eff[3], split=True)
-    return kin, f2, n2, eff
+    return kin_m2, kin, f2, n2, eff
 
 
 def sample_errors(model_name: str, alpha: dict, batch: dict, method: str, length: float = 1e-3,
                   angle: float = ANGLE_SCALE) -> tuple[np.ndarray, np.ndarray]:
     """Per-sample ``(|Phi_i|^2, LSQ_i)`` (wrench part zeros for "kinematic"); angular rows
     of ``Phi`` converted to metres at 1 mm per degree, as in cinfer_jax."""
-    kin, f2, n2, _ = sample_terms(model_name, alpha, batch, method, length, angle)
-    return kin, f2 + n2
+    kin_m2, _, f2, n2, _ = sample_terms(model_name, alpha, batch, method, length, angle)
+    return kin_m2, f2 + n2
 
 
 def objective(model_name: str, x: np.ndarray, batch: dict, weights: np.ndarray, method: str,
               length: float = 1e-3, force: float = 0.3, angle: float = ANGLE_SCALE, moment: float = 0.03) -> float:
-    """``J = sum_i w_i (|Phi_i|^2 / length^2 + LSQ_i / force^2)`` for the flat raw vector ``x``
+    """``J = sum_i w_i E_i`` (module docstring) for the flat raw vector ``x``
     (ravel_pytree order, see :func:`flat_layout`).  ``batch`` holds (N, .) float arrays
-    position, quat, velocity, angular_velocity, force, moment (mask is ignored)."""
+    position, quat, velocity, angular_velocity, force, moment, and optionally noise,
+    smooth_position and smooth_quat (mask is ignored)."""
     alpha = constrain(model_name, unflatten(model_name, x))
-    kin, f2, n2, eff = sample_terms(model_name, alpha, batch, method, length, angle, force, moment)
-    return float(np.sum(np.asarray(weights) * (kin / eff[0]**2 + f2 / eff[2]**2 + n2 / eff[3]**2)))
+    _, kin, f2, n2, eff = sample_terms(model_name, alpha, batch, method, length, angle, force, moment)
+    return float(np.sum(np.asarray(weights) * (kin + f2 / eff[2]**2 + n2 / eff[3]**2)))

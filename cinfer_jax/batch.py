@@ -28,6 +28,8 @@ class SampleBatch(NamedTuple):
     moment: jnp.ndarray  # (N, 3) about the body origin
     mask: jnp.ndarray  # (N,) 1 for real samples, 0 for padding
     noise: jnp.ndarray  # (N, 6) the recording's noise estimate, every row alike (cinfer_jax.noise.COLUMNS)
+    smooth_position: jnp.ndarray  # (N, 3) local-quadratic fits of the poses (cinfer_jax.velocity.smooth_poses):
+    smooth_quat: jnp.ndarray  # (N, 4) the wrench term's regressors (cinfer_jax.objectives.kinematic_rows)
 
 
 def bucket_size(n: int) -> int:
@@ -51,7 +53,8 @@ def batch_from_demo(demo: Demonstration, pad_to: int | None = None) -> SampleBat
     noise = np.broadcast_to(estimate_noise(demo).vector(), (size, 6)).copy()
     return SampleBatch(*(np.asarray(a[idx]) for a in (demo.position, demo.quat, demo.velocity,
                                                       demo.angular_velocity, demo.force, demo.moment)),
-                       mask=mask, noise=noise)
+                       mask=mask, noise=noise, smooth_position=np.asarray(demo.smooth_position[idx]),
+                       smooth_quat=np.asarray(demo.smooth_quat[idx]))
 
 
 def stack_batches(demos, pad_to: int | None = None) -> SampleBatch:

@@ -10,10 +10,13 @@ A :class:`Demonstration` holds N samples, all **world frame**, SI units:
 ``moment``         (N, 3)    measured moment about the body origin, N m
 ``velocity``       (N, 3)    estimated linear velocity of the body origin, m/s
 ``angular_velocity`` (N, 3)  estimated angular velocity, rad/s
+``smooth_position`` (N, 3)   the local quadratic fits' positions (the velocities' fits)
+``smooth_quat``    (N, 4)    and orientations, for the wrench term's Jacobians
 =================  ========  ====================================================
 
-Velocities are estimated once, on the whole recording, so a slice ``demo[i0:i1]`` keeps
-the well-estimated velocities of its samples instead of re-estimating at new edges.
+Velocities and smoothed poses are estimated once, on the whole recording, so a slice
+``demo[i0:i1]`` keeps the well-estimated values of its samples instead of re-estimating
+at new edges.
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from cinfer_jax.velocity import DEFAULT_WINDOW_S, continuous_quaternions, estimate_velocities
+from cinfer_jax.velocity import DEFAULT_WINDOW_S, continuous_quaternions, estimate_velocities, smooth_poses
 
 QUAT_NORM_TOLERANCE = 1e-3  # |q| within this of 1 is renormalised; beyond, refused
 
@@ -90,6 +93,8 @@ class Demonstration:
     moment: np.ndarray
     velocity: np.ndarray
     angular_velocity: np.ndarray
+    smooth_position: np.ndarray  # (N, 3) local-quadratic pose fits (cinfer_jax.velocity.smooth_poses)
+    smooth_quat: np.ndarray  # (N, 4)
 
     @classmethod
     def from_arrays(cls, time, position, quat, force, moment, *, wrench_frame: str = "world",
@@ -122,7 +127,9 @@ class Demonstration:
         else:
             velocity = _as_array("velocity", velocity, (3,))
             angular_velocity = _as_array("angular_velocity", angular_velocity, (3,))
-        return cls(time, arrays["position"], quat, force, moment, velocity, angular_velocity)
+        smooth_position, smooth_quat = smooth_poses(time, arrays["position"], quat, velocity_window_s)
+        return cls(time, arrays["position"], quat, force, moment, velocity, angular_velocity, smooth_position,
+                   smooth_quat)
 
     def __len__(self) -> int:
         return len(self.time)
@@ -185,15 +192,14 @@ def concatenate(demos) -> "Demonstration":
     demos = list(demos)
     if not demos:
         raise DemonstrationError("no samples")
-    quats, last = [], None
+    signs, last = [], None
     for d in demos:
-        q = d.quat
-        if last is not None and float(np.dot(q[0], last)) < 0.0:
-            q = -q
-        quats.append(q)
-        last = q[-1]
+        sign = -1.0 if last is not None and float(np.dot(d.quat[0], last)) < 0.0 else 1.0
+        signs.append(sign)
+        last = sign * d.quat[-1]
     parts = {f.name: np.concatenate([getattr(d, f.name) for d in demos]) for f in fields(Demonstration)}
-    parts["quat"] = np.concatenate(quats)
+    for name in ("quat", "smooth_quat"):
+        parts[name] = np.concatenate([s * getattr(d, name) for s, d in zip(signs, demos)])
     if (np.diff(parts["time"]) <= 0).any():
         raise DemonstrationError("pieces overlap in time")
     return Demonstration(**parts)

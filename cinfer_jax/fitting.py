@@ -371,9 +371,11 @@ class FitResult:
     status: solver status of the chosen restart (see :mod:`cinfer_jax.solvers`).
     noise: the recording's noise estimate and the scales used (:func:`cinfer_jax.noise.report`).
     quality: fit-quality signal, RMS residuals over the samples in units of the noise
-        scales used (``kinematic_rms``, ``force_rms``, ``moment_rms``: 1 is a residual at
-        the scale, which is 2.5-4x the estimated per-axis noise) and ``poor_fraction``,
-        the share of samples with a total error above 5x the scales.
+        scales used (``kinematic_rms``: of the effective-variance rows, 1 is a residual at
+        the noise the pose noise predicts there plus the paper's scale;
+        ``force_rms``, ``moment_rms``: 1 is a residual at the scale, which is 4x the
+        estimated per-axis noise) and ``poor_fraction``, the share of samples with a total
+        error above 5x the scales.
     uncertainty: standard errors of the geometry from the Laplace / Gauss-Newton
         covariance at the optimum (:mod:`cinfer_jax.uncertainty`), keyed by item and unit:
         ``"normal_deg"`` (directions: sqrt(trace) of the 2x2 tangent covariance, degrees),
@@ -445,8 +447,8 @@ def _summary(model: ConstraintModel, scales: ObjectiveScales, method: Method, ex
     IRLS exponent ``exponent`` at the fit (``None`` when not ``uncertain``)."""
 
     kin, wre = paper_errors(model, Method.WRENCH, a, b, w, scales)
-    k2, f2, n2, eff = sample_terms(model, method, a, b, scales)
-    k2, f2, n2 = k2 / eff.length**2, f2 / eff.force**2, n2 / eff.moment**2
+    t = sample_terms(model, method, a, b, scales)
+    k2, f2, n2 = t.kin, t.force2 / t.eff.force**2, t.moment2 / t.eff.moment**2
     n = jnp.maximum(jnp.sum(b.mask), 1.0)
     rms = [jnp.sqrt(jnp.sum(b.mask * x) / n) for x in (k2, f2, n2)]
     poor = jnp.sum(b.mask * ((k2 + f2 + n2) > 25.0)) / n

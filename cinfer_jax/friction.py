@@ -46,7 +46,9 @@ def rest_gate(x: jnp.ndarray, threshold) -> jnp.ndarray:
 
     Applied by the objective and the metrics to ``v`` and ``omega`` before *every*
     friction rule (built-in or user), with ``c = max(floor, 6 x`` the estimated velocity
-    noise per axis) (:mod:`cinfer_jax.noise`)."""
+    noise per axis) (:mod:`cinfer_jax.noise`); the gated twist is then projected onto the
+    model's admissible motions (:func:`cinfer_jax.objectives.admissible_twist`), so a
+    rule sees a sliding velocity tangent to the constraint."""
     s2 = jnp.sum(x * x, axis=-1, keepdims=True) / (threshold * threshold)
     s8 = (s2 * s2) * (s2 * s2)
     return x * (s8 / (s8 + 1.0))

@@ -133,8 +133,8 @@ def batch_metrics(model: ConstraintModel, config: MetricConfig, alpha, batch):
     d_r, d_q = jax.vmap(jax.vmap(pose_distances))(batch.position, batch.quat, r_star, q_star)
     per_sample = functools.partial(_wrench_metrics, model, config)
     e_f, e_n, f_res, n_res = jax.vmap(jax.vmap(per_sample, in_axes=(None, 0, 0, 0, 0, 0, 0, 0)))(
-        alpha, batch.position, batch.quat, batch.velocity, batch.angular_velocity, batch.force, batch.moment,
-        batch.noise)
+        alpha, batch.smooth_position, batch.smooth_quat, batch.velocity, batch.angular_velocity, batch.force,
+        batch.moment, batch.noise)  # the wrench's regressors at the smoothed poses, as the objective
     return d_r, d_q, e_f, e_n, f_res, n_res
 
 

@@ -39,6 +39,10 @@ MAD_TO_SIGMA = 1.4826
 
 # Multiples of the per-axis noise estimate, each used as max(paper constant, multiple x sigma).
 MULTIPLES = {
+    # length/angle: the kinematic rows' scales without the effective-variance form; with it
+    # (ObjectiveScales.adaptive) the rows are whitened by the pose noise itself
+    # (cinfer_jax.objectives.kinematic_rows) and these only convert angular rows to metres
+    # in the reported K_error.
     "length_scale": 2.5,  # objective: 1 mm is ~3.3 x the synthetic 0.3 mm
     "angle_scale": 2.5,  # objective: 1 deg
     "force_scale": 4.0,  # objective: 0.3 N (sensor noise plus friction-direction error)

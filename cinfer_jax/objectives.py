@@ -12,6 +12,8 @@ tolerance to mean anything.  The fitted objective is therefore
 
     J(alpha) = sum_i w_i E_i,    E_i = |Phi_i|^2 / length^2 + LSQ_i / force^2
 
+(``|Phi_i|^2 / length^2`` becomes ``sum_j Phi_ij^2 / S_ij`` with the noise model, below)
+
 with :class:`ObjectiveScales` ``length = 1 mm`` and ``force = 0.3 N`` by default, i.e.
 each term in units of its typical residual.  Equations that are dimensionless (a body
 unit vector's component along a world direction, ~ an angle in radians; a model lists
@@ -29,11 +31,17 @@ scale (``moment = 0.03 N m``; dividing them by the force scale made moment infor
 count ~100x less than forces).  ``ObjectiveScales.paper_literal()`` gives the paper's
 literal ``K + W`` (all four scales 1 in SI units, no noise model: note that
 ``ObjectiveScales(1.0, 1.0)`` alone kept the 1 deg angle scale, so angular rows weighed
-~3300x more than the paper's).  By default (``adaptive``) each scale is
+~3300x more than the paper's).  By default (``adaptive``) the force and moment scales are
 ``max(constant, multiple x`` the recording's estimated noise ``)``
-(:mod:`cinfer_jax.noise`), so at the synthetic noise nothing changes.  The method
-``"kinematic"`` drops the wrench term.  ``E_i`` is also the IRLS error (Algorithm 1), so
-the reweighting is consistent with what is minimised.
+(:mod:`cinfer_jax.noise`), and each kinematic row is divided by the standard deviation
+the pose noise induces in it plus the constants (:func:`kinematic_rows`, the
+effective-variance form that keeps lever arms unbiased under pose noise), so at the
+synthetic noise little changes.  Where a pose is a regressor of the wrench (the
+Jacobians, the friction rule) it is the locally smoothed pose, and the friction rule
+sees the measured twist projected onto the model's admissible motions
+(:func:`admissible_twist`).  The method ``"kinematic"`` drops the wrench term.  ``E_i``
+is also the IRLS error (Algorithm 1), so the reweighting is consistent with what is
+minimised.
 
 Sample batches are padded to a few fixed sizes and carry a ``mask``; padded samples
 have weight zero everywhere.
@@ -53,7 +61,8 @@ from cinfer_jax.batch import SampleBatch
 from cinfer_jax.friction import ANGULAR_SPEED_FLOOR, LINEAR_SPEED_FLOOR, rest_gate
 from cinfer_jax.models.base import ConstraintModel
 from cinfer_jax.noise import MULTIPLES
-from cinfer_jax.wrench import MultiplierFit, constraint_jacobians, multiplier_lsq
+from cinfer_jax.linalg import spd_solve
+from cinfer_jax.wrench import MultiplierFit, constraint_jacobians, multiplier_lsq, phi_and_jacobians
 
 
 class Method(str, enum.Enum):
@@ -151,21 +160,58 @@ def check_method(method) -> Method:
     return Method.parse(method)
 
 
+def admissible_twist(phi_r, phi_pi, v, omega, effective: Effective) -> tuple[jnp.ndarray, jnp.ndarray]:
+    """The measured twist ``(v, omega)`` of one sample projected onto the model's
+    admissible motions ``Phi_r v + Phi_pi omega = 0`` (the time derivative of ``Phi = 0``;
+    ``Phi_pi`` is the Jacobian for a world-frame rotation, ``omega`` world frame), in the
+    metric of the velocity noise (``diag(c_v^2 I, c_w^2 I)``, the rest-gate speeds, which
+    are ``6 x`` the per-axis noise or the floors): the maximum-likelihood twist given the
+    constraint, ``t - S C^T (C S C^T)^{-1} C t`` with ``C = [Phi_r  Phi_pi]``.
+
+    Why: friction opposes the *sliding* velocity, which lies in the constraint's tangent
+    space, but a measured velocity also has noise across it.  A contact point's measured
+    velocity ``v + omega x s`` therefore points partly into the plane, and
+    ``(F . v^) v^`` strips that share of the normal force as "friction" -- a bias in the
+    contact point and plane offset that grows with the angular-velocity noise (measured on
+    a 10 s point-on-plane recording at 10x the synthetic noise: plane offset 9.0 mm off,
+    5.2 mm with the projection).  The paper uses the measured
+    velocity; on noise-free data the two agree, since the true twist is admissible.
+    A body at rest stays at rest (the projection is linear)."""
+    c = jnp.concatenate([phi_r, phi_pi], axis=1)  # (k, 6)
+    metric = jnp.concatenate([jnp.full(3, effective.rest_linear**2), jnp.full(3, effective.rest_angular**2)])
+    twist = jnp.concatenate([v, omega])
+    cs = c * metric[None, :]
+    gram = cs @ c.T
+    k = gram.shape[0]
+    # A relative ridge keeps a vanishing constraint row (a degenerate guess) finite.
+    gram = gram + 1e-10 * (jnp.trace(gram) / k + jnp.finfo(gram.dtype).tiny ** 0.5) * jnp.eye(k, dtype=gram.dtype)
+    twist = twist - cs.T @ spd_solve(gram, c @ twist)
+    return twist[:3], twist[3:]
+
+
 def sample_wrench_fit(model: ConstraintModel, alpha, r, q, v, omega, force, moment,
-                      fixed_multipliers: bool = False, effective: Effective | None = None) -> MultiplierFit:
+                      fixed_multipliers: bool = False, effective: Effective | None = None,
+                      jacobians: tuple | None = None) -> MultiplierFit:
     """Friction removal and multiplier least squares for one sample (``alpha`` constrained).
 
     With ``effective`` (the sample's :class:`Effective`), velocities within the noise of
-    zero are gated to zero before the friction rule (:func:`cinfer_jax.friction.rest_gate`)
-    and the least squares weighs moments by ``force / moment`` scale.
+    zero are gated to zero (:func:`cinfer_jax.friction.rest_gate`), the twist is projected
+    onto the admissible motions (:func:`admissible_twist`) before the friction rule, and
+    the least squares weighs moments by ``force / moment`` scale.
     ``fixed_multipliers`` holds the optimal ``lam`` constant for differentiation
     (``stop_gradient``), for the Gauss-Newton residual form (see :func:`residuals`).
+    ``jacobians``: ``(Phi_r, Phi_pi)`` when the caller has them already.
     """
     moment_weight = 1.0
     if effective is not None:
         v, omega = rest_gate(v, effective.rest_linear), rest_gate(omega, effective.rest_angular)
         moment_weight = effective.force / effective.moment
-    phi_r, phi_pi = constraint_jacobians(model.phi, r, q, alpha)
+    phi_r, phi_pi = constraint_jacobians(model.phi, r, q, alpha) if jacobians is None else jacobians
+    if effective is not None:
+        # Held fixed for differentiation (like IRLS weights): the friction direction's
+        # dependence on the parameters is second order, and differentiating the k x k
+        # projection made a prismatic wrench program compile ~1.6x longer (measured).
+        v, omega = jax.lax.stop_gradient(admissible_twist(phi_r, phi_pi, v, omega, effective))
     force_r, moment_r = model.friction(r, q, v, omega, force, moment, alpha)
     fit = multiplier_lsq(phi_r, phi_pi, force_r, moment_r, moment_weight)
     if not fixed_multipliers:
@@ -178,21 +224,81 @@ def _noise_rows(batch: SampleBatch) -> jnp.ndarray:
     return batch.noise
 
 
-def sample_terms(model: ConstraintModel, method: str, alpha, batch: SampleBatch, scales: ObjectiveScales):
-    """Per-sample ``(|Phi_i|^2 (m^2), |F_res|^2 (N^2), |N_res|^2 ((N m)^2), Effective)``."""
+def kinematic_rows(model: ConstraintModel, scales: ObjectiveScales, alpha, r, q, r_smooth, q_smooth, noise,
+                   eff: Effective):
+    """One sample's kinematic rows: ``(Phi_r, Phi_pi, Phi, e)``; ``Phi`` (k,) at the
+    measured pose ``(r, q)``, the Jacobians (k, 3) at the smoothed pose
+    (:func:`cinfer_jax.velocity.smooth_poses`), ``e`` (k,) dimensionless with ``|e|^2``
+    the sample's kinematic error.
+
+    Not ``adaptive`` (the paper's constants): ``e_j = Phi_j / length`` (``/ angle`` for
+    angular rows).  ``adaptive``: the **effective-variance (Sampson) form**
+    ``e_j = Phi_j / sqrt(S_j)`` with ``S_j = D_j + s_p^2 |Phi_r,j|^2 + s_o^2 |Phi_pi,j|^2``:
+    the variance of ``Phi_j`` that the recording's pose noise (``s_p`` m and ``s_o`` rad
+    per axis, :mod:`cinfer_jax.noise`) induces at this pose and these parameters, plus
+    ``D_j = length^2`` (``angle^2`` for angular rows), the paper's scales as a floor.
+    Per row: the noise correlation between rows is left out (exact for one-row models;
+    for the built-in multi-row ones the rows' Jacobians are orthogonal at the true
+    parameters, so it vanishes to first order), and the full k x k whitening made a
+    prismatic program compile ~30 % longer.
+
+    Why: the orientation noise enters ``Phi`` through the lever arm (``A(q) s_bar`` of a
+    contact point), so the plain squared residual's expectation grows with the lever
+    (``E Phi^2 = Phi_true^2 + s_o^2 |s_bar x n|^2 + ...``): least squares shrinks contact
+    points and axis offsets toward the body origin and drags the plane offset with them
+    (errors in variables).  At 10x the synthetic noise a 10 s point-on-plane recording
+    was fitted 11-18 mm off, ~5 standard errors.  Dividing by the variance the noise
+    itself predicts makes the noise's share of the expected error constant in the
+    parameters (Deming regression for a line, Sampson's distance in vision), which
+    removes that bias to first order (it needs the derivative of ``S`` with respect to
+    the parameters, so ``S`` is not held fixed).  At the synthetic default noise ``S`` is
+    close to ``D`` (the noise adds 10-60 % to it), so clean data behave much as with the
+    constant scales.  The Jacobians are the wrench term's too (:func:`sample_wrench_fit`),
+    where the pose is a regressor and its noise would bias the fit the same way; at the
+    smoothed pose they carry ~0.3x of it (30 s point-on-plane at 10x noise: plane offset
+    2.4 mm off with the measured pose there, 1.7 mm with the smoothed one).
+    """
+    phi = model.phi(r, q, alpha)
+    _, phi_r, phi_pi = phi_and_jacobians(model.phi, r_smooth, q_smooth, alpha)
+    rows = jnp.where(scales.angular_mask(model), scales.angle, scales.length)
+    if not scales.adaptive:
+        return phi_r, phi_pi, phi, phi / jnp.where(scales.angular_mask(model), eff.angle, eff.length)
+    variance = (rows * rows + (noise[0] * noise[0]) * jnp.sum(phi_r * phi_r, axis=1)
+                + (noise[1] * noise[1]) * jnp.sum(phi_pi * phi_pi, axis=1))
+    return phi_r, phi_pi, phi, phi / jnp.sqrt(variance)
+
+
+class Terms(NamedTuple):
+    """Per-sample terms (N,) each: ``kin_m2`` ``|Phi|^2`` in m^2 (angular rows at
+    ``length / angle``), ``kin`` the dimensionless kinematic error
+    (:func:`kinematic_rows`), ``force2`` ``|F_res|^2`` (N^2), ``moment2`` ``|N_res|^2``
+    ((N m)^2), and the :class:`Effective` scales."""
+
+    kin_m2: jnp.ndarray
+    kin: jnp.ndarray
+    force2: jnp.ndarray
+    moment2: jnp.ndarray
+    eff: Effective
+
+
+def sample_terms(model: ConstraintModel, method: str, alpha, batch: SampleBatch, scales: ObjectiveScales) -> Terms:
+    """The :class:`Terms` of every sample; ``alpha`` constrained."""
     angular = scales.angular_mask(model)
 
-    def one(r, q, v, omega, force, moment, noise):
+    def one(r, q, rs, qs, v, omega, force, moment, noise):
         eff = effective_scales(scales, noise)
-        phi = model.phi(r, q, alpha) * (eff.length / jnp.where(angular, eff.angle, eff.length))
-        kin = phi @ phi
+        phi_r, phi_pi, phi, e = kinematic_rows(model, scales, alpha, r, q, rs, qs, noise, eff)
+        phi = phi * (eff.length / jnp.where(angular, eff.angle, eff.length))
+        kin_m2, kin = phi @ phi, e @ e
         if method == Method.KINEMATIC:
-            return kin, jnp.zeros_like(kin), jnp.zeros_like(kin), eff
-        fit = sample_wrench_fit(model, alpha, r, q, v, omega, force, moment, effective=eff)
-        return kin, fit.force_residual @ fit.force_residual, fit.moment_residual @ fit.moment_residual, eff
+            return Terms(kin_m2, kin, jnp.zeros_like(kin), jnp.zeros_like(kin), eff)
+        fit = sample_wrench_fit(model, alpha, rs, qs, v, omega, force, moment, effective=eff,
+                                jacobians=(phi_r, phi_pi))
+        return Terms(kin_m2, kin, fit.force_residual @ fit.force_residual,
+                     fit.moment_residual @ fit.moment_residual, eff)
 
-    return jax.vmap(one)(batch.position, batch.quat, batch.velocity, batch.angular_velocity, batch.force,
-                         batch.moment, _noise_rows(batch))
+    return jax.vmap(one)(batch.position, batch.quat, batch.smooth_position, batch.smooth_quat, batch.velocity,
+                         batch.angular_velocity, batch.force, batch.moment, _noise_rows(batch))
 
 
 def sample_errors(model: ConstraintModel, method: str, alpha, batch: SampleBatch,
@@ -204,15 +310,15 @@ def sample_errors(model: ConstraintModel, method: str, alpha, batch: SampleBatch
     N^2 and (N m)^2) at the weighted multipliers.  For the kinematic method the wrench
     part is zeros (and not computed).
     """
-    kin, f2, n2, _ = sample_terms(model, method, alpha, batch, scales)
-    return kin, f2 + n2
+    t = sample_terms(model, method, alpha, batch, scales)
+    return t.kin_m2, t.force2 + t.moment2
 
 
 def combined_errors(model, method, alpha, batch, scales) -> jnp.ndarray:
     """``E_i`` (N,): the dimensionless per-sample error that is minimised and reweighted,
-    ``|Phi|^2 / length^2 + |F_res|^2 / force^2 + |N_res|^2 / moment^2``."""
-    kin, f2, n2, eff = sample_terms(model, method, alpha, batch, scales)
-    return kin / eff.length**2 + f2 / eff.force**2 + n2 / eff.moment**2
+    ``|e|^2 + |F_res|^2 / force^2 + |N_res|^2 / moment^2`` (``e``: :func:`kinematic_rows`)."""
+    t = sample_terms(model, method, alpha, batch, scales)
+    return t.kin + t.force2 / t.eff.force**2 + t.moment2 / t.eff.moment**2
 
 
 def objective(alpha_raw, batch: SampleBatch, weights: jnp.ndarray, model: ConstraintModel, method: str,
@@ -226,7 +332,7 @@ def residuals(alpha_raw, batch: SampleBatch, weights: jnp.ndarray, model: Constr
               scales: ObjectiveScales) -> jnp.ndarray:
     """A vector whose squared norm is :func:`objective`, for Gauss-Newton solvers.
 
-    Rows per sample: ``sqrt(w_i) Phi_i / length`` (``/ angle`` for angular rows) and, for the wrench method,
+    Rows per sample: ``sqrt(w_i) e_i`` (:func:`kinematic_rows`) and, for the wrench method,
     ``sqrt(w_i) (Phi_r^T lam + F_r) / force`` and ``sqrt(w_i) (Phi_pi^T lam + N_r) / moment``
     with the per-sample optimal ``lam`` held fixed (``stop_gradient``).  By variable
     projection the gradient of the minimum over ``lam`` equals the gradient at fixed
@@ -241,19 +347,19 @@ def residual_rows(alpha, batch: SampleBatch, weights: jnp.ndarray, model: Constr
     ``alpha``; ``fixed_multipliers=False`` differentiates through the multiplier least
     squares (``lam(alpha)``, for the covariance in :mod:`cinfer_jax.uncertainty`)."""
     root_w = jnp.sqrt(weights)
-    angular = scales.angular_mask(model)
 
-    def one(r, q, v, omega, force, moment, noise, rw):
+    def one(r, q, rs, qs, v, omega, force, moment, noise, rw):
         eff = effective_scales(scales, noise)
-        kin = model.phi(r, q, alpha) * (rw / jnp.where(angular, eff.angle, eff.length))
+        phi_r, phi_pi, _, e = kinematic_rows(model, scales, alpha, r, q, rs, qs, noise, eff)
+        kin = e * rw
         if method == Method.KINEMATIC:
             return kin
-        fit = sample_wrench_fit(model, alpha, r, q, v, omega, force, moment, fixed_multipliers=fixed_multipliers,
-                                effective=eff)
+        fit = sample_wrench_fit(model, alpha, rs, qs, v, omega, force, moment, fixed_multipliers=fixed_multipliers,
+                                effective=eff, jacobians=(phi_r, phi_pi))
         return jnp.concatenate([kin, fit.force_residual * (rw / eff.force), fit.moment_residual * (rw / eff.moment)])
 
-    return jax.vmap(one)(batch.position, batch.quat, batch.velocity, batch.angular_velocity, batch.force,
-                         batch.moment, _noise_rows(batch), root_w)
+    return jax.vmap(one)(batch.position, batch.quat, batch.smooth_position, batch.smooth_quat, batch.velocity,
+                         batch.angular_velocity, batch.force, batch.moment, _noise_rows(batch), root_w)
 
 
 def paper_errors(model, method, alpha, batch, weights, scales) -> tuple[jnp.ndarray, jnp.ndarray]:

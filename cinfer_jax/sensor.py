@@ -202,9 +202,10 @@ def compensate(demo, setup: SensorSetup):
     """``(Demonstration, report)``: ``demo``'s wrench read as the sensor's raw output (the
     demo loaded with ``wrench_frame="body"``: sensor axes about the sensor origin) and
     compensated by ``setup``; velocities kept."""
-    from cinfer_jax.data import Demonstration, rotate_wrench  # noqa: PLC0415
+    from dataclasses import replace  # noqa: PLC0415
+
+    from cinfer_jax.data import rotate_wrench  # noqa: PLC0415
 
     f_s, n_s = rotate_wrench(demo.quat, demo.force, demo.moment, to="body")
     force, moment, report = setup.compensate(demo.quat, f_s, n_s)
-    return Demonstration(demo.time, demo.position, demo.quat, force, moment, demo.velocity,
-                         demo.angular_velocity), report
+    return replace(demo, force=force, moment=moment), report

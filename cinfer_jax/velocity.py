@@ -43,8 +43,10 @@ UNIFORM_TOLERANCE = 1e-3  # steps within this fraction of the median: one kernel
 _CHUNK = 8192  # samples per vectorised block (bounded memory, cache-friendly)
 
 
-def _savgol_at(time: np.ndarray, values: np.ndarray, window: int, order: int, ev: np.ndarray) -> np.ndarray:
-    """Local-polynomial slopes at the sample indices ``ev``, windows shifted inward at the ends."""
+def _savgol_at(time: np.ndarray, values: np.ndarray, window: int, order: int, ev: np.ndarray,
+               deriv: int = 1) -> np.ndarray:
+    """Local-polynomial ``deriv``-th derivatives (0: the value, 1: the slope) at the sample
+    indices ``ev``, windows shifted inward at the ends."""
     n, half = len(time), window // 2
     starts = np.clip(ev - half, 0, n - window)
     idx = starts[:, None] + np.arange(window)[None, :]  # (E, W)
@@ -55,11 +57,13 @@ def _savgol_at(time: np.ndarray, values: np.ndarray, window: int, order: int, ev
     gram = np.einsum("nwp,nwq->npq", design, design)
     rhs = np.einsum("nwp,nwd->npd", design, values[idx])
     coef = np.linalg.solve(gram, rhs)  # (E, P, D)
-    return coef[:, 1, :] / scale
+    return coef[:, deriv, :] / scale**deriv
 
 
-def savgol_derivative(time: np.ndarray, values: np.ndarray, window: int, order: int = 2) -> np.ndarray:
-    """Slope of a local polynomial fit at every sample: (N,), (N, D) -> (N, D).
+def savgol_derivative(time: np.ndarray, values: np.ndarray, window: int, order: int = 2,
+                      deriv: int = 1) -> np.ndarray:
+    """Slope (``deriv=1``) or value (``deriv=0``) of a local polynomial fit at every
+    sample: (N,), (N, D) -> (N, D).
 
     Evaluated in blocks of samples; where the sampling is uniform (every step within
     ``UNIFORM_TOLERANCE`` of the median) the interior samples share one kernel and the
@@ -76,15 +80,15 @@ def savgol_derivative(time: np.ndarray, values: np.ndarray, window: int, order: 
     step = float(np.median(steps))
     if n > 2 * window and step > 0 and float(np.abs(steps - step).max()) <= UNIFORM_TOLERANCE * step:
         grid = (np.arange(window) - half) * step
-        kernel = _savgol_at(grid, np.eye(window), window, order, np.array([half]))[0]  # slope weights (W,)
+        kernel = _savgol_at(grid, np.eye(window), window, order, np.array([half]), deriv)[0]  # weights (W,)
         for d in range(values.shape[1]):
             out[half:n - (window - 1 - half), d] = np.convolve(values[:, d], kernel[::-1], mode="valid")
         edges = np.concatenate([np.arange(half), np.arange(n - (window - 1 - half), n)])
-        out[edges] = _savgol_at(time, values, window, order, edges)
+        out[edges] = _savgol_at(time, values, window, order, edges, deriv)
         return out
     for a in range(0, n, _CHUNK):
         ev = np.arange(a, min(n, a + _CHUNK))
-        out[ev] = _savgol_at(time, values, window, order, ev)
+        out[ev] = _savgol_at(time, values, window, order, ev, deriv)
     return out
 
 
@@ -96,6 +100,24 @@ def estimate_velocities(time: np.ndarray, position: np.ndarray, quat: np.ndarray
     quat = continuous_quaternions(quat)
     velocity = savgol_derivative(time, position, window)
     return velocity, angular_velocity_from_rates(quat, savgol_derivative(time, quat, window))
+
+
+def smooth_poses(time: np.ndarray, position: np.ndarray, quat: np.ndarray,
+                 window_s: float = DEFAULT_WINDOW_S) -> tuple[np.ndarray, np.ndarray]:
+    """The poses of the same local quadratic fits the velocities are the slopes of:
+    positions (N, 3) and unit scalar-first quaternions (N, 4), sign-continuous.
+
+    Used where a pose is a *regressor* of the wrench (the constraint Jacobians, the
+    friction rule; :mod:`cinfer_jax.objectives`): there, measurement noise in the pose
+    biases the fit (errors in variables), and the fit's value has ~0.3x the noise of one
+    sample (0.2 s window at 120 Hz) while following hand motion of a few hertz."""
+    if len(time) < 2:
+        return np.asarray(position, dtype=float).copy(), continuous_quaternions(quat)
+    window = window_samples(time, window_s)
+    quat = continuous_quaternions(quat)
+    q = savgol_derivative(time, quat, window, deriv=0)
+    q /= np.maximum(np.linalg.norm(q, axis=1, keepdims=True), 1e-12)
+    return savgol_derivative(time, position, window, deriv=0), q
 
 
 def angular_velocity_from_rates(quat: np.ndarray, qdot: np.ndarray) -> np.ndarray:

@@ -9,6 +9,7 @@ import pytest
 
 import cinfer_jax as cj
 from cinfer_jax import evaluation, fitting, metrics, noise, programs, selection, sensor, synthetic
+from cinfer_jax.models import BUILTIN_MODELS
 
 FAST = dict(restarts=4, irls_iterations=5)
 BASE = synthetic.SyntheticConfig(duration=5.0)
@@ -95,7 +96,7 @@ def test_bias_and_weight_estimated_from_free_space():
         sensor.estimate_bias_weight(setup.gravity_sensor(np.tile(quat[:1], (50, 1))), f[:50], n[:50])
 
 
-@pytest.mark.parametrize("name", ["point_on_plane", "planar", "prismatic", "axial"])
+@pytest.mark.parametrize("name", BUILTIN_MODELS)
 def test_recovery_with_pauses_and_compensated_sensor_effects(name):
     """Pauses + bias + tool weight + sensor offset (compensated with the known setup):
     directions within 1 deg, offsets and points within 2 mm."""
@@ -147,3 +148,90 @@ def test_paper_literal_scales():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert paper.thresholds.for_noise(noise.NoiseModel(position=1.0)) == paper.thresholds
+
+
+def _within_tolerance(name, truth, result):
+    errors = evaluation.geometry_errors(truth.geometry, result.geometry, name)
+    units = evaluation.error_units(name)
+    return {k: e for k, e in errors.items() if e >= (1.0 if units[k] == "deg" else 2e-3)}, errors
+
+
+TEN_X = replace(synthetic.SyntheticConfig(duration=30.0), noise_scale=10.0)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", BUILTIN_MODELS)
+def test_recovery_at_ten_times_the_noise(name):
+    """10x the synthetic noise (3 mm, 3 deg, 0.5 N, 0.05 N m per axis, camera-tracking
+    level): directions within 1 deg, offsets and points within 2 mm, by both methods.
+
+    30 s: on 10 s a contact point is not determined to 2 mm at this noise (the
+    Cramer-Rao bound of point-on-plane's offset is 1.4-3 mm there, measured from the
+    Fisher information of the constraint), so that duration tests the noise, not the
+    method.  Before the effective-variance objective (errors in variables) and the
+    admissible-twist friction direction, point-on-plane was 11-18 mm off on 10 s."""
+    demo, truth = synthetic.generate(name, seed=11, config=TEN_X)
+    for method in ("wrench", "kinematic"):
+        result = cj.fit(demo, name, method, **FAST)
+        bad, errors = _within_tolerance(name, truth, result)
+        assert not bad, (method, errors)
+        assert not result.poor, result.quality
+
+
+def test_pose_noise_does_not_shrink_the_contact_point():
+    """Errors in variables: orientation noise enters ``Phi`` through the lever arm, and
+    plain least squares (the paper's constant scales) pulls the contact point toward the
+    body origin and the plane offset with it.  The effective-variance objective (the
+    noise model's default) removes that to first order.  Kinematic fits, 30 s at 10x the
+    orientation noise only."""
+    base = synthetic.NoiseConfig()
+    cfg = replace(synthetic.SyntheticConfig(duration=30.0), noise=replace(base, orientation_deg=10 * base.orientation_deg))
+    demo, truth = synthetic.generate("point_on_plane", seed=11, config=cfg)
+    from cinfer_jax.objectives import ObjectiveScales
+
+    plain = cj.fit(demo, "point_on_plane", config=fitting.FitConfig(
+        method="kinematic", scales=ObjectiveScales.paper(), restarts=4, irls_iterations=5))
+    sampson = cj.fit(demo, "point_on_plane", method="kinematic", **FAST)
+    err = {k: evaluation.geometry_errors(truth.geometry, r.geometry, "point_on_plane")["contact_point_body"]
+           for k, r in (("plain", plain), ("sampson", sampson))}
+    shrink = np.linalg.norm(plain.geometry["contact_point_body"]) - np.linalg.norm(truth.geometry["contact_point_body"])
+    assert shrink < -2e-3 and err["plain"] > 3e-3, (shrink, err)  # the bias is there without the correction
+    assert err["sampson"] < 1.5e-3 and err["sampson"] < err["plain"] / 3, err
+
+
+def test_admissible_twist_projects_onto_the_constraint():
+    import jax.numpy as jnp
+
+    from cinfer_jax.objectives import ObjectiveScales, admissible_twist, effective_scales
+    from cinfer_jax.wrench import constraint_jacobians
+
+    demo, truth = synthetic.generate("point_on_plane", seed=2, config=replace(BASE, duration=1.0))
+    model = cj.get_model("point_on_plane")
+    alpha = {k: jnp.asarray(v) for k, v in truth.params.items()}
+    eff = effective_scales(ObjectiveScales(), jnp.asarray(noise.estimate_noise(demo).vector()))
+    phi_r, phi_pi = constraint_jacobians(model.phi, jnp.asarray(demo.position[5]), jnp.asarray(demo.quat[5]), alpha)
+    rng = np.random.default_rng(0)
+    v, w = jnp.asarray(rng.normal(size=3) * 0.1), jnp.asarray(rng.normal(size=3))
+    pv, pw = admissible_twist(phi_r, phi_pi, v, w, eff)
+    # the contact point slides in the plane (to the 1e-10 relative ridge of the projection)
+    np.testing.assert_allclose(phi_r @ pv + phi_pi @ pw, 0.0, atol=1e-9 * float(jnp.linalg.norm(v)))
+    qv, qw = admissible_twist(phi_r, phi_pi, pv, pw, eff)  # admissible twists are kept
+    np.testing.assert_allclose(np.r_[qv, qw], np.r_[pv, pw], atol=1e-12)
+    zero = admissible_twist(jnp.zeros((1, 3)), jnp.zeros((1, 3)), v, w, eff)  # no constraint row: finite, unchanged
+    np.testing.assert_allclose(np.r_[zero[0], zero[1]], np.r_[v, w], atol=1e-12)
+
+
+def test_smoothed_poses_are_the_local_fits():
+    from cinfer_jax.velocity import smooth_poses
+
+    t = np.arange(240) / 120.0
+    clean = np.column_stack([0.1 * t**2, 0.05 * t, np.ones_like(t)])  # quadratic: reproduced exactly
+    rng = np.random.default_rng(1)
+    pos, quat = smooth_poses(t, clean, np.tile([0.0, 0.0, 0.0, -1.0], (240, 1)))
+    np.testing.assert_allclose(pos, clean, atol=1e-12)
+    assert np.allclose(np.linalg.norm(quat, axis=1), 1.0)
+    noisy = clean + rng.normal(scale=1e-3, size=clean.shape)
+    pos, _ = smooth_poses(t, noisy, np.tile([1.0, 0, 0, 0], (240, 1)))
+    assert np.std(pos - clean) < 0.4 * np.std(noisy - clean)  # a 25-sample quadratic fit: ~0.3x
+    demo, _ = synthetic.generate("planar", seed=1, config=replace(BASE, duration=1.0))
+    assert np.abs(demo.smooth_quat - demo.quat).max() < 0.02 and demo[10:20].smooth_position.shape == (10, 3)
