@@ -34,23 +34,24 @@ def test_noise_estimate_follows_the_generator(scale):
 @pytest.mark.parametrize("name", ["point_on_plane", "planar", "planar_relaxed", "axial"])
 def test_true_model_tallies_few_paused_samples(name):
     """With the true parameters, at most 5 % of the paused samples exceed a wrench
-    threshold (E_F or E_N; before the noise-derived rest gate 30-65 % exceeded any).  The
-    kinematic tallies do not involve friction and are not what pauses change (axial's
-    D_r tallies ~6 % of samples at the true hinge, paused or not)."""
+    threshold (E_F or E_N; before the noise-derived rest gate 30-65 % exceeded any, and
+    5.9-7.6 % with the gate alone, from the velocity estimate's lag at the pause edges;
+    with the admissible-twist projection 0-2.9 %).  The kinematic tallies do not involve
+    friction and are not what pauses change (axial's D_r tallies ~6 % of samples at the
+    true hinge, paused or not)."""
     cfg = replace(BASE, pauses=2, pause_duration=1.0)
     demo, truth = synthetic.generate(name, seed=5, config=cfg)
     paused = synthetic.paused_mask(demo.time, cfg)
     assert paused.sum() > 150
     m = metrics.sample_metrics(demo, name, truth.params)
     wrench = selection.tallies(m, selection.Thresholds().for_noise(noise.estimate_noise(demo)))[:, 2:].any(axis=1)
-    # Within half a velocity window (0.1 s) of the motion the estimated velocity is not
-    # yet zero: measured 5.9-6.7 % over all paused samples, so the 5 % target is checked
-    # on the pause interiors and all paused samples are held to 8 %.
+    # Pause interiors (more than half a velocity window, 0.1 s, from the motion) are at
+    # rest in the velocity estimate too: nothing there may be tallied for friction.
     interior = paused.copy()
     for s in range(1, 13):
         interior &= np.roll(paused, s) & np.roll(paused, -s)
     assert wrench[interior].mean() <= 0.05, wrench[interior].mean()
-    assert wrench[paused].mean() <= 0.08, wrench[paused].mean()
+    assert wrench[paused].mean() <= 0.05, wrench[paused].mean()
 
 
 def test_friction_gate_is_finite_at_rest():
