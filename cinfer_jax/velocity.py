@@ -105,18 +105,20 @@ def estimate_velocities(time: np.ndarray, position: np.ndarray, quat: np.ndarray
 def smooth_poses(time: np.ndarray, position: np.ndarray, quat: np.ndarray,
                  window_s: float = DEFAULT_WINDOW_S) -> tuple[np.ndarray, np.ndarray]:
     """The poses of the same local quadratic fits the velocities are the slopes of:
-    positions (N, 3) and unit scalar-first quaternions (N, 4), sign-continuous.
+    positions (N, 3) and unit scalar-first quaternions (N, 4), each with the sign of the
+    input quaternion at its sample (fitted on sign-continuous quaternions).
 
     Used where a pose is a *regressor* of the wrench (the constraint Jacobians, the
     friction rule; :mod:`cinfer_jax.objectives`): there, measurement noise in the pose
     biases the fit (errors in variables), and the fit's value has ~0.3x the noise of one
     sample (0.2 s window at 120 Hz) while following hand motion of a few hertz."""
+    quat = np.asarray(quat, dtype=float)
     if len(time) < 2:
-        return np.asarray(position, dtype=float).copy(), continuous_quaternions(quat)
+        return np.asarray(position, dtype=float).copy(), quat.copy()
     window = window_samples(time, window_s)
-    quat = continuous_quaternions(quat)
-    q = savgol_derivative(time, quat, window, deriv=0)
+    q = savgol_derivative(time, continuous_quaternions(quat), window, deriv=0)
     q /= np.maximum(np.linalg.norm(q, axis=1, keepdims=True), 1e-12)
+    q *= np.where(np.einsum("ij,ij->i", q, quat) < 0.0, -1.0, 1.0)[:, None]  # a model's Phi may read q's sign
     return savgol_derivative(time, position, window, deriv=0), q
 
 

@@ -228,9 +228,10 @@ def test_smoothed_poses_are_the_local_fits():
     t = np.arange(240) / 120.0
     clean = np.column_stack([0.1 * t**2, 0.05 * t, np.ones_like(t)])  # quadratic: reproduced exactly
     rng = np.random.default_rng(1)
-    pos, quat = smooth_poses(t, clean, np.tile([0.0, 0.0, 0.0, -1.0], (240, 1)))
+    flipping = np.tile([0.0, 0.0, 0.0, -1.0], (240, 1)) * np.where(np.arange(240) % 7 == 3, -1.0, 1.0)[:, None]
+    pos, quat = smooth_poses(t, clean, flipping)
     np.testing.assert_allclose(pos, clean, atol=1e-12)
-    assert np.allclose(np.linalg.norm(quat, axis=1), 1.0)
+    np.testing.assert_allclose(quat, flipping, atol=1e-12)  # one rotation throughout, each sample's own sign
     noisy = clean + rng.normal(scale=1e-3, size=clean.shape)
     pos, _ = smooth_poses(t, noisy, np.tile([1.0, 0, 0, 0], (240, 1)))
     assert np.std(pos - clean) < 0.4 * np.std(noisy - clean)  # a 25-sample quadratic fit: ~0.3x
