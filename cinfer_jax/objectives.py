@@ -260,9 +260,10 @@ def kinematic_rows(model: ConstraintModel, scales: ObjectiveScales, alpha, r, q,
     """
     phi = model.phi(r, q, alpha)
     _, phi_r, phi_pi = phi_and_jacobians(model.phi, r_smooth, q_smooth, alpha)
-    rows = jnp.where(scales.angular_mask(model), scales.angle, scales.length)
+    angular = scales.angular_mask(model)
     if not scales.adaptive:
-        return phi_r, phi_pi, phi, phi / jnp.where(scales.angular_mask(model), eff.angle, eff.length)
+        return phi_r, phi_pi, phi, phi / jnp.where(angular, eff.angle, eff.length)
+    rows = jnp.where(angular, scales.angle, scales.length)
     variance = (rows * rows + (noise[0] * noise[0]) * jnp.sum(phi_r * phi_r, axis=1)
                 + (noise[1] * noise[1]) * jnp.sum(phi_pi * phi_pi, axis=1))
     return phi_r, phi_pi, phi, phi / jnp.sqrt(variance)
