@@ -41,7 +41,7 @@ from cinfer_jax.data import Demonstration
 from cinfer_jax.models.base import ConstraintModel, get_model
 from cinfer_jax.uncertainty import laplace, param_names, standard_errors
 from cinfer_jax.objectives import (
-    Method, ObjectiveScales, combined_errors, objective, paper_errors, residuals, sample_terms)
+    Method, ObjectiveScales, combined_errors, objective, residuals, sample_terms)
 
 
 class FitError(ValueError):
@@ -446,9 +446,13 @@ def _summary(model: ConstraintModel, scales: ObjectiveScales, method: Method, ex
     the covariances are :func:`cinfer_jax.uncertainty.laplace` of the M-estimator with
     IRLS exponent ``exponent`` at the fit (``None`` when not ``uncertain``)."""
 
-    kin, wre = paper_errors(model, Method.WRENCH, a, b, w, scales)
-    t = sample_terms(model, method, a, b, scales)
+    # One pass of the wrench terms serves both: the paper's errors (W_error is reported
+    # for kinematic fits too) and the quality, whose wrench part a kinematic fit leaves out.
+    t = sample_terms(model, Method.WRENCH, a, b, scales)
+    kin, wre = jnp.sum(w * t.kin_m2), jnp.sum(w * (t.force2 + t.moment2))
     k2, f2, n2 = t.kin, t.force2 / t.eff.force**2, t.moment2 / t.eff.moment**2
+    if not method.uses_wrench:
+        f2, n2 = jnp.zeros_like(f2), jnp.zeros_like(n2)
     n = jnp.maximum(jnp.sum(b.mask), 1.0)
     rms = [jnp.sqrt(jnp.sum(b.mask * x) / n) for x in (k2, f2, n2)]
     poor = jnp.sum(b.mask * ((k2 + f2 + n2) > 25.0)) / n

@@ -106,9 +106,9 @@ def laplace(model: ConstraintModel, method, scales: ObjectiveScales, alpha, batc
     def res(x):
         return full_residuals(model, method, scales, constrained(x), batch, mask)
 
-    rows = res(flat)  # (N, k) unweighted e_i (zero for padding)
+    # (N, k, p) Jacobian and the (N, k) unweighted e_i (zero for padding) from one pass
+    jac, rows = jax.jacfwd(lambda x: (res(x),) * 2, has_aux=True)(flat)
     n_samples, k = rows.shape
-    jac = jax.jacfwd(res)(flat)  # (N, k, p)
     cjac = jax.jacfwd(lambda x: ravel_pytree(constrained(x))[0])(flat)
     u, _, _ = jnp.linalg.svd(cjac)
     basis = u[:, :m]  # (p, m) tangent space of the parameter constraints
