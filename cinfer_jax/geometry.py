@@ -17,6 +17,7 @@ zero-angle rotations, at ``w = 0`` and at zero vectors.
 from __future__ import annotations
 
 import jax.numpy as jnp
+import numpy as np
 
 # Below this squared angle the Taylor branches are used (their error is < 1e-16 there).
 _SMALL_ANGLE_SQ = 1e-8
@@ -41,11 +42,24 @@ def soft_unit(x: jnp.ndarray, scale: float) -> jnp.ndarray:
     return x / jnp.sqrt(jnp.sum(x * x, axis=-1, keepdims=True) + scale * scale)
 
 
+def _cross_tensor() -> np.ndarray:
+    """``E`` with ``E @ v == skew(v)``: minus the Levi-Civita symbol, (3, 3, 3)."""
+    out = np.zeros((3, 3, 3))
+    for i, j, k in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):
+        out[i, j, k], out[i, k, j] = -1.0, 1.0
+    return out
+
+
+_SKEW = _cross_tensor()
+
+
 def skew(v: jnp.ndarray) -> jnp.ndarray:
-    """The cross-product matrix ``skew(a) @ b == cross(a, b)`` (the paper's tilde), (3,) -> (3, 3)."""
-    x, y, z = v[0], v[1], v[2]
-    zero = jnp.zeros_like(x)
-    return jnp.array([[zero, -z, y], [z, zero, -x], [-y, x, zero]])
+    """The cross-product matrix ``skew(a) @ b == cross(a, b)`` (the paper's tilde), (3,) -> (3, 3).
+
+    One contraction with a constant tensor: assembling the matrix entry by entry was 25
+    traced operations, and every rotation in every constraint (and each of its nested
+    derivatives) builds one."""
+    return jnp.tensordot(_SKEW.astype(v.dtype), v, axes=1)
 
 
 def rotation_matrix(q: jnp.ndarray) -> jnp.ndarray:

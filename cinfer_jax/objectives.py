@@ -207,16 +207,18 @@ def sample_wrench_fit(model: ConstraintModel, alpha, r, q, v, omega, force, mome
         v, omega = rest_gate(v, effective.rest_linear), rest_gate(omega, effective.rest_angular)
         moment_weight = effective.force / effective.moment
     phi_r, phi_pi = constraint_jacobians(model.phi, r, q, alpha) if jacobians is None else jacobians
+    fixed = jax.lax.stop_gradient
     if effective is not None:
         # Held fixed for differentiation (like IRLS weights): the friction direction's
         # dependence on the parameters is second order, and differentiating the k x k
         # projection made a prismatic wrench program compile ~1.6x longer (measured).
-        v, omega = jax.lax.stop_gradient(admissible_twist(phi_r, phi_pi, v, omega, effective))
+        # Its inputs are held, not just its output, so no tangent is ever traced through it.
+        v, omega = admissible_twist(fixed(phi_r), fixed(phi_pi), v, omega, effective)
     force_r, moment_r = model.friction(r, q, v, omega, force, moment, alpha)
-    fit = multiplier_lsq(phi_r, phi_pi, force_r, moment_r, moment_weight)
     if not fixed_multipliers:
-        return fit
-    lam = jax.lax.stop_gradient(fit.multipliers)
+        return multiplier_lsq(phi_r, phi_pi, force_r, moment_r, moment_weight)
+    # lam from held inputs: the same value, and the solve is traced without tangents.
+    lam = multiplier_lsq(fixed(phi_r), fixed(phi_pi), fixed(force_r), fixed(moment_r), moment_weight).multipliers
     return MultiplierFit(lam, phi_r.T @ lam + force_r, phi_pi.T @ lam + moment_r)
 
 

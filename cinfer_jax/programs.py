@@ -6,7 +6,8 @@ its computation and the static values it is specialised on (a model, a config)::
     program = programs.get(fit_lanes, model, config)   # jit(partial(fit_lanes, model, config))
     out = program(keys, batch)                          # data as arguments, never closed over
 
-``jax.jit`` keeps one executable per argument shape (padding bucket) inside a program.
+A program holds one compiled executable per argument signature (shapes and dtypes: a
+padding bucket), compiled ahead of time on its first call.
 The cache is bounded twice.  Least recently used programs are dropped beyond
 :data:`MAX_PROGRAMS`.  And each XLA:CPU executable keeps every kernel's machine code in
 its own mapped pages (measured: 600 to 1,700 memory maps per fitting program), while a
@@ -74,42 +75,40 @@ def traces() -> dict:
 
 
 class Program:
-    """A jitted function, plus its exported forms per argument signature when persistent."""
+    """A jitted function, compiled once per argument signature (its exported form
+    loaded or saved first when persistent)."""
 
     def __init__(self, fn: Callable, static: tuple, jit_options: dict):
         self.fn, self.static = fn, static
         self._jit_options = jit_options
         self.jitted = jax.jit(functools.partial(fn, *static), **jit_options)
         self._key = _static_key(fn, static) if not jit_options else None
-        self._exported: dict = {}
-        self._compiled: set = set()  # signatures the in-memory program has been called with
+        self._ready: dict = {}  # signature -> compiled executable
 
     def __call__(self, *args):
-        directory = _PERSIST["dir"]
         signature = _signature(args)
+        compiled = self._ready.get(signature)
+        if compiled is None:
+            compiled = self._ready[signature] = self._compile(signature, args)
+        return compiled(*args)
+
+    def _compile(self, signature: str, args):
+        """Trace and lower (Python: no lock, so one thread traces while another
+        compiles), then compile or load from the XLA cache under the lock.  The first
+        run happens outside it, so it overlaps the next program's compilation."""
+        directory = _PERSIST["dir"]
         if directory is None or self._key is None:
-            if signature in self._compiled:
-                return self.jitted(*args)
-            with _COMPILE_LOCK:  # first call: trace and compile, one at a time
-                _guard_maps(keep=self)
-                out = self.jitted(*args)
-                self._compiled.add(signature)
-            return out
-        program = self._exported.get(signature)
-        if program is None:
-            program = self._load_or_export(Path(directory), signature, args)  # trace + export: no lock
-            with _COMPILE_LOCK:  # first call: XLA compile or cache load, one at a time
-                _guard_maps(keep=self)
-                out = program(*args)
-                self._exported[signature] = program
-            return out
-        return program(*args)
+            lowered = self.jitted.lower(*args)
+        else:
+            lowered = self._load_or_export(Path(directory), signature, args).lower(*args)
+        with _COMPILE_LOCK:
+            _guard_maps(keep=self)
+            return lowered.compile()
 
     def _forget(self) -> None:
         """Drop this program's executables (it rebuilds them on its next call)."""
         self.jitted = jax.jit(functools.partial(self.fn, *self.static), **self._jit_options)
-        self._exported.clear()
-        self._compiled.clear()
+        self._ready.clear()
 
     def trace(self, *args):
         """``jax.jit(...).trace`` of the in-memory program (ahead-of-time use, timing)."""
@@ -120,7 +119,7 @@ class Program:
 
     def _cache_size(self) -> int:
         """Compiled executables held (one per argument signature)."""
-        return self.jitted._cache_size() + len(self._exported)
+        return len(self._ready)
 
     def _load_or_export(self, directory: Path, signature: str, args) -> Callable:
         digest = hashlib.sha256((self._key + signature + _environment_key()).encode()).hexdigest()[:32]
@@ -287,7 +286,12 @@ def _log_build(key: str, signature: str) -> None:
 
 def _signature(args) -> str:
     leaves, treedef = jax.tree_util.tree_flatten(args)
-    return str(treedef) + "|" + ";".join(f"{np.shape(x)}:{_dtype(x)}" for x in leaves)
+    return str(treedef) + "|" + ";".join(f"{np.shape(x)}:{_dtype(x)}{'w' if _weak(x) else ''}" for x in leaves)
+
+
+def _weak(x) -> bool:
+    """Weakly typed (a Python scalar, or an array made from one): compiled separately."""
+    return isinstance(x, (bool, int, float, complex)) or bool(getattr(x, "weak_type", False))
 
 
 def _dtype(x):
