@@ -94,16 +94,28 @@ class Program:
 
     def _compile(self, signature: str, args):
         """Trace and lower (Python: no lock, so one thread traces while another
-        compiles), then compile or load from the XLA cache under the lock.  The first
-        run happens outside it, so it overlaps the next program's compilation."""
+        compiles), then compile under the lock, or load from the XLA cache.  The first
+        run happens outside the lock, so it overlaps the next program's compilation."""
         directory = _PERSIST["dir"]
         if directory is None or self._key is None:
-            lowered = self.jitted.lower(*args)
+            lowered, save = self.jitted.lower(*args), None
         else:
-            lowered = self._load_or_export(Path(directory), signature, args).lower(*args)
+            program, save = self._load_or_export(Path(directory), signature, args)
+            lowered = program.lower(*args)
+            if save is None:
+                # Loaded from disk: the process that saved it did so after compiling
+                # it, so its executable is in the XLA cache and compiling it is a cache
+                # read, which threads may do at once (a warm select loads its eight
+                # programs two at a time).  Compilations and cache writes stay serial.
+                with _COMPILE_LOCK:
+                    _guard_maps(keep=self)
+                return lowered.compile()
         with _COMPILE_LOCK:
             _guard_maps(keep=self)
-            return lowered.compile()
+            compiled = lowered.compile()
+        if save is not None:
+            save()
+        return compiled
 
     def _forget(self) -> None:
         """Drop this program's executables (it rebuilds them on its next call)."""
@@ -121,31 +133,37 @@ class Program:
         """Compiled executables held (one per argument signature)."""
         return len(self._ready)
 
-    def _load_or_export(self, directory: Path, signature: str, args) -> Callable:
+    def _load_or_export(self, directory: Path, signature: str, args) -> tuple[Callable, Callable | None]:
+        """``(program, save)``: the exported program read from ``directory`` (``save`` is
+        ``None``), or traced and exported now with ``save()`` writing it there (called
+        once it is compiled, so a saved program always has its executable cached)."""
         digest = hashlib.sha256((self._key + signature + _environment_key()).encode()).hexdigest()[:32]
         path = directory / f"{self.fn.__name__}-{digest}.jaxexport"
         if path.is_file():
             try:
                 exported = jax.export.deserialize(bytearray(path.read_bytes()))
                 _STATS["loaded"] += 1
-                return jax.jit(exported.call)
+                return jax.jit(exported.call), None
             except Exception:  # noqa: BLE001  (stale or corrupt: rebuild below)
                 _STATS["load_failed"] += 1
         try:
             exported = jax.export.export(self.jitted)(*args)
             data = exported.serialize()
         except Exception:  # noqa: BLE001  (not exportable here: stay in memory)
-            return self.jitted
+            return self.jitted, lambda: None
         _log_build(self._key, signature)
-        try:
-            directory.mkdir(parents=True, exist_ok=True)
-            with tempfile.NamedTemporaryFile(dir=directory, delete=False, suffix=".tmp") as fh:
-                fh.write(data)
-            os.replace(fh.name, path)  # atomic: concurrent processes never read half a file
-            _STATS["exported"] += 1
-        except OSError:
-            pass  # a read-only cache still works in memory
-        return jax.jit(exported.call)
+
+        def save():
+            try:
+                directory.mkdir(parents=True, exist_ok=True)
+                with tempfile.NamedTemporaryFile(dir=directory, delete=False, suffix=".tmp") as fh:
+                    fh.write(data)
+                os.replace(fh.name, path)  # atomic: concurrent processes never read half a file
+                _STATS["exported"] += 1
+            except OSError:
+                pass  # a read-only cache still works in memory
+
+        return jax.jit(exported.call), save
 
 
 def get(fn: Callable, *static, **jit_options) -> Program:
