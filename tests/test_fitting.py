@@ -302,3 +302,27 @@ def test_program_cache_is_bounded():
     info = programs.info()
     assert info["live"] == programs.MAX_PROGRAMS and info["evicted"] >= evicted + 3
     assert float(programs.get(_scaled, 2.0)(3.0)) == 6.0
+
+
+def test_lm_first_step_evaluates_the_start_and_keeps_the_step_budget():
+    """init evaluates nothing; the loop's extra first iteration evaluates x0, so maxiter
+    counts real steps: one step of a linear least squares lands (almost) on its solution,
+    and a non-finite start stays where it was with the non-finite status."""
+    a = jnp.asarray([[2.0, 0.0], [1.0, 3.0], [0.0, 1.0]])
+    b = jnp.asarray([1.0, -2.0, 0.5])
+
+    def residual(x, a, b):
+        return a @ x - b
+
+    x0 = jnp.asarray([5.0, -4.0])
+    exact = np.linalg.lstsq(np.asarray(a), np.asarray(b), rcond=None)[0]
+    one = solvers.LevenbergMarquardt(maxiter=1).minimize(None, residual, x0, a, b)
+    assert int(one.num_steps) == 1
+    np.testing.assert_allclose(one.params, exact, atol=1e-2)  # damping 1e-3: nearly Gauss-Newton
+    optimum = float(np.sum((np.asarray(a) @ exact - np.asarray(b)) ** 2))
+    many = solvers.LevenbergMarquardt(maxiter=20).minimize(None, residual, x0, a, b)
+    assert int(many.status) == solvers.SUCCESS and 1 <= int(many.num_steps) < 20
+    np.testing.assert_allclose(float(many.value), optimum, rtol=1e-9)
+    bad = solvers.LevenbergMarquardt(maxiter=5).minimize(None, residual, jnp.asarray([jnp.nan, 0.0]), a, b)
+    assert int(bad.status) == solvers.NONFINITE and int(bad.num_steps) == 0
+    assert not np.isfinite(float(bad.value))
