@@ -363,9 +363,3 @@ def residual_rows(alpha, batch: SampleBatch, weights: jnp.ndarray, model: Constr
 
     return jax.vmap(one)(batch.position, batch.quat, batch.smooth_position, batch.smooth_quat, batch.velocity,
                          batch.angular_velocity, batch.force, batch.moment, _noise_rows(batch), root_w)
-
-
-def paper_errors(model, method, alpha, batch, weights, scales) -> tuple[jnp.ndarray, jnp.ndarray]:
-    """``(K_error, W_error)`` in SI units (m^2, N^2) with the given sample weights."""
-    kin, wre = sample_errors(model, method, alpha, batch, scales)
-    return jnp.sum(weights * kin), jnp.sum(weights * wre)

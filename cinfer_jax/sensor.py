@@ -25,7 +25,7 @@ iteratively: the samples whose residual under the current estimate is below
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -202,8 +202,6 @@ def compensate(demo, setup: SensorSetup):
     """``(Demonstration, report)``: ``demo``'s wrench read as the sensor's raw output (the
     demo loaded with ``wrench_frame="body"``: sensor axes about the sensor origin) and
     compensated by ``setup``; velocities kept."""
-    from dataclasses import replace  # noqa: PLC0415
-
     from cinfer_jax.data import rotate_wrench  # noqa: PLC0415
 
     f_s, n_s = rotate_wrench(demo.quat, demo.force, demo.moment, to="body")

@@ -10,6 +10,7 @@ import pytest
 import cinfer_jax as cj
 from cinfer_jax import evaluation, fitting, metrics, noise, programs, selection, sensor, synthetic
 from cinfer_jax.models import BUILTIN_MODELS
+from cinfer_jax.objectives import ObjectiveScales
 
 FAST = dict(restarts=4, irls_iterations=5)
 BASE = synthetic.SyntheticConfig(duration=5.0)
@@ -140,7 +141,6 @@ def test_pose_only_recording_fits_kinematically_and_selects_penalized():
 
 
 def test_paper_literal_scales():
-    from cinfer_jax.objectives import ObjectiveScales
 
     s = ObjectiveScales.paper_literal()
     assert (s.length, s.force, s.angle, s.moment, s.adaptive) == (1.0, 1.0, 1.0, 1.0, False)
@@ -188,7 +188,6 @@ def test_pose_noise_does_not_shrink_the_contact_point():
     base = synthetic.NoiseConfig()
     cfg = replace(synthetic.SyntheticConfig(duration=30.0), noise=replace(base, orientation_deg=10 * base.orientation_deg))
     demo, truth = synthetic.generate("point_on_plane", seed=11, config=cfg)
-    from cinfer_jax.objectives import ObjectiveScales
 
     plain = cj.fit(demo, "point_on_plane", config=fitting.FitConfig(
         method="kinematic", scales=ObjectiveScales.paper(), restarts=4, irls_iterations=5))
@@ -203,7 +202,7 @@ def test_pose_noise_does_not_shrink_the_contact_point():
 def test_admissible_twist_projects_onto_the_constraint():
     import jax.numpy as jnp
 
-    from cinfer_jax.objectives import ObjectiveScales, admissible_twist, effective_scales
+    from cinfer_jax.objectives import admissible_twist, effective_scales
     from cinfer_jax.wrench import constraint_jacobians
 
     demo, truth = synthetic.generate("point_on_plane", seed=2, config=replace(BASE, duration=1.0))
