@@ -89,33 +89,32 @@ class Program:
         signature = _signature(args)
         compiled = self._ready.get(signature)
         if compiled is None:
-            compiled = self._ready[signature] = self._compile(signature, args)
+            compiled, out = self._compile(signature, args)
+            self._ready[signature] = compiled
+            return out
         return compiled(*args)
 
     def _compile(self, signature: str, args):
-        """Trace and lower (Python: no lock, so one thread traces while another
-        compiles), then compile under the lock, or load from the XLA cache.  The first
-        run happens outside the lock, so it overlaps the next program's compilation."""
+        """Trace and lower (Python, outside the lock: one thread traces while another
+        compiles), then compile (or load from the XLA cache) and run once, under the
+        lock.  All XLA work of a first call is serial, as it was when CI last passed:
+        with the cache load and the first run outside the lock (a warm select 0.6 s
+        faster) a CI slow-test run stopped making progress, in a worker whose other
+        thread could be compiling, and never finished.  Not reproduced locally, so
+        the conservative order stays."""
         directory = _PERSIST["dir"]
         if directory is None or self._key is None:
             lowered, save = self.jitted.lower(*args), None
         else:
             program, save = self._load_or_export(Path(directory), signature, args)
             lowered = program.lower(*args)
-            if save is None:
-                # Loaded from disk: the process that saved it did so after compiling
-                # it, so its executable is in the XLA cache and compiling it is a cache
-                # read, which threads may do at once (a warm select loads its eight
-                # programs two at a time).  Compilations and cache writes stay serial.
-                with _COMPILE_LOCK:
-                    _guard_maps(keep=self)
-                return lowered.compile()
         with _COMPILE_LOCK:
             _guard_maps(keep=self)
             compiled = lowered.compile()
+            out = compiled(*args)  # dispatched here (asynchronous), as before
         if save is not None:
             save()
-        return compiled
+        return compiled, out
 
     def _forget(self) -> None:
         """Drop this program's executables (it rebuilds them on its next call)."""
