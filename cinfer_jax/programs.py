@@ -133,9 +133,10 @@ class Program:
         return len(self._ready)
 
     def _load_or_export(self, directory: Path, signature: str, args) -> tuple[Callable, Callable | None]:
-        """``(program, save)``: the exported program read from ``directory`` (``save`` is
-        ``None``), or traced and exported now with ``save()`` writing it there (called
-        once it is compiled, so a saved program always has its executable cached)."""
+        """``(program, save)``: the exported program read from ``directory``, or traced
+        and exported now with ``save()`` writing it there (called once it is compiled,
+        so a saved program always has its executable cached); ``save`` is ``None`` when
+        there is nothing to write (loaded, or not exportable: in memory only)."""
         digest = hashlib.sha256((self._key + signature + _environment_key()).encode()).hexdigest()[:32]
         path = directory / f"{self.fn.__name__}-{digest}.jaxexport"
         if path.is_file():
@@ -149,7 +150,7 @@ class Program:
             exported = jax.export.export(self.jitted)(*args)
             data = exported.serialize()
         except Exception:  # noqa: BLE001  (not exportable here: stay in memory)
-            return self.jitted, lambda: None
+            return self.jitted, None
         _log_build(self._key, signature)
 
         def save():

@@ -141,7 +141,6 @@ def test_pose_only_recording_fits_kinematically_and_selects_penalized():
 
 
 def test_paper_literal_scales():
-
     s = ObjectiveScales.paper_literal()
     assert (s.length, s.force, s.angle, s.moment, s.adaptive) == (1.0, 1.0, 1.0, 1.0, False)
     paper = selection.SelectionConfig.paper()
@@ -188,7 +187,6 @@ def test_pose_noise_does_not_shrink_the_contact_point():
     base = synthetic.NoiseConfig()
     cfg = replace(synthetic.SyntheticConfig(duration=30.0), noise=replace(base, orientation_deg=10 * base.orientation_deg))
     demo, truth = synthetic.generate("point_on_plane", seed=11, config=cfg)
-
     plain = cj.fit(demo, "point_on_plane", config=fitting.FitConfig(
         method="kinematic", scales=ObjectiveScales.paper(), restarts=4, irls_iterations=5))
     sampson = cj.fit(demo, "point_on_plane", method="kinematic", **FAST)
