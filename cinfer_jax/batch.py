@@ -14,6 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from cinfer_jax.data import Demonstration
+from cinfer_jax.linalg import finite_or_identity
 from cinfer_jax.noise import estimate_noise
 
 
@@ -117,12 +118,12 @@ def data_stats(batch: SampleBatch, use_wrench: bool) -> DataStats:
     centroid = (m @ batch.position) / total
     rel = batch.position - centroid
     cov = (rel * m[:, None]).T @ rel / total
-    _, axes = jnp.linalg.eigh(cov + 1e-18 * jnp.eye(3))
+    _, axes = jnp.linalg.eigh(finite_or_identity(cov + 1e-18 * jnp.eye(3))[0])  # checked data; cheap insurance
     scale = jnp.maximum(jnp.sqrt(jnp.trace(cov)), 1e-2)
     first = jnp.argmax(m)
     if use_wrench:
         fcov = (batch.force * m[:, None]).T @ batch.force / total
-        _, faxes = jnp.linalg.eigh(fcov + 1e-18 * jnp.eye(3))
+        _, faxes = jnp.linalg.eigh(finite_or_identity(fcov + 1e-18 * jnp.eye(3))[0])
         force_axis = faxes[:, 2]
         force_axis = jnp.where(force_axis @ (m @ batch.force) < 0.0, -force_axis, force_axis)
     else:

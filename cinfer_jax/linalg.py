@@ -38,3 +38,17 @@ def spd_solve(a: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
         x[i] = (y[i] - sum((chol[m][i] * x[m] for m in range(i + 1, k)), jnp.zeros((), a.dtype))) / chol[i][i]
     return jnp.stack(x)
 
+
+
+def finite_or_identity(a: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
+    """``(a, ok)``: ``a`` (m, n) if every entry is finite, else the identity, and whether it was.
+
+    Why: LAPACK's SVD and symmetric eigensolvers can loop forever on an Inf or NaN
+    entry (Reference-LAPACK issue 1409: xBDSQR under xGESDD never returns for a 3x3
+    matrix holding one Inf; numpy and OpenBLAS report the same), and XLA calls them
+    inside a compiled program, so one diverged restart lane would stall the whole
+    program.  Call it on every matrix a traced program hands to ``jnp.linalg.svd`` or
+    ``eigh`` that is not finite by construction, and mark what comes out with ``ok``.
+    """
+    ok = jnp.all(jnp.isfinite(a))
+    return jnp.where(ok, a, jnp.eye(a.shape[-2], a.shape[-1], dtype=a.dtype)), ok

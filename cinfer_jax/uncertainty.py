@@ -50,7 +50,9 @@ in its own unit (m/rad).
 
 Everything is traceable and computed inside the fitting program, vmapped over its lanes
 (no extra compiled program); values stay finite for degenerate data (zero residuals,
-zero Jacobian columns, rank-deficient or indefinite ``H``).
+zero Jacobian columns, rank-deficient or indefinite ``H``), and a lane whose Jacobian or
+information matrix overflowed reports every item unidentified instead of handing LAPACK
+a matrix it may never return from (:func:`cinfer_jax.linalg.finite_or_identity`).
 """
 
 from __future__ import annotations
@@ -62,6 +64,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.flatten_util import ravel_pytree
 
+from cinfer_jax.linalg import finite_or_identity
 from cinfer_jax.models.base import ConstraintModel
 from cinfer_jax.models.geometry_types import Direction, Pitch, PlaneOffset, Point, Scalar
 from cinfer_jax.objectives import Method, ObjectiveScales, residual_rows
@@ -109,7 +112,7 @@ def laplace(model: ConstraintModel, method, scales: ObjectiveScales, alpha, batc
     # (N, k, p) Jacobian and the (N, k) unweighted e_i (zero for padding) from one pass
     jac, rows = jax.jacfwd(lambda x: (res(x),) * 2, has_aux=True)(flat)
     n_samples, k = rows.shape
-    cjac = jax.jacfwd(lambda x: ravel_pytree(constrained(x))[0])(flat)
+    cjac, finite = finite_or_identity(jax.jacfwd(lambda x: ravel_pytree(constrained(x))[0])(flat))
     u, _, _ = jnp.linalg.svd(cjac)
     basis = u[:, :m]  # (p, m) tangent space of the parameter constraints
     jt = jnp.einsum("nkp,pm->nkm", jac, basis)
@@ -131,7 +134,7 @@ def laplace(model: ConstraintModel, method, scales: ObjectiveScales, alpha, batc
     grad = 2.0 * jnp.einsum("nkm,nk->nm", js, rows)  # dE_i / dtheta
     gn = 2.0 * jnp.einsum("n,nkm,nkl->ml", rho1, js, js)
     bread = gn + jnp.einsum("n,nm,nl->ml", rho2, grad, grad)
-    bread = 0.5 * (bread + bread.T)
+    bread, bread_finite = finite_or_identity(0.5 * (bread + bread.T))
     lam, vec = jnp.linalg.eigh(bread)
     top = jnp.maximum(jnp.max(jnp.abs(lam)), 1e-300)
     ident = lam > RTOL * top
@@ -147,18 +150,25 @@ def laplace(model: ConstraintModel, method, scales: ObjectiveScales, alpha, batc
     sandwich = binv @ meat @ binv
     unscale = jnp.outer(1.0 / cols, 1.0 / cols)
     cov_t = (sandwich + weak) * unscale
-    glam, gvec = jnp.linalg.eigh(0.5 * gn)
+    gn, gn_finite = finite_or_identity(0.5 * gn)
+    finite = finite & bread_finite & gn_finite
+    glam, gvec = jnp.linalg.eigh(gn)
     gtop = jnp.maximum(jnp.max(glam), 1e-300)
     classical_t = s2 * (gvec / jnp.maximum(glam, RTOL * gtop)) @ gvec.T * unscale
     weak_t = weak * unscale
+    # A Jacobian or information matrix that overflowed (a diverged restart lane): nothing
+    # is determined, every item is flagged (and LAPACK was handed the identity instead).
+    undetermined = MAX_VARIANCE * jnp.eye(cov_t.shape[0], dtype=cov_t.dtype)
+    cov_t, classical_t, weak_t = (jnp.where(finite, c, undetermined) for c in (cov_t, classical_t, weak_t))
 
     geo_jac = jax.jacfwd(lambda x: {key: jnp.reshape(v, (-1,)) for key, v in model.geometry(constrained(x)).items()})(flat)
     geometry, classical, weak_var = {}, {}, {}
     for key, g in geo_jac.items():
         gt = jnp.where(jnp.isfinite(g), g, 0.0) @ basis  # (d, m)
-        geometry[key] = gt @ cov_t @ gt.T
-        classical[key] = gt @ classical_t @ gt.T
-        weak_var[key] = jnp.trace(gt @ weak_t @ gt.T)
+        none = MAX_VARIANCE * jnp.eye(gt.shape[0], dtype=gt.dtype)
+        geometry[key] = jnp.where(finite, gt @ cov_t @ gt.T, none)
+        classical[key] = jnp.where(finite, gt @ classical_t @ gt.T, none)
+        weak_var[key] = jnp.where(finite, jnp.trace(gt @ weak_t @ gt.T), jnp.trace(none))
     return {"params": basis @ cov_t @ basis.T, "geometry": geometry, "classical": classical, "weak": weak_var,
             "s2": s2}
 

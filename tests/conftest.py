@@ -10,7 +10,10 @@ process compiled is loaded, not rebuilt, by the others.  Nothing outlives the ru
 import functools
 import os
 import shutil
+import signal
+import subprocess
 import tempfile
+import threading
 import uuid
 
 import pytest
@@ -25,6 +28,72 @@ _CACHE_ROOT = os.path.join(tempfile.gettempdir(), f"cinfer-test-cache-{os.enviro
 if os.environ.get("CINFER_TEST_CACHE", "1") != "0":
     os.environ["CINFER_CACHE_DIR"] = _CACHE_ROOT
     programs.enable_persistent_cache(_CACHE_ROOT)
+
+
+# A test still running after this long is hung (the longest, the slow calibration, takes
+# ~10 min): pytest's faulthandler has printed its Python stacks at 20 min; at 25 min
+# gdb prints every thread's native stack (a wait inside XLA or LAPACK, which Python's
+# stacks cannot show), to stderr and to /tmp/cinfer-hang-PID.txt.  The test goes on
+# (an xdist worker that exits mid-test has its file rescheduled, over and over).
+HANG_AFTER_S = float(os.environ.get("CINFER_TEST_HANG_AFTER_S", 1500))
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_call(item):
+    timer = threading.Timer(HANG_AFTER_S, _report_hang, args=(item.nodeid, item.config))
+    timer.daemon = True
+    timer.start()
+    try:
+        yield
+    finally:
+        timer.cancel()
+
+
+def native_stacks(pid: int) -> str:
+    """Every thread's native stack of process ``pid`` (gdb), or why there are none."""
+    gdb = shutil.which("gdb")
+    if gdb is None:
+        return "(gdb not found)\n"
+    try:
+        out = subprocess.run([gdb, "-p", str(pid), "-batch", "-nx", "-ex", "thread apply all bt 40"],
+                             capture_output=True, text=True, timeout=600)
+        return out.stdout + out.stderr[-2000:]
+    except (OSError, subprocess.SubprocessError) as exc:
+        return f"(gdb failed: {exc})\n"
+
+
+def run_watched(args: list, timeout_s: float, **kwargs) -> subprocess.CompletedProcess:
+    """``subprocess.run(args, capture_output=True, text=True)``; a command still running
+    after ``timeout_s`` fails the test with its native stacks and (``PYTHONFAULTHANDLER``:
+    SIGABRT prints them) its Python stacks, instead of hanging the run."""
+    env = dict(kwargs.pop("env", None) or os.environ, PYTHONFAULTHANDLER="1")
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, **kwargs)
+    try:
+        out, err = proc.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        stacks = native_stacks(proc.pid)
+        proc.send_signal(signal.SIGABRT)
+        out, err = proc.communicate()
+        pytest.fail(f"{' '.join(map(str, args))} still running after {timeout_s:.0f} s\n--- stderr (Python stacks "
+                    f"at the end) ---\n{err[-20000:]}\n--- native stacks ---\n{stacks}", pytrace=False)
+    return subprocess.CompletedProcess(args, proc.returncode, out, err)
+
+
+def _report_hang(nodeid: str, config) -> None:
+    text = f"\n=== {nodeid} still running after {HANG_AFTER_S:.0f} s: native stacks of process {os.getpid()} ===\n"
+    text += native_stacks(os.getpid())
+    try:
+        with open(os.path.join(tempfile.gettempdir(), f"cinfer-hang-{os.getpid()}.txt"), "w") as fh:
+            fh.write(text)
+    except OSError:
+        pass
+    try:  # the stderr that pytest's faulthandler writes to (fd 2 is captured during a test)
+        from _pytest.faulthandler import fault_handler_stderr_fd_key  # noqa: PLC0415
+
+        fd = config.stash.get(fault_handler_stderr_fd_key, 2)
+    except ImportError:
+        fd = 2
+    os.write(fd, text.encode(errors="replace"))
 
 
 def pytest_sessionfinish(session, exitstatus):

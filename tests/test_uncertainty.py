@@ -91,6 +91,33 @@ def test_static_and_wrench_free_recordings_stay_finite():
     assert "normal" in res.uncertainty["unidentified"], res.uncertainty
 
 
+def test_overflowed_lane_is_flagged_and_never_reaches_lapack():
+    """A diverged restart lane (parameters that overflow): LAPACK's SVD and eigensolvers
+    can loop forever on Inf / NaN entries, so the covariance of such a lane is computed
+    from the identity instead and reports every item unidentified, all values finite."""
+    import jax  # noqa: PLC0415
+
+    from cinfer_jax.batch import batch_from_demo  # noqa: PLC0415
+    from cinfer_jax.linalg import finite_or_identity  # noqa: PLC0415
+
+    bad = np.array([[np.inf, 1.0, 1.0], [1.0, 1.0, 1.0], [1.0, 1.0, 1.0]])
+    fixed, ok = finite_or_identity(bad)
+    assert not bool(ok) and np.array_equal(np.asarray(fixed), np.eye(3))
+    good, ok = finite_or_identity(np.ones((2, 3)))
+    assert bool(ok) and np.array_equal(np.asarray(good), np.ones((2, 3)))
+
+    model = cj.get_model("planar")
+    demo, _ = synthetic.generate("planar", seed=3, config=synthetic.SyntheticConfig(duration=1.0))
+    batch = batch_from_demo(demo)
+    alpha = {"body_normal": np.array([0.0, 0.0, 1e308]), "normal_rotvec": np.array([np.inf, 0.0]), "offset": 1e308}
+    cov = jax.jit(lambda a, b: uncertainty.laplace(model, "wrench", cj.FitConfig().scales, a, b))(alpha, batch)
+    for leaf in jax.tree_util.tree_leaves(cov):
+        assert np.all(np.isfinite(np.asarray(leaf)))
+    geometry = {k: np.asarray(v) for k, v in model.geometry(model.constrain(alpha)).items()}
+    errors = uncertainty.standard_errors(model, geometry, cov["geometry"], cov["weak"])
+    assert set(errors["unidentified"]) == set(model.geometry_types), errors
+
+
 def test_calibration_fast():
     """A small version of the calibration check: six planar fits (18 items)."""
     covered = []
@@ -120,16 +147,23 @@ def test_screw_axis_error_matches_its_standard_error():
 
 
 @pytest.mark.slow  # 216 fits: ~8 min on 2 cores (docs/results/uncertainty_calibration.json: 88.5 %)
-def test_calibration_over_200_fits():
+def test_calibration_over_200_fits(tmp_path):
     """>= 200 synthetic fits across models and sample counts: nominal 95 % regions cover
-    the truth 85-99 % of the time (overall; measured per model in the report)."""
-    import importlib.util  # noqa: PLC0415
+    the truth 85-99 % of the time (overall; measured per model in the report).
+
+    Run as the experiment script is run, in a process of its own: its eight 1024-sample
+    programs do not pile onto the worker's (twice in CI this test, run in a worker after
+    four others, never returned from the screw's fit; never seen here), and a hang
+    fails with the process's stacks instead of stalling the run."""
+    import sys  # noqa: PLC0415
     from pathlib import Path  # noqa: PLC0415
 
-    spec = importlib.util.spec_from_file_location("calibration", Path(__file__).parent.parent / "experiments"
-                                                  / "calibration.py")
-    calibration = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(calibration)
-    out = calibration.run(calibration.DEFAULT_MODELS, durations=(1.5, 4.0, 8.0), seeds=9)
+    from conftest import run_watched  # noqa: PLC0415
+
+    script = Path(__file__).parent.parent / "experiments" / "calibration.py"
+    proc = run_watched([sys.executable, str(script), "--durations", "1.5", "4", "8", "--seeds", "9",
+                        "--out", str(tmp_path / "calib.json")], timeout_s=1800)
+    assert proc.returncode == 0, proc.stderr[-5000:]
+    out = json.loads((tmp_path / "calib.json").read_text())
     assert out["fits"] >= 200
     assert 0.85 <= out["coverage"] <= 0.99, {k: v for k, v in out.items() if k != "rows"}
