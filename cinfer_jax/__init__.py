@@ -14,29 +14,15 @@ CPU backend).  Measured on the fitting programs: compilation ~35 % faster (a col
 ``select`` of eight models 107 s -> 72 s on 2 cores), a third of the memory maps per
 executable (each XLA:CPU kernel maps its own pages; ~16,700 maps -> ~5,000 for those
 eight programs, against the kernel's limit of 65,530 per process), run times within
-10 %, results equal within solver tolerance.
-
-**XLA:CPU without YNNPACK fusions.**  Likewise ``--xla_cpu_experimental_ynn_fusion_type=``
-(empty: none).  jaxlib 0.10.2 (and 0.11.0) send dots and reductions to YNNPACK by
-default, where an out-of-bounds buffer in its scheduler (slinky) crashes or hangs a
-program, depending on the CPU and on memory contents (jax-ml/jax issues 39257, 40412;
-fixed upstream after 0.11.0).  Our fitting programs held ~300 such fusions, and twice in
-CI (never reproduced here, where the same executable finished) the 1024-sample screw
-fitting program never returned.  Measured without them: warm and cold fits within this
-machine's run-to-run noise (planar, 27 recordings: warm 26-27 s vs 27-33 s).
-
-Set either flag yourself to choose otherwise; both take effect only if cinfer_jax is
-imported before JAX starts its CPU backend.
+10 %, results equal within solver tolerance.  Set the flag yourself to choose otherwise.
 
 Quaternions are scalar-first ``(w, x, y, z)``, world-from-body, everywhere.
 """
 
 import os
 
-for _flag, _value in (("xla_cpu_use_fusion_emitters", "false"), ("xla_cpu_experimental_ynn_fusion_type", "")):
-    if _flag not in os.environ.get("XLA_FLAGS", ""):
-        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + f" --{_flag}={_value}").strip()
-del _flag, _value
+if "xla_cpu_use_fusion_emitters" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_use_fusion_emitters=false").strip()
 
 import jax  # noqa: E402
 

@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from cinfer_jax.data import Demonstration
-from cinfer_jax.linalg import finite_or_identity
+from cinfer_jax.linalg import finite_or_identity, spd_solve, symmetric_eigh
 from cinfer_jax.noise import estimate_noise
 
 
@@ -118,12 +118,12 @@ def data_stats(batch: SampleBatch, use_wrench: bool) -> DataStats:
     centroid = (m @ batch.position) / total
     rel = batch.position - centroid
     cov = (rel * m[:, None]).T @ rel / total
-    _, axes = jnp.linalg.eigh(finite_or_identity(cov + 1e-18 * jnp.eye(3))[0])  # checked data; cheap insurance
+    _, axes = symmetric_eigh(finite_or_identity(cov + 1e-18 * jnp.eye(3))[0])  # not LAPACK: see symmetric_eigh
     scale = jnp.maximum(jnp.sqrt(jnp.trace(cov)), 1e-2)
     first = jnp.argmax(m)
     if use_wrench:
         fcov = (batch.force * m[:, None]).T @ batch.force / total
-        _, faxes = jnp.linalg.eigh(finite_or_identity(fcov + 1e-18 * jnp.eye(3))[0])
+        _, faxes = symmetric_eigh(finite_or_identity(fcov + 1e-18 * jnp.eye(3))[0])
         force_axis = faxes[:, 2]
         force_axis = jnp.where(force_axis @ (m @ batch.force) < 0.0, -force_axis, force_axis)
     else:
@@ -133,7 +133,7 @@ def data_stats(batch: SampleBatch, use_wrench: bool) -> DataStats:
     design = jnp.concatenate([2.0 * xy, jnp.ones((xy.shape[0], 1))], axis=1)
     rhs = jnp.sum(xy * xy, axis=1)
     gram = (design * m[:, None]).T @ design
-    coef = jnp.linalg.solve(gram + 1e-12 * jnp.trace(gram) * jnp.eye(3), (design * m[:, None]).T @ rhs)
+    coef = spd_solve(gram + (1e-12 * jnp.trace(gram) + 1e-300) * jnp.eye(3), (design * m[:, None]).T @ rhs)
     circle_center = centroid + axes[:, 1:] @ coef[:2]
     circle_radius = jnp.sqrt(jnp.maximum(coef[2] + coef[:2] @ coef[:2], 0.0))
     return DataStats(centroid, scale, axes, batch.quat[first], batch.position[first], force_axis,

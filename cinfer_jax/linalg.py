@@ -10,6 +10,7 @@ whole batch.  Only for symmetric positive definite matrices (callers add a ridge
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 
@@ -46,9 +47,54 @@ def finite_or_identity(a: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
     Why: LAPACK's SVD and symmetric eigensolvers can loop forever on an Inf or NaN
     entry (Reference-LAPACK issue 1409: xBDSQR under xGESDD never returns for a 3x3
     matrix holding one Inf; numpy and OpenBLAS report the same), and XLA calls them
-    inside a compiled program, so one diverged restart lane would stall the whole
-    program.  Call it on every matrix a traced program hands to ``jnp.linalg.svd`` or
-    ``eigh`` that is not finite by construction, and mark what comes out with ``ok``.
+    inside a compiled program, so one diverged restart lane could stall the whole
+    program; :func:`symmetric_eigh` would only carry the NaN along.  Call it on every
+    matrix a traced program decomposes that is not finite by construction, and mark
+    what comes out with ``ok``.
     """
     ok = jnp.all(jnp.isfinite(a))
     return jnp.where(ok, a, jnp.eye(a.shape[-2], a.shape[-1], dtype=a.dtype)), ok
+
+
+def symmetric_eigh(a: jnp.ndarray, sweeps: int = 10) -> tuple[jnp.ndarray, jnp.ndarray]:
+    """``(eigenvalues (n,) ascending, eigenvectors (n, n) as columns)`` of one symmetric
+    ``a`` (n, n), by cyclic Jacobi rotations (``sweeps`` passes over every pair).
+
+    Why not ``jnp.linalg.eigh``: on CPU a batch of them is one LAPACK call that splits the
+    batch over XLA's intra-op thread pool and blocks until the pieces are done.  Two such
+    calls running at once on a 2-core pool (two independent ``eigh`` in one program, each
+    vmapped over lanes) left both workers waiting for pieces that no worker was free to
+    run: the fitting program never returned (seen in CI, and here, with gdb:
+    ``lapack_dsyevd_ffi -> ParallelBatchMap -> BlockingCounter::Wait`` on both workers).
+    Elementwise rotations have no such call.  Cyclic Jacobi converges quadratically; for
+    the n <= 12 matrices here 10 sweeps reach double precision (tested against LAPACK),
+    and it is accurate for the small eigenvalues the identifiability test reads.
+    Needs a finite ``a`` (see :func:`finite_or_identity`).
+    """
+    n = a.shape[-1]
+    a = 0.5 * (a + a.T)
+    tiny = jnp.finfo(a.dtype).tiny
+
+    def sweep(_, carry):
+        a, v = carry
+        for p in range(n - 1):
+            for q in range(p + 1, n):
+                apq = a[p, q]
+                rotate = jnp.abs(apq) > tiny
+                tau = (a[q, q] - a[p, p]) / (2.0 * jnp.where(rotate, apq, 1.0))
+                t = jnp.where(tau >= 0.0, 1.0, -1.0) / (jnp.abs(tau) + jnp.sqrt(1.0 + tau * tau))
+                t = jnp.where(rotate & jnp.isfinite(t), t, 0.0)
+                c = 1.0 / jnp.sqrt(1.0 + t * t)
+                s = t * c
+                row_p, row_q = a[p], a[q]  # A <- J^T A J, J the (p, q) rotation
+                a = a.at[p].set(c * row_p - s * row_q).at[q].set(s * row_p + c * row_q)
+                col_p, col_q = a[:, p], a[:, q]
+                a = a.at[:, p].set(c * col_p - s * col_q).at[:, q].set(s * col_p + c * col_q)
+                vp, vq = v[:, p], v[:, q]
+                v = v.at[:, p].set(c * vp - s * vq).at[:, q].set(s * vp + c * vq)
+        return a, v
+
+    a, v = jax.lax.fori_loop(0, sweeps, sweep, (a, jnp.eye(n, dtype=a.dtype)))
+    lam = jnp.diagonal(a)
+    order = jnp.argsort(lam)
+    return lam[order], v[:, order]

@@ -52,7 +52,9 @@ Everything is traceable and computed inside the fitting program, vmapped over it
 (no extra compiled program); values stay finite for degenerate data (zero residuals,
 zero Jacobian columns, rank-deficient or indefinite ``H``), and a lane whose Jacobian or
 information matrix overflowed reports every item unidentified instead of handing LAPACK
-a matrix it may never return from (:func:`cinfer_jax.linalg.finite_or_identity`).
+a matrix it may never return from (:func:`cinfer_jax.linalg.finite_or_identity`).  The
+eigen-decompositions are :func:`cinfer_jax.linalg.symmetric_eigh` (Jacobi rotations), not
+LAPACK: batched LAPACK calls deadlocked XLA's thread pool (see there).
 """
 
 from __future__ import annotations
@@ -64,7 +66,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.flatten_util import ravel_pytree
 
-from cinfer_jax.linalg import finite_or_identity
+from cinfer_jax.linalg import finite_or_identity, symmetric_eigh
 from cinfer_jax.models.base import ConstraintModel
 from cinfer_jax.models.geometry_types import Direction, Pitch, PlaneOffset, Point, Scalar
 from cinfer_jax.objectives import Method, ObjectiveScales, residual_rows
@@ -113,8 +115,8 @@ def laplace(model: ConstraintModel, method, scales: ObjectiveScales, alpha, batc
     jac, rows = jax.jacfwd(lambda x: (res(x),) * 2, has_aux=True)(flat)
     n_samples, k = rows.shape
     cjac, finite = finite_or_identity(jax.jacfwd(lambda x: ravel_pytree(constrained(x))[0])(flat))
-    u, _, _ = jnp.linalg.svd(cjac)
-    basis = u[:, :m]  # (p, m) tangent space of the parameter constraints
+    _, u = symmetric_eigh(cjac @ cjac.T)  # left singular vectors, ascending singular values
+    basis = u[:, ::-1][:, :m]  # (p, m) tangent space of the parameter constraints
     jt = jnp.einsum("nkp,pm->nkm", jac, basis)
     jt = jnp.where(jnp.isfinite(jt), jt, 0.0)
     rows = jnp.where(jnp.isfinite(rows), rows, 0.0)
@@ -135,7 +137,7 @@ def laplace(model: ConstraintModel, method, scales: ObjectiveScales, alpha, batc
     gn = 2.0 * jnp.einsum("n,nkm,nkl->ml", rho1, js, js)
     bread = gn + jnp.einsum("n,nm,nl->ml", rho2, grad, grad)
     bread, bread_finite = finite_or_identity(0.5 * (bread + bread.T))
-    lam, vec = jnp.linalg.eigh(bread)
+    lam, vec = symmetric_eigh(bread)
     top = jnp.maximum(jnp.max(jnp.abs(lam)), 1e-300)
     ident = lam > RTOL * top
     inv_ident = jnp.where(ident, 1.0 / jnp.where(ident, lam, 1.0), 0.0)
@@ -152,7 +154,7 @@ def laplace(model: ConstraintModel, method, scales: ObjectiveScales, alpha, batc
     cov_t = (sandwich + weak) * unscale
     gn, gn_finite = finite_or_identity(0.5 * gn)
     finite = finite & bread_finite & gn_finite
-    glam, gvec = jnp.linalg.eigh(gn)
+    glam, gvec = symmetric_eigh(gn)
     gtop = jnp.maximum(jnp.max(glam), 1e-300)
     classical_t = s2 * (gvec / jnp.maximum(glam, RTOL * gtop)) @ gvec.T * unscale
     weak_t = weak * unscale

@@ -118,6 +118,35 @@ def test_overflowed_lane_is_flagged_and_never_reaches_lapack():
     assert set(errors["unidentified"]) == set(model.geometry_types), errors
 
 
+def test_jacobi_eigh_matches_lapack_and_leaves_no_lapack_call_in_the_fit():
+    """``linalg.symmetric_eigh`` (which replaced batched LAPACK ``eigh``/``svd`` in the
+    fitting programs: two of them at once deadlocked XLA's 2-worker pool) agrees with
+    LAPACK to double precision on random, rank-deficient and 1e-12..1e3 graded matrices,
+    and the fitting program holds no custom call at all."""
+    import jax  # noqa: PLC0415
+    import jax.numpy as jnp  # noqa: PLC0415
+
+    from cinfer_jax.linalg import symmetric_eigh  # noqa: PLC0415
+
+    rng = np.random.default_rng(0)
+    eig = jax.jit(jax.vmap(symmetric_eigh))
+    for n in (3, 12):
+        x = rng.normal(size=(50, n, n))
+        q, _ = np.linalg.qr(rng.normal(size=(50, n, n)))
+        graded = q @ (10.0 ** rng.uniform(-12, 3, size=(50, n, 1)) * np.swapaxes(q, 1, 2))
+        for m in (x + np.swapaxes(x, 1, 2), x[:, :, :2] @ np.swapaxes(x[:, :, :2], 1, 2), graded):
+            m = 0.5 * (m + np.swapaxes(m, 1, 2))
+            lam, vec = (np.asarray(v) for v in eig(jnp.asarray(m)))
+            scale = np.abs(m).max()
+            assert np.max(np.abs(lam - np.linalg.eigvalsh(m))) < 1e-13 * scale
+            assert np.max(np.abs(vec @ (lam[..., None] * np.swapaxes(vec, 1, 2)) - m)) < 1e-13 * scale
+            assert np.max(np.abs(np.swapaxes(vec, 1, 2) @ vec - np.eye(n))) < 1e-13
+    demo, _ = synthetic.generate("planar", seed=3, config=synthetic.SyntheticConfig(duration=1.0))
+    model, config, batch, keys = fitting.prepare_many([demo], "planar", cj.FitConfig(**CONFIG))
+    text = fitting.fit_many_program(model, config).lower(keys, batch).as_text()
+    assert "custom_call" not in text
+
+
 def test_calibration_fast():
     """A small version of the calibration check: six planar fits (18 items)."""
     covered = []
@@ -152,9 +181,9 @@ def test_calibration_over_200_fits(tmp_path):
     the truth 85-99 % of the time (overall; measured per model in the report).
 
     Run as the experiment script is run, in a process of its own: its eight 1024-sample
-    programs do not pile onto the worker's (twice in CI this test, run in a worker after
-    four others, never returned from the screw's fit; never seen here), and a hang
-    fails with the process's stacks instead of stalling the run."""
+    programs do not pile onto the worker's, and a hang (twice in CI, once here: batched
+    LAPACK deadlocking XLA's pool, since removed) fails with the process's stacks
+    instead of stalling the run."""
     import sys  # noqa: PLC0415
     from pathlib import Path  # noqa: PLC0415
 
