@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 
 def spd_solve(a: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
@@ -56,9 +57,25 @@ def finite_or_identity(a: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
     return jnp.where(ok, a, jnp.eye(a.shape[-2], a.shape[-1], dtype=a.dtype)), ok
 
 
+def _round_robin(m: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(p, q)``, each (m - 1, m / 2): the round-robin ("chess tournament") schedule of
+    an even ``m``: in each of the ``m - 1`` rounds every index meets one other, and over
+    all rounds every pair meets exactly once (one Jacobi sweep)."""
+    players = list(range(m))
+    p, q = [], []
+    for _ in range(m - 1):
+        pairs = [(players[i], players[m - 1 - i]) for i in range(m // 2)]
+        p.append([min(a, b) for a, b in pairs])
+        q.append([max(a, b) for a, b in pairs])
+        players = [players[0], players[-1]] + players[1:-1]
+    return np.asarray(p, np.int32), np.asarray(q, np.int32)
+
+
 def symmetric_eigh(a: jnp.ndarray, sweeps: int = 10) -> tuple[jnp.ndarray, jnp.ndarray]:
     """``(eigenvalues (n,) ascending, eigenvectors (n, n) as columns)`` of one symmetric
-    ``a`` (n, n), by cyclic Jacobi rotations (``sweeps`` passes over every pair).
+    ``a`` (n, n), by Jacobi rotations in parallel (round-robin) order: ``sweeps`` passes,
+    each of ``n - 1`` rounds (``n`` padded to even) that rotate ``n / 2`` disjoint pairs at
+    once.
 
     Why not ``jnp.linalg.eigh``: on CPU a batch of them is one LAPACK call that splits the
     batch over XLA's intra-op thread pool and blocks until the pieces are done.  Two such
@@ -66,35 +83,38 @@ def symmetric_eigh(a: jnp.ndarray, sweeps: int = 10) -> tuple[jnp.ndarray, jnp.n
     vmapped over lanes) left both workers waiting for pieces that no worker was free to
     run: the fitting program never returned (seen in CI, and here, with gdb:
     ``lapack_dsyevd_ffi -> ParallelBatchMap -> BlockingCounter::Wait`` on both workers).
-    Elementwise rotations have no such call.  Cyclic Jacobi converges quadratically; for
-    the n <= 12 matrices here 10 sweeps reach double precision (tested against LAPACK),
-    and it is accurate for the small eigenvalues the identifiability test reads.
+    Elementwise rotations have no such call.  Jacobi converges quadratically; for the
+    n <= 12 matrices here 10 sweeps reach double precision (tested against LAPACK), and
+    it is accurate for the small eigenvalues the identifiability test reads.
+
+    Why round-robin: disjoint rotations commute, so a round is one rotation matrix
+    ``J`` and ``A <- J^T A J`` (exact: ``J`` has two entries per column), and the loop body
+    is one round whatever ``n``.  Unrolling a cyclic sweep's ``n (n - 1) / 2`` rotations
+    instead made the fitting programs compile ~2x slower.
     Needs a finite ``a`` (see :func:`finite_or_identity`).
     """
     n = a.shape[-1]
-    a = 0.5 * (a + a.T)
+    m = n + n % 2  # an odd size gets one decoupled padding index (never rotated: a_pq = 0)
+    a = jnp.zeros((m, m), a.dtype).at[:n, :n].set(0.5 * (a + a.T))
     tiny = jnp.finfo(a.dtype).tiny
+    p_table, q_table = (jnp.asarray(t) for t in _round_robin(m))
+    rounds = m - 1
 
-    def sweep(_, carry):
+    def one_round(i, carry):
         a, v = carry
-        for p in range(n - 1):
-            for q in range(p + 1, n):
-                apq = a[p, q]
-                rotate = jnp.abs(apq) > tiny
-                tau = (a[q, q] - a[p, p]) / (2.0 * jnp.where(rotate, apq, 1.0))
-                t = jnp.where(tau >= 0.0, 1.0, -1.0) / (jnp.abs(tau) + jnp.sqrt(1.0 + tau * tau))
-                t = jnp.where(rotate & jnp.isfinite(t), t, 0.0)
-                c = 1.0 / jnp.sqrt(1.0 + t * t)
-                s = t * c
-                row_p, row_q = a[p], a[q]  # A <- J^T A J, J the (p, q) rotation
-                a = a.at[p].set(c * row_p - s * row_q).at[q].set(s * row_p + c * row_q)
-                col_p, col_q = a[:, p], a[:, q]
-                a = a.at[:, p].set(c * col_p - s * col_q).at[:, q].set(s * col_p + c * col_q)
-                vp, vq = v[:, p], v[:, q]
-                v = v.at[:, p].set(c * vp - s * vq).at[:, q].set(s * vp + c * vq)
-        return a, v
+        p, q = p_table[i % rounds], q_table[i % rounds]  # constant tables, one row per round
+        apq, app, aqq = a[p, q], a[p, p], a[q, q]
+        rotate = jnp.abs(apq) > tiny
+        tau = (aqq - app) / (2.0 * jnp.where(rotate, apq, 1.0))
+        t = jnp.where(tau >= 0.0, 1.0, -1.0) / (jnp.abs(tau) + jnp.sqrt(1.0 + tau * tau))
+        t = jnp.where(rotate & jnp.isfinite(t), t, 0.0)
+        c = 1.0 / jnp.sqrt(1.0 + t * t)
+        s = t * c
+        rot = jnp.eye(m, dtype=a.dtype).at[p, p].set(c).at[q, q].set(c).at[p, q].set(s).at[q, p].set(-s)
+        a = rot.T @ a @ rot
+        return 0.5 * (a + a.T), v @ rot
 
-    a, v = jax.lax.fori_loop(0, sweeps, sweep, (a, jnp.eye(n, dtype=a.dtype)))
-    lam = jnp.diagonal(a)
+    a, v = jax.lax.fori_loop(0, sweeps * rounds, one_round, (a, jnp.eye(m, dtype=a.dtype)))
+    lam = jnp.diagonal(a)[:n]
     order = jnp.argsort(lam)
-    return lam[order], v[:, order]
+    return lam[order], v[:n, :n][:, order]
