@@ -95,6 +95,22 @@ class LMState(NamedTuple):
     fresh: jnp.ndarray  # () bool: x not evaluated yet (the first step evaluates it)
 
 
+class LMTrial(NamedTuple):
+    """A Levenberg-Marquardt trial point and what was evaluated there (one lane)."""
+
+    x: jnp.ndarray  # (P,)
+    residual: jnp.ndarray  # (M,)
+    gradient: jnp.ndarray  # (P,) J^T r
+    gauss_newton: jnp.ndarray  # (P, P) J^T J
+    cost: jnp.ndarray  # () |r|^2 (inf if not finite)
+
+    def summed(self, total: Callable) -> "LMTrial":
+        """The trial with ``total`` applied to its additive parts (over lanes that hold
+        pieces of one fit's samples): gradient, Gauss-Newton matrix and cost."""
+        return self._replace(gradient=total(self.gradient), gauss_newton=total(self.gauss_newton),
+                             cost=total(self.cost))
+
+
 def _residual_and_normal_equations(residual_fun: Callable, x: jnp.ndarray, *args):
     """``(r, J^T r, J^T J)`` at ``x``: one forward-mode pass gives ``r`` and ``J``."""
     jac, r = jax.jacfwd(lambda z: (residual_fun(z, *args),) * 2, has_aux=True)(x)
@@ -154,14 +170,26 @@ class LevenbergMarquardt:
     def step(self, residual_fun: Callable, state: LMState, *args) -> LMState:
         """One damped Gauss-Newton step (loop-free); a converged lane is returned as is.
         A fresh state's step evaluates its ``x`` and accepts it (not counted as a step)."""
-        x, cost, mu, grad, hess, fresh = (state.x, state.cost, state.damping, state.gradient, state.gauss_newton,
-                                          state.fresh)
+        return self.update(state, self.evaluate(residual_fun, state, *args))
+
+    def evaluate(self, residual_fun: Callable, state: LMState, *args) -> "LMTrial":
+        """The trial point of one step and the residual, normal equations and cost there
+        (a fresh state's trial is its own ``x``).  :meth:`update` decides from them; in
+        between, lanes that share parameters may sum their normal equations and costs
+        (``run_lanes(..., mix=...)``: one fit's samples split over several lanes)."""
+        x, mu, grad, hess = state.x, state.damping, state.gradient, state.gauss_newton
         diag = jnp.diag(hess)
         diag = jnp.maximum(diag, 1e-9 * jnp.max(diag) + 1e-30)
         dx = spd_solve(hess + mu * jnp.diag(diag), -grad)  # SPD: J^T J plus a positive diagonal
-        x_new = jnp.where(fresh, x, x + dx)
+        x_new = jnp.where(state.fresh, x, x + dx)
         r_new, g_new, h_new = _residual_and_normal_equations(residual_fun, x_new, *args)
-        cost_new = _cost(r_new)
+        return LMTrial(x_new, r_new, g_new, h_new, _cost(r_new))
+
+    def update(self, state: LMState, trial: "LMTrial") -> LMState:
+        """Accept or reject a trial (loop-free); a converged lane is returned as is."""
+        x, cost, mu, grad, hess, fresh = (state.x, state.cost, state.damping, state.gradient, state.gauss_newton,
+                                          state.fresh)
+        cost_new = trial.cost
         accept = fresh | (cost_new < cost)
         drop = jnp.where(fresh, state.last_drop,
                          jnp.where(accept, (cost - cost_new) / jnp.maximum(cost, 1e-300), state.last_drop))
@@ -170,8 +198,9 @@ class LevenbergMarquardt:
             return jnp.where(accept, new, old)
 
         damping = jnp.where(fresh, mu, jnp.clip(jnp.where(accept, mu / 3.0, mu * 10.0), 1e-12, 1e12))
-        moved = LMState(pick(x_new, x), pick(r_new, state.residual), pick(cost_new, cost), pick(g_new, grad),
-                        pick(h_new, hess), damping, drop, jnp.where(fresh, state.grad_norm, jnp.max(jnp.abs(grad))),
+        moved = LMState(pick(trial.x, x), pick(trial.residual, state.residual), pick(cost_new, cost),
+                        pick(trial.gradient, grad), pick(trial.gauss_newton, hess), damping, drop,
+                        jnp.where(fresh, state.grad_norm, jnp.max(jnp.abs(grad))),
                         state.num_steps + jnp.where(fresh, 0, 1).astype(jnp.int32), jnp.asarray(False))
         keep = self.active(state)
         return jax.tree_util.tree_map(lambda new, old: jnp.where(keep, new, old), moved, state)
@@ -206,7 +235,8 @@ def _minimize_one_lane(solver, residual_fun: Callable, x0, args: tuple) -> Minim
     return out._replace(params=unravel(out.params))
 
 
-def run_lanes(solver, residual_fun: Callable, x0, args: tuple, lanes: Callable, maxiter=None) -> LMState:
+def run_lanes(solver, residual_fun: Callable, x0, args: tuple, lanes: Callable, maxiter=None,
+              total: Callable | None = None) -> LMState:
     """Iterate ``solver.step`` over many independent lanes: the loop outside, ``vmap`` inside.
 
     ``residual_fun(x, *args)`` and ``x0`` are per lane; ``lanes(f)`` maps a per-lane
@@ -215,11 +245,24 @@ def run_lanes(solver, residual_fun: Callable, x0, args: tuple, lanes: Callable, 
     ``maxiter`` steps (default ``solver.maxiter``; may be a traced value, so one
     program serves every step limit) or once no lane is active.  Returns the batched
     :class:`LMState`.
+
+    ``total``: for lanes that each hold a piece of one fit's samples (and the same
+    parameters), a function of a batched array that replaces each lane's value by the
+    sum over its fit's lanes; each step's normal equations and cost are summed by it
+    between :meth:`LevenbergMarquardt.evaluate` and ``update``, so the pieces take the
+    same steps as one lane holding every sample would.
     """
     limit = solver.maxiter if maxiter is None else maxiter
     state = lanes(lambda x, *a: solver.init(residual_fun, x, *a))(x0, *args)
     limit = limit + getattr(solver, "evaluation_steps", 0)  # a fresh state's first step evaluates x0
-    step = lanes(lambda s, *a: solver.step(residual_fun, s, *a))
+    if total is None:
+        step = lanes(lambda s, *a: solver.step(residual_fun, s, *a))
+    else:
+        evaluate = lanes(lambda s, *a: solver.evaluate(residual_fun, s, *a))
+        update = lanes(lambda state_trial, *a: solver.update(*state_trial))  # batched like the state
+
+        def step(st, *a):
+            return update((st, evaluate(st, *a).summed(total)), *a)
     active = lanes(lambda s, *a: solver.active(s))
 
     def cond(carry):

@@ -126,6 +126,47 @@ def test_exploring_on_a_subsample_finds_the_same_fit():
     assert max(errors.values()) < 1e-3, errors
 
 
+def test_explore_and_polish_in_one_loop_equals_two_loops():
+    """Exploring and polishing share one IRLS loop (the polish fits' samples cut into
+    pieces, their normal equations summed): the same fits as exploring with one loop and
+    polishing the best restarts with a second, to rounding; and the program holds one
+    solver loop per phase layout, not two."""
+    demo, _ = demo_and_truth("point_on_plane", seed=11)
+    model = cj.get_model("point_on_plane")
+    config = fitting.FitConfig(restarts=4, irls_iterations=3)
+    batch, keys = fitting.stack_batches([demo]), fitting.seed_key(0)[None]
+    layout = fitting.PieceLayout.of(config, int(batch.mask.shape[-1]))
+    assert (layout.samples, layout.pieces, layout.lanes) == (256, 6, 12)
+
+    def guesses(keys, batch):
+        stats = jax.vmap(lambda b: fitting.data_stats(b, True))(batch)
+        return jax.vmap(lambda k, st: fitting.initial_guesses(model, k, st, config.restarts))(keys, stats)
+
+    def one_loop(keys, batch):
+        return fitting.explore_and_polish_lanes(model, config, guesses(keys, batch), batch)
+
+    def two_loops(keys, batch):
+        sub = jax.vmap(lambda b: fitting.subsample(b, config.explore_samples))(batch)
+        explored = fitting.irls_lanes(model, config, guesses(keys, batch), sub, fitting.lanes_recordings_restarts)
+        best = jnp.argsort(explored.robust_loss, axis=1)[:, : config.polish]
+        starts = jax.tree_util.tree_map(lambda p: jnp.take_along_axis(
+            p, best.reshape(best.shape + (1,) * (p.ndim - 2)), axis=1), explored.params)
+        return fitting.irls_lanes(model, config, starts, batch, fitting.lanes_recordings_restarts)
+
+    one, two = jax.jit(one_loop)(keys, batch), jax.jit(two_loops)(keys, batch)
+    np.testing.assert_allclose(one.objective, two.objective, rtol=1e-9)
+    np.testing.assert_allclose(one.robust_loss, two.robust_loss, rtol=1e-9)
+    np.testing.assert_array_equal(one.num_steps, two.num_steps)
+    np.testing.assert_allclose(one.weights, two.weights, rtol=1e-7, atol=1e-15)
+    for key in one.params:
+        np.testing.assert_allclose(one.params[key], two.params[key], rtol=1e-7, atol=1e-12)
+
+    def while_loops(fn):
+        return str(jax.make_jaxpr(fn)(keys, batch)).count("while[")
+
+    assert while_loops(one_loop) == while_loops(two_loops) // 2
+
+
 def test_short_segment_pads_and_fits():
     demo, truth = demo_and_truth("planar_relaxed", seed=11)
     result = cj.fit(demo[:90], "planar_relaxed", "wrench")
