@@ -17,7 +17,9 @@ converged.
   ``guess`` if it has one, the rest random) and runs IRLS.  On long recordings the
   restarts are **explored on a subsample** (``explore_samples`` evenly spread samples)
   and only the ``polish`` best by a common robust loss are refitted on all samples;
-  recordings that fit in the subsample run every restart on every sample.
+  recordings that fit in the subsample run every restart on every sample.  Both phases
+  run in one IRLS loop (:func:`explore_and_polish_lanes`): a polished fit's samples are
+  cut into explore-sized pieces, one lane each, whose normal equations the solver sums.
 * :func:`fit` is the user entry point: Demonstration in, :class:`FitResult` out, the best
   restart chosen by the common robust loss (:func:`best_restarts`).  Programs come from :mod:`cinfer_jax.programs`
   (one per model and config; ``jax.jit`` keeps one executable per padded size).
@@ -66,7 +68,8 @@ class FitConfig:
         ``solvers.BFGS()`` is the paper's BFGS).
     scales: objective noise scales, see :mod:`cinfer_jax.objectives`.
     explore_samples: recordings padded to more samples than this explore their restarts
-        on this many evenly spread samples first (0: never).
+        on this many evenly spread samples first (0: never); also the length of the
+        pieces the polish fits' samples are cut into (:class:`PieceLayout`).
     polish: how many of the explored restarts are then refitted on all samples.
     uncertainty: compute each fit's covariance and standard errors in the fitting program
         (:mod:`cinfer_jax.uncertainty`).  Costs ~30 % more compile time per program
@@ -398,8 +401,9 @@ def fit_lanes(model: ConstraintModel, config: FitConfig, keys: jax.Array, batch:
     (:meth:`FitConfig.explores`): then every restart is fitted on ``explore_samples``
     evenly spread samples, the ``polish`` with the lowest robust loss (the Cauchy loss
     of the final errors, the same yardstick for every restart) are refitted on all
-    samples from where they ended, and only those are returned.  ``limits``: see
-    :func:`irls_lanes`.
+    samples from where they ended, and only those are returned; in one loop
+    (:func:`explore_and_polish_lanes`) when the solver can sum steps over pieces (LM),
+    else in two.  ``limits``: see :func:`irls_lanes`.
     """
     programs.traced("fit_lanes")
     use_wrench = config.method.uses_wrench
