@@ -176,7 +176,7 @@ class LevenbergMarquardt:
         """The trial point of one step and the residual, normal equations and cost there
         (a fresh state's trial is its own ``x``).  :meth:`update` decides from them; in
         between, lanes that share parameters may sum their normal equations and costs
-        (``run_lanes(..., mix=...)``: one fit's samples split over several lanes)."""
+        (``run_lanes(..., total=...)``: one fit's samples split over several lanes)."""
         x, mu, grad, hess = state.x, state.damping, state.gradient, state.gauss_newton
         diag = jnp.diag(hess)
         diag = jnp.maximum(diag, 1e-9 * jnp.max(diag) + 1e-30)

@@ -51,8 +51,8 @@ in its own unit (m/rad).
 Everything is traceable and computed inside the fitting program, vmapped over its lanes
 (no extra compiled program); values stay finite for degenerate data (zero residuals,
 zero Jacobian columns, rank-deficient or indefinite ``H``), and a lane whose Jacobian or
-information matrix overflowed reports every item unidentified instead of handing LAPACK
-a matrix it may never return from (:func:`cinfer_jax.linalg.finite_or_identity`).  The
+information matrix overflowed reports every item unidentified instead of decomposing a
+non-finite matrix (:func:`cinfer_jax.linalg.finite_or_identity`).  The
 eigen-decompositions are :func:`cinfer_jax.linalg.symmetric_eigh` (Jacobi rotations), not
 LAPACK: batched LAPACK calls deadlocked XLA's thread pool (see there).
 """
@@ -159,7 +159,7 @@ def laplace(model: ConstraintModel, method, scales: ObjectiveScales, alpha, batc
     classical_t = s2 * (gvec / jnp.maximum(glam, RTOL * gtop)) @ gvec.T * unscale
     weak_t = weak * unscale
     # A Jacobian or information matrix that overflowed (a diverged restart lane): nothing
-    # is determined, every item is flagged (and LAPACK was handed the identity instead).
+    # is determined, every item is flagged (the identity was decomposed instead).
     undetermined = MAX_VARIANCE * jnp.eye(cov_t.shape[0], dtype=cov_t.dtype)
     cov_t, classical_t, weak_t = (jnp.where(finite, c, undetermined) for c in (cov_t, classical_t, weak_t))
 
