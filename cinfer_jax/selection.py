@@ -84,15 +84,25 @@ class Thresholds:
                        adaptive=False)
 
 
+def selection_fit() -> FitConfig:
+    """The candidates' fitting settings (see :class:`SelectionConfig`), built when asked
+    for, so the defaults they do not set stay :class:`FitConfig`'s own."""
+    return FitConfig(restarts=4, irls_iterations=5, polish=1, uncertainty=False)
+
+
 @dataclass(frozen=True)
 class SelectionConfig:
     """models: candidates (default: the eight built-in models).  methods: fitting method
     per model (default ``"wrench"`` for all; the paper fits 1-DOF models kinematically in
-    the situated task).  fit: the candidates' fitting settings; without the fit
-    uncertainty (``uncertainty=False``), which selection does not use and which costs
-    ~30 % more compile time per candidate: refit the chosen model with
-    :func:`cinfer_jax.fit` for its standard errors.  beta, gamma: the penalised
-    selector's weights.
+    the situated task).  fit: the candidates' fitting settings (:func:`selection_fit`):
+    without the fit uncertainty (``uncertainty=False``), which selection does not use and
+    which costs ~30 % more compile time per candidate (refit the chosen model with
+    :func:`cinfer_jax.fit` for its standard errors), and polishing only the best
+    explored restart (``polish=1``), which halves a candidate's lanes on a recording
+    longer than 256 samples.  Measured on 16 synthetic 10 s recordings (2 per model):
+    the same choice by all five selectors as with ``polish=2``, and the same objective
+    for every true model; only some wrong models' fits differ (either way).  beta,
+    gamma: the penalised selector's weights.
     tie_break: ``"parsimony"`` (fewer DOF, then fewer effective parameters, then order)
     or ``"order"`` (the first listed, as the paper).  param_counts: the penalised
     selector's ``chi``, ``"effective"`` (:attr:`ConstraintModel.num_effective_params`) or
@@ -101,7 +111,7 @@ class SelectionConfig:
     models: tuple[str, ...] | None = None
     methods: Mapping[str, str] = field(default_factory=dict)
     default_method: str = "wrench"
-    fit: FitConfig = field(default_factory=lambda: FitConfig(restarts=4, irls_iterations=5, uncertainty=False))
+    fit: FitConfig = field(default_factory=selection_fit)
     metrics: MetricConfig = field(default_factory=MetricConfig)
     thresholds: Thresholds = field(default_factory=Thresholds)
     beta: float = 1.69
@@ -120,7 +130,7 @@ class SelectionConfig:
         """The paper's constants everywhere (no noise model, the paper's parameter counts,
         ties to the first listed): for reproduction studies."""
         kwargs = {"tie_break": "order", "param_counts": "paper"} | kwargs
-        return cls(fit=FitConfig(restarts=4, irls_iterations=5, uncertainty=False, scales=ObjectiveScales.paper()),
+        return cls(fit=replace(selection_fit(), scales=ObjectiveScales.paper()),
                    metrics=MetricConfig.paper(), thresholds=Thresholds(adaptive=False), **kwargs)
 
     def candidates(self) -> tuple[str, ...]:

@@ -21,11 +21,10 @@ import numpy as np
 
 from cinfer_jax.composite import ESPRESSO_METHODS, ESPRESSO_MODELS, espresso_task
 from cinfer_jax.data import Demonstration
-from cinfer_jax.fitting import FitConfig
 from cinfer_jax.models import BUILTIN_MODELS
 from cinfer_jax.segmentation import InferenceConfig, Rejected, infer, span_iou
 from cinfer_jax.selection import (
-    SelectionConfig, confusion_matrix, fit_penalty, likelihoods, penalized_choice, select_many)
+    SelectionConfig, confusion_matrix, fit_penalty, likelihoods, penalized_choice, select_many, selection_fit)
 from cinfer_jax.sweep import Recording, independent_reference
 from cinfer_jax.synthetic import SyntheticConfig, generate
 
@@ -161,7 +160,7 @@ class SituatedStudyConfig:
     piece_seconds: float = 3.0
     min_iou: float = 0.5
     inference: InferenceConfig = field(default_factory=lambda: InferenceConfig(selection=SelectionConfig(
-        models=ESPRESSO_MODELS, methods=ESPRESSO_METHODS, fit=FitConfig(restarts=4, irls_iterations=5, uncertainty=False))))
+        models=ESPRESSO_MODELS, methods=ESPRESSO_METHODS, fit=selection_fit())))
 
 
 MISSED, REJECTED, EXTRANEOUS = "missed", "rejected", "extraneous"

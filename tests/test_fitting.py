@@ -124,6 +124,14 @@ def test_exploring_on_a_subsample_finds_the_same_fit():
     assert explored.objective == pytest.approx(full.objective, rel=1e-4)
     errors = evaluation.geometry_errors(full.geometry, explored.geometry)
     assert max(errors.values()) < 1e-3, errors
+    # Selection's candidates polish only the best explored restart: the same fit.
+    from cinfer_jax.selection import selection_fit
+
+    single = cj.fit(demo, "point_on_plane", config=selection_fit())
+    assert selection_fit().polish == 1 and len(single.restart_objectives) == 1
+    assert single.objective == pytest.approx(explored.objective, rel=1e-9)
+    errors = evaluation.geometry_errors(explored.geometry, single.geometry)
+    assert max(errors.values()) < 1e-6, errors
 
 
 def test_explore_and_polish_in_one_loop_equals_two_loops():
