@@ -1,13 +1,20 @@
 """Shared fixtures.  Synthetic demonstrations are cached per session so each compiled
 fitting program (one per model, method and padded size) is built once.
 
-One program cache per test run (``cinfer_jax.programs``: XLA executables and traced
-programs), fresh for every run and shared by the xdist workers and by the ``cinfer``
-subprocesses the CLI tests start (through ``CINFER_CACHE_DIR``): a program that one
-process compiled is loaded, not rebuilt, by the others.  Nothing outlives the run.
+One program cache (``cinfer_jax.programs``: XLA executables and traced programs) per
+state of the sources, in ``.pytest_cache/cinfer-programs/<key>`` of the checkout, shared
+by the xdist workers, by the ``cinfer`` subprocesses the CLI tests start (through
+``CINFER_CACHE_DIR``) and by the next run of the same sources: CI's ``-m slow`` run
+loads what the default run compiled instead of compiling it again.  The key is the
+programs' own environment key (jax, jaxlib, the hash of cinfer_jax's sources), so an
+edit starts a new cache and the run deletes the others.  ``CINFER_TEST_CACHE=fresh``
+gives a run a cache of its own in the temp directory, deleted at its end (timing a
+cold suite); ``CINFER_TEST_CACHE=0`` none.  Tests that count traces or compare cold
+and warm processes set up caches of their own.
 """
 
 import functools
+import hashlib
 import os
 import shutil
 import signal
@@ -23,11 +30,32 @@ from cinfer_jax import programs, synthetic
 
 # Set by the first process of the run (the xdist controller, loaded before it starts
 # the workers, which inherit it).
+_FIRST_PROCESS = "CINFER_TEST_RUN" not in os.environ
 os.environ.setdefault("CINFER_TEST_RUN", f"{os.getpid()}-{uuid.uuid4().hex[:8]}")
-_CACHE_ROOT = os.path.join(tempfile.gettempdir(), f"cinfer-test-cache-{os.environ['CINFER_TEST_RUN']}")
-if os.environ.get("CINFER_TEST_CACHE", "1") != "0":
+_CACHE_MODE = os.environ.get("CINFER_TEST_CACHE", "1")
+_SHARED_CACHES = os.path.join(os.path.dirname(os.path.abspath(__file__)), os.pardir, ".pytest_cache",
+                              "cinfer-programs")
+
+
+def _cache_root() -> str:
+    if _CACHE_MODE == "fresh":
+        return os.path.join(tempfile.gettempdir(), f"cinfer-test-cache-{os.environ['CINFER_TEST_RUN']}")
+    key = hashlib.sha256(programs._environment_key().encode()).hexdigest()[:16]
+    if _FIRST_PROCESS and os.path.isdir(_SHARED_CACHES):  # older sources' caches are never loaded again
+        for name in os.listdir(_SHARED_CACHES):
+            if name != key:
+                shutil.rmtree(os.path.join(_SHARED_CACHES, name), ignore_errors=True)
+    return os.path.normpath(os.path.join(_SHARED_CACHES, key))
+
+
+if _CACHE_MODE != "0":
+    _CACHE_ROOT = _cache_root()
     os.environ["CINFER_CACHE_DIR"] = _CACHE_ROOT
-    programs.enable_persistent_cache(_CACHE_ROOT)
+    if programs.enable_persistent_cache(_CACHE_ROOT) is None:  # a read-only checkout: a run's own cache
+        _CACHE_MODE = "fresh"
+        _CACHE_ROOT = _cache_root()
+        os.environ["CINFER_CACHE_DIR"] = _CACHE_ROOT
+        programs.enable_persistent_cache(_CACHE_ROOT)
 
 
 # A test still running after this long is hung (the longest, the slow calibration, takes
@@ -36,6 +64,25 @@ if os.environ.get("CINFER_TEST_CACHE", "1") != "0":
 # stacks cannot show), to stderr and to /tmp/cinfer-hang-PID.txt.  The test goes on
 # (an xdist worker that exits mid-test has its file rescheduled, over and over).
 HANG_AFTER_S = float(os.environ.get("CINFER_TEST_HANG_AFTER_S", 1500))
+
+
+def _expected_s(item) -> float:
+    mark = item.get_closest_marker("slow")
+    return float(mark.kwargs.get("expected_s", 0.0)) if mark is not None else 0.0
+
+
+def pytest_collection_modifyitems(config, items):
+    """Longest first: files by the sum of their tests' ``slow(expected_s=...)``, and
+    inside a file the longest test first (stable otherwise).  ``--dist loadfile`` hands
+    files out in this order and a worker takes more only when <= 2 of its tests are
+    left, so the slow calibration starts at once on one worker while the other works
+    through the rest; in collection order it once came last on a worker and the slow
+    run took the sum of both workers' files."""
+    per_file, first = {}, {}
+    for index, item in enumerate(items):
+        per_file[item.path] = per_file.get(item.path, 0.0) + _expected_s(item)
+        first.setdefault(item.path, index)
+    items.sort(key=lambda item: (-per_file[item.path], first[item.path], -_expected_s(item)))
 
 
 @pytest.hookimpl(hookwrapper=True)
@@ -97,7 +144,8 @@ def _report_hang(nodeid: str, config) -> None:
 
 
 def pytest_sessionfinish(session, exitstatus):
-    if not os.environ.get("PYTEST_XDIST_WORKER"):  # the controller (or a run without xdist) cleans up
+    # The controller (or a run without xdist) deletes a run's own cache; the shared one stays.
+    if _CACHE_MODE == "fresh" and not os.environ.get("PYTEST_XDIST_WORKER"):
         shutil.rmtree(_CACHE_ROOT, ignore_errors=True)
 
 

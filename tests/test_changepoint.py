@@ -64,7 +64,7 @@ def test_options_fail_with_one_line_errors(tmp_path, capsys):
     assert "invalid choice: 'pelt'" in capsys.readouterr().err
 
 
-@pytest.mark.slow
+@pytest.mark.slow(expected_s=410)
 def test_contiguous_study_meets_the_issue_goals():
     """Every contiguous task of the issue, seeds not used while developing (101, 102 were):
     median boundary error <= 0.1 s and the right model (or rejection, for carries) for
@@ -78,7 +78,7 @@ def test_contiguous_study_meets_the_issue_goals():
     assert result["accuracy"] >= 0.9, result
 
 
-@pytest.mark.slow
+@pytest.mark.slow(expected_s=115)
 @pytest.mark.xfail(reason="measured: 24/24 found both ways, but 2 extraneous segments kept with changepoints, "
                           "0 with force (benchmarks/results/changepoint.json); why force stays the default",
                    strict=False)

@@ -39,7 +39,7 @@ def test_new_models_recover_by_both_methods(name):
     assert set(errors) == {"wrench", "kinematic"}
 
 
-@pytest.mark.slow  # compiles all eleven models' selection programs: ~180 s cold on 2 cores
+@pytest.mark.slow(expected_s=30)  # compiles all eleven models' selection programs: ~180 s cold on 2 cores
 @pytest.mark.parametrize("name", NEW_MODELS)
 def test_selection_among_all_models_picks_new_model(name):
     demo, _ = demo_and_truth(name, seed=2, duration=3.33)

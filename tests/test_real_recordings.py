@@ -159,7 +159,7 @@ def _within_tolerance(name, truth, result):
 TEN_X = replace(synthetic.SyntheticConfig(duration=30.0), noise_scale=10.0)
 
 
-@pytest.mark.slow
+@pytest.mark.slow(expected_s=35)
 @pytest.mark.parametrize("name", BUILTIN_MODELS)
 def test_recovery_at_ten_times_the_noise(name):
     """10x the synthetic noise (3 mm, 3 deg, 0.5 N, 0.05 N m per axis, camera-tracking

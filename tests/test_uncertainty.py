@@ -47,7 +47,7 @@ def test_planar_uncertainty_keys_units_and_json(tmp_path):
     assert plot_fit(demo, res, tmp_path / "fit.png").stat().st_size > 10_000
 
 
-@pytest.mark.slow  # three more models' programs (compiled by test_fitting too, but not always first)
+@pytest.mark.slow(expected_s=25)  # three more models' programs (compiled by test_fitting too, but not always first)
 @pytest.mark.parametrize("name", ["point_on_line", "axial_relaxed", "screw"])
 def test_every_item_has_a_finite_standard_error(name):
     demo, truth = demo_and_truth(name, seed=11)
@@ -158,7 +158,7 @@ def test_calibration_fast():
     assert np.mean(covered) >= 0.7, covered
 
 
-@pytest.mark.slow  # a kinematic screw program of its own
+@pytest.mark.slow(expected_s=40)  # a kinematic screw program of its own
 def test_screw_axis_error_matches_its_standard_error():
     """The screw's axis was biased (off by 1.2-7x its standard error, covered in 2 of 10
     fits) while its helix phase was t_bar's along-axis part, a lever of 0.1-0.7 m that
@@ -175,7 +175,7 @@ def test_screw_axis_error_matches_its_standard_error():
     assert max(ratios) < 3.0 and sum(covered) >= 4, (ratios, covered)
 
 
-@pytest.mark.slow  # 216 fits: ~8 min on 2 cores (docs/results/uncertainty_calibration.json: 88.5 %)
+@pytest.mark.slow(expected_s=800)  # 216 fits: ~13 min on 2 cores (docs/results/uncertainty_calibration.json: 88.5 %)
 def test_calibration_over_200_fits(tmp_path):
     """>= 200 synthetic fits across models and sample counts: nominal 95 % regions cover
     the truth 85-99 % of the time (overall; measured per model in the report).
