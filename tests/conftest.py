@@ -59,7 +59,7 @@ if _CACHE_MODE != "0":
 
 
 # A test still running after this long is hung (the longest, the slow calibration, takes
-# ~10 min): pytest's faulthandler has printed its Python stacks at 20 min; at 25 min
+# 12-13 min here): pytest's faulthandler has printed its Python stacks at 20 min; at 25 min
 # gdb prints every thread's native stack (a wait inside XLA or LAPACK, which Python's
 # stacks cannot show), to stderr and to /tmp/cinfer-hang-PID.txt.  The test goes on
 # (an xdist worker that exits mid-test has its file rescheduled, over and over).

@@ -191,7 +191,7 @@ def test_calibration_over_200_fits(tmp_path):
 
     script = Path(__file__).parent.parent / "experiments" / "calibration.py"
     proc = run_watched([sys.executable, str(script), "--durations", "1.5", "4", "8", "--seeds", "9",
-                        "--out", str(tmp_path / "calib.json")], timeout_s=1800)
+                        "--out", str(tmp_path / "calib.json")], timeout_s=3600)  # 4.5x the 800 s measured
     assert proc.returncode == 0, proc.stderr[-5000:]
     out = json.loads((tmp_path / "calib.json").read_text())
     assert out["fits"] >= 200
