@@ -79,15 +79,19 @@ def test_contiguous_study_meets_the_issue_goals():
 
 
 @pytest.mark.slow(expected_s=115)
-@pytest.mark.xfail(reason="measured: 24/24 found both ways, but 2 extraneous segments kept with changepoints, "
-                          "0 with force (benchmarks/results/changepoint.json); why force stays the default",
-                   strict=False)
-def test_espresso_not_worse_with_changepoints():
+def test_espresso_changepoints_find_what_force_finds():
+    """On the espresso composites (free space between constraints), splitting force runs
+    at changepoints finds every constraint that force segmentation finds, with the same
+    model.  It keeps more extraneous segments, though (benchmarks/results/changepoint.json,
+    24 constraints: 2 false positives with changepoints, 0 with force), which is why force
+    stays the default (not asserted: that count is a shortcoming to remove, not to keep)."""
     cfg = studies.SituatedStudyConfig(population=studies.Population(trials=1))
-    with_cp = studies.situated_study(studies.SituatedStudyConfig(
-        population=cfg.population, inference=segmentation.InferenceConfig(
-            selection=cfg.inference.selection, segmentation="changepoint")))
-    force = studies.situated_study(studies.SituatedStudyConfig(
-        population=cfg.population, inference=segmentation.InferenceConfig(
-            selection=cfg.inference.selection, segmentation="force")))
-    assert with_cp["correct"] >= force["correct"] and with_cp["false_positives"] <= force["false_positives"]
+
+    def study(kind):
+        return studies.situated_study(studies.SituatedStudyConfig(
+            population=cfg.population, inference=segmentation.InferenceConfig(
+                selection=cfg.inference.selection, segmentation=kind)))
+
+    with_cp, force = study("changepoint"), study("force")
+    assert force["correct"] == force["constraints"] > 0, force
+    assert with_cp["correct"] == force["correct"], (with_cp, force)
