@@ -50,12 +50,11 @@ def _cache_root() -> str:
 
 if _CACHE_MODE != "0":
     _CACHE_ROOT = _cache_root()
-    os.environ["CINFER_CACHE_DIR"] = _CACHE_ROOT
     if programs.enable_persistent_cache(_CACHE_ROOT) is None:  # a read-only checkout: a run's own cache
         _CACHE_MODE = "fresh"
         _CACHE_ROOT = _cache_root()
-        os.environ["CINFER_CACHE_DIR"] = _CACHE_ROOT
         programs.enable_persistent_cache(_CACHE_ROOT)
+    os.environ["CINFER_CACHE_DIR"] = _CACHE_ROOT
 
 
 # A test still running after this long is hung (the longest, the slow calibration, takes
