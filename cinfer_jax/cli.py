@@ -619,5 +619,20 @@ def main(argv: list[str] | None = None) -> int:
         warnings.showwarning = old_showwarning
 
 
+def run() -> None:
+    """The ``cinfer`` command: :func:`main`, then exit without tearing the interpreter
+    down.  Freeing the compiled programs' executables at exit took 0.5-0.9 s of a warm
+    ``select`` (measured: ``programs.clear()`` and a collection 0.55 s), and nothing is
+    left to write by then (program caches and output files are written and closed
+    before :func:`main` returns)."""
+    code = main()
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except (BrokenPipeError, ValueError):  # stdout closed by the reader (``| head``)
+        code = code or 0
+    os._exit(code)
+
+
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    run()
