@@ -2,6 +2,7 @@
 each other without the force dropping."""
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -9,8 +10,10 @@ import pytest
 import cinfer_jax as cj
 from cinfer_jax import changepoint, cli, composite, fitting, segmentation, selection, solvers, studies
 
-FAST_FIT = fitting.FitConfig(restarts=2, irls_iterations=3, solver=solvers.LevenbergMarquardt(maxiter=15),
-                             uncertainty=False)  # as in test_inference: the same programs
+# Selection's own settings (one polished restart, no uncertainty) with less effort; the
+# same programs as in test_inference.
+FAST_FIT = replace(selection.selection_fit(), restarts=2, irls_iterations=3,
+                   solver=solvers.LevenbergMarquardt(maxiter=15))
 ESPRESSO = segmentation.InferenceConfig(selection=selection.SelectionConfig(
     models=composite.ESPRESSO_MODELS, methods=composite.ESPRESSO_METHODS, fit=FAST_FIT))
 

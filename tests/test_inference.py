@@ -1,6 +1,7 @@
 """Metrics, selection and segmentation (paper Sections VI and VII)."""
 
 import json
+from dataclasses import replace
 
 import jax.numpy as jnp
 import numpy as np
@@ -12,8 +13,10 @@ from cinfer_jax.models import BUILTIN_MODELS
 from conftest import demo_and_truth
 
 # Reduced fitting effort keeps the suite fast; the data-driven restart does most of the work.
-FAST_FIT = fitting.FitConfig(restarts=2, irls_iterations=3, solver=solvers.LevenbergMarquardt(maxiter=15),
-                             uncertainty=False)  # as selection runs it (SelectionConfig)
+# Selection's own settings (one polished restart, no uncertainty) with less effort; the
+# same programs as in test_changepoint and test_configs' tiny situated run.
+FAST_FIT = replace(selection.selection_fit(), restarts=2, irls_iterations=3,
+                   solver=solvers.LevenbergMarquardt(maxiter=15))
 FAST = selection.SelectionConfig(fit=FAST_FIT)
 ESPRESSO = segmentation.InferenceConfig(selection=selection.SelectionConfig(
     models=composite.ESPRESSO_MODELS, methods=composite.ESPRESSO_METHODS, fit=FAST_FIT))
