@@ -9,7 +9,7 @@
    ``cost_analysis`` flop count of the compiled step) against its measured time.
 2. The CLI as fresh processes (``cinfer fit`` planar, ``cinfer select`` all eight models,
    ``cinfer infer`` of the espresso composite): cold (empty caches in a temp dir) and
-   warm (the second run with the same cache).
+   warm (the median of the next three runs with the same cache).
 
 Writes ``benchmarks/results/latency.json``; the last line printed is
 ``RESULT fit_warm_s=.. select_warm_s=.. select_cold_s=.. infer_warm_s=.. trace_s=..``
@@ -107,6 +107,9 @@ def in_process(models):
     return rows
 
 
+WARM_RUNS = 3
+
+
 def cli(args, cache, cwd):
     env = dict(os.environ, CINFER_CACHE_DIR=str(cache), CINFER_QUIET="1")
     t0 = time.perf_counter()
@@ -131,8 +134,9 @@ def end_to_end(tmp: Path):
     for key, args in commands.items():
         cache = tmp / f"cache_{key}"
         cold = cli(args, cache, tmp)
-        warm = cli(args, cache, tmp)
-        out[key] = {"command": "cinfer " + " ".join(args), "cold_s": cold, "warm_s": warm}
+        warm_runs = [cli(args, cache, tmp) for _ in range(WARM_RUNS)]
+        warm = float(np.median(warm_runs))  # one run varies by ~1 s on a shared 2-core machine
+        out[key] = {"command": "cinfer " + " ".join(args), "cold_s": cold, "warm_s": warm, "warm_runs_s": warm_runs}
         print(f"cinfer {key:6s} cold {cold:6.1f} s  warm {warm:5.1f} s", flush=True)
     return out
 
