@@ -629,8 +629,8 @@ def run() -> None:
     try:
         sys.stdout.flush()
         sys.stderr.flush()
-    except (BrokenPipeError, ValueError):  # stdout closed by the reader (``| head``)
-        code = code or 0
+    except (BrokenPipeError, ValueError):  # stdout closed by its reader (``| head``): nothing to flush to
+        pass
     os._exit(code)
 
 

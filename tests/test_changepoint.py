@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import cinfer_jax as cj
-from cinfer_jax import changepoint, cli, composite, fitting, segmentation, selection, solvers, studies
+from cinfer_jax import changepoint, cli, composite, segmentation, selection, solvers, studies
 
 # Selection's own settings (one polished restart, no uncertainty) with less effort; the
 # same programs as in test_inference.

@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 
 import cinfer_jax as cj
-from cinfer_jax import cli, composite, fitting, metrics, segmentation, selection, solvers, synthetic
+from cinfer_jax import cli, composite, metrics, segmentation, selection, solvers, synthetic
 from cinfer_jax.models import BUILTIN_MODELS
 from conftest import demo_and_truth
 
-# Reduced fitting effort keeps the suite fast; the data-driven restart does most of the work.
-# Selection's own settings (one polished restart, no uncertainty) with less effort; the
-# same programs as in test_changepoint and test_configs' tiny situated run.
+# Selection's own settings (one polished restart, no uncertainty) with less fitting effort,
+# which keeps the suite fast (the data-driven restart does most of the work); the same
+# programs as in test_changepoint and test_configs' tiny situated run.
 FAST_FIT = replace(selection.selection_fit(), restarts=2, irls_iterations=3,
                    solver=solvers.LevenbergMarquardt(maxiter=15))
 FAST = selection.SelectionConfig(fit=FAST_FIT)
