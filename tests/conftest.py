@@ -22,11 +22,12 @@ import subprocess
 import tempfile
 import threading
 import uuid
+from dataclasses import replace
 
 import pytest
 
 import cinfer_jax  # noqa: F401  (enables float64 before any test builds arrays)
-from cinfer_jax import programs, synthetic
+from cinfer_jax import composite, programs, segmentation, selection, solvers, synthetic
 
 # Set by the first process of the run (the xdist controller, loaded before it starts
 # the workers, which inherit it).
@@ -146,6 +147,15 @@ def pytest_sessionfinish(session, exitstatus):
     # The controller (or a run without xdist) deletes a run's own cache; the shared one stays.
     if _CACHE_MODE == "fresh" and not os.environ.get("PYTEST_XDIST_WORKER"):
         shutil.rmtree(_CACHE_ROOT, ignore_errors=True)
+
+
+# Selection's own settings (one polished restart, no uncertainty) with less fitting effort,
+# which keeps the selection tests fast (the data-driven restart does most of the work);
+# test_configs' tiny situated run fits with the same programs as the espresso tests.
+FAST_FIT = replace(selection.selection_fit(), restarts=2, irls_iterations=3,
+                   solver=solvers.LevenbergMarquardt(maxiter=15))
+FAST_ESPRESSO = segmentation.InferenceConfig(selection=selection.SelectionConfig(
+    models=composite.ESPRESSO_MODELS, methods=composite.ESPRESSO_METHODS, fit=FAST_FIT))
 
 
 @functools.lru_cache(maxsize=None)

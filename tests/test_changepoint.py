@@ -2,20 +2,13 @@
 each other without the force dropping."""
 
 import json
-from dataclasses import replace
 
 import numpy as np
 import pytest
 
 import cinfer_jax as cj
-from cinfer_jax import changepoint, cli, composite, segmentation, selection, solvers, studies
-
-# Selection's own settings (one polished restart, no uncertainty) with less effort; the
-# same programs as in test_inference.
-FAST_FIT = replace(selection.selection_fit(), restarts=2, irls_iterations=3,
-                   solver=solvers.LevenbergMarquardt(maxiter=15))
-ESPRESSO = segmentation.InferenceConfig(selection=selection.SelectionConfig(
-    models=composite.ESPRESSO_MODELS, methods=composite.ESPRESSO_METHODS, fit=FAST_FIT))
+from cinfer_jax import changepoint, cli, composite, segmentation, studies
+from conftest import FAST_ESPRESSO
 
 
 def test_contiguous_composite_is_one_force_run_with_continuous_pose():
@@ -33,10 +26,10 @@ def test_slide_carry_drawer_found_inside_one_force_run():
     drawer pull, with the force on throughout.  Force thresholding sees one segment;
     changepoints must split it into the slide, the (rejected) carry and the drawer."""
     demo, spans = composite.contiguous_composite(composite.CONTIGUOUS_TASKS["slide_carry_drawer"], seed=5)
-    force_only = cj.infer(demo, config=ESPRESSO)  # "force" is the default (see segmentation.py)
+    force_only = cj.infer(demo, config=FAST_ESPRESSO)  # "force" is the default (see segmentation.py)
     assert force_only.segmentation == "force"
     assert len(force_only.segments) + len(force_only.rejected) == 1 and force_only.boundaries == []
-    inference = cj.infer(demo, config=ESPRESSO, segmentation="changepoint")
+    inference = cj.infer(demo, config=FAST_ESPRESSO, segmentation="changepoint")
     body = [s for s in spans if s.kind != "free"]
     edges = np.array(sorted({b.index for b in inference.boundaries}))
     for span in body[1:]:

@@ -1,25 +1,16 @@
 """Metrics, selection and segmentation (paper Sections VI and VII)."""
 
 import json
-from dataclasses import replace
 
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import cinfer_jax as cj
-from cinfer_jax import cli, composite, metrics, segmentation, selection, solvers, synthetic
+from cinfer_jax import cli, composite, metrics, segmentation, selection, synthetic
 from cinfer_jax.models import BUILTIN_MODELS
-from conftest import demo_and_truth
+from conftest import FAST_ESPRESSO, FAST_FIT, demo_and_truth
 
-# Selection's own settings (one polished restart, no uncertainty) with less fitting effort,
-# which keeps the suite fast (the data-driven restart does most of the work); the same
-# programs as in test_changepoint and test_configs' tiny situated run.
-FAST_FIT = replace(selection.selection_fit(), restarts=2, irls_iterations=3,
-                   solver=solvers.LevenbergMarquardt(maxiter=15))
 FAST = selection.SelectionConfig(fit=FAST_FIT)
-ESPRESSO = segmentation.InferenceConfig(selection=selection.SelectionConfig(
-    models=composite.ESPRESSO_MODELS, methods=composite.ESPRESSO_METHODS, fit=FAST_FIT))
 
 
 def _truth_metrics(name, demo, truth, offset=None):
@@ -115,7 +106,7 @@ def test_select_api_and_unknown_names():
 @pytest.mark.parametrize("seed", [0, 1])
 def test_end_to_end_espresso(seed):
     demo, spans = composite.espresso_task(seed)
-    inference = cj.infer(demo, config=ESPRESSO)
+    inference = cj.infer(demo, config=FAST_ESPRESSO)
     for span in [s for s in spans if s.kind == "constraint"]:
         ious = [segmentation.span_iou((s.start_index, s.end_index), (span.start_index, span.end_index)) for s in inference.segments]
         best = int(np.argmax(ious))
@@ -130,7 +121,7 @@ def test_no_constraint_gives_empty_segments():
     demo, spans = composite.composite([("carry", 2.0)], seed=3)
     still = cj.Demonstration.from_arrays(demo.time, demo.position, demo.quat, 0 * demo.force + np.random.default_rng(0).normal(scale=0.05, size=demo.force.shape),
                                          demo.moment)
-    assert cj.infer(still, config=ESPRESSO).segments == []
+    assert cj.infer(still, config=FAST_ESPRESSO).segments == []
 
 
 def test_threshold_from_noise():
