@@ -33,21 +33,23 @@ import jax
 import numpy as np
 
 import cinfer_jax as cj
-from cinfer_jax import composite, fitting, metrics, objectives, solvers, synthetic
+from cinfer_jax import composite, fitting, metrics, objectives, programs, solvers, synthetic
 from cinfer_jax.batch import stack_batches
 from jax.flatten_util import ravel_pytree
 
 HERE = Path(__file__).parent
 
 
-def split_program(fn, *args):
+def split_program(fn, *args, one_shot=None):
+    """Trace, lower, compile and run ``jit(fn)`` (``one_shot``: the package function
+    whose compiler options apply, see ``programs.one_shot``)."""
     jitted = jax.jit(fn)
     t0 = time.perf_counter()
     traced = jitted.trace(*args)
     t1 = time.perf_counter()
     lowered = traced.lower()
     t2 = time.perf_counter()
-    compiled = lowered.compile()
+    compiled = lowered.compile(compiler_options=programs.compiler_options(one_shot))
     t3 = time.perf_counter()
     jax.block_until_ready(compiled(*args))
     t4 = time.perf_counter()
@@ -94,14 +96,25 @@ def in_process(models):
         config = fitting.FitConfig()
         batch = stack_batches([demo])
         keys = fitting.seed_key(0)[None]
-        fit = split_program(functools.partial(fitting.fit_lanes, model, config), keys, batch)
-        result = fitting.fit_many([demo], name, config)[0]
-        alpha = jax.tree_util.tree_map(lambda x: np.asarray(x)[None], result.params)
-        met = split_program(functools.partial(metrics._constrained_metrics, model, metrics.MetricConfig()), alpha, batch)
+        # The three programs of a fit (guesses, the IRLS loop, the chosen fit's summary),
+        # then the metrics program that scores it.
+        starts_fn = functools.partial(fitting.starts_lanes, model, config.restarts, config.method.uses_wrench)
+        starts = split_program(starts_fn, keys, batch, one_shot=fitting.starts_lanes)
+        guesses = jax.jit(starts_fn)(keys, batch)
+        fit = split_program(functools.partial(fitting.fit_lanes, model, config), guesses, batch)
+        chosen = fitting.chosen_restarts(fitting.run_many(model, config, keys, batch), np.zeros(1, int))
+        summary = split_program(functools.partial(fitting._summaries, model, config.scales, config.method,
+                                                  fitting._robust_exponent(config), config.uncertainty),
+                                chosen.params, batch, chosen.weights, one_shot=fitting._summaries)
+        alpha = chosen.params
+        met = split_program(functools.partial(metrics._constrained_metrics, model, metrics.MetricConfig()), alpha, batch,
+                            one_shot=metrics._constrained_metrics)
         arith = lm_step_arithmetic(model, demo)
-        rows.append({"model": name, "fit": fit, "metrics": met, "lm_step": arith})
-        print(f"{name:18s} fit: trace {fit['trace_s']:.2f} lower {fit['lower_s']:.2f} compile {fit['compile_s']:.2f} "
-              f"run {fit['run_s']:.3f} s | metrics: trace {met['trace_s']:.2f} compile {met['compile_s']:.2f} "
+        rows.append({"model": name, "starts": starts, "fit": fit, "summary": summary, "metrics": met, "lm_step": arith})
+        print(f"{name:18s} starts: compile {starts['compile_s']:.2f} | fit: trace {fit['trace_s']:.2f} lower "
+              f"{fit['lower_s']:.2f} compile {fit['compile_s']:.2f} run {fit['run_s']:.3f} s | summary: trace "
+              f"{summary['trace_s']:.2f} compile {summary['compile_s']:.2f} run {summary['run_s']:.3f} s | "
+              f"metrics: trace {met['trace_s']:.2f} compile {met['compile_s']:.2f} "
               f"run {met['run_s']:.3f} s | LM step {arith['us_per_sample']:.2f} us/sample, "
               f"{arith['flops_per_sample']:.0f} flop/sample, {arith['gflops_per_s']:.2f} GFLOP/s", flush=True)
     return rows

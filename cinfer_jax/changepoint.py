@@ -164,6 +164,7 @@ class WindowCosts:
         return np.log1p(np.maximum(np.asarray(errors)[0, : end - start], 0.0))
 
 
+@programs.one_shot
 def _sample_errors(model, method, scales, alpha, batch):
     """(D, N) per-sample errors ``E_i`` of given constrained parameters (traceable)."""
     return jax.vmap(lambda a, b: combined_errors(model, method, a, b, scales))(alpha, batch)

@@ -21,7 +21,10 @@ converged.
   run in one IRLS loop (:func:`explore_and_polish_lanes`): a polished fit's samples are
   cut into explore-sized pieces, one lane each, whose normal equations the solver sums.
 * :func:`fit` is the user entry point: Demonstration in, :class:`FitResult` out, the best
-  restart chosen by the common robust loss (:func:`best_restarts`).  Programs come from :mod:`cinfer_jax.programs`
+  restart chosen by the common robust loss (:func:`best_restarts`); what a result
+  reports of it (errors, geometry, covariance) comes from a second, loop-free program
+  of the chosen fits only (:func:`chosen_summaries`), compiled for compile speed
+  (:func:`cinfer_jax.programs.one_shot`).  Programs come from :mod:`cinfer_jax.programs`
   (one per model and config; ``jax.jit`` keeps one executable per padded size).
 """
 
@@ -130,9 +133,6 @@ class IRLSResult(NamedTuple):
     status: jnp.ndarray  # () int32 solver status of the last minimisation
     num_steps: jnp.ndarray  # () solver iterations, summed over IRLS iterations
     robust_loss: jnp.ndarray  # () mean Cauchy loss log(1 + E_i) over the real samples
-    # Filled by fit_lanes (None elsewhere): what a FitResult reports, computed in the
-    # fitting program itself so a fit needs no second compiled program.
-    summary: tuple | None = None  # (K_error, W_error, geometry, quality (4,), covariances), see _summary
 
 
 jax.export.register_namedtuple_serialization(IRLSResult, serialized_name="cinfer_jax.IRLSResult")
@@ -393,9 +393,25 @@ def initial_guesses(model: ConstraintModel, key: jax.Array, stats: DataStats, re
     return guesses
 
 
-def fit_lanes(model: ConstraintModel, config: FitConfig, keys: jax.Array, batch: SampleBatch,
+@programs.one_shot
+def starts_lanes(model: ConstraintModel, restarts: int, use_wrench: bool, keys: jax.Array, batch: SampleBatch) -> dict:
+    """``keys (D,)``, ``batch (D, N, ...)`` -> raw initial guesses ``(D, restarts, ...)``
+    (:func:`initial_guesses` from each recording's :func:`~cinfer_jax.batch.data_stats`).
+
+    A program of its own, run once before the fitting program (:func:`fit_many_program`):
+    it holds no loop, so it compiles at optimisation level 0
+    (:func:`cinfer_jax.programs.one_shot`), and the random draws (threefry: ~0.6 s of XLA
+    compile wherever they appear) and statistics are compiled once per model, restart
+    count and shape, not once per fitting config.  Measured (planar, 10 s recording):
+    statistics and guesses compiled in 1.0 s inside the fitting program, 0.4 s here."""
+    stats = jax.vmap(lambda b: data_stats(b, use_wrench))(batch)
+    return jax.vmap(lambda k, st: initial_guesses(model, k, st, restarts))(keys, stats)
+
+
+def fit_lanes(model: ConstraintModel, config: FitConfig, guesses: dict, batch: SampleBatch,
               limits=None) -> IRLSResult:
-    """``keys (D,)``, ``batch (D, N, ...)`` -> :class:`IRLSResult` ``(D, R', ...)``.
+    """``guesses (D, R, ...)`` raw (:func:`starts_lanes`), ``batch (D, N, ...)`` ->
+    :class:`IRLSResult` ``(D, R', ...)``: the fitting program.
 
     ``R'`` is ``restarts``, or ``polish`` when the recordings explore on a subsample
     (:meth:`FitConfig.explores`): then every restart is fitted on ``explore_samples``
@@ -406,25 +422,18 @@ def fit_lanes(model: ConstraintModel, config: FitConfig, keys: jax.Array, batch:
     else in two.  ``limits``: see :func:`irls_lanes`.
     """
     programs.traced("fit_lanes")
-    use_wrench = config.method.uses_wrench
-    stats = jax.vmap(lambda b: data_stats(b, use_wrench))(batch)
-    guesses = jax.vmap(lambda k, st: initial_guesses(model, k, st, config.restarts))(keys, stats)
     if not config.explores(int(batch.mask.shape[-1])):
-        result = irls_lanes(model, config, guesses, batch, lanes_recordings_restarts, limits)
-    elif hasattr(config.solver, "evaluate"):
-        result = explore_and_polish_lanes(model, config, guesses, batch, limits)
-    else:  # a solver whose steps cannot be summed over pieces: two loops
-        sub = jax.vmap(lambda b: subsample(b, config.explore_samples))(batch)
-        explored = irls_lanes(model, config, guesses, sub, lanes_recordings_restarts, limits)
-        best = jnp.argsort(jnp.where(jnp.isfinite(explored.robust_loss), explored.robust_loss, jnp.inf), axis=1)
-        best = best[:, : config.polish]
-        starts = jax.tree_util.tree_map(
-            lambda p: jnp.take_along_axis(p, best.reshape(best.shape + (1,) * (p.ndim - 2)), axis=1), explored.params)
-        result = irls_lanes(model, config, starts, batch, lanes_recordings_restarts, limits)
-    summary = lanes_recordings_restarts(functools.partial(_summary, model, config.scales, config.method,
-                                                          _robust_exponent(config), config.uncertainty))(
-        result.params, batch, result.weights)
-    return result._replace(summary=summary)
+        return irls_lanes(model, config, guesses, batch, lanes_recordings_restarts, limits)
+    if hasattr(config.solver, "evaluate"):
+        return explore_and_polish_lanes(model, config, guesses, batch, limits)
+    # A solver whose steps cannot be summed over pieces: two loops.
+    sub = jax.vmap(lambda b: subsample(b, config.explore_samples))(batch)
+    explored = irls_lanes(model, config, guesses, sub, lanes_recordings_restarts, limits)
+    best = jnp.argsort(jnp.where(jnp.isfinite(explored.robust_loss), explored.robust_loss, jnp.inf), axis=1)
+    best = best[:, : config.polish]
+    starts = jax.tree_util.tree_map(
+        lambda p: jnp.take_along_axis(p, best.reshape(best.shape + (1,) * (p.ndim - 2)), axis=1), explored.params)
+    return irls_lanes(model, config, starts, batch, lanes_recordings_restarts, limits)
 
 
 def _fit_many_sharded(model: ConstraintModel, config: FitConfig, devices: tuple):
@@ -445,34 +454,41 @@ def _fit_many_sharded(model: ConstraintModel, config: FitConfig, devices: tuple)
     return program
 
 
-class WithLimits(NamedTuple):
-    """A compiled program called with its iteration limits appended to the arguments
-    (:meth:`FitConfig.program_config`); ``lower``/``trace`` likewise."""
+class FitProgram(NamedTuple):
+    """``(keys (D,), batches (D, N, ...)) -> IRLSResult (D, R', ...)``: the guesses program
+    (:func:`starts_lanes`), then the fitting program (:func:`fit_lanes`) called with its
+    iteration limits (:meth:`FitConfig.program_config`); ``lower``/``trace`` are the
+    fitting program's."""
 
+    starts: Callable
     program: Callable
     limits: np.ndarray
 
-    def __call__(self, *args):
-        return self.program(*args, self.limits)
+    def __call__(self, keys, batch):
+        return self.program(self.starts(keys, batch), batch, self.limits)
 
-    def lower(self, *args):
-        return self.program.lower(*args, self.limits)
+    def _guesses(self, keys, batch):
+        return jax.eval_shape(self.starts.jitted, keys, batch)  # shapes only: nothing compiled
 
-    def trace(self, *args):
-        return self.program.trace(*args, self.limits)
+    def lower(self, keys, batch):
+        return self.program.lower(self._guesses(keys, batch), batch, self.limits)
+
+    def trace(self, keys, batch):
+        return self.program.trace(self._guesses(keys, batch), batch, self.limits)
 
     def _cache_size(self) -> int:
         return self.program._cache_size()
 
 
-def fit_many_program(model: ConstraintModel, config: FitConfig, devices: tuple = ()) -> WithLimits:
+def fit_many_program(model: ConstraintModel, config: FitConfig, devices: tuple = ()) -> FitProgram:
     """Jitted ``(keys (D,), batches (D, N, ...)) -> IRLSResult (D, R', ...)``; with two or
-    more ``devices`` the recording axis is sharded across them.  One compiled program
-    serves every iteration limit (:meth:`FitConfig.program_config`)."""
+    more ``devices`` the recording axis of the fitting program is sharded across them.
+    One compiled program serves every iteration limit (:meth:`FitConfig.program_config`)."""
     static, limits = config.program_config()
+    starts = programs.get(starts_lanes, model, config.restarts, config.method.uses_wrench)
     if len(devices) >= 2:
-        return WithLimits(_fit_many_sharded(model, static, tuple(devices)), limits)
-    return WithLimits(programs.get(fit_lanes, model, static), limits)
+        return FitProgram(starts, _fit_many_sharded(model, static, tuple(devices)), limits)
+    return FitProgram(starts, programs.get(fit_lanes, model, static), limits)
 
 
 def _given_restarts(model, config, guesses, batch):
@@ -586,10 +602,18 @@ def _robust_exponent(config: FitConfig) -> float | None:
     return float(config.irls_exponent) if config.irls_iterations > 1 else None
 
 
+@programs.one_shot
 def _summaries(model: ConstraintModel, scales: ObjectiveScales, method: Method, exponent, uncertain, alpha, batch,
                weights):
     """:func:`_summary` of many chosen fits ``(D, ...)`` in one program (eager geometry on
-    the host would compile one tiny program per operation)."""
+    the host would compile one tiny program per operation).
+
+    A program of its own, not a part of the fitting program: it runs once per call (no
+    loop), so XLA compiles it at optimisation level 0 (:func:`cinfer_jax.programs.one_shot`),
+    and it holds only the chosen fit of each recording.  Measured (10 s recording,
+    default config, cold, in process): ``fit_many`` of planar 9.8 -> 8.2 s (CPU 13.5 ->
+    10.6 s), prismatic 14.7 -> 11.9 s; inside the fitting program the summary with its
+    covariance was a third of XLA's compile time."""
     return jax.vmap(functools.partial(_summary, model, scales, method, exponent, uncertain))(alpha, batch, weights)
 
 
@@ -639,18 +663,21 @@ def chosen_restarts(tree, best, xp=np):
     return jax.tree_util.tree_map(lambda x: xp.asarray(x)[rows, best], tree)
 
 
+def chosen_summaries(model: ConstraintModel, config: FitConfig, batch: SampleBatch, chosen: IRLSResult) -> tuple:
+    """``(K_error, W_error, geometry, quality (D, 4), covariances or None)`` (numpy, leading
+    axis D) of one chosen fit per recording (``chosen``: :func:`chosen_restarts` of a
+    call's results), see :func:`_summary`."""
+    return _to_numpy(programs.get(_summaries, model, config.scales, config.method, _robust_exponent(config),
+                                  config.uncertainty)(chosen.params, batch, chosen.weights))
+
+
 def make_results(model: ConstraintModel, config: FitConfig, batch: SampleBatch, results: IRLSResult,
                  num_samples) -> list[FitResult]:
     """Pick each recording's best restart and assemble :class:`FitResult` s (the paper's
     error terms and the geometry of all of them in one batched call)."""
     best = best_restarts(results)
     chosen = chosen_restarts(results, best)
-    if chosen.summary is not None:  # computed by the fitting program
-        kin, wre, geometry, quality, cov = chosen.summary
-    else:
-        kin, wre, geometry, quality, cov = _to_numpy(
-            programs.get(_summaries, model, config.scales, config.method, _robust_exponent(config),
-                         config.uncertainty)(chosen.params, batch, chosen.weights))
+    kin, wre, geometry, quality, cov = chosen_summaries(model, config, batch, chosen)
     noise_rows = np.asarray(batch.noise)[:, 0]
     values = np.asarray(results.objective)
     out = []
@@ -731,7 +758,7 @@ DEFAULT_MAX_LANE_SAMPLES = 2**17
 
 
 def run_many(model: ConstraintModel, config: FitConfig, keys: jax.Array, batch: SampleBatch, *,
-             max_lane_samples: int = DEFAULT_MAX_LANE_SAMPLES, devices=None, program=None) -> IRLSResult:
+             max_lane_samples: int = DEFAULT_MAX_LANE_SAMPLES, devices=None) -> IRLSResult:
     """``keys (D,)``, ``batch (D, N, ...)`` -> :class:`IRLSResult` ``(D, R', ...)`` (see
     :func:`fit_lanes` for ``R'``).
 
@@ -741,9 +768,6 @@ def run_many(model: ConstraintModel, config: FitConfig, keys: jax.Array, batch: 
     host devices forced by ``XLA_FLAGS=--xla_force_host_platform_device_count=k``) each
     chunk's recording axis is sharded across them; lanes are independent, so the
     result does not depend on the device count.
-
-    ``program``: a jitted ``(keys, batch) -> pytree with leading axis D`` to run instead
-    of :func:`fit_many_program` (e.g. a fit followed by its scoring), unsharded.
     """
     devices = list(jax.devices()) if devices is None else list(devices)
     total = int(keys.shape[0])
@@ -751,10 +775,7 @@ def run_many(model: ConstraintModel, config: FitConfig, keys: jax.Array, batch: 
     chunk = max(1, max_lane_samples // (samples * config.restarts))
     chunk = min(chunk, total)
     chunk = -(-chunk // len(devices)) * len(devices)  # a multiple of the device count
-    if program is not None:
-        devices = devices[:1]
-    else:
-        program = fit_many_program(model, config, tuple(devices) if len(devices) > 1 else ())
+    program = fit_many_program(model, config, tuple(devices) if len(devices) > 1 else ())
     pieces = []
     for start in range(0, total, chunk):
         idx = np.arange(start, start + chunk)

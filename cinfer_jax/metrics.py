@@ -161,5 +161,6 @@ def _metrics_of(model, demos, params, config) -> list[SampleMetrics]:
     return [SampleMetrics(*(np.asarray(x)[i, : len(d)] for x in out)) for i, d in enumerate(demos)]
 
 
+@programs.one_shot
 def _constrained_metrics(model, config, alpha, batch):
     return batch_metrics(model, config, jax.vmap(model.constrain)(alpha), batch)

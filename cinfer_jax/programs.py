@@ -19,6 +19,10 @@ executable), so before each new executable the process's map count is read and, 
 and JAX's); programs in use are rebuilt on their next call, from the persistent cache
 when it is on.  :func:`clear` drops everything at any time.
 
+**Compiled for what they do.**  A program that runs once per call (initial guesses, a
+fit's summary and covariance, metrics: functions marked :func:`one_shot`) compiles at
+XLA's backend optimisation level 0; loops (IRLS, the solvers) at the default level.
+
 **Across processes** (:func:`enable_persistent_cache`, on in the CLI): JAX's persistent
 compilation cache skips only XLA compilation; tracing and lowering (seconds per program
 on CPU) would still be paid by every process.  So each traced and lowered program is
@@ -83,6 +87,7 @@ class Program:
         self._jit_options = jit_options
         self.jitted = jax.jit(functools.partial(fn, *static), **jit_options)
         self._key = _static_key(fn, static) if not jit_options else None
+        self.compiler_options = compiler_options(fn)
         self._ready: dict = {}  # signature -> compiled executable
 
     def __call__(self, *args):
@@ -110,7 +115,7 @@ class Program:
             lowered = program.lower(*args)
         with _COMPILE_LOCK:
             _guard_maps(keep=self)
-            compiled = lowered.compile()
+            compiled = lowered.compile(compiler_options=self.compiler_options)
             out = compiled(*args)  # dispatched here (asynchronous), as before
         if save is not None:
             save()
@@ -164,6 +169,28 @@ class Program:
                 pass  # a read-only cache still works in memory
 
         return jax.jit(exported.call), save
+
+
+ONE_SHOT_OPTIONS = {"xla_backend_optimization_level": 0}
+
+
+def one_shot(fn: Callable) -> Callable:
+    """Mark ``fn`` as a program that runs once per call, never in a loop (guesses, a
+    fit's summary, metrics): XLA compiles its programs at backend (LLVM) optimisation
+    level 0.  Why: those programs run for milliseconds but were more than half of the
+    fitting programs' compile time.  Measured (planar, 10 s recording, one process):
+    the metrics program compiles in 0.47 s instead of 1.48 s and runs in 53 ms instead
+    of 15 ms; the summary with its covariance 1.19 s instead of 1.98 s (8 -> 15 ms);
+    the IRLS loop, run ~100 times per fit, stays at the default level (at level 0 it ran
+    3.4x slower).  Results agree to ~1e-8 relative or better (same operations, other
+    machine code)."""
+    fn._cinfer_compiler_options = dict(ONE_SHOT_OPTIONS)
+    return fn
+
+
+def compiler_options(fn: Callable | None) -> dict | None:
+    """The XLA options ``fn``'s programs compile with (``None``: XLA's defaults)."""
+    return getattr(fn, "_cinfer_compiler_options", None)
 
 
 def get(fn: Callable, *static, **jit_options) -> Program:

@@ -40,11 +40,10 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-import jax.numpy as jnp
 
 from cinfer_jax import programs, progress
 from cinfer_jax.data import Demonstration
-from cinfer_jax.fitting import (FitConfig, FitResult, WithLimits, best_restarts, chosen_restarts, fit_lanes,
+from cinfer_jax.fitting import (FitConfig, FitResult, best_restarts, chosen_restarts,
                                 make_results, prepare_many, run_many)
 from cinfer_jax.metrics import MetricConfig, SampleMetrics, batch_metrics
 from cinfer_jax.models import BUILTIN_MODELS
@@ -472,12 +471,10 @@ POSE_ONLY_BIC_NOTE = ("pose-only recording (no wrench, or an all-zero wrench): f
                       "the kinematic-only BIC")
 
 
-def _fit_and_score_lanes(model, fit_config: FitConfig, metric_config: MetricConfig, keys, batch, limits):
-    """:func:`cinfer_jax.fitting.fit_lanes` and the per-sample metrics of each recording's
-    chosen restart, in one program (one compiled program per candidate, not two)."""
-    result = fit_lanes(model, fit_config, keys, batch, limits)
-    alpha = chosen_restarts(result.params, best_restarts(result, xp=jnp), xp=jnp)
-    return result, batch_metrics(model, metric_config, alpha, batch)
+@programs.one_shot
+def _chosen_metrics(model, metric_config: MetricConfig, alpha, batch):
+    """The per-sample metrics of each recording's chosen fit ``alpha (D, ...)``."""
+    return batch_metrics(model, metric_config, alpha, batch)
 
 
 def fit_and_score(demos: Sequence[Demonstration], model: str, fit_config: FitConfig, metric_config: MetricConfig,
@@ -485,9 +482,9 @@ def fit_and_score(demos: Sequence[Demonstration], model: str, fit_config: FitCon
     """:func:`cinfer_jax.fitting.fit_many` of one candidate and its per-sample metrics
     (:mod:`cinfer_jax.metrics`) for every recording."""
     model, fit_config, batch, keys = prepare_many(demos, model, fit_config, seed=seed)
-    static, limits = fit_config.program_config()
-    program = WithLimits(programs.get(_fit_and_score_lanes, model, static, metric_config), limits)
-    results, scored = run_many(model, fit_config, keys, batch, program=program)
+    results = run_many(model, fit_config, keys, batch)
+    alpha = chosen_restarts(results.params, best_restarts(results))
+    scored = programs.get(_chosen_metrics, model, metric_config)(alpha, batch)
     sizes = [len(d) for d in demos]
     fits = make_results(model, fit_config, batch, results, sizes)
     return fits, [SampleMetrics(*(np.asarray(x)[i, :n] for x in scored)) for i, n in enumerate(sizes)]

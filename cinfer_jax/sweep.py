@@ -26,7 +26,8 @@ import numpy as np
 from cinfer_jax import programs
 from cinfer_jax import progress as progress_lines
 from cinfer_jax.data import Demonstration
-from cinfer_jax.fitting import FitConfig, best_restarts, bucket_size, run_many, stack_batches
+from cinfer_jax.fitting import (FitConfig, best_restarts, bucket_size, chosen_restarts, chosen_summaries, run_many,
+                                stack_batches)
 from cinfer_jax.geometry import safe_norm
 from cinfer_jax.metrics import MetricConfig, closest_poses
 from cinfer_jax.models.base import ConstraintModel, get_model
@@ -136,32 +137,36 @@ def fit_vs_samples(model: str | ConstraintModel, recordings: Sequence[Recording]
             windows = draw_windows(lengths, n, config.windows, config.seed)
             demos = [recordings[i].demo[s:s + n] for i, s in windows]
             keys = jax.random.split(jax.random.fold_in(jax.random.PRNGKey(config.seed), n), len(demos))
-            out = run_many(model, fit_config, keys, stack_batches(demos, pad_to=sweep_padding(n)))
+            batch = stack_batches(demos, pad_to=sweep_padding(n))
+            out = run_many(model, fit_config, keys, batch)
             best = best_restarts(out)
-            alpha = jax.tree_util.tree_map(lambda x: x[np.arange(len(demos)), best], out.params)
+            chosen = chosen_restarts(out, best)
+            alpha = chosen.params
+            summary = chosen_summaries(model, fit_config, batch, chosen) if fit_config.uncertainty else None
             refs = stack_batches([references[i] for i, _ in windows], pad_to=ref_size)
             errors = np.asarray(programs.get(mean_position_errors, model, config.metric)(alpha, refs))
             for w, ((rec, start), err) in enumerate(zip(windows, errors)):
                 rows.append({"model": model.name, "method": method, "n_samples": n, "window": w, "recording": rec,
                              "start": start, "error_m": float(err),
                              "objective": float(out.objective[w, best[w]]), "status": int(out.status[w, best[w]]),
-                             **_uncertainty_columns(model, out, w, int(best[w]), recordings[rec].truth)})
+                             **_uncertainty_columns(model, summary, w, recordings[rec].truth)})
             if progress:
                 progress(f"{model.name} {method}: N={n} mean error {1e3 * float(np.mean(errors)):.2f} mm "
                          f"over {len(demos)} windows")
     return rows
 
 
-def _uncertainty_columns(model: ConstraintModel, out, w: int, b: int, truth: dict | None) -> dict:
+def _uncertainty_columns(model: ConstraintModel, summary, w: int, truth: dict | None) -> dict:
     """``se_*`` (predicted standard errors), ``unidentified`` and, with a truth, ``err_*``
-    of window ``w``'s chosen restart ``b`` (the covariances come from the fit program)."""
+    of window ``w``'s chosen fit (``summary``: :func:`cinfer_jax.fitting.chosen_summaries`
+    of the windows, or ``None`` without uncertainty)."""
     from cinfer_jax import evaluation, uncertainty  # noqa: PLC0415
 
-    if out.summary is None or out.summary[4] is None:
+    if summary is None or summary[4] is None:
         return {}
-    _, _, geometry, _, cov = out.summary
-    geometry = {k: np.asarray(v)[w, b] for k, v in geometry.items()}
-    cov = jax.tree_util.tree_map(lambda x: np.asarray(x)[w, b], cov)
+    _, _, geometry, _, cov = summary
+    geometry = {k: np.asarray(v)[w] for k, v in geometry.items()}
+    cov = jax.tree_util.tree_map(lambda x: np.asarray(x)[w], cov)
     se = uncertainty.standard_errors(model, geometry, cov["geometry"], cov["weak"])
     cols = {f"se_{k}": v for k, v in se.items() if k != "unidentified"}
     cols["unidentified"] = ",".join(se["unidentified"])

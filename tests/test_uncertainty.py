@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import cinfer_jax as cj
-from cinfer_jax import evaluation, fitting, synthetic, uncertainty
+from cinfer_jax import evaluation, fitting, programs, synthetic, uncertainty
 from conftest import demo_and_truth
 
 CONFIG = {"restarts": 4, "irls_iterations": 5}
@@ -122,7 +122,8 @@ def test_jacobi_eigh_matches_lapack_and_leaves_no_lapack_call_in_the_fit():
     """``linalg.symmetric_eigh`` (which replaced batched LAPACK ``eigh``/``svd`` in the
     fitting programs: two of them at once deadlocked XLA's 2-worker pool) agrees with
     LAPACK to double precision on random, rank-deficient and 1e-12..1e3 graded matrices,
-    and the fitting program holds no custom call at all."""
+    and neither the fitting program nor the summary program (the covariance) holds a
+    custom call at all."""
     import jax  # noqa: PLC0415
     import jax.numpy as jnp  # noqa: PLC0415
 
@@ -145,6 +146,11 @@ def test_jacobi_eigh_matches_lapack_and_leaves_no_lapack_call_in_the_fit():
     model, config, batch, keys = fitting.prepare_many([demo], "planar", cj.FitConfig(**CONFIG))
     text = fitting.fit_many_program(model, config).lower(keys, batch).as_text()
     assert "custom_call" not in text
+    chosen = fitting.chosen_restarts(fitting.run_many(model, config, keys, batch), np.zeros(1, int))
+    summary = programs.get(fitting._summaries, model, config.scales, config.method,
+                           fitting._robust_exponent(config), config.uncertainty)
+    assert summary(chosen.params, batch, chosen.weights)[4] is not None  # the covariance is in it
+    assert "custom_call" not in summary.lower(chosen.params, batch, chosen.weights).as_text()
 
 
 def test_calibration_fast():
