@@ -603,8 +603,8 @@ def _robust_exponent(config: FitConfig) -> float | None:
 
 
 @programs.one_shot
-def _summaries(model: ConstraintModel, scales: ObjectiveScales, method: Method, exponent, uncertain, alpha, batch,
-               weights):
+def summaries(model: ConstraintModel, scales: ObjectiveScales, method: Method, exponent, uncertain, alpha, batch,
+              weights):
     """:func:`_summary` of many chosen fits ``(D, ...)`` in one program (eager geometry on
     the host would compile one tiny program per operation).
 
@@ -663,21 +663,28 @@ def chosen_restarts(tree, best, xp=np):
     return jax.tree_util.tree_map(lambda x: xp.asarray(x)[rows, best], tree)
 
 
+def summary_static(config: FitConfig) -> tuple:
+    """The static values :func:`summaries` takes after the model: ``(scales, method,
+    IRLS exponent or None, uncertainty)``."""
+    return config.scales, config.method, _robust_exponent(config), config.uncertainty
+
+
 def chosen_summaries(model: ConstraintModel, config: FitConfig, batch: SampleBatch, chosen: IRLSResult) -> tuple:
     """``(K_error, W_error, geometry, quality (D, 4), covariances or None)`` (numpy, leading
     axis D) of one chosen fit per recording (``chosen``: :func:`chosen_restarts` of a
     call's results), see :func:`_summary`."""
-    return _to_numpy(programs.get(_summaries, model, config.scales, config.method, _robust_exponent(config),
-                                  config.uncertainty)(chosen.params, batch, chosen.weights))
+    return _to_numpy(programs.get(summaries, model, *summary_static(config))(chosen.params, batch, chosen.weights))
 
 
 def make_results(model: ConstraintModel, config: FitConfig, batch: SampleBatch, results: IRLSResult,
-                 num_samples) -> list[FitResult]:
+                 num_samples, summary: tuple | None = None) -> list[FitResult]:
     """Pick each recording's best restart and assemble :class:`FitResult` s (the paper's
-    error terms and the geometry of all of them in one batched call)."""
+    error terms and the geometry of all of them in one batched call).  ``summary``:
+    :func:`chosen_summaries` of these results when the caller has computed it already
+    (in a program of its own)."""
     best = best_restarts(results)
     chosen = chosen_restarts(results, best)
-    kin, wre, geometry, quality, cov = chosen_summaries(model, config, batch, chosen)
+    kin, wre, geometry, quality, cov = summary or chosen_summaries(model, config, batch, chosen)
     noise_rows = np.asarray(batch.noise)[:, 0]
     values = np.asarray(results.objective)
     out = []

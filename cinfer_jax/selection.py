@@ -38,13 +38,14 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 from typing import Mapping, Sequence
 
+import jax
 import numpy as np
 
 
 from cinfer_jax import programs, progress
 from cinfer_jax.data import Demonstration
-from cinfer_jax.fitting import (FitConfig, FitResult, best_restarts, chosen_restarts,
-                                make_results, prepare_many, run_many)
+from cinfer_jax.fitting import (FitConfig, FitResult, best_restarts, chosen_restarts, make_results, prepare_many,
+                                run_many, summaries, summary_static)
 from cinfer_jax.metrics import MetricConfig, SampleMetrics, batch_metrics
 from cinfer_jax.models import BUILTIN_MODELS
 from cinfer_jax.models.base import get_model
@@ -472,22 +473,27 @@ POSE_ONLY_BIC_NOTE = ("pose-only recording (no wrench, or an all-zero wrench): f
 
 
 @programs.one_shot
-def _chosen_metrics(model, metric_config: MetricConfig, alpha, batch):
-    """The per-sample metrics of each recording's chosen fit ``alpha (D, ...)``."""
-    return batch_metrics(model, metric_config, alpha, batch)
+def _summaries_and_metrics(model, scales, method, exponent, uncertain, metric_config: MetricConfig, alpha, batch,
+                           weights):
+    """The summaries (:func:`cinfer_jax.fitting.chosen_summaries`) and per-sample metrics of
+    each recording's chosen fit ``alpha (D, ...)``, in one loop-free program."""
+    return (summaries(model, scales, method, exponent, uncertain, alpha, batch, weights),
+            batch_metrics(model, metric_config, alpha, batch))
 
 
 def fit_and_score(demos: Sequence[Demonstration], model: str, fit_config: FitConfig, metric_config: MetricConfig,
                   seed: int = 0) -> tuple[list[FitResult], list[SampleMetrics]]:
     """:func:`cinfer_jax.fitting.fit_many` of one candidate and its per-sample metrics
-    (:mod:`cinfer_jax.metrics`) for every recording."""
+    (:mod:`cinfer_jax.metrics`) for every recording: three programs per candidate, the
+    guesses, the fit and (:func:`_summaries_and_metrics`) what is reported of it."""
     model, fit_config, batch, keys = prepare_many(demos, model, fit_config, seed=seed)
     results = run_many(model, fit_config, keys, batch)
-    alpha = chosen_restarts(results.params, best_restarts(results))
-    scored = programs.get(_chosen_metrics, model, metric_config)(alpha, batch)
+    chosen = chosen_restarts(results, best_restarts(results))
+    summary, scored = (jax.tree_util.tree_map(np.asarray, out) for out in programs.get(
+        _summaries_and_metrics, model, *summary_static(fit_config), metric_config)(chosen.params, batch, chosen.weights))
     sizes = [len(d) for d in demos]
-    fits = make_results(model, fit_config, batch, results, sizes)
-    return fits, [SampleMetrics(*(np.asarray(x)[i, :n] for x in scored)) for i, n in enumerate(sizes)]
+    fits = make_results(model, fit_config, batch, results, sizes, summary=summary)
+    return fits, [SampleMetrics(*(x[i, :n] for x in scored)) for i, n in enumerate(sizes)]
 
 
 def select_many(demos: Sequence[Demonstration], models: Sequence[str] | None = None, selector: str = "combined",

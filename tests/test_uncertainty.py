@@ -147,7 +147,7 @@ def test_jacobi_eigh_matches_lapack_and_leaves_no_lapack_call_in_the_fit():
     text = fitting.fit_many_program(model, config).lower(keys, batch).as_text()
     assert "custom_call" not in text
     chosen = fitting.chosen_restarts(fitting.run_many(model, config, keys, batch), np.zeros(1, int))
-    summary = programs.get(fitting._summaries, model, config.scales, config.method,
+    summary = programs.get(fitting.summaries, model, config.scales, config.method,
                            fitting._robust_exponent(config), config.uncertainty)
     assert summary(chosen.params, batch, chosen.weights)[4] is not None  # the covariance is in it
     assert "custom_call" not in summary.lower(chosen.params, batch, chosen.weights).as_text()
