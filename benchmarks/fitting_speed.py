@@ -42,7 +42,7 @@ import scipy.optimize
 from jax.flatten_util import ravel_pytree
 
 import cinfer_jax as cj
-from cinfer_jax import fitting, objectives, synthetic
+from cinfer_jax import fitting, objectives, programs, synthetic
 from cinfer_jax.evaluation import summarize_errors
 
 HERE = Path(__file__).parent
@@ -166,9 +166,11 @@ def main():
             keys = jax.random.split(jax.random.PRNGKey(n), n_windows)
             lanes = n_windows * restarts
 
-            # (d) batched: compile, then time one call of all windows x restarts.
+            # (d) batched: compile (its two programs: the guesses, then the fit), then time
+            # one call of all windows x restarts.
             program = fitting.fit_many_program(model, config)
             t0 = time.perf_counter()
+            program.starts.lower(keys, batch).compile(compiler_options=programs.compiler_options(fitting.starts_lanes))
             compiled = program.lower(keys, batch).compile()
             compile_d = time.perf_counter() - t0
             memory = compiled.memory_analysis()

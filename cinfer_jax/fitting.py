@@ -610,10 +610,11 @@ def summaries(model: ConstraintModel, scales: ObjectiveScales, method: Method, e
 
     A program of its own, not a part of the fitting program: it runs once per call (no
     loop), so XLA compiles it at optimisation level 0 (:func:`cinfer_jax.programs.one_shot`),
-    and it holds only the chosen fit of each recording.  Measured (10 s recording,
-    default config, cold, in process): ``fit_many`` of planar 9.8 -> 8.2 s (CPU 13.5 ->
-    10.6 s), prismatic 14.7 -> 11.9 s; inside the fitting program the summary with its
-    covariance was a third of XLA's compile time."""
+    and it holds only the chosen fit of each recording.  Inside the fitting program the
+    summary with its covariance was a third of XLA's compile time.  Measured (10 s
+    recording, default config, cold, in process), with :func:`starts_lanes` split off
+    too: ``fit_many`` of planar 11.0 -> 7.6 s (CPU 15.1 -> 9.5 s), prismatic 14.3 ->
+    9.9 s (CPU 19.3 -> 12.6 s); a second call takes as long as before."""
     return jax.vmap(functools.partial(_summary, model, scales, method, exponent, uncertain))(alpha, batch, weights)
 
 
@@ -684,7 +685,9 @@ def make_results(model: ConstraintModel, config: FitConfig, batch: SampleBatch, 
     (in a program of its own)."""
     best = best_restarts(results)
     chosen = chosen_restarts(results, best)
-    kin, wre, geometry, quality, cov = summary or chosen_summaries(model, config, batch, chosen)
+    if summary is None:
+        summary = chosen_summaries(model, config, batch, chosen)
+    kin, wre, geometry, quality, cov = summary
     noise_rows = np.asarray(batch.noise)[:, 0]
     values = np.asarray(results.objective)
     out = []

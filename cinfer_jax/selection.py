@@ -41,7 +41,6 @@ from typing import Mapping, Sequence
 import jax
 import numpy as np
 
-
 from cinfer_jax import programs, progress
 from cinfer_jax.data import Demonstration
 from cinfer_jax.fitting import (FitConfig, FitResult, best_restarts, chosen_restarts, make_results, prepare_many,
