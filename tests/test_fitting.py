@@ -1,6 +1,9 @@
 """Fitting: recovery of every model by both methods, IRLS robustness, batched restarts,
 a user-defined ninth model, and clear errors."""
 
+import functools
+from dataclasses import replace
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -250,6 +253,31 @@ def test_no_recompilation_within_a_size_bucket(steady_programs):
     cj.fit(demo[:150], "planar_relaxed", config=config)  # bucket 192
     assert program._cache_size() == 2
     assert [fitting.bucket_size(n) for n in (1, 16, 17, 24, 25, 33, 100, 1200)] == [16, 16, 24, 24, 32, 48, 128, 1536]
+
+
+def test_one_shot_programs_agree_with_default_compilation():
+    """A fit is three programs: the guesses and the chosen fit's summary (loop-free,
+    ``programs.one_shot``: XLA level 0) and the IRLS loop (XLA's default level).  The
+    level-0 summary (errors, geometry, covariance) equals the same program compiled at
+    the default level to rounding, and the guesses program is shared by configs that
+    differ in anything but the model, restart count and method's use of the wrench."""
+    demo, _ = demo_and_truth("planar_relaxed", seed=11)
+    config = fitting.FitConfig(restarts=2, irls_iterations=1)  # as test_no_recompilation_within_a_size_bucket
+    model, config, batch, keys = fitting.prepare_many([demo[:100]], "planar_relaxed", config)
+    assert programs.compiler_options(fitting.starts_lanes) == programs.ONE_SHOT_OPTIONS
+    assert programs.compiler_options(fitting.summaries) == programs.ONE_SHOT_OPTIONS
+    assert programs.compiler_options(fitting.fit_lanes) is None
+    results = fitting.run_many(model, config, keys, batch)
+    chosen = fitting.chosen_restarts(results, fitting.best_restarts(results))
+    level0 = fitting.chosen_summaries(model, config, batch, chosen)
+    default = jax.jit(functools.partial(fitting.summaries, model, *fitting.summary_static(config)))(
+        chosen.params, batch, chosen.weights)
+    flat0, flat = jax.tree_util.tree_leaves(level0), jax.tree_util.tree_leaves(default)
+    assert len(flat0) == len(flat) > 5  # errors, geometry, quality and the covariance's parts
+    for a, b in zip(flat0, flat):
+        np.testing.assert_allclose(a, np.asarray(b), rtol=1e-7, atol=1e-12)
+    other = fitting.fit_many_program(model, replace(config, irls_iterations=3, polish=1, uncertainty=False))
+    assert other.starts is fitting.fit_many_program(model, config).starts
 
 
 def test_chunked_many_equals_one_call():
