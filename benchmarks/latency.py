@@ -103,8 +103,7 @@ def in_process(models):
         guesses = jax.jit(starts_fn)(keys, batch)
         fit = split_program(functools.partial(fitting.fit_lanes, model, config), guesses, batch)
         chosen = fitting.chosen_restarts(fitting.run_many(model, config, keys, batch), np.zeros(1, int))
-        summary = split_program(functools.partial(fitting.summaries, model, config.scales, config.method,
-                                                  fitting._robust_exponent(config), config.uncertainty),
+        summary = split_program(functools.partial(fitting.summaries, model, *fitting.summary_static(config)),
                                 chosen.params, batch, chosen.weights, one_shot=fitting.summaries)
         alpha = chosen.params
         met = split_program(functools.partial(metrics._constrained_metrics, model, metrics.MetricConfig()), alpha, batch,
