@@ -405,6 +405,20 @@ def starts_lanes(model: ConstraintModel, restarts: int, use_wrench: bool, keys: 
     count and shape, not once per fitting config.  Measured (planar, 10 s recording):
     statistics and guesses compiled in 1.0 s inside the fitting program, 0.4 s here."""
     stats = jax.vmap(lambda b: data_stats(b, use_wrench))(batch)
+    return _guesses_lanes(model, restarts, keys, stats)
+
+
+@programs.one_shot
+def starts_many_lanes(models: tuple, restarts: int, use_wrench: tuple, keys: jax.Array, batch: SampleBatch) -> tuple:
+    """:func:`starts_lanes` of several models (``use_wrench[i]`` for ``models[i]``) on one
+    batch, in one program, the statistics computed once per wrench use: a ``select``
+    builds and loads one guesses program, not one per candidate.  Same values as
+    :func:`starts_lanes`."""
+    stats = {w: jax.vmap(lambda b, w=w: data_stats(b, w))(batch) for w in sorted(set(use_wrench))}
+    return tuple(_guesses_lanes(m, restarts, keys, stats[w]) for m, w in zip(models, use_wrench))
+
+
+def _guesses_lanes(model: ConstraintModel, restarts: int, keys: jax.Array, stats: DataStats) -> dict:
     return jax.vmap(lambda k, st: initial_guesses(model, k, st, restarts))(keys, stats)
 
 
@@ -465,7 +479,11 @@ class FitProgram(NamedTuple):
     limits: np.ndarray
 
     def __call__(self, keys, batch):
-        return self.program(self.starts(keys, batch), batch, self.limits)
+        return self.from_guesses(self.starts(keys, batch), batch)
+
+    def from_guesses(self, guesses, batch):
+        """The fitting program alone, from guesses computed elsewhere (:func:`starts_many_lanes`)."""
+        return self.program(guesses, batch, self.limits)
 
     def _guesses(self, keys, batch):
         return jax.eval_shape(self.starts.jitted, keys, batch)  # shapes only: nothing compiled
@@ -768,7 +786,7 @@ DEFAULT_MAX_LANE_SAMPLES = 2**17
 
 
 def run_many(model: ConstraintModel, config: FitConfig, keys: jax.Array, batch: SampleBatch, *,
-             max_lane_samples: int = DEFAULT_MAX_LANE_SAMPLES, devices=None) -> IRLSResult:
+             max_lane_samples: int = DEFAULT_MAX_LANE_SAMPLES, devices=None, guesses: dict | None = None) -> IRLSResult:
     """``keys (D,)``, ``batch (D, N, ...)`` -> :class:`IRLSResult` ``(D, R', ...)`` (see
     :func:`fit_lanes` for ``R'``).
 
@@ -777,7 +795,9 @@ def run_many(model: ConstraintModel, config: FitConfig, keys: jax.Array, batch: 
     and every chunk reuses one compiled program.  With several devices (GPUs, or CPU
     host devices forced by ``XLA_FLAGS=--xla_force_host_platform_device_count=k``) each
     chunk's recording axis is sharded across them; lanes are independent, so the
-    result does not depend on the device count.
+    result does not depend on the device count.  ``guesses``: the raw initial guesses
+    ``(D, restarts, ...)`` (:func:`starts_lanes` of these keys and batch) when the caller
+    has computed them already.
     """
     devices = list(jax.devices()) if devices is None else list(devices)
     total = int(keys.shape[0])
@@ -790,7 +810,8 @@ def run_many(model: ConstraintModel, config: FitConfig, keys: jax.Array, batch: 
     for start in range(0, total, chunk):
         idx = np.arange(start, start + chunk)
         idx = np.where(idx < total, idx, 0)
-        out = program(keys[idx], take(batch, idx))
+        part = take(batch, idx)
+        out = program(keys[idx], part) if guesses is None else program.from_guesses(take(guesses, idx), part)
         pieces.append(jax.tree_util.tree_map(lambda x: np.asarray(x)[: min(chunk, total - start)], out))
     return jax.tree_util.tree_map(lambda *xs: np.concatenate(xs), *pieces)
 

@@ -378,6 +378,9 @@ def _value_key(value) -> str | None:
     if isinstance(value, ConstraintModel):
         source = _source_hash(value.phi)
         return None if source is None else f"model:{value.name}:{source}"
+    if isinstance(value, tuple) and any(isinstance(v, ConstraintModel) for v in value):
+        parts = [_value_key(v) for v in value]
+        return None if None in parts else "(" + ",".join(parts) + ")"
     if isinstance(value, (int, float, str, bool, type(None), tuple)) or hasattr(value, "__dataclass_fields__"):
         text = repr(value)
         return None if " at 0x" in text else text  # an object without a stable repr

@@ -44,7 +44,7 @@ import numpy as np
 from cinfer_jax import programs, progress
 from cinfer_jax.data import Demonstration
 from cinfer_jax.fitting import (FitConfig, FitResult, best_restarts, chosen_restarts, make_results, prepare_many,
-                                run_many, summaries, summary_static)
+                                run_many, starts_many_lanes, summaries, summary_static)
 from cinfer_jax.metrics import MetricConfig, SampleMetrics, batch_metrics
 from cinfer_jax.models import BUILTIN_MODELS
 from cinfer_jax.models.base import get_model
@@ -481,18 +481,38 @@ def _summaries_and_metrics(model, scales, method, exponent, uncertain, metric_co
 
 
 def fit_and_score(demos: Sequence[Demonstration], model: str, fit_config: FitConfig, metric_config: MetricConfig,
-                  seed: int = 0) -> tuple[list[FitResult], list[SampleMetrics]]:
+                  seed: int = 0, guesses: dict | None = None) -> tuple[list[FitResult], list[SampleMetrics]]:
     """:func:`cinfer_jax.fitting.fit_many` of one candidate and its per-sample metrics
-    (:mod:`cinfer_jax.metrics`) for every recording: three programs per candidate, the
-    guesses, the fit and (:func:`_summaries_and_metrics`) what is reported of it."""
+    (:mod:`cinfer_jax.metrics`) for every recording: the fit and
+    (:func:`_summaries_and_metrics`) what is reported of it, two programs per candidate
+    after the guesses (``guesses``: computed already for every candidate at once, see
+    :func:`cinfer_jax.fitting.starts_many_lanes`; else a program of this candidate's)."""
     model, fit_config, batch, keys = prepare_many(demos, model, fit_config, seed=seed)
-    results = run_many(model, fit_config, keys, batch)
+    results = run_many(model, fit_config, keys, batch, guesses=guesses)
     chosen = chosen_restarts(results, best_restarts(results))
     summary, scored = (jax.tree_util.tree_map(np.asarray, out) for out in programs.get(
         _summaries_and_metrics, model, *summary_static(fit_config), metric_config)(chosen.params, batch, chosen.weights))
     sizes = [len(d) for d in demos]
     fits = make_results(model, fit_config, batch, results, sizes, summary=summary)
     return fits, [SampleMetrics(*(x[i, :n] for x in scored)) for i, n in enumerate(sizes)]
+
+
+def _all_guesses(demos, fit_configs: Mapping[str, FitConfig], seed: int) -> dict:
+    """``{candidate: raw initial guesses (D, restarts, ...)}`` of every candidate in one
+    program (:func:`cinfer_jax.fitting.starts_many_lanes`): one program to build and
+    load for a ``select``, not one per candidate; the guesses are those each candidate's
+    own fit would draw."""
+    restarts = {fc.restarts for fc in fit_configs.values()}
+    if len(restarts) != 1:  # one program draws one restart count
+        return {}
+    first = next(iter(fit_configs))
+    _, _, batch, keys = prepare_many(demos, first, fit_configs[first], seed=seed)  # the same for every candidate
+    models = tuple(get_model(name) for name in fit_configs)
+    wrench = tuple(fc.method.uses_wrench for fc in fit_configs.values())
+    drawn = programs.get(starts_many_lanes, models, restarts.pop(), wrench)(keys, batch)
+    # On the host: run_many slices them per chunk, and slicing device arrays would
+    # compile small eager programs.
+    return dict(zip(fit_configs, jax.tree_util.tree_map(np.asarray, drawn)))
 
 
 def select_many(demos: Sequence[Demonstration], models: Sequence[str] | None = None, selector: str = "combined",
@@ -515,10 +535,12 @@ def select_many(demos: Sequence[Demonstration], models: Sequence[str] | None = N
             selector, notes = "penalized", (POSE_ONLY_NOTE,)
         config = replace(config, default_method="kinematic", methods={})
     done: list[str] = []
+    fit_configs = {name: replace(config.fit, method=config.method_for(name)) for name in candidates}
+    guesses = _all_guesses(demos, fit_configs, seed) if demos else {}
 
     def candidate(name):
-        fitted, scored = fit_and_score(demos, name, replace(config.fit, method=config.method_for(name)),
-                                       config.metrics, seed=seed)
+        fitted, scored = fit_and_score(demos, name, fit_configs[name], config.metrics, seed=seed,
+                                       guesses=guesses.get(name))
         done.append(name)
         progress.step(f"select: fitted {name} ({len(done)}/{len(candidates)} models, {len(demos)} segments)")
         return fitted, scored

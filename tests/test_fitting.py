@@ -280,6 +280,24 @@ def test_one_shot_programs_agree_with_default_compilation():
     assert other.starts is fitting.fit_many_program(model, config).starts
 
 
+def test_one_guesses_program_for_many_models_draws_their_own_guesses():
+    """``starts_many_lanes`` (a ``select``'s one guesses program for all its candidates)
+    draws what each model's own ``starts_lanes`` draws, with each model's wrench use,
+    and its key persists across processes (models in a tuple)."""
+    demo, _ = demo_and_truth("planar_relaxed", seed=11)
+    model, config, batch, keys = fitting.prepare_many([demo[:100]], "planar_relaxed",
+                                                      fitting.FitConfig(restarts=2, irls_iterations=1))
+    models = (model, cj.get_model("point_on_line"))
+    both = programs.get(fitting.starts_many_lanes, models, 2, (True, False))(keys, batch)
+    for m, wrench, drawn in zip(models, (True, False), both):
+        own = programs.get(fitting.starts_lanes, m, 2, wrench)(keys, batch)
+        assert set(own) == set(drawn)
+        for name in own:
+            np.testing.assert_allclose(np.asarray(drawn[name]), np.asarray(own[name]), rtol=1e-12, atol=1e-15)
+    key = programs._static_key(fitting.starts_many_lanes, (models, 2, (True, False)))
+    assert key is not None and "planar_relaxed" in key and "point_on_line" in key
+
+
 def test_chunked_many_equals_one_call():
     """run_many in chunks (bounded memory) gives the lanes of one big call."""
     demo, _ = demo_and_truth("planar_relaxed", seed=2)
