@@ -474,9 +474,15 @@ class FitProgram(NamedTuple):
     iteration limits (:meth:`FitConfig.program_config`); ``lower``/``trace`` are the
     fitting program's."""
 
-    starts: Callable
+    starts_static: tuple  # (model, restarts, use_wrench) of starts_lanes
     program: Callable
     limits: np.ndarray
+
+    @property
+    def starts(self):
+        """The guesses program, looked up when used (a caller that brings its own guesses
+        never adds it to the cache)."""
+        return programs.get(starts_lanes, *self.starts_static)
 
     def __call__(self, keys, batch):
         return self.from_guesses(self.starts(keys, batch), batch)
@@ -503,7 +509,7 @@ def fit_many_program(model: ConstraintModel, config: FitConfig, devices: tuple =
     more ``devices`` the recording axis of the fitting program is sharded across them.
     One compiled program serves every iteration limit (:meth:`FitConfig.program_config`)."""
     static, limits = config.program_config()
-    starts = programs.get(starts_lanes, model, config.restarts, config.method.uses_wrench)
+    starts = (model, config.restarts, config.method.uses_wrench)
     if len(devices) >= 2:
         return FitProgram(starts, _fit_many_sharded(model, static, tuple(devices)), limits)
     return FitProgram(starts, programs.get(fit_lanes, model, static), limits)

@@ -501,15 +501,13 @@ def _all_guesses(demos, fit_configs: Mapping[str, FitConfig], seed: int) -> dict
     """``{candidate: raw initial guesses (D, restarts, ...)}`` of every candidate in one
     program (:func:`cinfer_jax.fitting.starts_many_lanes`): one program to build and
     load for a ``select``, not one per candidate; the guesses are those each candidate's
-    own fit would draw."""
-    restarts = {fc.restarts for fc in fit_configs.values()}
-    if len(restarts) != 1:  # one program draws one restart count
-        return {}
+    own fit would draw.  The configs differ only in their method (``select_many``), so
+    they share one restart count."""
     first = next(iter(fit_configs))
     _, _, batch, keys = prepare_many(demos, first, fit_configs[first], seed=seed)  # the same for every candidate
     models = tuple(get_model(name) for name in fit_configs)
     wrench = tuple(fc.method.uses_wrench for fc in fit_configs.values())
-    drawn = programs.get(starts_many_lanes, models, restarts.pop(), wrench)(keys, batch)
+    drawn = programs.get(starts_many_lanes, models, fit_configs[first].restarts, wrench)(keys, batch)
     # On the host: run_many slices them per chunk, and slicing device arrays would
     # compile small eager programs.
     return dict(zip(fit_configs, jax.tree_util.tree_map(np.asarray, drawn)))
