@@ -80,6 +80,7 @@ class SampleMetrics(NamedTuple):
     n_res: np.ndarray | None = None
 
 
+@programs.inline_calls
 def _closest_pose_residual(model: ConstraintModel, penalty_weight: float, x, r, q, alpha):
     """Residuals of the closest-pose problem for one sample; ``x = [r* (3), q* (4)]``."""
     root_w = jnp.sqrt(penalty_weight)
@@ -105,6 +106,7 @@ def closest_poses(model: ConstraintModel, config: MetricConfig, alpha, position,
     return x[..., :3], x[..., 3:] / jnp.linalg.norm(x[..., 3:], axis=-1, keepdims=True)
 
 
+@programs.inline_calls
 def _wrench_metrics(model, config, alpha, r, q, v, omega, force, moment, noise):
     fit = sample_wrench_fit(model, alpha, r, q, v, omega, force, moment,
                             effective=effective_scales(config.scales, noise))
@@ -118,6 +120,7 @@ def _wrench_metrics(model, config, alpha, r, q, v, omega, force, moment, noise):
     return e_f, e_n, res_f, res_n
 
 
+@programs.inline_calls
 def pose_distances(r, q, r_star, q_star):
     """``(D_r, D_q)`` between measured and closest poses (any leading axes)."""
     d_r = safe_norm(r_star - r)

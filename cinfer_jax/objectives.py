@@ -57,6 +57,7 @@ import jax.numpy as jnp
 
 from typing import NamedTuple
 
+from cinfer_jax import programs
 from cinfer_jax.batch import SampleBatch
 from cinfer_jax.friction import ANGULAR_SPEED_FLOOR, LINEAR_SPEED_FLOOR, rest_gate
 from cinfer_jax.models.base import ConstraintModel
@@ -288,6 +289,7 @@ def sample_terms(model: ConstraintModel, method: str, alpha, batch: SampleBatch,
     """The :class:`Terms` of every sample; ``alpha`` constrained."""
     angular = scales.angular_mask(model)
 
+    @programs.inline_calls
     def one(r, q, rs, qs, v, omega, force, moment, noise):
         eff = effective_scales(scales, noise)
         phi_r, phi_pi, phi, e = kinematic_rows(model, scales, alpha, r, q, rs, qs, noise, eff)
@@ -351,6 +353,7 @@ def residual_rows(alpha, batch: SampleBatch, weights: jnp.ndarray, model: Constr
     squares (``lam(alpha)``, for the covariance in :mod:`cinfer_jax.uncertainty`)."""
     root_w = jnp.sqrt(weights)
 
+    @programs.inline_calls
     def one(r, q, rs, qs, v, omega, force, moment, noise, rw):
         eff = effective_scales(scales, noise)
         phi_r, phi_pi, _, e = kinematic_rows(model, scales, alpha, r, q, rs, qs, noise, eff)

@@ -188,6 +188,39 @@ def one_shot(fn: Callable) -> Callable:
     return fn
 
 
+def inline_calls(fn: Callable) -> Callable:
+    """Run ``fn`` with JAX's jit dispatch off (``jax.disable_jit``), so the jitted helpers
+    of ``jax.numpy`` it calls (``where``, ``linalg.norm``, ``clip``, ...) are traced as
+    their primitives, not as nested ``jit`` calls.  For the single-sample functions that
+    programs vmap (a sample's residual rows, errors, metrics).
+
+    Why: the fitting program traces a model's ``phi`` under ``jacfwd`` (``Phi_r``,
+    ``Phi_pi``), ``vmap`` over samples, ``jacfwd`` again (the residual Jacobian) and
+    ``vmap`` over lanes, and every transformation re-traces each nested ``jit`` call's
+    body by its rule for ``jit`` (``_pjit_batcher``, the JVP of a jaxpr): ~1,200 nested
+    calls in planar's fitting program.  Inlined, the same primitives are traced once
+    per transformation; XLA inlines the calls anyway, so the compiled program computes
+    the same (``tests/test_programs.py``).  Measured (10 s recordings, default config):
+    a process's first fitting program (planar) traced in 0.8-0.9 s instead of 1.7 s and
+    lowered in 0.2-0.3 s instead of 0.4 s; tracing and lowering the fitting, summary
+    and metrics programs of all eight models in one process took 29.3-29.8 s of CPU
+    instead of 32.4-34.7 s (three alternating runs each): later programs gain less,
+    as JAX reuses the nested calls' traces across programs.
+
+    Only for **loop-free** functions: with jit dispatch off, ``lax.scan`` and
+    ``fori_loop`` with static bounds run as Python loops, i.e. they would be unrolled
+    into the program (``while_loop`` stays a loop).  A model's ``phi`` and friction law
+    are loop-free single-sample functions by contract (:mod:`cinfer_jax.models.base`).
+    """
+
+    @functools.wraps(fn)
+    def inlined(*args, **kwargs):
+        with jax.disable_jit():
+            return fn(*args, **kwargs)
+
+    return inlined
+
+
 def compiler_options(fn: Callable | None) -> dict | None:
     """The XLA options ``fn``'s programs compile with (``None``: XLA's defaults)."""
     return getattr(fn, "_cinfer_compiler_options", None)

@@ -30,6 +30,7 @@ from typing import Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 
+from cinfer_jax import programs
 from cinfer_jax.linalg import spd_solve
 
 # Status codes (int32 arrays under vmap).
@@ -162,6 +163,7 @@ class LevenbergMarquardt:
                        jnp.zeros((p, p), x0.dtype), jnp.asarray(self.initial_damping, x0.dtype), inf, inf,
                        jnp.int32(0), jnp.asarray(True))
 
+    @programs.inline_calls
     def active(self, state: LMState) -> jnp.ndarray:
         """() bool: the lane has not converged (and is finite), or is still fresh."""
         converged = (state.grad_norm <= self.tol) | (state.last_drop <= self.rtol)
@@ -172,6 +174,7 @@ class LevenbergMarquardt:
         A fresh state's step evaluates its ``x`` and accepts it (not counted as a step)."""
         return self.update(state, self.evaluate(residual_fun, state, *args))
 
+    @programs.inline_calls
     def evaluate(self, residual_fun: Callable, state: LMState, *args) -> "LMTrial":
         """The trial point of one step and the residual, normal equations and cost there
         (a fresh state's trial is its own ``x``).  :meth:`update` decides from them; in
@@ -185,6 +188,7 @@ class LevenbergMarquardt:
         r_new, g_new, h_new = _residual_and_normal_equations(residual_fun, x_new, *args)
         return LMTrial(x_new, r_new, g_new, h_new, _cost(r_new))
 
+    @programs.inline_calls
     def update(self, state: LMState, trial: "LMTrial") -> LMState:
         """Accept or reject a trial (loop-free); a converged lane is returned as is."""
         x, cost, mu, grad, hess, fresh = (state.x, state.cost, state.damping, state.gradient, state.gauss_newton,
@@ -205,6 +209,7 @@ class LevenbergMarquardt:
         keep = self.active(state)
         return jax.tree_util.tree_map(lambda new, old: jnp.where(keep, new, old), moved, state)
 
+    @programs.inline_calls
     def finish(self, state: LMState, x0: jnp.ndarray) -> MinimizeResult:
         """Status and the non-finite fallback (the start point) for one lane."""
         ok = jnp.isfinite(state.cost) & jnp.all(jnp.isfinite(state.x))

@@ -58,3 +58,60 @@ def test_corrupt_or_stale_entries_are_rebuilt(tmp_path):
     finally:
         programs.use_program_dir(previous)
         programs.clear()
+
+
+def _nested_jit_calls(jaxpr) -> int:
+    """``jit`` equations anywhere in a jaxpr (inside loops and other jaxprs too)."""
+    count = 0
+    for eqn in jaxpr.eqns:
+        count += eqn.primitive.name in ("jit", "pjit")
+        for param in eqn.params.values():
+            for sub in (param if isinstance(param, (tuple, list)) else (param,)):
+                inner = getattr(sub, "jaxpr", None)
+                if inner is not None:
+                    count += _nested_jit_calls(getattr(inner, "jaxpr", inner))
+    return count
+
+
+def test_inline_calls_traces_primitives_with_the_same_values_and_gradients():
+    import jax
+    import jax.numpy as jnp
+
+    def per_sample(x, s):
+        # jnp helpers that are jitted functions of their own (where, clip, norm)
+        n = jnp.linalg.norm(x)
+        return jnp.where(n > 1.0, x / n, jnp.clip(x, -0.5, 0.5)) * s + jnp.sum(jnp.abs(x))
+
+    def program(f):
+        return lambda xs, s: jax.jacfwd(lambda t: jax.vmap(f, in_axes=(0, None))(xs * t, s))(1.0)
+
+    xs = jnp.asarray(np.random.default_rng(0).normal(size=(5, 3)))
+    plain, inlined = program(per_sample), program(programs.inline_calls(per_sample))
+    assert _nested_jit_calls(jax.make_jaxpr(plain)(xs, 2.0).jaxpr) > 0
+    assert _nested_jit_calls(jax.make_jaxpr(inlined)(xs, 2.0).jaxpr) == 0
+    np.testing.assert_allclose(jax.jit(inlined)(xs, 2.0), jax.jit(plain)(xs, 2.0), rtol=1e-14, atol=0)
+    # jit dispatch is back on after the call
+    assert not jax.config.jax_disable_jit
+
+
+def test_per_sample_objective_and_metrics_trace_without_nested_jit():
+    """The single-sample code that every fitting, summary and metrics program vmaps is
+    traced inlined (``programs.inline_calls``): no nested ``jit`` call from it."""
+    import jax
+
+    from cinfer_jax import metrics, objectives
+
+    demo, truth = demo_and_truth("prismatic", duration=0.5)
+    model = cj.get_model("prismatic")
+    batch = fitting.batch_from_demo(demo)
+    alpha = model.constrain({k: np.asarray(v, dtype=float) for k, v in truth.params.items()})
+    scales = objectives.ObjectiveScales()
+    rows = jax.make_jaxpr(lambda a: objectives.residual_rows(a, batch, batch.mask, model, "wrench", scales))(alpha)
+    errors = jax.make_jaxpr(lambda a: objectives.combined_errors(model, "wrench", a, batch, scales))(alpha)
+    closest = jax.make_jaxpr(lambda a: metrics.closest_poses(model, metrics.MetricConfig(), a, batch.position,
+                                                             batch.quat))(alpha)
+    # the closest-pose solver's loop body: the Levenberg-Marquardt step of every sample
+    (loop,) = [eqn for eqn in closest.jaxpr.eqns if eqn.primitive.name == "while"]
+    body = loop.params["body_jaxpr"].jaxpr
+    assert len(body.eqns) > 50  # the step itself is in there
+    assert [_nested_jit_calls(j) for j in (rows.jaxpr, errors.jaxpr, body)] == [0, 0, 0]

@@ -5,6 +5,9 @@ A model is one file.  Its author writes
 1. ``phi(r, q, alpha) -> (k,)``: the constraint equations for **one sample**, a pure JAX
    function of the body position ``r`` (3,), the world-from-body scalar-first quaternion
    ``q`` (4,) and a dict of parameters ``alpha``.  ``phi == 0`` on the constraint.
+   Best loop-free, like the friction law: the programs trace both with jit dispatch
+   off (:func:`cinfer_jax.programs.inline_calls`), where a ``lax.scan`` or a static
+   ``fori_loop`` is unrolled (the same values, a bigger program).
 2. The parameters, as a dict of :class:`Param` that says each one's shape, how its
    parameter constraint is kept (unit length, orthogonal to another parameter), whether
    it is a length, and how random initial guesses are drawn.
@@ -230,9 +233,11 @@ def row_scaling(model: ConstraintModel, draws: int = 6, seed: int = 0) -> list[s
 
     # One small program, compiled ahead of time and run on these concrete inputs, so
     # it evaluates now even when asked for inside a trace (eager per-operation dispatch
-    # compiled ~50 tiny programs per model).
-    compiled = jax.jit(jax.vmap(both)).lower(r, q, raw).compile()
-    phi1, phi2 = (np.asarray(x) for x in compiled(r, q, raw))
+    # compiled ~50 tiny programs per model), also inside a function traced with jit
+    # dispatch off (cinfer_jax.programs.inline_calls).
+    with jax.disable_jit(False):
+        compiled = jax.jit(jax.vmap(both)).lower(r, q, raw).compile()
+        phi1, phi2 = (np.asarray(x) for x in compiled(r, q, raw))
     ratios = np.where(np.abs(phi1) > 1e-6, phi2 / np.where(np.abs(phi1) > 1e-6, phi1, 1.0), np.nan)
     out = []
     for col in ratios.T:
