@@ -210,7 +210,8 @@ def inline_calls(fn: Callable) -> Callable:
     Only for **loop-free** functions: with jit dispatch off, ``lax.scan`` and
     ``fori_loop`` with static bounds run as Python loops, i.e. they would be unrolled
     into the program (``while_loop`` stays a loop).  A model's ``phi`` and friction law
-    are loop-free single-sample functions by contract (:mod:`cinfer_jax.models.base`).
+    are meant to be loop-free single-sample functions (:mod:`cinfer_jax.models.base`);
+    a loop in them is unrolled: the same values, a bigger program.
     """
 
     @functools.wraps(fn)

@@ -90,6 +90,8 @@ def test_inline_calls_traces_primitives_with_the_same_values_and_gradients():
     assert _nested_jit_calls(jax.make_jaxpr(plain)(xs, 2.0).jaxpr) > 0
     assert _nested_jit_calls(jax.make_jaxpr(inlined)(xs, 2.0).jaxpr) == 0
     np.testing.assert_allclose(jax.jit(inlined)(xs, 2.0), jax.jit(plain)(xs, 2.0), rtol=1e-14, atol=0)
+    values = [jax.jit(jax.vmap(f, in_axes=(0, None)))(xs, 2.0) for f in (per_sample, programs.inline_calls(per_sample))]
+    np.testing.assert_allclose(values[1], values[0], rtol=1e-14, atol=0)
     # jit dispatch is back on after the call
     assert not jax.config.jax_disable_jit
 
