@@ -46,6 +46,7 @@ import os
 import tempfile
 import threading
 from collections import OrderedDict
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Callable
 
@@ -169,6 +170,29 @@ class Program:
                 pass  # a read-only cache still works in memory
 
         return jax.jit(exported.call), save
+
+
+# Threads of :func:`map_threads`.  With two, each thread traced its next program while
+# the other compiled, and whenever a compilation ended before the other thread's trace
+# the compiler sat idle.  A cold ``cinfer select`` of a 10 s recording (eight candidates,
+# fresh processes, alternating): 38-51 s with two (median of five 48 s), 36-43 s with
+# four (37 s), 38-45 s with eight; warm medians 5.4, 5.0 and 5.4 s.
+WORKERS = 4
+
+
+def map_threads(fn: Callable, items) -> list:
+    """``[fn(item) for item in items]``, on up to :data:`WORKERS` threads, in order.
+
+    For independent calls that each build programs (a ``select``'s candidates, the
+    changepoint costs' models): while one thread compiles or runs (XLA, outside the GIL)
+    the others trace, so a traced program is waiting whenever the compiler is free.
+    Compilations themselves still run one at a time (see :meth:`Program._compile`).
+    Results do not depend on the thread count."""
+    items = list(items)
+    if len(items) <= 1:
+        return [fn(item) for item in items]
+    with ThreadPoolExecutor(max_workers=min(WORKERS, len(items))) as pool:
+        return list(pool.map(fn, items))
 
 
 ONE_SHOT_OPTIONS = {"xla_backend_optimization_level": 0}

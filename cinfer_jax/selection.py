@@ -34,7 +34,6 @@ vmapped program per model type over every segment and restart
 from __future__ import annotations
 
 import itertools
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 from typing import Mapping, Sequence
 
@@ -544,10 +543,8 @@ def select_many(demos: Sequence[Demonstration], models: Sequence[str] | None = N
         return fitted, scored
 
     progress.step(f"select: fitting {len(candidates)} models to {len(demos)} segments")
-    # Two workers: while one traces (Python, holds the GIL) the other compiles or runs
-    # (XLA, releases it).  Results do not depend on the order.
-    with ThreadPoolExecutor(max_workers=min(2, len(candidates))) as pool:
-        outcomes = dict(zip(candidates, pool.map(candidate, candidates)))
+    # Threads: one compiles or runs while the others trace (programs.map_threads).
+    outcomes = dict(zip(candidates, programs.map_threads(candidate, candidates)))
     progress.done()
     fits = {m: outcomes[m][0] for m in candidates}
     metrics = {m: outcomes[m][1] for m in candidates}

@@ -117,3 +117,31 @@ def test_per_sample_objective_and_metrics_trace_without_nested_jit():
     body = loop.params["body_jaxpr"].jaxpr
     assert len(body.eqns) > 50  # the step itself is in there
     assert [_nested_jit_calls(j) for j in (rows.jaxpr, errors.jaxpr, body)] == [0, 0, 0]
+
+
+def _power_sum(power, x):
+    return (x**power).sum()
+
+
+def test_map_threads_builds_programs_concurrently_in_order(steady_programs):
+    """Independent calls that each build a program (a select's candidates): the results of
+    the threaded map are the serial ones, in order, every program built once; an error in
+    one call reaches the caller."""
+    x = np.linspace(0.5, 1.5, 7)
+    powers = list(range(1, 7))
+    threaded = programs.map_threads(lambda p: float(programs.get(_power_sum, p)(x)), powers)
+    assert threaded == [float(programs.get(_power_sum, p)(x)) for p in powers]  # the serial calls
+    np.testing.assert_allclose(threaded, [(x**p).sum() for p in powers], rtol=1e-14)
+    assert all(programs.get(_power_sum, p)._cache_size() == 1 for p in powers)
+
+    def fails_on_three(p):
+        if p == 3:
+            raise ValueError("candidate 3 failed")
+        return p
+
+    try:
+        programs.map_threads(fails_on_three, powers)
+    except ValueError as exc:
+        assert "candidate 3" in str(exc)
+    else:
+        raise AssertionError("the error of one call was lost")
