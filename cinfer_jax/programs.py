@@ -174,9 +174,10 @@ class Program:
 
 # Threads of :func:`map_threads`.  With two, each thread traced its next program while
 # the other compiled, and whenever a compilation ended before the other thread's trace
-# the compiler sat idle.  A cold ``cinfer select`` of a 10 s recording (eight candidates,
-# fresh processes, alternating): 38-51 s with two (median of five 48 s), 36-43 s with
-# four (37 s), 38-45 s with eight; warm medians 5.4, 5.0 and 5.4 s.
+# the compiler sat idle.  Four keep a traced program waiting.  The gain is small against
+# the machine's noise: a cold ``cinfer select`` of a 10 s recording (eight candidates,
+# fresh processes) took a median 38.8 s over 14 runs with four, 40.5 s over 13 with two;
+# warm 5.3 and 5.4 s (README, "Candidates on four threads").
 WORKERS = 4
 
 
