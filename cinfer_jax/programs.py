@@ -66,6 +66,9 @@ _PERSIST = {"dir": None}
 # and exporting, the Python half of a new program, stay outside the lock, so one thread
 # still traces while the other compiles.
 _COMPILE_LOCK = threading.RLock()  # re-entrant: a program built while building another
+# The cache's look-up-then-update steps, from several threads (map_threads): without it
+# one thread's LRU eviction could drop a key between another's look-up and move_to_end.
+_CACHE_LOCK = threading.RLock()
 
 
 def traced(name: str) -> None:
@@ -255,31 +258,34 @@ def compiler_options(fn: Callable | None) -> dict | None:
 def get(fn: Callable, *static, **jit_options) -> Program:
     """The program ``jit(partial(fn, *static), **jit_options)``, built once per key."""
     key = (fn, static, tuple(sorted(jit_options.items())))
-    program = _CACHE.get(key)
-    if program is None:
-        program = _CACHE[key] = Program(fn, static, jit_options)
-        program._cache_key = key
-        _STATS["built"] += 1
-        _bound()
-    else:
-        _CACHE.move_to_end(key)
-    return program
+    with _CACHE_LOCK:
+        program = _CACHE.get(key)
+        if program is None:
+            program = _CACHE[key] = Program(fn, static, jit_options)
+            program._cache_key = key
+            _STATS["built"] += 1
+            _bound()
+        else:
+            _CACHE.move_to_end(key)
+        return program
 
 
 def put(key: tuple, program: Callable) -> Callable:
     """Store a program built elsewhere (e.g. a ``shard_map`` wrapper) under ``key``."""
-    _CACHE[key] = program
-    _CACHE.move_to_end(key)
-    _STATS["built"] += 1
-    _bound()
-    return program
+    with _CACHE_LOCK:
+        _CACHE[key] = program
+        _CACHE.move_to_end(key)
+        _STATS["built"] += 1
+        _bound()
+        return program
 
 
 def lookup(key: tuple) -> Callable | None:
-    program = _CACHE.get(key)
-    if program is not None:
-        _CACHE.move_to_end(key)
-    return program
+    with _CACHE_LOCK:
+        program = _CACHE.get(key)
+        if program is not None:
+            _CACHE.move_to_end(key)
+        return program
 
 
 def _bound() -> None:
@@ -291,10 +297,11 @@ def _bound() -> None:
 def clear() -> None:
     """Drop every compiled program this package and JAX hold in memory (programs that
     callers still hold rebuild on their next call)."""
-    for program in list(_CACHE.values()):
-        if isinstance(program, Program):
-            program._forget()
-    _CACHE.clear()
+    with _CACHE_LOCK:
+        for program in list(_CACHE.values()):
+            if isinstance(program, Program):
+                program._forget()
+        _CACHE.clear()
     jax.clear_caches()
     gc.collect()  # the executables' maps go with their last reference
 

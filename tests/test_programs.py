@@ -7,6 +7,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 import cinfer_jax as cj
 from cinfer_jax import fitting, programs
@@ -139,9 +140,5 @@ def test_map_threads_builds_programs_concurrently_in_order(steady_programs):
             raise ValueError("candidate 3 failed")
         return p
 
-    try:
+    with pytest.raises(ValueError, match="candidate 3 failed"):
         programs.map_threads(fails_on_three, powers)
-    except ValueError as exc:
-        assert "candidate 3" in str(exc)
-    else:
-        raise AssertionError("the error of one call was lost")
