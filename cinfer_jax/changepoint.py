@@ -133,13 +133,18 @@ class WindowCosts:
         keys = jax.random.split(jax.random.PRNGKey(self.seed), len(pieces))
         best = np.full(len(windows), np.inf)
         self.last = [None] * len(windows)  # (model, method, params) of each window's best fit
-        fits = [(model, _pose_only(FitConfig(method=self.methods(model.name), restarts=self.config.restarts,
-                                             irls_iterations=self.config.irls_iterations, uncertainty=False), pieces))
-                for model in self.models if all(len(p) >= model.min_samples for p in pieces)]
+        candidates = [(model, _pose_only(FitConfig(method=self.methods(model.name), restarts=self.config.restarts,
+                                                   irls_iterations=self.config.irls_iterations, uncertainty=False),
+                                         pieces))
+                      for model in self.models if all(len(p) >= model.min_samples for p in pieces)]
+
+        def fitted(candidate):
+            model, fit = candidate
+            return run_many(model, fit, keys, batch, max_lane_samples=chunk * size * fit.restarts)
+
         # The models' fits are independent: on threads, one compiles while another traces.
-        outs = programs.map_threads(
-            lambda mf: run_many(mf[0], mf[1], keys, batch, max_lane_samples=chunk * size * mf[1].restarts), fits)
-        for (model, fit), out in zip(fits, outs):  # in model order: ties go to the first model, as before
+        outs = programs.map_threads(fitted, candidates)
+        for (model, fit), out in zip(candidates, outs):  # in model order: ties go to the first model, as before
             loss = np.asarray(out.robust_loss)
             loss = np.where(np.isfinite(loss), loss, np.inf)
             pick = np.argmin(loss, axis=1)
