@@ -43,7 +43,8 @@ POSE_TYPES = ("PoseStamped", "TransformStamped", "tf")
 
 from cinfer_jax import progress  # noqa: E402
 from cinfer_jax.objectives import METHODS  # noqa: E402  (the names of objectives.Method, checked once there)
-from cinfer_jax.selection import SELECTORS  # noqa: E402
+from cinfer_jax.models import BUILTIN_MODELS  # noqa: E402
+from cinfer_jax.selection import DEFAULT_SELECTOR, SELECTORS  # noqa: E402
 
 
 class CliError(Exception):
@@ -189,6 +190,14 @@ def load_recording(args):
                            rate=args.rate, gap_factor=args.gap_factor)
         info = {"path": str(path), "format": "csv"} | ({"wrench_csv": str(args.wrench_csv)} if args.wrench_csv else {})
     demo, info = _compensate(args, demo, info)
+    if getattr(args, "noise", None):
+        from cinfer_jax import noise  # noqa: PLC0415
+
+        try:
+            noise.set_noise(demo, **noise.parse_noise(args.noise))
+        except ValueError as exc:
+            raise CliError(f"--noise: {exc}") from None
+        info |= {"noise_given": noise.parse_noise(args.noise)}
     gaps = gap_spans(demo.time, args.gap_factor)
     info |= {"samples": len(demo), "duration_s": demo.duration, "gaps": [list(g) for g in gaps]}
     _log(f"read {path}: {len(demo)} samples, {demo.duration:.2f} s"
@@ -208,7 +217,9 @@ def cmd_fit(args) -> int:
     result = cj.fit(demo, model, args.method, restarts=args.restarts, irls_iterations=args.irls_iterations,
                     seed=args.seed)
     progress.done()
-    _log(f"fitted {model} ({args.method}) to {len(demo)} samples in {time.perf_counter() - t0:.2f} s")
+    _log(f"fitted {model} ({result.method}) to {len(demo)} samples in {time.perf_counter() - t0:.2f} s"
+         + ("; the recording has no wrench (pose only), so the fit is kinematic"
+            if result.method != args.method and not result.noise.get("estimate", {}).get("wrench", True) else ""))
     out = result.to_dict()
     if result.poor:
         print(f"warning: the {model} fit explains the data poorly ({result.quality['poor_fraction']:.0%} of samples "
@@ -439,6 +450,10 @@ def _input_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--wrench-frame", choices=WRENCH_FRAMES, default=None,
                    help="axes of the recorded wrench: world, or body (the sensor's, as an F/T sensor reports; its "
                         "origin is the pose's body origin). Default: world for CSV files (one or two), body for bags")
+    p.add_argument("--noise", metavar="force=N,moment=NM,...", default=None,
+                   help="per-axis noise standard deviations from the data sheets (force N, moment N m, position m, "
+                        "orientation rad), used as given; default: estimated (poses: fourth differences; wrench: "
+                        "what the fitted constraint leaves unexplained)")
     s = p.add_argument_group("wrench sensor compensation (cinfer_jax.sensor)")
     s.add_argument("--sensor-pose", metavar="x,y,z,qw,qx,qy,qz", default=None,
                    help="the F/T sensor's origin and axes in the body frame; the wrench (sensor axes, about the "
@@ -511,10 +526,12 @@ def build_parser() -> argparse.ArgumentParser:
         p = sub.add_parser(name, parents=[common], help=text)
         _input_options(p)
         p.add_argument("--models", default=None, metavar="A,B,...",
-                       help=f"comma-separated candidate models (default: all of {', '.join(models)})")
-        p.add_argument("--selector", default="combined", choices=SELECTORS,
-                       help="combined (kinematic + wrench tallies, default), kinematic, penalized, bic (robust "
-                            "BIC on kinematic + wrench residuals) or bic_kinematic (poses only)")
+                       help=f"comma-separated candidate models, of: {', '.join(models)} (default: "
+                            f"{', '.join(BUILTIN_MODELS)})")
+        p.add_argument("--selector", default=DEFAULT_SELECTOR, choices=SELECTORS,
+                       help="bic (robust BIC on kinematic + wrench residuals, default; bic_kinematic for a "
+                            "pose-only recording), bic_kinematic (poses only), combined (the paper's kinematic + "
+                            "wrench tallies), kinematic or penalized")
         if name != "select":
             p.add_argument("--figure", default=None, metavar="FIG.png", help="write a figure of the inference here")
             p.add_argument("--segmentation", default="force", choices=("force", "changepoint"),

@@ -21,6 +21,7 @@ at new edges.
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -138,7 +139,9 @@ class Demonstration:
         """Slice (or index with an array/mask) the samples: ``demo[i0:i1]``."""
         if isinstance(index, (int, np.integer)):
             index = slice(int(index), int(index) + 1 if int(index) != -1 else None)
-        return Demonstration(**{f.name: getattr(self, f.name)[index] for f in fields(self)})
+        piece = Demonstration(**{f.name: getattr(self, f.name)[index] for f in fields(self)})
+        _ROOTS[piece] = root_of(self)
+        return piece
 
     @property
     def duration(self) -> float:
@@ -151,6 +154,18 @@ class Demonstration:
 
     def __repr__(self) -> str:
         return f"Demonstration({len(self)} samples, {self.duration:.2f} s)"
+
+
+_ROOTS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()  # slice -> the recording it was cut from
+
+
+def root_of(demo: "Demonstration") -> "Demonstration":
+    """The recording ``demo`` was sliced from (``demo`` itself if it was not): what a
+    slice shares with its recording, such as the noise model (:mod:`cinfer_jax.noise`)."""
+    try:
+        return _ROOTS.get(demo, demo)
+    except TypeError:
+        return demo
 
 
 # --- gaps: a recording may be split where samples are missing --------------------------

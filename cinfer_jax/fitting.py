@@ -46,7 +46,8 @@ from cinfer_jax.data import Demonstration
 from cinfer_jax.models.base import ConstraintModel, get_model
 from cinfer_jax.uncertainty import laplace, param_names, standard_errors
 from cinfer_jax.objectives import (
-    Method, ObjectiveScales, combined_errors, objective, residuals, sample_terms)
+    Method, ObjectiveScales, combined_errors, objective, residuals, sample_terms, residual_stats)
+from cinfer_jax.noise import residual_noise, update_wrench_noise
 
 
 class FitError(ValueError):
@@ -575,6 +576,11 @@ class FitResult:
         (lengths and points, mm; points sqrt(trace) of the 3x3 covariance), ``"pitch"``
         (m/rad); ``"unidentified"`` lists the items the data do not determine (their
         standard errors are then large and not to be trusted as numbers).
+    residual_noise: the per-axis sensor noise this fit's wrench residual implies,
+        ``{"force", "moment"}`` (NaN where the residual leaves too little rank to tell)
+        and their information (:func:`cinfer_jax.noise.residual_noise`).
+    residual_stats: (n, 7) per-sample residual statistics
+        (:func:`cinfer_jax.objectives.residual_stats`), the BIC's input.
     covariance: ``{"param_names", "params" (p, p)`` covariance of the flattened
         constrained parameters, ``"geometry": {key: (d, d)}`` (SI units), ``"classical"``
         (the ``s^2 (J^T J)^+`` alternative, for comparison), ``"s2"}``.
@@ -594,6 +600,8 @@ class FitResult:
     noise: dict = field(default_factory=dict)
     quality: dict = field(default_factory=dict)
     restart_losses: np.ndarray | None = None
+    residual_noise: dict = field(default_factory=dict)
+    residual_stats: np.ndarray | None = field(default=None, repr=False)
     uncertainty: dict = field(default_factory=dict)
     covariance: dict = field(default_factory=dict)
 
@@ -643,9 +651,12 @@ def summaries(model: ConstraintModel, scales: ObjectiveScales, method: Method, e
 
 
 def _summary(model: ConstraintModel, scales: ObjectiveScales, method: Method, exponent, uncertain, a, b, w):
-    """``(K_error, W_error, geometry, quality (4,), covariances)`` of one fit (traceable);
-    the covariances are :func:`cinfer_jax.uncertainty.laplace` of the M-estimator with
-    IRLS exponent ``exponent`` at the fit (``None`` when not ``uncertain``)."""
+    """``(K_error, W_error, geometry, quality (4,), covariances, residual stats (N, 6))`` of
+    one fit (traceable); the covariances are :func:`cinfer_jax.uncertainty.laplace` of the
+    M-estimator with IRLS exponent ``exponent`` at the fit (``None`` when not
+    ``uncertain``); the stats, :func:`cinfer_jax.objectives.residual_stats`, give
+    the sensor noise the fit leaves unexplained (:func:`cinfer_jax.noise.residual_noise`) and the BIC's
+    terms (:func:`cinfer_jax.objectives.residual_stats`)."""
 
     # One pass of the wrench terms serves both: the paper's errors (W_error is reported
     # for kinematic fits too) and the quality, whose wrench part a kinematic fit leaves out.
@@ -658,7 +669,8 @@ def _summary(model: ConstraintModel, scales: ObjectiveScales, method: Method, ex
     rms = [jnp.sqrt(jnp.sum(b.mask * x) / n) for x in (k2, f2, n2)]
     poor = jnp.sum(b.mask * ((k2 + f2 + n2) > 25.0)) / n
     cov = laplace(model, method, scales, a, b, w, exponent) if uncertain else None
-    return kin, wre, model.geometry(a), jnp.stack(rms + [poor]), cov
+    stats = residual_stats(model, scales, a, b)
+    return kin, wre, model.geometry(a), jnp.stack(rms + [poor]), cov, stats
 
 
 def best_restarts(results: IRLSResult, xp=np) -> np.ndarray:
@@ -711,8 +723,9 @@ def make_results(model: ConstraintModel, config: FitConfig, batch: SampleBatch, 
     chosen = chosen_restarts(results, best)
     if summary is None:
         summary = chosen_summaries(model, config, batch, chosen)
-    kin, wre, geometry, quality, cov = summary
+    kin, wre, geometry, quality, cov, stats = summary
     noise_rows = np.asarray(batch.noise)[:, 0]
+    mask = np.asarray(batch.mask) > 0
     values = np.asarray(results.objective)
     out = []
     names = param_names(model)
@@ -728,6 +741,9 @@ def make_results(model: ConstraintModel, config: FitConfig, batch: SampleBatch, 
             noise=noise_report(noise_rows[d], config.scales),
             quality=dict(zip(("kinematic_rms", "force_rms", "moment_rms", "poor_fraction"),
                              (float(x) for x in quality[d]))),
+            residual_noise=dict(zip(("force", "moment", "force_info", "moment_info"),
+                                    residual_noise(np.asarray(stats[d])[mask[d], :6]))),
+            residual_stats=np.asarray(stats[d])[:n],
             uncertainty={} if cov_d is None else standard_errors(model, geo_d, cov_d["geometry"], cov_d["weak"]),
             covariance={} if cov_d is None else {
                 "param_names": names, "params": cov_d["params"], "geometry": cov_d["geometry"],
@@ -778,9 +794,13 @@ def fit(demo: Demonstration, model: str | ConstraintModel = "planar", method: st
     config = config or FitConfig(method=method, restarts=restarts, irls_iterations=irls_iterations)
     check_fittable(demo, model)
     config = _pose_only(config, [demo])
-    batch = stack_batches([demo])
-    results = fit_many_program(model, config)(seed_key(seed)[None], batch)
-    return make_results(model, config, batch, results, [len(demo)])[0]
+    program = fit_many_program(model, config)
+    for attempt in range(2):  # the second pass only when the fit changed the wrench noise (see fit_many)
+        batch = stack_batches([demo])
+        out = make_results(model, config, batch, program(seed_key(seed)[None], batch), [len(demo)])[0]
+        if attempt or not (config.scales.adaptive and update_wrench_noise([demo], [[out.residual_noise]])):
+            break
+    return with_noise([out], [demo], config.scales)[0]
 
 
 # Lanes (recordings x restarts) times padded samples per compiled call.  Bounds the
@@ -830,9 +850,27 @@ def fit_many(demos, model: str | ConstraintModel, config: FitConfig | None = Non
     ``pad_to`` fixes the padded length (default: the bucket of the longest), e.g. to
     share one compiled program across a sweep's sample counts.
     """
-    model, config, batch, keys = prepare_many(demos, model, config, seed=seed, pad_to=pad_to)
-    results = run_many(model, config, keys, batch, max_lane_samples=max_lane_samples)
-    return make_results(model, config, batch, results, [len(d) for d in demos])
+    demos = list(demos)
+    for attempt in range(2):
+        model, config, batch, keys = prepare_many(demos, model, config, seed=seed, pad_to=pad_to)
+        results = run_many(model, config, keys, batch, max_lane_samples=max_lane_samples)
+        out = make_results(model, config, batch, results, [len(d) for d in demos])
+        # The wrench noise is what the fit leaves unexplained (cinfer_jax.noise): a
+        # recording whose fits change the scales the objective uses is fitted again under
+        # them (the same program: the noise is an array in the batch).
+        if attempt or not (config.scales.adaptive and update_wrench_noise(demos, [[f.residual_noise] for f in out])):
+            break
+    return with_noise(out, demos, config.scales)
+
+
+def with_noise(fits: list[FitResult], demos, scales: ObjectiveScales) -> list[FitResult]:
+    """The fits with their ``noise`` entry from the recordings' noise models (each
+    figure with its source, :mod:`cinfer_jax.noise`); the scales in it are those the fits
+    used (a refit follows any change of them)."""
+    from cinfer_jax import noise as noise_mod  # noqa: PLC0415
+
+    return [replace(f, noise=noise_mod.report(noise_mod.estimate_noise(d), adaptive=scales.adaptive, scales=scales))
+            for f, d in zip(fits, demos)]
 
 
 def prepare_many(demos, model: str | ConstraintModel, config: FitConfig | None = None, *, seed: int = 0,

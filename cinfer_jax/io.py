@@ -1,6 +1,8 @@
 """CSV recordings.
 
-One file, one header row, columns ``t,px,py,pz,qw,qx,qy,qz,fx,fy,fz,mx,my,mz`` (any order),
+One file, one header row, columns ``t,px,py,pz,qw,qx,qy,qz,fx,fy,fz,mx,my,mz`` (any order;
+``t,px,py,pz,qw,qx,qy,qz`` alone is a pose-only recording: its wrench is zero, and every
+fit of it is kinematic and says so),
 or two files on their own clocks: a pose file ``t,px,py,pz,qw,qx,qy,qz`` and a wrench
 file ``t,fx,fy,fz,mx,my,mz`` (``wrench_csv=``; see :mod:`cinfer_jax.streams`).
 
@@ -14,8 +16,10 @@ scipy): ``quat_order="xyzw"`` reads the four quaternion columns, *in the order t
 in the file*, as ``(x, y, z, w)``, whatever their names.  Without an explicit
 ``quat_order``, a header listing ``qx,qy,qz,qw`` is refused (say which you mean), and a
 quaternion whose ``qw`` column is mostly near 0 while ``qz`` is mostly near +-1 (what a
-near-identity scalar-last orientation looks like under scalar-first names) is refused
-with a message naming both options.
+near-identity scalar-last orientation looks like under scalar-first names) is read as
+named with a :class:`~cinfer_jax.data.RecordingWarning` naming the other option: a
+scalar-first recording turned half a turn about z looks the same, and refusing it
+refused legal data.
 
 A UTF-8 byte-order mark is accepted; missing, duplicated or unknown columns, text, NaN/inf,
 rows of the wrong length are one-line :class:`DemonstrationError`\\ s.  Gaps in time (steps
@@ -27,12 +31,14 @@ warned about (:class:`~cinfer_jax.data.RecordingWarning`).  Parsing is vectorise
 from __future__ import annotations
 
 import csv
+import warnings
 import io as _io
 from pathlib import Path
 
 import numpy as np
 
-from cinfer_jax.data import GAP_FACTOR, Demonstration, DemonstrationError, from_arrays_split, rotate_wrench
+from cinfer_jax.data import (GAP_FACTOR, Demonstration, DemonstrationError, RecordingWarning, from_arrays_split,
+                             rotate_wrench)
 
 COLUMNS = ("t", "px", "py", "pz", "qw", "qx", "qy", "qz", "fx", "fy", "fz", "mx", "my", "mz")
 POSE_COLUMNS = COLUMNS[:8]
@@ -132,11 +138,22 @@ def _quaternion(path, header: list[str], data: np.ndarray, columns: tuple[str, .
         if len(named):
             med = np.median(np.abs(named), axis=0)
             if med[0] < _NEAR_ZERO and med[3] > _NEAR_ONE:
-                raise DemonstrationError(
-                    f"{path}: the quaternion looks scalar-last: column qw is mostly near 0 (median |qw| {med[0]:.2f}) "
-                    f"and column qz near +-1 (median |qz| {med[3]:.2f}); if the file is (x, y, z, w) pass "
-                    "--quat-order xyzw (quat_order='xyzw'); if it really is (w, x, y, z), pass --quat-order wxyz")
+                # A warning, not a refusal: a scalar-first quaternion near a half turn
+                # about z looks exactly like this, and the header names the order.
+                warnings.warn(RecordingWarning(
+                    f"{path}: the quaternion may be scalar-last: column qw is mostly near 0 (median |qw| "
+                    f"{med[0]:.2f}) and column qz near +-1 (median |qz| {med[3]:.2f}), read as named (w, x, y, z); "
+                    "if the file is (x, y, z, w) pass --quat-order xyzw (quat_order='xyzw')"), stacklevel=3)
     return named
+
+
+def _pose_only_header(path: Path) -> bool:
+    """Whether a file's header names the pose columns and none of the wrench's (a
+    recording without a force/torque sensor, e.g. camera tracking)."""
+    lines = _read_text(path).splitlines()
+    head = next((line for line in lines if line.strip()), "")
+    header = {c.strip().strip('"').strip() for c in next(csv.reader([head]))} if head else set()
+    return set(POSE_COLUMNS) <= header and not header & set(COLUMNS[8:])
 
 
 def _scale(units: str) -> float:
@@ -161,8 +178,11 @@ def load_csv(path, wrench_frame: str = "world", *, wrench_csv=None, quat_order: 
     if wrench_csv is None:
         if time_offset or rate is not None:
             raise DemonstrationError("time_offset and rate need a separate wrench file (wrench_csv / --wrench-csv)")
-        header, data = read_table(path, COLUMNS)
-        quat = _quaternion(path, header, data, COLUMNS, quat_order)
+        columns = POSE_COLUMNS if _pose_only_header(path) else COLUMNS
+        header, data = read_table(path, columns, "pose CSV" if columns is POSE_COLUMNS else "CSV")
+        quat = _quaternion(path, header, data, columns, quat_order)
+        if columns is POSE_COLUMNS:  # no sensor: an all-zero wrench, which every fit reads as pose only
+            data = np.concatenate([data, np.zeros((len(data), 6))], axis=1)
         try:
             return from_arrays_split(data[:, 0], data[:, 1:4] * scale, quat, data[:, 8:11], data[:, 11:14],
                                      wrench_frame=wrench_frame, gap_factor=gap_factor, source=str(path), **kwargs)

@@ -1,13 +1,34 @@
 """A noise model per recording: robust estimates of the measurement noise (NumPy, once
 per recording, outside jit).
 
-A recording mixes contact, free space and pauses, and the motion is slow compared with
-the sampling rate.  Each estimate is therefore taken from **fourth differences** of the
-samples, ``x[i-2] - 4 x[i-1] + 6 x[i] - 4 x[i+1] + x[i+2]``: white noise of standard
-deviation ``s`` gives ``sqrt(70) s`` there, while a smooth signal (a hand motion of a few
-hertz at 120 Hz, a slowly varying contact force) contributes almost nothing; the scale
-of the differences is the median absolute deviation (x 1.4826), so the occasional jump
-(contact made or broken, a tracking glitch) does not count.
+**Pose noise** comes from **fourth differences** of the samples,
+``x[i-2] - 4 x[i-1] + 6 x[i] - 4 x[i+1] + x[i+2]``: white noise of standard deviation
+``s`` gives ``sqrt(70) s`` there, while a smooth signal contributes almost nothing; the
+scale of the differences is the median absolute deviation (x 1.4826), so the occasional
+jump (contact made or broken, a tracking glitch) does not count.  That the tracked pose
+is smooth is physics (a hand-held body has mass; its pose is twice differentiable).
+
+**Wrench noise is not estimated that way.**  Nothing makes a contact force smooth: the
+multipliers ``lambda`` of a chattering, trembling or stick-slipping contact change from
+sample to sample, and the fourth differences of such a wrench measured 2.7 N of "noise"
+on a 0.05 N sensor (outside recordings, white contact forces), which made every wrench
+fit a kinematic one.  The wrench noise is what the constraint *cannot* explain: after a
+fit, the residual of the virtual-work least squares with friction removed
+(:func:`cinfer_jax.objectives.residual_stats`), whose expected square is a known
+linear function of the sensor's per-axis variances (the residual map's gains), gives them
+by a trimmed method of moments (:func:`residual_noise`).  A selection takes the estimate of
+the model it chose (a wrong model's residual also holds the reaction it does not model),
+capped by the raw wrench's fourth differences (an
+upper bound: they also hold any fast variation of the contact force).  Until a recording
+has been fitted, or when no fit leaves enough residual rank to tell (a prismatic joint
+explains all six components), its wrench noise is *not estimated* and the objective uses
+the paper's scales (0.3 N, 0.03 N m).  A data sheet's figures can be given instead
+(:func:`set_noise`).  Which source each figure came from travels with it
+(``NoiseModel.pose_source``, ``wrench_source``).
+
+**Slices** (``demo[a:b]``) keep their recording's noise model: a 12-sample window holds
+too few samples to estimate any noise (its fourth differences scattered 0.03-0.09 N
+between windows of one recording).
 
 * position (m) and orientation (rad, a rotation-vector component) per axis;
 * force (N) and moment (N m) per axis;
@@ -21,7 +42,8 @@ rest gate, each ``max(paper value, multiple x estimate)`` (see :data:`MULTIPLES`
 data at the synthetic default noise (0.3 mm, 0.3 deg, 0.05 N, 0.005 N m) behaves exactly
 as with the paper's constants and noisier data gets proportionally wider ones.  The
 estimate travels to compiled programs as an **array inside the sample batch**
-(``SampleBatch.noise``), so a second recording with other noise reuses the program.
+(``SampleBatch.noise``), so a second recording with other noise, or a refit with the
+refined wrench noise, reuses the program.
 """
 
 from __future__ import annotations
@@ -31,6 +53,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from cinfer_jax.data import root_of
 from cinfer_jax.velocity import DEFAULT_WINDOW_S, _savgol_at, continuous_quaternions, window_samples
 
 _D4 = np.array([1.0, -4.0, 6.0, -4.0, 1.0])
@@ -57,9 +80,20 @@ MULTIPLES = {
 COLUMNS = ("position", "orientation", "force", "moment", "linear_speed", "angular_speed")
 
 
+POSE_SOURCE = "fourth differences"
+WRENCH_SOURCES = {
+    "residual": "fit residual",
+    "bound": "fourth differences (upper bound)",
+    "unknown": "not estimated: the paper's scales",
+    "given": "given",
+    "none": "no wrench (pose only)",
+}
+
+
 @dataclass(frozen=True)
 class NoiseModel:
-    """Estimated per-axis noise standard deviations of one recording (SI units)."""
+    """Estimated per-axis noise standard deviations of one recording (SI units), and
+    where the pose and the wrench figures came from (:data:`WRENCH_SOURCES`)."""
 
     position: float = 0.0  # m
     orientation: float = 0.0  # rad
@@ -68,12 +102,14 @@ class NoiseModel:
     linear_speed: float = 0.0  # m/s, of the estimated velocity
     angular_speed: float = 0.0  # rad/s, of the estimated angular velocity
     wrench: bool = True  # False: the recording has no wrench (pose only)
+    pose_source: str = POSE_SOURCE
+    wrench_source: str = WRENCH_SOURCES["unknown"]
 
     def vector(self) -> np.ndarray:
         return np.array([getattr(self, c) for c in COLUMNS], dtype=float)
 
     def to_dict(self) -> dict:
-        return {k: (float(v) if not isinstance(v, bool) else v) for k, v in asdict(self).items()}
+        return {k: (float(v) if not isinstance(v, (bool, str)) else v) for k, v in asdict(self).items()}
 
 
 PAPER = NoiseModel()  # zeros: every derived constant is the paper's
@@ -106,37 +142,237 @@ def has_wrench(demo) -> bool:
     return bool(np.any(demo.force != 0.0) or np.any(demo.moment != 0.0))
 
 
-_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+_POSE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()  # root -> pose part (NoiseModel)
+_WRENCH: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()  # root -> (force, moment, source)
+_GIVEN: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()  # root -> {field: value}
+_PINNED: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()  # demo -> NoiseModel (inherit_noise)
 
 
-def estimate_noise(demo) -> NoiseModel:
-    """The :class:`NoiseModel` of a demonstration (cached per Demonstration object)."""
+def _pose_part(root) -> NoiseModel:
     try:
-        return _CACHE[demo]
-    except (KeyError, TypeError):
+        return _POSE[root]
+    except KeyError:
         pass
-    quat = continuous_quaternions(demo.quat)
-    position = _robust_sigma(demo.position)
+    quat = continuous_quaternions(root.quat)
+    position = _robust_sigma(root.position)
     # Quaternion components carry half the rotation-vector noise; 4 components share 3 DOF.
-    orientation = 2.0 * _robust_sigma(quat) * np.sqrt(4.0 / 3.0)
-    gain = velocity_gain(demo.time)
-    wrench = has_wrench(demo)
-    model = NoiseModel(position=position, orientation=float(orientation),
-                       force=_robust_sigma(demo.force) if wrench else 0.0,
-                       moment=_robust_sigma(demo.moment) if wrench else 0.0,
-                       linear_speed=position * gain, angular_speed=float(orientation) * gain, wrench=wrench)
-    try:
-        _CACHE[demo] = model
-    except TypeError:
-        pass
+    orientation = float(2.0 * _robust_sigma(quat) * np.sqrt(4.0 / 3.0))
+    model = NoiseModel(position=position, orientation=orientation, wrench=has_wrench(root))
+    _POSE[root] = model
     return model
 
 
+def wrench_bound(demo) -> tuple[float, float]:
+    """Per-axis ``(force N, moment N m)`` from the raw wrench's fourth differences: the
+    noise *plus* any fast variation of the contact force, so an upper bound of the
+    sensor noise, and equal to it only where the contact force is smooth."""
+    root = root_of(demo)
+    return _robust_sigma(root.force), _robust_sigma(root.moment)
+
+
+def estimate_noise(demo) -> NoiseModel:
+    """The :class:`NoiseModel` of a demonstration: that of the recording it was sliced
+    from (:func:`cinfer_jax.data.root_of`), with the wrench noise the fits have found so
+    far (:func:`update_wrench_noise`) or was given (:func:`set_noise`)."""
+    try:
+        return _PINNED[demo]
+    except (KeyError, TypeError):
+        pass
+    root = root_of(demo)
+    pose = _pose_part(root)
+    gain = velocity_gain(root.time)
+    given = dict(_GIVEN.get(root, {}))
+    position, orientation = given.get("position", pose.position), given.get("orientation", pose.orientation)
+    pose_source = "given" if {"position", "orientation"} & set(given) else POSE_SOURCE
+    if not pose.wrench:
+        force, moment, source = 0.0, 0.0, WRENCH_SOURCES["none"]
+    elif {"force", "moment"} & set(given):
+        force, moment, source = given.get("force", 0.0), given.get("moment", 0.0), WRENCH_SOURCES["given"]
+    else:
+        force, moment, source = _WRENCH.get(root, (0.0, 0.0, WRENCH_SOURCES["unknown"]))
+    return NoiseModel(position=position, orientation=orientation, force=force, moment=moment,
+                      linear_speed=position * gain, angular_speed=orientation * gain, wrench=pose.wrench,
+                      pose_source=pose_source, wrench_source=source)
+
+
+def set_noise(demo, **figures: float):
+    """Give a recording's noise by hand, e.g. from the sensor's data sheet:
+    ``set_noise(demo, force=0.05, moment=0.003)`` (per-axis standard deviations, N and
+    N m; ``position`` m and ``orientation`` rad too).  Given figures are used as they are
+    (slices of ``demo`` included) and never re-estimated; returns ``demo``."""
+    allowed = ("position", "orientation", "force", "moment")
+    bad = [k for k in figures if k not in allowed]
+    if bad:
+        raise ValueError(f"unknown noise figures {','.join(bad)}; expected some of {','.join(allowed)}")
+    for k, v in figures.items():
+        if not (np.isfinite(v) and v >= 0.0):
+            raise ValueError(f"noise figure {k} must be finite and >= 0, got {v}")
+    _GIVEN[root_of(demo)] = {k: float(v) for k, v in figures.items()}
+    return demo
+
+
+def parse_noise(text: str) -> dict:
+    """``"force=0.05,moment=0.003"`` -> ``{"force": 0.05, "moment": 0.003}`` (the CLI's
+    ``--noise``); a one-line ``ValueError`` otherwise."""
+    out = {}
+    for part in (p.strip() for p in text.split(",") if p.strip()):
+        key, sep, value = part.partition("=")
+        try:
+            out[key.strip()] = float(value)
+        except ValueError:
+            sep = ""
+        if not sep:
+            raise ValueError(f"--noise takes name=value pairs (force=0.05,moment=0.003), got {part!r}")
+    return out
+
+
 def inherit_noise(piece, noise: NoiseModel):
-    """Give a slice of a recording the whole recording's estimate (more samples, every
-    regime); returns ``piece``."""
-    _CACHE[piece] = noise
+    """Pin a piece of a recording to a given noise model; returns ``piece``.  (A slice
+    keeps its recording's model by itself; this fixes it, later refinements aside.)"""
+    _PINNED[piece] = noise
     return piece
+
+
+def _gamma_weights(expected: np.ndarray, live: np.ndarray) -> np.ndarray:
+    """``1 / E^2`` of the live rows, scaled to at most 1 (finite: ``E`` floored at 1e-9 of
+    the largest), zeros elsewhere; all zeros where nothing is expected (a noise-free fit)."""
+    top = float(np.max(expected, initial=0.0, where=live))
+    if not top > 0.0:
+        return np.zeros_like(expected)
+    return np.where(live, (top / np.maximum(expected, 1e-9 * top)) ** -2, 0.0)
+
+
+def residual_noise(stats: np.ndarray, cutoff: float = 16.0, min_info: float = 50.0) -> tuple[float, float, float, float]:
+    """``(s_F, s_M, info_F, info_M)``: per-axis sensor noise from a fit's wrench residuals
+    ``stats (n, 6)`` (:func:`cinfer_jax.objectives.residual_stats`: ``|F_res|^2,
+    |N_res|^2`` and the gains ``a, b, c, d`` with ``E |F_res|^2 = a s_F^2 + b s_M^2``,
+    ``E |N_res|^2 = c s_F^2 + d s_M^2``), NaN for a figure whose information (the summed
+    gain ``a`` or ``d``: residual dimensions over the samples) is under ``min_info``.
+
+    The method of moments on the samples, trimmed: a sample whose residual is over
+    ``cutoff`` times its expectation (static friction at rest, a slip, a glitch; for
+    Gaussian noise a chance under 1e-4) is dropped and the estimate repeated until the set
+    is stable.  No assumption on how the contact force varies in time: the residual has
+    the reaction removed sample by sample."""
+    stats = np.asarray(stats, dtype=float)
+    ok = np.all(np.isfinite(stats), axis=1)
+    f2, m2, a, b, c, d = stats[ok].T
+    info = np.array([a.sum(), d.sum()])
+    known = info >= min_info
+    if not known.any():
+        return float("nan"), float("nan"), float(info[0]), float(info[1])
+    tiny = 1e-300
+    rows = np.concatenate([np.column_stack([a, b]), np.column_stack([c, d])])  # E[f2; m2] = rows @ x
+    values = np.concatenate([f2, m2])
+    live = rows.sum(axis=1) > 1e-9 * max(rows.sum(axis=1).max(), tiny)  # rows with residual rank
+    cols = np.flatnonzero(known)
+    # Weighted least squares, each row weighted by its expected variance (a squared
+    # Gaussian's is 2 E^2), as a gamma GLM: where the force and moment parts share a
+    # residual direction, summed moments separate them poorly (20-30 % off on a rank-1
+    # residual), the weighted fit not.
+    # Start (robust to any share of outliers under a half): each figure alone from the
+    # median ratio of its own block, cross terms left out; a squared Gaussian's median is
+    # 0.45-0.79 of its mean for 1-3 dimensions, 0.6 is within a factor 1.5 of either.
+    x = np.zeros(2)
+    for j, (value, gain) in enumerate(((f2, a), (m2, d))):
+        has = gain > 1e-9 * max(gain.max(initial=0.0), tiny)
+        if known[j] and has.any():
+            x[j] = np.median(value[has] / gain[has]) / 0.6
+    expected = rows @ x
+    weights = _gamma_weights(expected, live)
+    keep = live & ~np.tile((live & (values > cutoff * expected + tiny)).reshape(2, -1).any(axis=0), 2)
+    keep = keep if keep.sum() >= 0.5 * live.sum() else live
+    for _ in range(30):
+        w = weights * keep
+        sub = rows[:, cols]
+        x = np.zeros(2)
+        if not w.any():  # nothing left in the residual: noise-free data
+            break
+        x = _nonnegative_wls(rows, values, w, cols)
+        expected = rows @ x
+        outlier = (live & (values > cutoff * expected + tiny)).reshape(2, -1).any(axis=0)  # per sample
+        new = live & ~np.tile(outlier, 2)
+        weights = _gamma_weights(expected, live)
+        if np.array_equal(new, keep) and _ > 2:
+            break
+        if new.sum() >= 0.5 * live.sum():
+            keep = new
+    # A figure the fit puts at zero is one the residual cannot tell apart from the other
+    # (its share explained by the other's cross term, or by model error): not identified.
+    sigma = np.where(known & (x > 0.0), np.sqrt(np.maximum(x, 0.0)), np.nan)
+    return float(sigma[0]), float(sigma[1]), float(info[0]), float(info[1])
+
+
+def _nonnegative_wls(rows, values, w, cols) -> np.ndarray:
+    """Weighted least squares ``values ~ rows @ x`` over ``cols`` with ``x >= 0`` (two
+    unknowns: the joint solution, else the better of each alone)."""
+    best, best_cost = np.zeros(2), np.inf
+    for subset in ([cols] if len(cols) == 1 else [cols, cols[:1], cols[1:]]):
+        sub = rows[:, subset]
+        x = np.zeros(2)
+        x[subset] = np.linalg.lstsq(sub.T @ (w[:, None] * sub), sub.T @ (w * values), rcond=None)[0]
+        if x.min() < 0.0:
+            continue
+        cost = float(np.sum(w * (values - rows @ x) ** 2))
+        if len(subset) == len(cols) and len(cols) == 2:
+            return x
+        if cost < best_cost:
+            best, best_cost = x, cost
+    return best
+
+
+def update_wrench_noise(demos, estimates) -> bool:
+    """Set each recording's wrench noise from its fits' residual estimates and say
+    whether any scale the fits use changed (then they are to be refitted).
+
+    ``estimates``: per demonstration, the ``FitResult.residual_noise`` of the fits whose
+    model is taken to hold (a selection's chosen model; a fit's own: a wrong model's
+    residual holds the reaction it does not model, measured 1.4 N on a 0.05 N sensor for
+    a point-on-plane fit of a sliding prismatic-relaxed grip), the smallest identified
+    figure where there are several.  Per recording (slices pool into the one they were
+    cut from) the information-weighted mean over its demonstrations, capped by
+    :func:`wrench_bound`, and never above what an earlier fit of the recording found.
+    A figure no fit identifies stays not estimated (the paper's scales).  Recordings
+    whose noise was given keep it."""
+    pooled: dict = {}
+    for demo, candidates in zip(demos, estimates):
+        root = root_of(demo)
+        if root in _GIVEN or not has_wrench(root):
+            continue
+        entry = pooled.setdefault(root, [[], []])
+        for j, (value_key, info_key) in enumerate((("force", "force_info"), ("moment", "moment_info"))):
+            found = [(e[value_key], e[info_key]) for e in candidates if e and np.isfinite(e[value_key])]
+            if found:
+                entry[j].append(min(found))
+    changed = False
+    for root, (forces, moments) in pooled.items():
+        if not forces and not moments:
+            continue
+        before = derived(estimate_noise(root))
+        bound = wrench_bound(root)
+        figures, sources = [], []
+        for j, found in enumerate((forces, moments)):
+            if not found:
+                figures.append(0.0)
+                sources.append("unknown")
+                continue
+            values, infos = np.array(found).T
+            value = float(np.sqrt(np.sum(infos * values**2) / np.sum(infos)))
+            previous = _WRENCH.get(root, (np.inf, np.inf, ""))[j] or np.inf  # the best fit so far
+            value = min(value, previous)
+            figures.append(min(value, bound[j]))
+            sources.append("residual" if value <= bound[j] else "bound")
+        source = WRENCH_SOURCES[sources[0]] if sources[0] == sources[1] else \
+            f"force: {WRENCH_SOURCES[sources[0]]}; moment: {WRENCH_SOURCES[sources[1]]}"
+        _WRENCH[root] = (figures[0], figures[1], source)
+        changed = changed or derived(estimate_noise(root)) != before
+    return changed
+
+
+def forget_wrench_noise(demo) -> None:
+    """Drop the fitted wrench-noise estimate of ``demo``'s recording (the next fit
+    estimates it anew)."""
+    _WRENCH.pop(root_of(demo), None)
 
 
 def derived(noise: NoiseModel, scales=None, metric_floors=(0.15, 0.015), thresholds=(2e-3, 2.0)) -> dict:

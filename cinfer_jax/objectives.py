@@ -366,3 +366,65 @@ def residual_rows(alpha, batch: SampleBatch, weights: jnp.ndarray, model: Constr
 
     return jax.vmap(one)(batch.position, batch.quat, batch.smooth_position, batch.smooth_quat, batch.velocity,
                          batch.angular_velocity, batch.force, batch.moment, _noise_rows(batch), root_w)
+
+
+def pose_sigmas(scales: ObjectiveScales, noise) -> tuple:
+    """Per-axis pose noise ``(m, rad)`` the BIC measures pose residuals in: the recording's
+    estimate (floored at 1e-7 so noise-free data stay finite), or without the noise model
+    (not ``adaptive``) the paper's scales over their noise multiples (0.4 mm, 0.4 deg)."""
+    if not scales.adaptive:
+        return scales.length / MULTIPLES["length_scale"], scales.angle / MULTIPLES["angle_scale"]
+    return jnp.maximum(noise[0], 1e-7), jnp.maximum(noise[1], 1e-7)
+
+
+RESIDUAL_STATS = ("force2", "moment2", "gain_ff", "gain_fm", "gain_mf", "gain_mm", "pose_z")
+
+
+def residual_stats(model: ConstraintModel, scales: ObjectiveScales, alpha, batch: SampleBatch) -> jnp.ndarray:
+    """``(N, 7)`` per sample (:data:`RESIDUAL_STATS`): ``|F_res|^2``, ``|N_res|^2``, the
+    gains ``a, b, c, d`` of the linear map from measured wrench to residual, and the pose
+    residual's squared Mahalanobis distance ``z``.
+
+    **Wrench.**  ``E |F_res|^2 = a s_F^2 + b s_M^2``, ``E |N_res|^2 = c s_F^2 + d s_M^2``
+    for white sensor noise of per-axis standard deviations ``s_F``, ``s_M`` (``a =
+    |dF_res/dF|_F^2``, Frobenius norms of the blocks of the 6 x 6 Jacobian; the friction
+    rule and the multiplier least squares are linear in the measured wrench at a given
+    twist, so the map is exact).  Why: the wrench noise is what the constraint cannot
+    explain.  The residual is the measurement with the reaction ``Phi^T lam`` and friction
+    removed, whatever ``lam`` does in time (white, chattering, smooth), so its scale over
+    the rank that remains (``6 - k - f`` in all, split between force and moment by these
+    gains) is the sensor noise (:func:`cinfer_jax.noise.residual_noise`), where the raw
+    wrench's fourth differences take a chattering contact force for noise.  The gains also
+    give the residual's dimension per sample for the BIC.
+
+    **Pose.**  ``z = Phi^T S^-1 Phi`` with ``S = s_p^2 Phi_r Phi_r^T + s_o^2 Phi_pi Phi_pi^T``
+    (k x k, the Jacobians at the smoothed pose, ``s_p``, ``s_o`` the recording's pose noise,
+    :mod:`cinfer_jax.noise`): the first-order Mahalanobis distance of the measured pose
+    from the constraint (Sampson's), with every row's correlation kept, in which a lever
+    arm costs what its noise predicts (the BIC's pose term, :mod:`cinfer_jax.selection`)."""
+
+    @programs.inline_calls
+    def one(r, q, rs, qs, v, omega, force, moment, noise):
+        eff = effective_scales(scales, noise)
+        phi = model.phi(r, q, alpha)
+        _, phi_r, phi_pi = phi_and_jacobians(model.phi, rs, qs, alpha)
+
+        def residual(wrench):
+            fit = sample_wrench_fit(model, alpha, rs, qs, v, omega, wrench[:3], wrench[3:], effective=eff,
+                                    jacobians=(phi_r, phi_pi))
+            return jnp.concatenate([fit.force_residual, fit.moment_residual])
+
+        wrench = jnp.concatenate([force, moment])
+        res = residual(wrench)
+        jac = jax.jacfwd(residual)(wrench)  # (6, 6)
+        sq = jac * jac
+        gains = jnp.stack([jnp.sum(sq[:3, :3]), jnp.sum(sq[:3, 3:]), jnp.sum(sq[3:, :3]), jnp.sum(sq[3:, 3:])])
+        s_p, s_o = pose_sigmas(scales, noise)
+        cov = s_p**2 * phi_r @ phi_r.T + s_o**2 * phi_pi @ phi_pi.T
+        k = cov.shape[0]
+        cov = cov + 1e-12 * (jnp.trace(cov) / k + 1e-30) * jnp.eye(k, dtype=cov.dtype)
+        z = phi @ spd_solve(cov, phi)
+        return jnp.concatenate([jnp.stack([res[:3] @ res[:3], res[3:] @ res[3:]]), gains, z[None]])
+
+    return jax.vmap(one)(batch.position, batch.quat, batch.smooth_position, batch.smooth_quat, batch.velocity,
+                         batch.angular_velocity, batch.force, batch.moment, _noise_rows(batch))

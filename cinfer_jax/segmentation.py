@@ -31,9 +31,9 @@ import numpy as np
 from cinfer_jax import progress
 from cinfer_jax.changepoint import Boundary, ChangepointConfig, run_changepoints, split_runs_at
 from cinfer_jax.data import Demonstration, find_gaps, split_runs
-from cinfer_jax.noise import estimate_noise, inherit_noise
+from cinfer_jax.noise import estimate_noise
 from cinfer_jax.noise import report as noise_report
-from cinfer_jax.selection import SELECTORS, Selection, SelectionConfig, select_many, tallies
+from cinfer_jax.selection import DEFAULT_SELECTOR, SELECTORS, Selection, SelectionConfig, select_many, tallies
 
 METRIC_NAMES = ("position", "orientation", "force", "moment")
 SEGMENTATIONS = ("force", "changepoint")
@@ -78,7 +78,7 @@ class InferenceConfig:
     min_segment_samples: int = 6
     null_share: float = 0.75
     selection: SelectionConfig = field(default_factory=SelectionConfig)
-    selector: str = "combined"
+    selector: str = DEFAULT_SELECTOR
     segmentation: str = "force"
     changepoint: ChangepointConfig = field(default_factory=ChangepointConfig)
 
@@ -179,8 +179,10 @@ def infer_selectors(demo: Demonstration, models=None, config: InferenceConfig | 
         cuts = run_changepoints(demo, runs, whole, candidates, lambda m: "wrench", config.changepoint, seed=seed)
         boundaries = [b for run in cuts for b in run]
         pieces = split_runs_at(runs, cuts)
-    demos = [inherit_noise(demo[a:b], whole) for a, b in pieces]  # the whole recording's estimate
+    demos = [demo[a:b] for a, b in pieces]  # slices: the whole recording's noise model
     selections = select_many(demos, selector=selectors[0], config=config.selection, seed=seed)
+    # The wrench noise as the segments' fits found it (cinfer_jax.noise).
+    noise = noise_report(estimate_noise(demo), adaptive=config.selection.thresholds.adaptive)
     out = {}
     for name in selectors:
         segments, rejected = [], []

@@ -43,15 +43,20 @@ import numpy as np
 from cinfer_jax import programs, progress
 from cinfer_jax.data import Demonstration
 from cinfer_jax.fitting import (FitConfig, FitResult, best_restarts, chosen_restarts, make_results, prepare_many,
-                                run_many, starts_many_lanes, summaries, summary_static)
+                                run_many, starts_many_lanes, summaries, summary_static, with_noise)
 from cinfer_jax.metrics import MetricConfig, SampleMetrics, batch_metrics
 from cinfer_jax.models import BUILTIN_MODELS
 from cinfer_jax.models.base import get_model
-from cinfer_jax.noise import MULTIPLES, PAPER, NoiseModel, derived, estimate_noise, has_wrench
+from cinfer_jax.noise import (MULTIPLES, PAPER, WRENCH_SOURCES, NoiseModel, derived, estimate_noise, has_wrench,
+                              update_wrench_noise)
 from cinfer_jax.noise import report as noise_report
 from cinfer_jax.objectives import ObjectiveScales, check_method
 
 SELECTORS = ("combined", "kinematic", "penalized", "bic", "bic_kinematic")
+# The default selector of select, infer, the CLI and the Hydra configs (the paper's
+# experiments name theirs): the BIC, right on recordings from a generator written apart
+# from this project where the paper's tallies were not (benchmarks/validation.py).
+DEFAULT_SELECTOR = "bic"
 TIE_BREAKS = ("parsimony", "order")
 PARAM_COUNTS = ("effective", "paper")
 
@@ -219,22 +224,25 @@ def bic_units(scales: ObjectiveScales, noise: NoiseModel | None) -> tuple[float,
     """``(length m, angle rad, force N, moment N m)``: the per-axis standard deviations
     the BIC's Gaussian assumes.
 
-    Pose: the recording's estimated per-axis noise (:func:`cinfer_jax.noise.estimate_noise`),
-    floored at the fit's constant scales over their noise multiples (1 mm / 2.5 = 0.4 mm,
-    1 deg / 2.5 = 0.4 deg): the true model's closest-pose residual *is* the motion-capture
-    noise.  Wrench: the fit's effective scales (:func:`residual_scales`, 0.3 N and
-    0.03 N m at the synthetic noise), because the true model's wrench residual is not the
-    sensor noise (0.05 N) but that plus the error of removing friction along an estimated
-    direction of motion (0.35 N for a 5 deg direction error on 4 N; see
-    :mod:`cinfer_jax.objectives`), which the sensor-noise estimate does not see.
-    (The first version measured the pose residuals in the fit's scales too, 2.5-3.3x the
-    noise: at 10x noise it took out-of-plane rotations of a few scales for noise and chose
-    the rigid model; see the README's selector section.)"""
-    k = MULTIPLES
-    n = noise if (scales.adaptive and noise is not None) else NoiseModel()
-    fit_units = residual_scales(scales, noise)
-    return (max(scales.length / k["length_scale"], n.position), max(scales.angle / k["angle_scale"], n.orientation),
-            fit_units[2], fit_units[3])
+    Pose: the recording's estimated per-axis noise (:func:`cinfer_jax.noise.estimate_noise`;
+    :func:`cinfer_jax.objectives.pose_sigmas`, the same figures the pose residual's
+    Mahalanobis distance is computed with).  Wrench: the sensor noise as the fits' residuals
+    found it (:func:`cinfer_jax.noise.update_wrench_noise`: what the best-explaining
+    candidate leaves, friction-direction error included) or as given; where no fit could
+    tell (``"not estimated"``), the fit's effective scales (:func:`residual_scales`,
+    0.3 N and 0.03 N m: the sensor noise plus the error of removing friction along an
+    estimated direction of motion, see :mod:`cinfer_jax.objectives`)."""
+    from cinfer_jax.objectives import pose_sigmas  # noqa: PLC0415
+
+    n = noise if noise is not None else NoiseModel()
+    length, angle = (float(x) for x in pose_sigmas(scales, np.array([n.position, n.orientation])))
+    force, moment = residual_scales(scales, noise)[2:]
+    if scales.adaptive and n.force > 0.0 and n.moment > 0.0 and n.wrench_source in (
+            WRENCH_SOURCES["residual"], WRENCH_SOURCES["given"]):
+        force, moment = n.force, n.moment
+    elif scales.adaptive and n.force > 0.0 and n.wrench_source != WRENCH_SOURCES["unknown"]:
+        force = n.force  # one figure found (the moment's residual had no rank), the other the fit's scale
+    return length, angle, force, moment
 
 
 def standardized_errors(metrics: SampleMetrics, units) -> tuple[np.ndarray, np.ndarray]:
@@ -281,10 +289,12 @@ OUTLIER_FRACTION = 0.05
 
 
 def moving_samples(demo: Demonstration, scales: ObjectiveScales, noise: NoiseModel | None) -> np.ndarray:
-    """(n,) booleans: the samples whose wrench enters the BIC, those whose linear *and*
-    angular speeds are above the friction rest gate's thresholds (``|v| > c_v`` and
+    """(n,) booleans: the samples whose wrench enters the BIC, those whose linear *or*
+    angular speed is above the friction rest gate's threshold (``|v| > c_v`` or
     ``|omega| > c_w``, :func:`cinfer_jax.friction.rest_gate`: ``max(floor, 6 x`` the
     estimated velocity noise ``)``), where the gate passes more than half the velocity.
+    (Both, as the first version asked, left a drawer or any pure translation without
+    wrench evidence, exactly where the paper says the wrench tells rigid from relaxed.)
 
     Why: Coulomb friction is set-valued at rest.  Every candidate's friction law removes
     kinetic friction along the measured direction of motion (``(F . v^) v^``,
@@ -303,12 +313,21 @@ def moving_samples(demo: Demonstration, scales: ObjectiveScales, noise: NoiseMod
     c_v, c_w = used["rest_linear_speed"], used["rest_angular_speed"]
     v = np.linalg.norm(np.asarray(demo.velocity, dtype=float), axis=-1)
     w = np.linalg.norm(np.asarray(demo.angular_velocity, dtype=float), axis=-1)
-    return (v > c_v) & (w > c_w)
+    return (v > c_v) | (w > c_w)
+
+
+def _stats_terms(stats: np.ndarray, units) -> tuple[np.ndarray, np.ndarray]:
+    """``(z_pose, z_wrench)`` per sample from a fit's residual statistics
+    (:func:`cinfer_jax.objectives.residual_stats`) in the BIC's units: the pose's squared
+    Mahalanobis distance from the constraint (every row's correlation and lever arm
+    kept) and the wrench residual's squared norm in per-axis standard deviations."""
+    _, _, force, moment = units
+    return stats[:, 6], stats[:, 0] / force**2 + stats[:, 1] / moment**2
 
 
 def bic_scores(metrics: Mapping[str, SampleMetrics], units, widths: tuple[float, float],
                wrench: bool = True, outlier_fraction: float = OUTLIER_FRACTION,
-               moving: np.ndarray | None = None) -> tuple[dict, dict]:
+               moving: np.ndarray | None = None, stats: Mapping[str, np.ndarray] | None = None) -> tuple[dict, dict]:
     """``(with wrench, kinematic only)`` BIC log-evidence per model (higher is better).
 
     **Data and residuals.**  Per sample ``i`` the data are a pose (6-D) and, with a
@@ -316,8 +335,23 @@ def bic_scores(metrics: Mapping[str, SampleMetrics], units, widths: tuple[float,
     constraint (``D_r, D_q``, :mod:`cinfer_jax.metrics`) and the wrench by the best
     constraint force ``Phi^T lam`` plus friction (residual norms ``|F_res|, |N_res|``),
     all at the fitted geometry.  Residuals are measured in per-axis standard deviations
-    ``s`` (:func:`bic_units`: the recording's estimated noise for the pose, the fit's
-    wrench scales for the wrench), giving ``z = |r|^2 / s^2`` (:func:`standardized_errors`).
+    ``s`` (:func:`bic_units`: the recording's estimated noise for the pose, the residual
+    noise of the chosen fit for the wrench), giving ``z = |r|^2 / s^2``.  With the fits'
+    residual statistics (``stats``: ``{model: (n, 7)}``, ``FitResult.residual_stats``) the
+    pose term is the Mahalanobis distance from the constraint in the pose noise's metric
+    (:func:`cinfer_jax.objectives.residual_stats`: position and orientation noise each in
+    its own units, the k x k covariance of the equations kept, so a contact point's lever
+    arm costs what its noise predicts), not the closest pose's distance with metres and
+    radians taken 1:1 (:func:`standardized_errors`, used without ``stats``).
+
+    **Not adopted, measured:** counting the friction rule's ``f`` fitted magnitudes per
+    moving sample as latent coordinates (``(k + f) ln W``, a residual of ``6 - k - f``
+    dimensions, from the rank of each sample's residual map) took selection on the
+    outside recordings of 3.33 s from 1.00 to 0.75: every relaxed grip lost to the rigid
+    point contact whose rule has no spin term (planar_relaxed -> point_on_plane 2/3,
+    prismatic_relaxed -> point_on_line 3/3), as if the spin friction's magnitude were
+    worth a latent coordinate's ``ln W - ln sqrt(2 pi)`` (~4.7 nats) on every sample
+    whether the body spins or not.  The wrench residual stays ``6 - k_eq`` dimensional.
 
     **Likelihood (robust).**  Each sample is, with probability ``1 - eps``, Gaussian
     about the model (per-axis standard deviation ``s``) and otherwise an outlier, uniform
@@ -358,9 +392,11 @@ def bic_scores(metrics: Mapping[str, SampleMetrics], units, widths: tuple[float,
     for m, sample in metrics.items():
         model = get_model(m)
         z_k, z_w = standardized_errors(sample, units)
+        dof, k_eq = model.dof, model.num_equations
+        if stats is not None and stats.get(m) is not None:
+            z_k, z_w = _stats_terms(np.asarray(stats[m], dtype=float)[:len(z_k)], units)
         n = max(len(z_k), 1)
         penalty = 0.5 * model.num_effective_params * np.log(n)
-        dof, k_eq = model.dof, model.num_equations
         kin_in = -0.5 * z_k - (6 - dof) * c - dof * w_pose
         kin_out = -6.0 * w_pose
         kinematic[m] = float(np.sum(np.logaddexp(log_in_weight + kin_in, log_out_weight + kin_out))) - penalty
@@ -446,7 +482,8 @@ def _selection(fits: dict[str, FitResult], metrics: dict[str, SampleMetrics], se
     units = bic_units(config.fit.scales, noise)
     widths = log_widths(demo, units) if demo is not None else (0.5 * np.log(2 * np.pi),) * 2
     moving = moving_samples(demo, config.fit.scales, noise) if demo is not None else None
-    bic_w, bic_k = bic_scores(metrics, units, widths, wrench=wrench, moving=moving)
+    stats = {m: f.residual_stats for m, f in fits.items()}
+    bic_w, bic_k = bic_scores(metrics, units, widths, wrench=wrench, moving=moving, stats=stats)
     post = {"bic": posterior(bic_w), "bic_kinematic": posterior(bic_k)}
     tb = config.tie_break
     picked = {"combined": pick(lik_c, tb), "kinematic": pick(lik_k, tb),
@@ -512,7 +549,7 @@ def _all_guesses(demos, fit_configs: Mapping[str, FitConfig], seed: int) -> dict
     return dict(zip(fit_configs, jax.tree_util.tree_map(np.asarray, drawn)))
 
 
-def select_many(demos: Sequence[Demonstration], models: Sequence[str] | None = None, selector: str = "combined",
+def select_many(demos: Sequence[Demonstration], models: Sequence[str] | None = None, selector: str = DEFAULT_SELECTOR,
                 config: SelectionConfig | None = None, seed: int = 0) -> list[Selection]:
     """Select a model for each demonstration; each candidate model is fitted to all of
     them in one batched call."""
@@ -531,29 +568,49 @@ def select_many(demos: Sequence[Demonstration], models: Sequence[str] | None = N
         else:
             selector, notes = "penalized", (POSE_ONLY_NOTE,)
         config = replace(config, default_method="kinematic", methods={})
-    done: list[str] = []
     fit_configs = {name: replace(config.fit, method=config.method_for(name)) for name in candidates}
+
+    def score(outcomes):
+        fits = {m: with_noise(outcomes[m][0], demos, fit_configs[m].scales) for m in candidates}
+        return [_selection({m: fits[m][i] for m in candidates}, {m: outcomes[m][1][i] for m in candidates},
+                           selector, config, estimate_noise(demos[i]), notes, demos[i], wrench and has_wrench(demos[i]))
+                for i in range(len(demos))]
+
+    outcomes = _fit_candidates(demos, candidates, fit_configs, config.metrics, seed, "select")
+    selections = score(outcomes)
+    if config.fit.scales.adaptive and wrench:
+        # One noise model per recording for every candidate: the wrench noise is what the
+        # chosen constraint leaves unexplained (cinfer_jax.noise; a wrong candidate's
+        # residual holds reaction it does not model).  If that changes the scales the fits
+        # used, every candidate is fitted again under it (the same programs: the noise is
+        # an array in the batch); either way the scores are taken under it.
+        if update_wrench_noise(demos, [[sel.fits[sel.model].residual_noise] for sel in selections]):
+            outcomes = _fit_candidates(demos, candidates, fit_configs, config.metrics, seed,
+                                       "select (refit under the residual noise)")
+        selections = score(outcomes)
+    return selections
+
+
+def _fit_candidates(demos, candidates, fit_configs, metric_config, seed, what) -> dict:
+    """``{candidate: (fits, metrics)}`` of every candidate on every demonstration."""
+    done: list[str] = []
     guesses = _all_guesses(demos, fit_configs, seed) if demos else {}
 
     def candidate(name):
-        fitted, scored = fit_and_score(demos, name, fit_configs[name], config.metrics, seed=seed,
+        fitted, scored = fit_and_score(demos, name, fit_configs[name], metric_config, seed=seed,
                                        guesses=guesses.get(name))
         done.append(name)
-        progress.step(f"select: fitted {name} ({len(done)}/{len(candidates)} models, {len(demos)} segments)")
+        progress.step(f"{what}: fitted {name} ({len(done)}/{len(candidates)} models, {len(demos)} segments)")
         return fitted, scored
 
-    progress.step(f"select: fitting {len(candidates)} models to {len(demos)} segments")
+    progress.step(f"{what}: fitting {len(candidates)} models to {len(demos)} segments")
     # Threads: one compiles or runs while the others trace (programs.map_threads).
     outcomes = dict(zip(candidates, programs.map_threads(candidate, candidates)))
     progress.done()
-    fits = {m: outcomes[m][0] for m in candidates}
-    metrics = {m: outcomes[m][1] for m in candidates}
-    return [_selection({m: fits[m][i] for m in candidates}, {m: metrics[m][i] for m in candidates}, selector, config,
-                       estimate_noise(demos[i]), notes, demos[i], wrench and has_wrench(demos[i]))
-            for i in range(len(demos))]
+    return outcomes
 
 
-def select(demo: Demonstration, models: Sequence[str] | None = None, selector: str = "combined",
+def select(demo: Demonstration, models: Sequence[str] | None = None, selector: str = DEFAULT_SELECTOR,
            config: SelectionConfig | None = None, seed: int = 0) -> Selection:
     """Fit every candidate model to ``demo`` and select one (see module docstring)."""
     return select_many([demo], models, selector, config, seed)[0]

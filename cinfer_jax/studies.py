@@ -159,8 +159,8 @@ class SituatedStudyConfig:
     lift_cup_probability: float = 1.0 / 3.0
     piece_seconds: float = 3.0
     min_iou: float = 0.5
-    inference: InferenceConfig = field(default_factory=lambda: InferenceConfig(selection=SelectionConfig(
-        models=ESPRESSO_MODELS, methods=ESPRESSO_METHODS, fit=selection_fit())))
+    inference: InferenceConfig = field(default_factory=lambda: InferenceConfig(selector="combined", selection=SelectionConfig(
+        models=ESPRESSO_MODELS, methods=ESPRESSO_METHODS, fit=selection_fit())))  # the paper's selector
 
 
 MISSED, REJECTED, EXTRANEOUS = "missed", "rejected", "extraneous"

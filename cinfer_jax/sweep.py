@@ -164,7 +164,7 @@ def _uncertainty_columns(model: ConstraintModel, summary, w: int, truth: dict | 
 
     if summary is None or summary[4] is None:
         return {}
-    _, _, geometry, _, cov = summary
+    _, _, geometry, _, cov = summary[:5]
     geometry = {k: np.asarray(v)[w] for k, v in geometry.items()}
     cov = jax.tree_util.tree_map(lambda x: np.asarray(x)[w], cov)
     se = uncertainty.standard_errors(model, geometry, cov["geometry"], cov["weak"])

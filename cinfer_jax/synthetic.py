@@ -74,6 +74,11 @@ class SyntheticConfig:
     tool_mass: float = 0.0  # kg below the sensor (its weight is measured too)
     tool_com: tuple = (0.0, 0.0, 0.0)  # its centre of mass in the sensor frame (m)
     sensor_pose: tuple | None = None  # (x, y, z, qw, qx, qy, qz): sensor in the body frame
+    contact_force: str = "smooth"  # or "white": the multipliers change from sample to sample
+
+    def __post_init__(self):
+        if self.contact_force not in ("smooth", "white"):
+            raise ValueError(f"contact_force must be 'smooth' or 'white', got {self.contact_force!r}")
 
     @property
     def sensor_effects(self) -> bool:
@@ -101,8 +106,10 @@ from cinfer_jax.models.sampling import (  # noqa: E402,F401
 # -- wrench --------------------------------------------------------------------------------
 
 def _multipliers(rng, t, phi_r, phi_pi, cfg):
-    """Smooth random multipliers (N, k) sized so each equation presses with press_force
-    (length-valued rows) or press_moment (orientation rows)."""
+    """Random multipliers (N, k) sized so each equation presses with press_force
+    (length-valued rows) or press_moment (orientation rows): smooth (below 1 Hz), or with
+    ``contact_force="white"`` drawn afresh at every sample on top of that (chatter,
+    tremor, stick-slip: nothing in the paper's model makes them smooth)."""
     n, k = phi_r.shape[:2]
     lam = np.zeros((n, k))
     for j in range(k):
@@ -112,6 +119,8 @@ def _multipliers(rng, t, phi_r, phi_pi, cfg):
         sign = rng.choice([-1.0, 1.0])
         steady = 1.0 if j == 0 else rng.uniform(-0.8, 0.8)
         shape = steady + 0.35 * smooth_signal(rng, t, 1, 1.0, freqs=(0.1, 0.6))[:, 0]
+        if cfg.contact_force == "white":  # drawn afresh at every sample, the dominant one keeping its sign
+            shape = shape * rng.uniform(0.4, 1.6, size=n) if j == 0 else shape + rng.uniform(-0.8, 0.8, size=n)
         lam[:, j] = sign * level * shape
     return lam
 

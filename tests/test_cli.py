@@ -4,9 +4,11 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 import cinfer_jax as cj
+from cinfer_jax import evaluation
 from cinfer_jax import cli, save_csv
 from conftest import demo_and_truth
 
@@ -131,3 +133,26 @@ def test_generate_two_file_csv_and_read_it_back(tmp_path, capsys):
     assert wrench.read_text().splitlines()[0] == "t,fx,fy,fz,mx,my,mz"
     demo = cj.load_csv(pose, wrench_csv=wrench)
     assert len(demo) == out["num_samples"]
+
+
+def test_pose_only_csv_is_selected_and_fitted_from_the_command_line(tmp_path):
+    """A camera-tracked recording without a force/torque sensor: ``t,px..qz`` only."""
+    demo, truth = demo_and_truth("prismatic", seed=12, duration=3.0)
+    path = tmp_path / "pose.csv"
+    with path.open("w") as fh:
+        fh.write("t,px,py,pz,qw,qx,qy,qz\n")
+        for row in zip(demo.time, *demo.position.T, *demo.quat.T):
+            fh.write(",".join(f"{x:.10g}" for x in row) + "\n")
+    sel = subprocess.run(["cinfer", "select", str(path), "--models", "prismatic,point_on_plane"],
+                         capture_output=True, text=True, timeout=600)
+    assert sel.returncode == 0, sel.stderr
+    out = json.loads(sel.stdout)
+    assert out["model"] == "prismatic" and out["selector"] == "bic_kinematic"
+    assert "pose-only" in out["notes"][0] and out["noise"]["estimate"]["wrench_source"] == "no wrench (pose only)"
+    fit = subprocess.run(["cinfer", "fit", str(path), "--model", "prismatic", "--restarts", "2"],
+                         capture_output=True, text=True, timeout=600)
+    assert fit.returncode == 0, fit.stderr
+    fitted = json.loads(fit.stdout)
+    assert fitted["method"] == "kinematic"
+    err = evaluation.geometry_errors(truth.geometry, {k: np.asarray(v) for k, v in fitted["geometry"].items()}, "prismatic")
+    assert err["direction"] < 1.0, err

@@ -31,14 +31,18 @@ def _write(path, header, columns, bom=False):
 WXYZ = ["t", "px", "py", "pz", "qw", "qx", "qy", "qz", "fx", "fy", "fz", "mx", "my", "mz"]
 
 
-def test_scalar_last_under_scalar_first_names_is_refused_with_the_fix(tmp_path):
+def test_scalar_last_looking_values_under_scalar_first_names_warn_and_read_by_name(tmp_path):
+    # qw near 0 and qz near +-1 is also a legal scalar-first half turn about z (the outside
+    # validation set has such recordings), so the values alone only warn.
     t, pos, quat, wrench = _table()
     xyzw = quat[:, [1, 2, 3, 0]]
     path = _write(tmp_path / "xyzw.csv", WXYZ, [t, pos, xyzw, wrench])
-    with pytest.raises(DemonstrationError) as info:
-        cj.load_csv(path)
-    msg = str(info.value)
-    assert "looks scalar-last" in msg and "--quat-order xyzw" in msg and "\n" not in msg
+    with pytest.warns(RecordingWarning) as record:
+        demo = cj.load_csv(path)
+    msg = str(record[0].message)
+    assert "may be scalar-last" in msg and "--quat-order xyzw" in msg and "\n" not in msg
+    norm = xyzw / np.linalg.norm(xyzw, axis=1, keepdims=True)
+    np.testing.assert_allclose(np.abs(np.sum(demo.quat * norm, axis=1)), 1.0, atol=1e-9)  # read by name
     demo = cj.load_csv(path, quat_order="xyzw")  # the four q columns in file order are x, y, z, w
     np.testing.assert_allclose(demo.quat, quat, atol=1e-9)
 

@@ -125,16 +125,17 @@ def test_other_noise_does_not_retrace_and_is_reported(steady_programs):
     assert fa.to_dict()["noise"]["estimate"]["position"] > 0
 
 
-def test_pose_only_recording_fits_kinematically_and_selects_penalized():
+def test_pose_only_recording_fits_kinematically_and_selects_by_the_kinematic_bic():
     demo, _ = synthetic.generate("prismatic", seed=1, config=replace(BASE, duration=3.0))
     pose_only = cj.Demonstration.from_arrays(demo.time, demo.position, demo.quat, np.zeros((len(demo), 3)),
                                              np.zeros((len(demo), 3)))
-    sel = cj.select(pose_only, models=["prismatic", "point_on_plane"])
+    # a tally selector asked for: the penalised kinematic one, said so
+    sel = cj.select(pose_only, models=["prismatic", "point_on_plane"], selector="combined")
     assert sel.selector == "penalized" and sel.notes and "pose-only" in sel.to_dict()["notes"][0]
     assert all(f.method == "kinematic" for f in sel.fits.values())
     assert sel.model == "prismatic"
-    # the BIC selector on a pose-only recording: the kinematic-only BIC, said so
-    bic = cj.select(pose_only, models=["prismatic", "point_on_plane"], selector="bic")
+    # the default (BIC) on a pose-only recording: the kinematic-only BIC, said so
+    bic = cj.select(pose_only, models=["prismatic", "point_on_plane"])
     assert bic.selector == "bic_kinematic" and "BIC" in bic.to_dict()["notes"][0]
     assert bic.model == "prismatic" and bic.bic == bic.bic_kinematic
     assert abs(sum(bic.likelihoods.values()) - 1) < 1e-12 and bic.to_dict()["tie"] == []

@@ -68,6 +68,9 @@ class Param:
     length: whether the parameter is a length (scales with the world; metres, or metres
         per radian); default: ``init`` is ``"position"``, ``"body_vector"`` or ``"length"``.
     doc: what it is, for docstrings and the CLI.
+    gauge: how many of its free scalars are a gauge, i.e. changing them changes no
+        prediction because another parameter absorbs it (not counted in
+        :attr:`ConstraintModel.num_effective_params`; e.g. the screw's reference vector).
     """
 
     shape: tuple[int, ...] = ()
@@ -76,6 +79,7 @@ class Param:
     init: str = "scalar"
     doc: str = ""
     length: bool | None = None
+    gauge: int = 0  # scalars of it the data cannot determine (another parameter absorbs them)
 
     @property
     def size(self) -> int:
@@ -171,7 +175,7 @@ class ConstraintModel:
     def num_effective_params(self) -> int:
         """Scalars left after the parameter constraints (each unit or orthogonality
         condition removes one)."""
-        removed = sum(int(p.unit) + int(p.orthogonal_to is not None) for p in self.params.values())
+        removed = sum(int(p.unit) + int(p.orthogonal_to is not None) + p.gauge for p in self.params.values())
         return self.num_params - removed
 
     @property

@@ -91,7 +91,9 @@ def _sample(rng, t, cfg):
             "pitch": Param((), length=True, doc="h: advance along the axis per radian (m/rad, signed)"),
             "phase": Param((), length=True, doc="d: where the body point is along the axis (c . a, m) at theta = 0"),
             "body_axis": Param((3,), unit=True, init="direction", doc="s_bar: body vector along the axis"),
-            "body_ref": Param((3,), unit=True, orthogonal_to="body_axis", init="direction",
+            # Turning u_bar about the axis by d shifts theta by d, which the phase absorbs
+            # (phase + pitch d): a gauge, not a parameter the data determine.
+            "body_ref": Param((3,), unit=True, orthogonal_to="body_axis", init="direction", gauge=1,
                               doc="u_bar: body vector the turn angle is measured from"),
             "body_offset": Param((3,), orthogonal_to="body_axis", init="body_vector",
                                  doc="t_bar: body vector from the origin to the axis")},

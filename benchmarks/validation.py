@@ -1,0 +1,209 @@
+"""The outside validation set: fits, selection (every selector), few-sample windows,
+composites and noise estimates on recordings made by a generator written apart from
+cinfer_jax (``../shared/validation/``, its README gives the format and the truth).
+
+    PYTHONPATH=. python benchmarks/validation.py [--root ../shared/validation] [--parts noise,fits,...]
+                                                  [--out benchmarks/results/validation.json]
+
+It is a *validation* set: read where the method fails and why, never fit constants to it
+(a hidden test set from the same generator, other seeds, grades the work).  Parts:
+
+* ``noise``: the noise estimate of every recording against the generator's figures
+  (0.3 mm, 0.3 deg, 0.05 N, 0.003 N m times ``noise_scale``), as ratios;
+* ``fits``: every recording of ``fit_10s/`` fitted with its true model, wrench and
+  kinematic, worst direction (deg) and point/length (mm) error; pass: 1 deg and 2 mm;
+* ``select``: ``select_3s/``, ``noise10x_10s/``, ``pauses_10s/`` among the eight default
+  candidates and ``fit_10s/``'s ball_joint, screw and cylindrical among all eleven,
+  accuracy of every selector;
+* ``windows``: 10 evenly spaced 12-sample windows of each ``fit_10s/point_on_plane-*`` and
+  ``planar_relaxed-*`` recording (slices: the whole recording's velocities and noise
+  model), median normal error by both methods;
+* ``composites``: ``composites/`` inferred with the espresso candidates under both
+  segmentations: true constraints found (same model, IoU >= 0.5) and spurious segments.
+
+The last line is ``RESULT key=value ...``; the JSON holds every per-recording figure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+import cinfer_jax as cj
+from cinfer_jax import composite, evaluation
+from cinfer_jax.fitting import fit_many
+from cinfer_jax.models import BUILTIN_MODELS, list_models
+from cinfer_jax.noise import estimate_noise
+from cinfer_jax.selection import SELECTORS, SelectionConfig, select_many
+
+PARTS = ("noise", "fits", "select", "windows", "composites")
+DEFAULT_ROOT = Path(__file__).resolve().parents[1].parent / "shared" / "validation"
+NOISE = {"position": 0.3e-3, "orientation": np.deg2rad(0.3), "force": 0.05, "moment": 0.003}
+
+
+def log(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def load(root: Path, entry: dict):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return cj.load_csv(root / entry["file"])
+
+
+def worst(truth: dict, geometry: dict, model: str) -> dict:
+    err = evaluation.summarize_errors(truth, geometry, model)
+    return {"deg": float(err["angle_deg"]), "mm": 1e3 * float(err["distance_m"]),
+            **({"relative": float(err["relative"])} if "relative" in err else {})}
+
+
+def part_noise(root, truth):
+    rows = []
+    for e in truth:
+        if "noise_scale" not in e or e["file"].startswith("long"):
+            continue
+        demo = load(root, e)
+        for method in ("wrench",):
+            fitted = cj.fit(demo, e["model"], method=method) if "model" in e else None
+        n = estimate_noise(demo)
+        s = e["noise_scale"]
+        rows.append({"file": e["file"], "contact_force": e.get("contact_force"),
+                     **{k: getattr(n, k) / (NOISE[k] * s) for k in NOISE},
+                     "source": getattr(n, "source", {}), "fit_noise": None if fitted is None else fitted.noise})
+    white = [r for r in rows if r["contact_force"] == "white"]
+    within = [max(abs(r["force"] - 1), abs(r["moment"] - 1)) <= 0.3 for r in white]
+    return {"rows": rows, "white_within_30pct": float(np.mean(within)) if within else None}
+
+
+def part_fits(root, truth):
+    rows = []
+    for e in truth:
+        if not e["file"].startswith("fit_10s/"):
+            continue
+        demo = load(root, e)
+        row = {"file": e["file"], "model": e["model"], "contact_force": e["contact_force"]}
+        for method in ("wrench", "kinematic"):
+            f = cj.fit(demo, e["model"], method=method)
+            row[method] = worst(e["geometry"], f.geometry, e["model"]) | {"poor": f.poor}
+        row["pass"] = bool(row["wrench"]["deg"] <= 1.0 and row["wrench"]["mm"] <= 2.0)
+        log(f"fits: {e['file']}: wrench {row['wrench']['deg']:.2f} deg {row['wrench']['mm']:.2f} mm, "
+            f"kinematic {row['kinematic']['deg']:.2f} deg {row['kinematic']['mm']:.2f} mm")
+        rows.append(row)
+    return {"rows": rows, "pass_fraction": float(np.mean([r["pass"] for r in rows]))}
+
+
+def _select_folder(root, entries, models, config):
+    demos = [load(root, e) for e in entries]
+    sels = select_many(demos, models=models, selector="bic", config=config)
+    rows = [{"file": e["file"], "truth": e["model"], "choices": s.choices} for e, s in zip(entries, sels)]
+    acc = {name: float(np.mean([r["choices"][name] == r["truth"] for r in rows])) for name in SELECTORS}
+    return {"rows": rows, "accuracy": acc}
+
+
+def part_select(root, truth):
+    config = SelectionConfig()
+    out = {}
+    for folder in ("select_3s", "noise10x_10s", "pauses_10s"):
+        entries = [e for e in truth if e["file"].startswith(folder + "/")]
+        out[folder] = _select_folder(root, entries, list(BUILTIN_MODELS), config)
+        log(f"select: {folder}: {out[folder]['accuracy']}")
+    entries = [e for e in truth if e["file"].startswith("fit_10s/") and e["model"] not in BUILTIN_MODELS]
+    out["extra_among_all"] = _select_folder(root, entries, list(list_models()), config)
+    log(f"select: ball_joint/screw/cylindrical among all: {out['extra_among_all']['accuracy']}")
+    return out
+
+
+def part_windows(root, truth, size=12, count=10):
+    out = {}
+    for model in ("point_on_plane", "planar_relaxed"):
+        errs = {"wrench": [], "kinematic": []}
+        for e in truth:
+            if not (e["file"].startswith("fit_10s/") and e["model"] == model):
+                continue
+            demo = load(root, e)
+            starts = np.linspace(0, len(demo) - size, count).astype(int)
+            windows = [demo[s:s + size] for s in starts]
+            for method in errs:
+                fits = fit_many(windows, model, cj.FitConfig(method=method))
+                errs[method] += [evaluation.geometry_errors(e["geometry"], f.geometry, model)["normal"] for f in fits]
+        out[model] = {m: {"median_normal_deg": float(np.median(v)), "errors": [float(x) for x in v]}
+                      for m, v in errs.items()}
+        log(f"windows: {model}: wrench {out[model]['wrench']['median_normal_deg']:.2f} deg, "
+            f"kinematic {out[model]['kinematic']['median_normal_deg']:.2f} deg")
+    return out
+
+
+def _iou(a, b):
+    inter = max(0, min(a[1], b[1]) - max(a[0], b[0]))
+    return inter / max(max(a[1], b[1]) - min(a[0], b[0]), 1)
+
+
+def part_composites(root, truth):
+    out = {}
+    for segmentation in ("force", "changepoint"):
+        found = total = spurious = 0
+        rows = []
+        for e in truth:
+            if not e["file"].startswith("composites/"):
+                continue
+            demo = load(root, e)
+            inf = cj.infer(demo, models=composite.ESPRESSO_MODELS, segmentation=segmentation)
+            segs = [(s.start_index, s.end_index, s.model) for s in inf.segments]
+            hits = [any(m == t["model"] and _iou((a, b), (t["start_index"], t["end_index"])) >= 0.5
+                        for a, b, m in segs) for t in e["segments"]]
+            extra = [s for s in segs if not any(_iou(s[:2], (t["start_index"], t["end_index"])) >= 0.5
+                                                for t in e["segments"])]
+            found, total, spurious = found + sum(hits), total + len(hits), spurious + len(extra)
+            rows.append({"file": e["file"], "segments": segs, "found": hits, "spurious": len(extra)})
+        out[segmentation] = {"found": found, "total": total, "spurious": spurious, "rows": rows}
+        log(f"composites: {segmentation}: {found}/{total} found, {spurious} spurious")
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--root", type=Path, default=DEFAULT_ROOT)
+    ap.add_argument("--parts", default=",".join(PARTS))
+    ap.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "validation.json")
+    args = ap.parse_args(argv)
+    parts = [p for p in args.parts.split(",") if p]
+    unknown = [p for p in parts if p not in PARTS]
+    if unknown:
+        ap.error(f"unknown parts {unknown}; expected some of {','.join(PARTS)}")
+    if not (args.root / "truth.json").exists():
+        ap.error(f"{args.root}: no truth.json (the outside validation set)")
+    truth = json.loads((args.root / "truth.json").read_text())
+    results, timing = {}, {}
+    for part in parts:
+        t0 = time.perf_counter()
+        results[part] = globals()[f"part_{part}"](args.root, truth)
+        timing[part] = time.perf_counter() - t0
+    results["seconds"] = timing
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(results, indent=1, default=float))
+    summary = []
+    if "noise" in results:
+        summary.append(f"noise_white_within_30pct={results['noise']['white_within_30pct']:.2f}")
+    if "fits" in results:
+        summary.append(f"fits_pass={results['fits']['pass_fraction']:.2f}")
+    if "select" in results:
+        for folder, res in results["select"].items():
+            summary += [f"{folder}_{name}={res['accuracy'][name]:.3f}" for name in ("bic", "combined")]
+    if "windows" in results:
+        summary += [f"window12_{m}_{meth}_deg={res[meth]['median_normal_deg']:.2f}"
+                    for m, res in results["windows"].items() for meth in ("wrench", "kinematic")]
+    if "composites" in results:
+        summary += [f"composites_{s}={r['found']}/{r['total']}+{r['spurious']}"
+                    for s, r in results["composites"].items()]
+    print("RESULT " + " ".join(summary))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

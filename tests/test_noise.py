@@ -1,0 +1,104 @@
+"""The noise model: pose noise from fourth differences, wrench noise from what the
+constraint cannot explain (never from the raw wrench's fast variation), slices keep their
+recording's model, figures can be given.
+
+Accuracy checks use the project's own generator with ``contact_force="white"`` (the
+multipliers drawn afresh at every sample) at seeds 41-43, which no part of the method was
+developed on; the outside validation set is not used by tests (benchmarks/validation.py).
+"""
+
+import numpy as np
+import pytest
+
+import cinfer_jax as cj
+from cinfer_jax import evaluation, noise, synthetic
+from cinfer_jax.data import root_of
+from cinfer_jax.noise import estimate_noise, residual_noise, set_noise, wrench_bound
+
+WHITE = synthetic.SyntheticConfig(duration=4.0, contact_force="white")
+SENSOR = synthetic.NoiseConfig()  # the generator's per-axis figures: 0.05 N, 0.005 N m
+
+
+def _random_residual_maps(rng, n, rank):
+    """Per sample a 6 x 6 map of rank ``rank`` (an orthogonal projector in a scaled metric)."""
+    maps = []
+    for _ in range(n):
+        basis = np.linalg.qr(rng.normal(size=(6, 6)))[0][:, :rank]
+        scale = np.diag(np.r_[np.ones(3), rng.uniform(5.0, 20.0) * np.ones(3)])  # moments in their own units
+        p = basis @ basis.T
+        maps.append(np.linalg.inv(scale) @ p @ scale)
+    return np.array(maps)
+
+
+@pytest.mark.parametrize("rank, outlier_share", [(1, 0.1), (2, 0.3), (3, 0.3)])
+def test_residual_noise_recovers_the_sensor_noise_through_the_residual_maps(rank, outlier_share):
+    rng = np.random.default_rng(5)
+    n, s_f, s_m = 600, 0.05, 0.004
+    maps = _random_residual_maps(rng, n, rank)
+    wrench = rng.normal(size=(n, 6)) * np.r_[s_f * np.ones(3), s_m * np.ones(3)]
+    # What the residual removes is arbitrary (a reaction of any size, changing every sample).
+    res = np.einsum("nij,nj->ni", maps, wrench)
+    outliers = rng.random(n) < outlier_share  # static friction at rest, slips: left in the residual
+    res[outliers, :3] += rng.normal(scale=1.0, size=(outliers.sum(), 3))
+    sq = maps**2
+    stats = np.column_stack([np.sum(res[:, :3] ** 2, 1), np.sum(res[:, 3:] ** 2, 1), sq[:, :3, :3].sum((1, 2)),
+                             sq[:, :3, 3:].sum((1, 2)), sq[:, 3:, :3].sum((1, 2)), sq[:, 3:, 3:].sum((1, 2))])
+    f, m, info_f, info_m = residual_noise(stats)
+    # The estimator's own scatter at 600 samples: 5-13 % (sd over 8 seeds, measured); the
+    # untrimmed moments would be 10-20x too large with these outliers.
+    assert abs(f / s_f - 1) < 0.3 and abs(m / s_m - 1) < 0.3, (f, m)
+    assert info_f > 50 and info_m > 50
+
+
+def test_residual_noise_says_when_the_residual_has_no_rank():
+    stats = np.zeros((100, 6))  # e.g. a prismatic joint: reaction and friction explain all six
+    f, m, info_f, info_m = residual_noise(stats)
+    assert np.isnan(f) and np.isnan(m) and info_f == info_m == 0.0
+
+
+@pytest.fixture(scope="module")
+def white_planar_relaxed():
+    return [synthetic.generate("planar_relaxed", seed=seed, config=WHITE) for seed in (41, 42, 43)]
+
+
+def test_white_contact_force_noise_comes_from_the_fit_residual(white_planar_relaxed):
+    for demo, truth in white_planar_relaxed:
+        before = estimate_noise(demo)
+        assert before.force == 0.0 and before.wrench_source == noise.WRENCH_SOURCES["unknown"]
+        bound_f, _ = wrench_bound(demo)
+        assert bound_f > 10 * SENSOR.force  # the raw wrench's fourth differences: the chatter, not the sensor
+        fit = cj.fit(demo, "planar_relaxed", restarts=4, irls_iterations=5)
+        after = estimate_noise(demo)
+        assert after.wrench_source == noise.WRENCH_SOURCES["residual"]
+        assert abs(after.force / SENSOR.force - 1) < 0.3 and abs(after.moment / SENSOR.moment - 1) < 0.3, after
+        err = evaluation.geometry_errors(truth.geometry, fit.geometry, "planar_relaxed")
+        assert err["normal"] < 0.5 and err["offset"] < 1e-3, err
+        assert fit.noise["estimate"]["wrench_source"] == noise.WRENCH_SOURCES["residual"] or \
+            fit.noise["estimate"]["force"] == 0.0  # a refit is only needed when the scales change
+
+
+def test_a_slice_keeps_its_recordings_noise_model(white_planar_relaxed):
+    demo, _ = white_planar_relaxed[0]
+    window = demo[100:112]
+    assert root_of(window) is demo and root_of(window[2:5]) is demo
+    assert estimate_noise(window) == estimate_noise(demo)
+
+
+def test_given_noise_is_used_as_given():
+    demo, _ = synthetic.generate("point_on_plane", seed=44, config=WHITE)
+    set_noise(demo, force=0.2, moment=0.01)
+    model = estimate_noise(demo[0:50])
+    assert (model.force, model.moment, model.wrench_source) == (0.2, 0.01, "given")
+    with pytest.raises(ValueError, match="unknown noise figures speed"):
+        set_noise(demo, speed=1.0)
+    with pytest.raises(ValueError, match="--noise takes name=value pairs"):
+        noise.parse_noise("force:0.1")
+    assert noise.parse_noise("force=0.05, moment=0.003") == {"force": 0.05, "moment": 0.003}
+
+
+def test_white_contact_forces_are_generated_as_asked():
+    smooth, _ = synthetic.generate("point_on_plane", seed=45, config=synthetic.SyntheticConfig(duration=2.0))
+    white, _ = synthetic.generate("point_on_plane", seed=45, config=WHITE)
+    assert wrench_bound(white)[0] > 10 * wrench_bound(smooth)[0]
+    with pytest.raises(ValueError, match="contact_force must be"):
+        synthetic.SyntheticConfig(contact_force="pink")
