@@ -139,8 +139,13 @@ def test_moving_samples_uses_the_rest_gate_thresholds():
     demo = Demonstration.from_arrays(t, np.zeros((n, 3)), np.tile([1.0, 0, 0, 0], (n, 1)), np.zeros((n, 3)),
                                      np.zeros((n, 3)), velocity=np.column_stack([speed, 0 * t, 0 * t]),
                                      angular_velocity=np.column_stack([0 * t, 0 * t, spin]))
+    # Moving: translating *or* turning above the gate (a drawer only translates, a hinge only turns).
     quiet = NoiseModel(linear_speed=1e-4, angular_speed=1e-3)  # thresholds: the floors, 2 mm/s and 0.03 rad/s
-    assert selection.moving_samples(demo, ObjectiveScales(), quiet).tolist() == [False, False, True, False, True,
-                                                                                  False]
+    assert selection.moving_samples(demo, ObjectiveScales(), quiet).tolist() == [True, True, True, True, True, True]
+    still = Demonstration.from_arrays(t, np.zeros((n, 3)), np.tile([1.0, 0, 0, 0], (n, 1)), np.zeros((n, 3)),
+                                      np.zeros((n, 3)), velocity=np.column_stack([speed, 0 * t, 0 * t]),
+                                      angular_velocity=np.zeros((n, 3)))
+    assert selection.moving_samples(still, ObjectiveScales(), quiet).tolist() == [False, False, True, True, True,
+                                                                                   True]
     loud = NoiseModel(linear_speed=2e-3, angular_speed=1e-3)  # 6 x 2 mm/s = 12 mm/s
-    assert selection.moving_samples(demo, ObjectiveScales(), loud).tolist() == [False] * 4 + [True, False]
+    assert selection.moving_samples(still, ObjectiveScales(), loud).tolist() == [False] * 4 + [True, True]
