@@ -297,13 +297,18 @@ def residual_noise(stats: np.ndarray, cutoff: float = 16.0, min_info: float = 50
             break
         if new.sum() >= 0.5 * live.sum():
             keep = new
-    if np.any(known & ~(x > 0.0)):
-        # The joint fit puts a figure at zero: the residual does not hold the structure the
-        # gains predict (model error, e.g. friction taken along a noisy direction, shared
-        # by both parts), so each part is read alone, its cross term counted as its own
-        # noise: an overestimate (measured 1.2-1.7x on a point contact at 10x noise),
-        # which weighs the wrench a little too little, never too much.
-        sel = keep.reshape(2, -1)
+    sel = keep.reshape(2, -1)
+    own = np.array([a[sel[0]].sum() * x[0], d[sel[1]].sum() * x[1]])
+    cross = np.array([b[sel[0]].sum() * x[1], c[sel[1]].sum() * x[0]])
+    if np.any(known & ~(x > 0.0)) or np.any(known.all() & (cross > own)):
+        # The joint fit puts a figure at zero, or explains a part's residual more by the
+        # other figure's cross term than by its own: the separation rests on the residual
+        # holding exactly the structure the gains predict, which model error (friction
+        # taken along a noisy direction, in one part more than the other) breaks, and it
+        # then underestimated a moment by half (30x the synthetic noise).  So each part is
+        # read alone, its cross term counted as its own noise: an overestimate (1.2-1.7x
+        # on a point contact at 10x noise), which weighs the wrench a little too little,
+        # never too much.
         x = np.array([f2[sel[0]].sum() / max(a[sel[0]].sum(), tiny), m2[sel[1]].sum() / max(d[sel[1]].sum(), tiny)])
     sigma = np.where(known, np.sqrt(np.maximum(x, 0.0)), np.nan)
     return float(sigma[0]), float(sigma[1]), float(info[0]), float(info[1])

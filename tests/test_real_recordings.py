@@ -18,12 +18,17 @@ BASE = synthetic.SyntheticConfig(duration=5.0)
 
 @pytest.mark.parametrize("scale", [0.1, 1.0, 30.0])
 def test_noise_estimate_follows_the_generator(scale):
-    demo, _ = synthetic.generate("planar", seed=3, config=replace(BASE, noise_scale=scale))
+    """Poses from their fourth differences at once; the wrench once a fit has said what
+    the constraint leaves unexplained (before: not estimated, the paper's scales)."""
+    demo, _ = synthetic.generate("point_on_plane", seed=3, config=replace(BASE, noise_scale=scale))
+    before = noise.estimate_noise(demo)
+    assert before.force == before.moment == 0.0 and before.wrench_source == noise.WRENCH_SOURCES["unknown"]
+    cj.fit(demo, "point_on_plane", **FAST)
     est = noise.estimate_noise(demo)
     truth = synthetic.NoiseConfig()
     for got, want in [(est.position, truth.position), (est.orientation, np.deg2rad(truth.orientation_deg)),
                       (est.force, truth.force), (est.moment, truth.moment)]:
-        assert abs(got / (scale * want) - 1.0) < 0.25, (got, scale * want)
+        assert abs(got / (scale * want) - 1.0) < 0.25, (got, scale * want, est)
     used = noise.derived(est)
     paper = noise.derived(noise.PAPER)
     assert all(used[k] >= paper[k] for k in used)  # never below the paper's values
