@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cinfer_jax.data import GAP_FACTOR, Demonstration, DemonstrationError, RecordingWarning
+from cinfer_jax.data import GAP_FACTOR, Demonstration, DemonstrationError, RecordingWarning, from_arrays_split
 
 POSE_TYPES = {
     "geometry_msgs/msg/PoseStamped": lambda m: m.pose,
@@ -245,7 +245,10 @@ def read_streams(path, pose_topic: str | None = None, wrench_topic: str | None =
     frames = None
     if pose_row["type"] in TRANSFORM_TYPES:
         frames = _pick_frames(path, pose_row, parent_frame, child_frame)
-    wrench_row = _pick(path, rows, "wrench", wrench_topic, "--wrench-topic (wrench_topic=)")
+    if wrench_topic is None and not any(r["role"] == "wrench" for r in rows):
+        wrench_row = {"topic": None}  # no force/torque sensor: a pose-only recording
+    else:
+        wrench_row = _pick(path, rows, "wrench", wrench_topic, "--wrench-topic (wrench_topic=)")
     pose_ns, recv_p, pose = [], [], []
     wrench_ns, recv_w, wrench = [], [], []
     with _Bag(path) as bag:
@@ -301,6 +304,8 @@ def load_bag(path, pose_topic: str | None = None, wrench_topic: str | None = Non
 
     streams = read_streams(path, pose_topic, wrench_topic, parent_frame=parent_frame, child_frame=child_frame,
                            clock=clock)
+    if streams["wrench_topic"] is None:
+        return _pose_only(path, streams, gap_factor, return_report, **kwargs)
     for name in ("pose", "wrench"):
         if len(streams[f"{name}_ns"]) < 3:
             raise DemonstrationError(f"{path}: {len(streams[f'{name}_ns'])} {name} messages on "
@@ -323,6 +328,29 @@ def load_bag(path, pose_topic: str | None = None, wrench_topic: str | None = Non
     return demo, info
 
 
+def _pose_only(path, streams: dict, gap_factor: float, return_report: bool, **kwargs):
+    """A bag with poses and no wrench topic: an all-zero wrench (every fit of it is
+    kinematic and says so)."""
+    if len(streams["pose_ns"]) < 3:
+        raise DemonstrationError(f"{path}: {len(streams['pose_ns'])} pose messages on {streams['pose_topic']} "
+                                 "(need at least 3)")
+    order = np.argsort(streams["pose_ns"], kind="stable")
+    origin = int(streams["pose_ns"].min())
+    t = (streams["pose_ns"][order] - origin) * 1e-9
+    zero = np.zeros((len(t), 3))
+    try:
+        demo = from_arrays_split(t, streams["position"][order], streams["quat"][order], zero, zero,
+                                 gap_factor=gap_factor, source=str(path), **kwargs)
+    except DemonstrationError as exc:
+        raise DemonstrationError(f"{path}: {exc}") from None
+    if not return_report:
+        return demo
+    rate = float(1.0 / np.median(np.diff(t))) if len(t) > 1 else float("nan")
+    return demo, {"pose_topic": streams["pose_topic"], "wrench_topic": None,
+                  "frames": list(streams["frames"]) if streams["frames"] else None, "time_origin_ns": origin,
+                  "pose_rate_hz": rate, "wrench_rate_hz": None, "filter_samples": None}
+
+
 def is_bag(path) -> bool:
     """Whether ``path`` looks like a bag or MCAP recording (not a CSV file)."""
     path = Path(path)
@@ -343,7 +371,7 @@ def write_bag(path, pose: tuple, wrench: tuple, *, format: str = "ros1", pose_to
               wrench_topic: str = "/wrench", pose_type: str = "PoseStamped", parent_frame: str = "world",
               child_frame: str = "tool", sensor_frame: str = "ft_sensor", start_ns: int = 1_700_000_000 * 10**9) -> Path:
     """Write ``pose = (t, position, quat (w, x, y, z))`` and ``wrench = (t, force, moment)``
-    (times in seconds from ``start_ns``) with rosbags' own writers: ``format="ros1"`` (a
+    (``None``: no wrench topic, a pose-only recording; times in seconds from ``start_ns``) with rosbags' own writers: ``format="ros1"`` (a
     ``.bag`` file), ``"ros2-mcap"`` or ``"ros2-sqlite3"`` (a ROS 2 bag directory).
     ``pose_type``: ``PoseStamped``, ``TransformStamped`` or ``tf`` (``/tf``-style
     ``TFMessage``).  Header stamps and receive times are the given times."""
@@ -388,7 +416,7 @@ def write_bag(path, pose: tuple, wrench: tuple, *, format: str = "ros1", pose_to
     pose_types = {"PoseStamped": "geometry_msgs/msg/PoseStamped", "TransformStamped": "geometry_msgs/msg/TransformStamped",
                   "tf": "tf2_msgs/msg/TFMessage"}
     events = [(int(start_ns + round(t * 1e9)), 0, i) for i, t in enumerate(np.asarray(pose[0]))] + \
-             [(int(start_ns + round(t * 1e9)), 1, i) for i, t in enumerate(np.asarray(wrench[0]))]
+             ([] if wrench is None else [(int(start_ns + round(t * 1e9)), 1, i) for i, t in enumerate(np.asarray(wrench[0]))])
     events.sort()
     if ros1:
         from rosbags.rosbag1 import Writer  # noqa: PLC0415
@@ -401,7 +429,8 @@ def write_bag(path, pose: tuple, wrench: tuple, *, format: str = "ros1", pose_to
         writer = Writer(path, version=9, storage_plugin=plugin)
     with writer:
         conn_p = writer.add_connection(pose_topic, pose_types[pose_type], typestore=store)
-        conn_w = writer.add_connection(wrench_topic, "geometry_msgs/msg/WrenchStamped", typestore=store)
+        if wrench is not None:
+            conn_w = writer.add_connection(wrench_topic, "geometry_msgs/msg/WrenchStamped", typestore=store)
         for ns, kind, i in events:
             if kind == 0:
                 msg, conn, msgtype = pose_msg(ns, pose[1][i], pose[2][i]), conn_p, pose_types[pose_type]

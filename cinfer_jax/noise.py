@@ -222,7 +222,7 @@ def parse_noise(text: str) -> dict:
         except ValueError:
             sep = ""
         if not sep:
-            raise ValueError(f"--noise takes name=value pairs (force=0.05,moment=0.003), got {part!r}")
+            raise ValueError(f"noise figures are name=value pairs (force=0.05,moment=0.003), got {part!r}")
     return out
 
 

@@ -21,6 +21,12 @@ and turn the CEs into likelihoods ``L_m = CE_m^-1 / sum_m CE_m^-1``.  Five selec
 * ``"bic_kinematic"``: the same on the pose residuals alone (the selector for pose-only
   recordings).
 
+The default is ``"bic"`` (:data:`DEFAULT_SELECTOR`); the paper's experiments name
+``"combined"``.  Every candidate is scored under one noise model per recording: the
+candidates are fitted, the wrench noise is taken from what the chosen one leaves
+unexplained (:func:`cinfer_jax.noise.update_wrench_noise`), and if that changes the
+scales the fits used, all of them are fitted again under it.
+
 **Ties** (equal likelihoods, e.g. equal tallies) are reported (``Selection.ties``, and
 ``"tie"`` in :meth:`Selection.to_dict`) and broken, with ``tie_break="parsimony"``
 (default), towards the more constrained model (fewer degrees of freedom: the one whose

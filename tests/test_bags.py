@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 import cinfer_jax as cj
-from cinfer_jax import bags, io, streams, synthetic
+from cinfer_jax import bags, io, noise, streams, synthetic
 from cinfer_jax.data import RecordingWarning, find_gaps
 from cinfer_jax.evaluation import summarize_errors
 from cinfer_jax.geometry import rotation_matrix
@@ -202,3 +202,18 @@ def test_cli_bag_errors_one_line_exit_2(crowded, tmp_path, capsys):
         assert cli.main(argv) == 2, argv
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and message in err[0], (argv, err)
+
+
+@pytest.mark.parametrize("fmt", ["ros1", "ros2-mcap"])
+def test_bag_without_a_wrench_topic_is_a_pose_only_recording(rec, fmt):
+    """Camera tracking alone (no force/torque sensor): the poses with an all-zero wrench."""
+    path = bags.write_bag(rec["tmp"] / f"poses_only_{fmt}", rec["pose"], None, format=fmt)
+    assert [r["role"] for r in bags.list_topics(path)] == ["pose"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RecordingWarning)  # the gap
+        demo, info = bags.load_bag(path, return_report=True)
+    assert info["wrench_topic"] is None and info["wrench_rate_hz"] is None
+    assert not noise.has_wrench(demo) and noise.estimate_noise(demo).wrench_source == "no wrench (pose only)"
+    keep = (rec["demo"].time < GAP[0]) | (rec["demo"].time >= GAP[1])
+    np.testing.assert_allclose(demo.position, rec["demo"].position[keep], atol=1e-9)
+    np.testing.assert_allclose(np.abs(np.sum(demo.quat * rec["demo"].quat[keep], axis=1)), 1.0, atol=1e-9)

@@ -34,6 +34,17 @@ def test_fit_prints_json(demo_csv, capsys, monkeypatch):
     assert 0 < unc["normal_deg"] < 1.0 and 0 < unc["offset_mm"] < 1.0
 
 
+def test_fit_with_data_sheet_noise(demo_csv, capsys, monkeypatch):
+    monkeypatch.setenv("CINFER_CACHE_DIR", "off")
+    path, truth = demo_csv
+    assert cli.main(["fit", str(path), "--model", "planar_relaxed", "--noise", "force=0.2,moment=0.02"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    estimate = out["noise"]["estimate"]
+    assert (estimate["force"], estimate["moment"], estimate["wrench_source"]) == (0.2, 0.02, "given")
+    assert out["noise"]["used"]["force_scale"] == pytest.approx(0.8)  # 4 x the given figure
+    assert out["recording"]["noise_given"] == {"force": 0.2, "moment": 0.02}
+
+
 @pytest.mark.parametrize("argv, message", [
     (["fit", "{csv}", "--model", "hinge"], "unknown model 'hinge'"),
     (["fit", "{csv}", "--model", "planar", "--method", "magic"], "invalid choice: 'magic' (choose from 'wrench', 'kinematic')"),
@@ -49,6 +60,8 @@ def test_fit_prints_json(demo_csv, capsys, monkeypatch):
     (["topics", "{csv}"], "not a ROS bag"),
     (["generate", "--model", "planar", "--out", "x.txt"], "cannot tell the format"),
     (["fit", "{csv}"], "--model"),
+    (["fit", "{csv}", "--model", "planar", "--noise", "force:0.1"], "--noise: noise figures are name=value pairs"),
+    (["fit", "{csv}", "--model", "planar", "--noise", "speed=1"], "--noise: unknown noise figures speed"),
     ([], "missing command"),
 ])
 def test_bad_input_one_line_exit_2(demo_csv, capsys, argv, message):

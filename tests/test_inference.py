@@ -55,10 +55,14 @@ def test_likelihoods_and_penalized_choice():
 
 @pytest.fixture(scope="module")
 def selections():
+    """3 recordings of 3.33 s per built-in model, seeds 300-302 (no selector or noise
+    estimator was developed on them: the BIC's development seeds were 200-202), the middle
+    one with contact forces that change from sample to sample (``contact_force="white"``)."""
     demos, labels = [], []
     for name in BUILTIN_MODELS:
         for seed in range(3):
-            demo, _ = synthetic.generate(name, seed=200 + seed, config=synthetic.SyntheticConfig(duration=3.33))
+            config = synthetic.SyntheticConfig(duration=3.33, contact_force="white" if seed == 1 else "smooth")
+            demo, _ = synthetic.generate(name, seed=300 + seed, config=config)
             demos.append(demo)
             labels.append(name)
     return selection.select_many(demos, config=FAST), labels
@@ -68,7 +72,7 @@ def test_combined_selection_accuracy(selections):
     sels, labels = selections
     acc = {k: np.mean([s.choices[k] == y for s, y in zip(sels, labels)]) for k in selection.SELECTORS}
     assert acc["combined"] >= 0.9, acc
-    assert acc["bic"] >= acc["combined"], acc  # the likelihood-based selector, with wrench
+    assert acc["bic"] >= acc["combined"] and acc["bic"] >= 0.95, acc  # the default, with wrench
     # the kinematic tallies tie rigid models with their more general relatives: reported as
     # ties, and broken towards the rigid one (issue 14); the paper's first-listed
     # tie-break confuses them

@@ -91,7 +91,7 @@ def test_given_noise_is_used_as_given():
     assert (model.force, model.moment, model.wrench_source) == (0.2, 0.01, "given")
     with pytest.raises(ValueError, match="unknown noise figures speed"):
         set_noise(demo, speed=1.0)
-    with pytest.raises(ValueError, match="--noise takes name=value pairs"):
+    with pytest.raises(ValueError, match="noise figures are name=value pairs"):
         noise.parse_noise("force:0.1")
     assert noise.parse_noise("force=0.05, moment=0.003") == {"force": 0.05, "moment": 0.003}
 
