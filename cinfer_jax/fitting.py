@@ -579,7 +579,7 @@ class FitResult:
     residual_noise: the per-axis sensor noise this fit's wrench residual implies,
         ``{"force", "moment"}`` (NaN where the residual leaves too little rank to tell)
         and their information (:func:`cinfer_jax.noise.residual_noise`).
-    residual_stats: (n, 7) per-sample residual statistics
+    residual_stats: (n, 8) per-sample residual statistics
         (:func:`cinfer_jax.objectives.residual_stats`), the BIC's input.
     covariance: ``{"param_names", "params" (p, p)`` covariance of the flattened
         constrained parameters, ``"geometry": {key: (d, d)}`` (SI units), ``"classical"``
@@ -742,7 +742,7 @@ def make_results(model: ConstraintModel, config: FitConfig, batch: SampleBatch, 
             quality=dict(zip(("kinematic_rms", "force_rms", "moment_rms", "poor_fraction"),
                              (float(x) for x in quality[d]))),
             residual_noise=dict(zip(("force", "moment", "force_info", "moment_info"),
-                                    residual_noise(np.asarray(stats[d])[mask[d], :6]))),
+                                    residual_noise(np.asarray(stats[d])[mask[d]]))),
             residual_stats=np.asarray(stats[d])[:n],
             uncertainty={} if cov_d is None else standard_errors(model, geo_d, cov_d["geometry"], cov_d["weak"]),
             covariance={} if cov_d is None else {

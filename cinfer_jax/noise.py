@@ -244,10 +244,34 @@ def _gamma_weights(expected: np.ndarray, live: np.ndarray) -> np.ndarray:
 
 def residual_noise(stats: np.ndarray, cutoff: float = 16.0, min_info: float = 50.0) -> tuple[float, float, float, float]:
     """``(s_F, s_M, info_F, info_M)``: per-axis sensor noise from a fit's wrench residuals
-    ``stats (n, 6)`` (:func:`cinfer_jax.objectives.residual_stats`: ``|F_res|^2,
+    ``stats (n, 6 or more)`` (:func:`cinfer_jax.objectives.residual_stats`: ``|F_res|^2,
     |N_res|^2`` and the gains ``a, b, c, d`` with ``E |F_res|^2 = a s_F^2 + b s_M^2``,
-    ``E |N_res|^2 = c s_F^2 + d s_M^2``), NaN for a figure whose information (the summed
-    gain ``a`` or ``d``: residual dimensions over the samples) is under ``min_info``.
+    ``E |N_res|^2 = c s_F^2 + d s_M^2``; the 8th column, where given, the rest gate's
+    factor), NaN for a figure whose information (the summed gain ``a`` or ``d``: residual
+    dimensions over the samples) is under ``min_info``.
+
+    The samples in motion first (gate factor over 0.99): below the rest gate a friction
+    rule removes nothing, so the residual gains the friction's directions and holds the
+    static (or unremoved spin) friction itself, up to ``mu`` times the reaction (on
+    outside recordings with pauses an axial hinge's "noise" came out 12x the sensor's, a
+    planar slide's moment 14x where it barely spun).  Where most samples are under the
+    gate (noisy poses put it high: at 10x the synthetic noise most are), a figure they do
+    not identify is taken from all samples.  Each estimate: :func:`_residual_noise`."""
+    stats = np.asarray(stats, dtype=float)
+    if stats.shape[1] > 7:
+        in_motion = stats[:, 7] > 0.99
+        moving = _residual_noise(stats[in_motion, :6], cutoff, min_info)
+        if np.isfinite(moving[:2]).all() or in_motion.mean() >= 0.5:  # most move: the fit has no rank there
+            return moving
+        every = _residual_noise(stats[:, :6], cutoff, min_info)
+        return tuple(float(m if np.isfinite(m) else e) for m, e in zip(moving[:2], every[:2])) + \
+            tuple(float(max(m, e)) for m, e in zip(moving[2:], every[2:]))
+    return _residual_noise(stats, cutoff, min_info)
+
+
+def _residual_noise(stats: np.ndarray, cutoff: float = 16.0, min_info: float = 50.0) -> tuple[float, float, float, float]:
+    """``(s_F, s_M, info_F, info_M)``: per-axis sensor noise from a fit's wrench residuals
+    ``stats (n, 6)``, see :func:`residual_noise`.
 
     The method of moments on the samples, trimmed: a sample whose residual is over
     ``cutoff`` times its expectation (static friction at rest, a slip, a glitch; for
