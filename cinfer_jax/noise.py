@@ -246,27 +246,46 @@ def residual_noise(stats: np.ndarray, cutoff: float = 16.0, min_info: float = 50
     """``(s_F, s_M, info_F, info_M)``: per-axis sensor noise from a fit's wrench residuals
     ``stats (n, 6 or more)`` (:func:`cinfer_jax.objectives.residual_stats`: ``|F_res|^2,
     |N_res|^2`` and the gains ``a, b, c, d`` with ``E |F_res|^2 = a s_F^2 + b s_M^2``,
-    ``E |N_res|^2 = c s_F^2 + d s_M^2``; the 8th column, where given, the rest gate's
-    factor), NaN for a figure whose information (the summed gain ``a`` or ``d``: residual
+    ``E |N_res|^2 = c s_F^2 + d s_M^2``; the 8th and 9th columns, where given, the rest
+    gate's factors of ``v`` and ``omega``), NaN for a figure whose information (the summed gain ``a`` or ``d``: residual
     dimensions over the samples) is under ``min_info``.
 
-    The samples in motion first (gate factor over 0.99): below the rest gate a friction
+    The samples in motion (gate factors over 0.99): below the rest gate a friction
     rule removes nothing, so the residual gains the friction's directions and holds the
     static (or unremoved spin) friction itself, up to ``mu`` times the reaction (on
     outside recordings with pauses an axial hinge's "noise" came out 12x the sensor's, a
-    planar slide's moment 14x where it barely spun).  Where most samples are under the
-    gate (noisy poses put it high: at 10x the synthetic noise most are), a figure they do
-    not identify is taken from all samples.  Each estimate: :func:`_residual_noise`."""
+    planar slide's moment 14x where it barely spun).  A figure they do not identify
+    because too few samples move (noisy poses put the gate high: at 10x the synthetic
+    noise most samples are under it) is taken from all samples.  Each estimate: :func:`_residual_noise`."""
     stats = np.asarray(stats, dtype=float)
-    if stats.shape[1] > 7:
-        in_motion = stats[:, 7] > 0.99
-        moving = _residual_noise(stats[in_motion, :6], cutoff, min_info)
-        if np.isfinite(moving[:2]).all() or in_motion.mean() >= 0.5:  # most move: the fit has no rank there
-            return moving
+    if stats.shape[1] > 8:
+        # A force row counts where the body translates (sliding friction removed), a
+        # moment row where it translates and turns (a friction force's lever and the
+        # spin friction removed): a row that does not count has no rank.
+        force_rows = stats[:, 7] > 0.99
+        moment_rows = force_rows & (stats[:, 8] > 0.99)
+        moving = _residual_noise(_rows_only(stats, force_rows, moment_rows), cutoff, min_info)
         every = _residual_noise(stats[:, :6], cutoff, min_info)
-        return tuple(float(m if np.isfinite(m) else e) for m, e in zip(moving[:2], every[:2])) + \
-            tuple(float(max(m, e)) for m, e in zip(moving[2:], every[2:]))
+        # All samples for a figure only where too few samples moved and the residual has
+        # rank in motion too; where only the samples at rest give it rank, that rank is the
+        # unremoved friction's, not noise's.
+        out = []
+        for j, rows in enumerate((force_rows, moment_rows)):
+            gain = np.abs(stats[:, 2 + 3 * j])
+            ranked = rows.any() and gain[rows].mean() >= 0.5 * gain.mean()
+            use_every = not np.isfinite(moving[j]) and rows.mean() < 0.5 and ranked
+            out.append(every[j] if use_every else moving[j])
+        return float(out[0]), float(out[1]), float(moving[2]), float(moving[3])
     return _residual_noise(stats, cutoff, min_info)
+
+
+def _rows_only(stats: np.ndarray, force_rows: np.ndarray, moment_rows: np.ndarray) -> np.ndarray:
+    """``stats[:, :6]`` with the force rows (``|F_res|^2, a, b``) outside ``force_rows`` and
+    the moment rows (``|N_res|^2, c, d``) outside ``moment_rows`` zeroed: no rank there."""
+    out = np.array(stats[:, :6], dtype=float)
+    out[np.ix_(~force_rows, [0, 2, 3])] = 0.0
+    out[np.ix_(~moment_rows, [1, 4, 5])] = 0.0
+    return out
 
 
 def _residual_noise(stats: np.ndarray, cutoff: float = 16.0, min_info: float = 50.0) -> tuple[float, float, float, float]:

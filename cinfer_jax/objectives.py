@@ -377,15 +377,15 @@ def pose_sigmas(scales: ObjectiveScales, noise) -> tuple:
     return jnp.maximum(noise[0], 1e-7), jnp.maximum(noise[1], 1e-7)
 
 
-RESIDUAL_STATS = ("force2", "moment2", "gain_ff", "gain_fm", "gain_mf", "gain_mm", "pose_z", "moving")
+RESIDUAL_STATS = ("force2", "moment2", "gain_ff", "gain_fm", "gain_mf", "gain_mm", "pose_z", "gate_linear",
+                  "gate_angular")
 
 
 def residual_stats(model: ConstraintModel, scales: ObjectiveScales, alpha, batch: SampleBatch) -> jnp.ndarray:
-    """``(N, 8)`` per sample (:data:`RESIDUAL_STATS`): ``|F_res|^2``, ``|N_res|^2``, the
+    """``(N, 9)`` per sample (:data:`RESIDUAL_STATS`): ``|F_res|^2``, ``|N_res|^2``, the
     gains ``a, b, c, d`` of the linear map from measured wrench to residual, the pose
-    residual's squared Mahalanobis distance ``z``, and ``moving``: the smaller of the
-    friction rest gate's factors of ``v`` and ``omega`` (:func:`cinfer_jax.friction.rest_gate`;
-    1 in motion, 0 at rest).
+    residual's squared Mahalanobis distance ``z``, and the friction rest gate's factors
+    of ``v`` and of ``omega`` (:func:`cinfer_jax.friction.rest_gate`; 1 in motion, 0 at rest).
 
     **Wrench.**  ``E |F_res|^2 = a s_F^2 + b s_M^2``, ``E |N_res|^2 = c s_F^2 + d s_M^2``
     for white sensor noise of per-axis standard deviations ``s_F``, ``s_M`` (``a =
@@ -429,7 +429,7 @@ def residual_stats(model: ConstraintModel, scales: ObjectiveScales, alpha, batch
         gate_v = jnp.sum(rest_gate(v, eff.rest_linear) * v) / jnp.maximum(v @ v, 1e-300)
         gate_w = jnp.sum(rest_gate(omega, eff.rest_angular) * omega) / jnp.maximum(omega @ omega, 1e-300)
         return jnp.concatenate([jnp.stack([res[:3] @ res[:3], res[3:] @ res[3:]]), gains, z[None],
-                                jnp.minimum(gate_v, gate_w)[None]])
+                                jnp.stack([gate_v, gate_w])])
 
     return jax.vmap(one)(batch.position, batch.quat, batch.smooth_position, batch.smooth_quat, batch.velocity,
                          batch.angular_velocity, batch.force, batch.moment, _noise_rows(batch))
