@@ -176,7 +176,8 @@ def crowded(tmp_path_factory):
 
 @pytest.mark.parametrize("kwargs, message", [
     ({}, "3 pose topics, choose one with --pose-topic"),
-    ({"pose_topic": "/mocap/pose"}, "no wrench topic"),
+    # (no wrench topic at all is a pose-only recording: test_bag_without_a_wrench_topic...)
+    ({"pose_topic": "/mocap/pose", "wrench_topic": "/ft"}, "no topic '/ft'; wrench topics: none"),
     ({"pose_topic": "/nope"}, "no topic '/nope'; pose topics: /mocap/pose (PoseStamped, 5 msgs)"),
     ({"pose_topic": "/tf_pairs"}, "has 2 transforms, choose with --parent-frame/--child-frame"),
     ({"pose_topic": "/tf_pairs", "child_frame": "arm"}, "no transform * -> arm; it has: world -> tool, world -> camera"),
