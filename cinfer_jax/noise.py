@@ -266,16 +266,18 @@ def residual_noise(stats: np.ndarray, cutoff: float = 16.0, min_info: float = 50
         moment_rows = force_rows & (stats[:, 8] > 0.99)
         moving = _residual_noise(_rows_only(stats, force_rows, moment_rows), cutoff, min_info)
         every = _residual_noise(stats[:, :6], cutoff, min_info)
-        # All samples for a figure only where too few samples moved and the residual has
-        # rank in motion too; where only the samples at rest give it rank, that rank is the
-        # unremoved friction's, not noise's.
-        out = []
+        # All samples for a figure where too few samples moved, unless the residual has
+        # rank only at rest (that rank is the unremoved friction's, not noise's).  With no
+        # sample in motion nothing tells: all samples, whose unremoved friction can only
+        # make the figure too large (the wrench weighed too little), where "not estimated"
+        # would put it at the paper's scale (at 30x the synthetic noise, 25x too small).
+        out = [0.0, 0.0, 0.0, 0.0]
         for j, rows in enumerate((force_rows, moment_rows)):
             gain = np.abs(stats[:, 2 + 3 * j])
-            ranked = rows.any() and gain[rows].mean() >= 0.5 * gain.mean()
-            use_every = not np.isfinite(moving[j]) and rows.mean() < 0.5 and ranked
-            out.append(every[j] if use_every else moving[j])
-        return float(out[0]), float(out[1]), float(moving[2]), float(moving[3])
+            ranked = not rows.any() or gain[rows].mean() >= 0.5 * gain.mean()
+            source = every if (not np.isfinite(moving[j]) and rows.mean() < 0.5 and ranked) else moving
+            out[j], out[2 + j] = source[j], source[2 + j]  # the figure with its own information
+        return float(out[0]), float(out[1]), float(out[2]), float(out[3])
     return _residual_noise(stats, cutoff, min_info)
 
 
@@ -395,7 +397,8 @@ def update_wrench_noise(demos, estimates) -> bool:
             continue
         entry = pooled.setdefault(root, [[], []])
         for j, (value_key, info_key) in enumerate((("force", "force_info"), ("moment", "moment_info"))):
-            found = [(e[value_key], e[info_key]) for e in candidates if e and np.isfinite(e[value_key])]
+            found = [(e[value_key], e[info_key]) for e in candidates
+                     if e and np.isfinite(e[value_key]) and np.isfinite(e[info_key]) and e[info_key] > 0.0]
             if found:
                 entry[j].append(min(found))
     changed = False

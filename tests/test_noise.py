@@ -102,3 +102,13 @@ def test_white_contact_forces_are_generated_as_asked():
     assert wrench_bound(white)[0] > 10 * wrench_bound(smooth)[0]
     with pytest.raises(ValueError, match="contact_force must be"):
         synthetic.SyntheticConfig(contact_force="pink")
+
+
+def test_update_never_stores_a_non_finite_figure():
+    demo, _ = synthetic.generate("point_on_plane", seed=46, config=synthetic.SyntheticConfig(duration=1.0))
+    nan = float("nan")
+    assert not noise.update_wrench_noise([demo], [[{"force": nan, "moment": 0.01, "force_info": 0.0,
+                                                     "moment_info": 0.0}]])  # no information: nothing to say
+    noise.update_wrench_noise([demo], [[{"force": 0.2, "moment": nan, "force_info": 80.0, "moment_info": 0.0}]])
+    model = estimate_noise(demo)
+    assert np.isfinite(model.vector()).all() and model.force > 0.0 and model.moment == 0.0
