@@ -142,13 +142,14 @@ def has_wrench(demo) -> bool:
     return bool(np.any(demo.force != 0.0) or np.any(demo.moment != 0.0))
 
 
-_POSE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()  # root -> pose part (NoiseModel)
+_POSE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()  # root -> (pose part, velocity gain)
 _WRENCH: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()  # root -> (force, moment, source)
 _GIVEN: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()  # root -> {field: value}
 _PINNED: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()  # demo -> NoiseModel (inherit_noise)
 
 
-def _pose_part(root) -> NoiseModel:
+def _pose_part(root) -> tuple[NoiseModel, float]:
+    """The pose figures of a recording and its velocity gain (cached per recording)."""
     try:
         return _POSE[root]
     except KeyError:
@@ -157,9 +158,9 @@ def _pose_part(root) -> NoiseModel:
     position = _robust_sigma(root.position)
     # Quaternion components carry half the rotation-vector noise; 4 components share 3 DOF.
     orientation = float(2.0 * _robust_sigma(quat) * np.sqrt(4.0 / 3.0))
-    model = NoiseModel(position=position, orientation=orientation, wrench=has_wrench(root))
-    _POSE[root] = model
-    return model
+    _POSE[root] = NoiseModel(position=position, orientation=orientation, wrench=has_wrench(root)), \
+        velocity_gain(root.time)
+    return _POSE[root]
 
 
 def wrench_bound(demo) -> tuple[float, float]:
@@ -179,8 +180,7 @@ def estimate_noise(demo) -> NoiseModel:
     except (KeyError, TypeError):
         pass
     root = root_of(demo)
-    pose = _pose_part(root)
-    gain = velocity_gain(root.time)
+    pose, gain = _pose_part(root)
     given = dict(_GIVEN.get(root, {}))
     position, orientation = given.get("position", pose.position), given.get("orientation", pose.orientation)
     pose_source = "given" if {"position", "orientation"} & set(given) else POSE_SOURCE
@@ -329,7 +329,6 @@ def _residual_noise(stats: np.ndarray, cutoff: float = 16.0, min_info: float = 5
     keep = keep if keep.sum() >= 0.5 * live.sum() else live
     for _ in range(30):
         w = weights * keep
-        sub = rows[:, cols]
         x = np.zeros(2)
         if not w.any():  # nothing left in the residual: noise-free data
             break
@@ -351,7 +350,7 @@ def _residual_noise(stats: np.ndarray, cutoff: float = 16.0, min_info: float = 5
         # holding exactly the structure the gains predict, which model error (friction
         # taken along a noisy direction, in one part more than the other) breaks, and it
         # then underestimated a moment by half (30x the synthetic noise).  So each part is
-        # read alone, its cross term counted as its own noise: an overestimate (1.2-1.7x
+        # read alone, its cross term counted as its own noise: an overestimate (1.2-1.5x
         # on a point contact at 10x noise), which weighs the wrench a little too little,
         # never too much.
         x = np.array([f2[sel[0]].sum() / max(a[sel[0]].sum(), tiny), m2[sel[1]].sum() / max(d[sel[1]].sum(), tiny)])
@@ -409,9 +408,10 @@ def update_wrench_noise(demos, estimates) -> bool:
         bound = wrench_bound(root)
         figures, sources = [], []
         for j, found in enumerate((forces, moments)):
-            if not found:
-                figures.append(0.0)
-                sources.append("unknown")
+            if not found:  # this fit cannot tell: what an earlier fit found stands
+                kept = _WRENCH.get(root, (0.0, 0.0, ""))[j]
+                figures.append(kept)
+                sources.append("residual" if kept > 0.0 else "unknown")
                 continue
             values, infos = np.array(found).T
             value = float(np.sqrt(np.sum(infos * values**2) / np.sum(infos)))

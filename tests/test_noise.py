@@ -112,3 +112,13 @@ def test_update_never_stores_a_non_finite_figure():
     noise.update_wrench_noise([demo], [[{"force": 0.2, "moment": nan, "force_info": 80.0, "moment_info": 0.0}]])
     model = estimate_noise(demo)
     assert np.isfinite(model.vector()).all() and model.force > 0.0 and model.moment == 0.0
+
+
+def test_a_later_fit_that_cannot_tell_keeps_the_earlier_figure():
+    demo, _ = synthetic.generate("point_on_plane", seed=47, config=synthetic.SyntheticConfig(duration=1.0))
+    noise.update_wrench_noise([demo], [[{"force": 0.04, "moment": 0.004, "force_info": 80.0, "moment_info": 80.0}]])
+    first = estimate_noise(demo)
+    nan = float("nan")
+    noise.update_wrench_noise([demo], [[{"force": 0.03, "moment": nan, "force_info": 80.0, "moment_info": 0.0}]])
+    later = estimate_noise(demo)
+    assert later.moment == first.moment > 0.0 and later.force <= first.force
