@@ -147,7 +147,8 @@ def main():
     # --quick: two models (one 1-DOF), two sample counts, 2 windows; compilation is most of it.
     sample_counts = (12, 240) if args.quick else SAMPLE_COUNTS
     models = ("planar_relaxed", "prismatic") if args.quick else MODELS
-    # XLA's persistent compilation cache is not enabled here: compile times are real.
+    # No persistent caches (the library's default would load programs from disk): compile times are real.
+    programs.disable_persistent_cache(xla=True)
     scipy_windows, scipy_restarts = (1, 1) if args.quick else (2, 4)
     config = fitting.FitConfig(restarts=restarts)
     rng = np.random.default_rng(0)

@@ -16,7 +16,7 @@ from pathlib import Path
 import jax
 
 import cinfer_jax as cj
-from cinfer_jax import fitting, solvers, synthetic
+from cinfer_jax import fitting, programs, solvers, synthetic
 
 
 def timed(fn, repeats):
@@ -33,6 +33,7 @@ def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("--quick", action="store_true")
     args = parser.parse_args()
+    programs.disable_persistent_cache(xla=True)  # compile times are real, not loads from disk
     restarts = 8
     demo, truth = synthetic.generate("planar_relaxed", seed=1)
     model = cj.get_model("planar_relaxed")

@@ -17,6 +17,11 @@ automatically).  ``--models-from FILE.py|module`` imports user-registered models
 stdout carries only the result (JSON; a table for ``demo`` and ``recovery``); logs,
 warnings and figure paths go to stderr (``--quiet`` silences logs and progress, not
 warnings).  Bad input is one line on stderr and exit status 2, never a traceback.
+``select`` and ``infer`` exit with status 3 when no candidate explains the recording
+(the JSON's ``verdict`` / ``explained`` say so and why; ``--best-anyway`` answers with
+the best, exit 0); before that they try the recording's other readings (the wrench in
+the other axes, the other quaternion order) and name one that explains it, or use it
+with ``--wrench-frame auto`` / ``--quat-order auto``.
 """
 
 from __future__ import annotations
@@ -35,6 +40,8 @@ import numpy as np
 
 WRENCH_FRAMES = ("world", "body")
 QUAT_ORDERS = ("wxyz", "xyzw")
+AUTO = "auto"  # --wrench-frame auto / --quat-order auto: the reading that explains the recording
+EXIT_UNEXPLAINED = 3  # select / infer: no candidate explains the recording (--best-anyway: the best, exit 0)
 UNITS = ("m", "mm")
 CLOCKS = ("header", "receive")
 GENERATE_FORMATS = ("csv", "ros1", "ros2-mcap", "ros2-sqlite3", "mcap")
@@ -171,7 +178,7 @@ def load_recording(args):
     if bags.is_bag(path) and not args.wrench_csv:
         if flags(_CSV_ONLY + ("units",)):
             raise CliError(f"{', '.join(flags(_CSV_ONLY + ('units',)))}: only for CSV input; {path} is a bag")
-        demo, info = bags.load_bag(path, args.pose_topic, args.wrench_topic, wrench_frame=args.wrench_frame or "body",
+        demo, info = bags.load_bag(path, args.pose_topic, args.wrench_topic, wrench_frame=_stated(args.wrench_frame) or "body",
                                    parent_frame=args.parent_frame, child_frame=args.child_frame,
                                    time_offset=args.time_offset, rate=args.rate, clock=args.clock,
                                    gap_factor=args.gap_factor, return_report=True)
@@ -185,8 +192,8 @@ def load_recording(args):
             raise CliError("--clock: only for bag / MCAP input")
         if not args.wrench_csv and (args.time_offset or args.rate is not None):
             raise CliError("--time-offset and --rate need two clocks: a bag, or a pose CSV with --wrench-csv")
-        demo = cj.load_csv(path, wrench_frame=args.wrench_frame or "world", wrench_csv=args.wrench_csv,
-                           quat_order=args.quat_order, units=args.units, time_offset=args.time_offset,
+        demo = cj.load_csv(path, wrench_frame=_stated(args.wrench_frame) or "world", wrench_csv=args.wrench_csv,
+                           quat_order=_stated(args.quat_order), units=args.units, time_offset=args.time_offset,
                            rate=args.rate, gap_factor=args.gap_factor)
         info = {"path": str(path), "format": "csv"} | ({"wrench_csv": str(args.wrench_csv)} if args.wrench_csv else {})
     demo, info = _compensate(args, demo, info)
@@ -205,29 +212,128 @@ def load_recording(args):
     return demo, info
 
 
+def _stated(value):
+    """An option's value as the readers take it (``auto`` starts from their default)."""
+    return None if value == AUTO else value
+
+
+def _is_bag(args) -> bool:
+    from cinfer_jax import bags  # noqa: PLC0415
+
+    return bags.is_bag(Path(args.demo)) and not args.wrench_csv
+
+
+def _other_readings(args) -> list:
+    """``[(flags, args)]``: the recording read the other ways its file cannot tell apart by
+    values: the wrench in the other axes (not with sensor compensation, whose wrench is
+    the sensor's by definition), the other quaternion order (CSV only), and both."""
+    import copy  # noqa: PLC0415
+
+    bag = _is_bag(args)
+    frame = _stated(args.wrench_frame) or ("body" if bag else "world")
+    order = _stated(getattr(args, "quat_order", None)) or "wxyz"
+    compensated = getattr(args, "sensor_pose", None) or getattr(args, "bias", "none") != "none" or \
+        getattr(args, "tool_mass", None) is not None or getattr(args, "tool_com", None)
+    frames = [frame] + ([] if compensated else [f for f in WRENCH_FRAMES if f != frame])
+    orders = [order] + ([] if bag else [o for o in QUAT_ORDERS if o != order])
+    out = []
+    for f in frames:
+        for o in orders:
+            if (f, o) == (frame, order):
+                continue
+            other = copy.copy(args)
+            other.wrench_frame, other.quat_order = f, (None if bag else o)
+            flags = ([f"--wrench-frame {f}"] if f != frame else []) + ([f"--quat-order {o}"] if o != order else [])
+            out.append((" ".join(flags), other, {"wrench_frame": f != frame, "quat_order": o != order}))
+    return out
+
+
+def _answer(args, run, explained, poor_of):
+    """``(result, info, readings)``: ``run(demo)`` on the recording as stated; when its
+    result does not explain the data (``explained``), the other readings
+    (:func:`_other_readings`) are run too.  One that explains it with at most half the
+    poor samples (``poor_of``) is *used* when the options it changes were ``auto``, and
+    otherwise named in ``readings`` (the result stays the stated reading's).  Why: a
+    sensor-frame wrench read as world, or scalar-last quaternions under ``qw..qz``
+    headers, give a confident wrong model with nothing in the file to tell; the physics
+    tells (only the right reading is explained by a constraint)."""
+    demo, info = load_recording(args)
+    result = run(demo)
+    info = info | {"wrench_frame": _stated(args.wrench_frame) or ("body" if _is_bag(args) else "world")} | \
+        ({} if _is_bag(args) else {"quat_order": _stated(args.quat_order) or "wxyz"})
+    if explained(result):
+        return result, info, None
+    progress.step("the result explains the data poorly: trying the other readings of the recording")
+    tried, best = [], None
+    for flags, other, changes in _other_readings(args):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            try:
+                demo_other, info_other = load_recording(other)
+            except (CliError, ValueError):
+                continue
+        alternative = run(demo_other)
+        row = {"reading": flags, "explained": bool(explained(alternative)), "poor_fraction": float(poor_of(alternative))}
+        tried.append(row)
+        if row["explained"] and row["poor_fraction"] <= 0.5 * poor_of(result) and \
+                (best is None or row["poor_fraction"] < best[0]["poor_fraction"]):
+            best = (row, alternative, info_other, other, changes)
+    progress.done()
+    readings = {"stated_poor_fraction": float(poor_of(result)), "tried": tried, "explains": None, "used": None}
+    if best is not None:
+        row, alternative, info_other, other, changes = best
+        readings["explains"] = row["reading"]
+        auto = {"wrench_frame": args.wrench_frame == AUTO, "quat_order": getattr(args, "quat_order", None) == AUTO}
+        if all(auto[k] for k, changed in changes.items() if changed):
+            readings["used"] = row["reading"]
+            _log(f"auto: read with {row['reading']} (explained: {row['poor_fraction']:.0%} poor samples; as stated "
+                 f"{readings['stated_poor_fraction']:.0%})")
+            info_other = info_other | {"wrench_frame": other.wrench_frame} | \
+                ({} if _is_bag(other) else {"quat_order": other.quat_order or "wxyz"})
+            return alternative, info_other | {"auto": row["reading"]}, readings
+    return result, info, readings
+
+
+def _unexplained_lines(message: str, readings: dict | None) -> list:
+    from cinfer_jax.selection import UNEXPLAINED_CAUSES  # noqa: PLC0415
+
+    if readings and readings.get("explains"):
+        return [message, f"read with {readings['explains']} the recording is explained: rerun with "
+                         f"{readings['explains']} (or 'auto')"]
+    tried = "; the other readings were no better (" + ", ".join(r["reading"] for r in readings["tried"]) + ")" \
+        if readings and readings.get("tried") else ""
+    return [message + tried, "likely causes: " + "; ".join(UNEXPLAINED_CAUSES)]
+
+
 # --- commands ------------------------------------------------------------------------------
 
 def cmd_fit(args) -> int:
     import cinfer_jax as cj  # noqa: PLC0415
 
     model = _model_name(args.model)
-    demo, info = load_recording(args)
     t0 = time.perf_counter()
-    progress.step(f"fitting {model} ({args.method}) to {len(demo)} samples")
-    result = cj.fit(demo, model, args.method, restarts=args.restarts, irls_iterations=args.irls_iterations,
-                    seed=args.seed)
-    progress.done()
-    _log(f"fitted {model} ({result.method}) to {len(demo)} samples in {time.perf_counter() - t0:.2f} s"
+
+    def run(demo):
+        progress.step(f"fitting {model} ({args.method}) to {len(demo)} samples")
+        fitted = cj.fit(demo, model, args.method, restarts=args.restarts, irls_iterations=args.irls_iterations,
+                        seed=args.seed)
+        progress.done()
+        return fitted
+
+    result, info, readings = _answer(args, run, lambda r: not r.poor, lambda r: r.quality["poor_fraction"])
+    _log(f"fitted {model} ({result.method}) to {result.num_samples} samples in {time.perf_counter() - t0:.2f} s"
          + ("; the recording has no wrench (pose only), so the fit is kinematic"
             if result.method != args.method and not result.noise.get("estimate", {}).get("wrench", True) else ""))
     out = result.to_dict()
     if result.poor:
-        print(f"warning: the {model} fit explains the data poorly ({result.quality['poor_fraction']:.0%} of samples "
-              "above 5x the noise scales); usual causes: wrong quaternion order (--quat-order), wrench frame "
-              "(--wrench-frame, --sensor-pose), units (--units), or the wrong model", file=sys.stderr)
+        lines = _unexplained_lines(f"the {model} fit explains the data poorly ({result.quality['poor_fraction']:.0%} "
+                                   "of samples above 5x the noise scales)", readings)
+        for line in lines:
+            print(f"warning: {line}", file=sys.stderr)
     print(json.dumps({k: out[k] for k in ("model", "method", "objective", "params", "geometry")} |
                      {"status": out["status"], "num_samples": out["num_samples"], "noise": out["noise"],
-                      "quality": out["quality"], "uncertainty": out["uncertainty"], "recording": info}))
+                      "quality": out["quality"], "uncertainty": out["uncertainty"], "recording": info}
+                     | ({"readings": readings} if readings else {})))
     if args.figure:
         from cinfer_jax.plotting import plot_fit  # noqa: PLC0415
 
@@ -239,26 +345,50 @@ def cmd_select(args) -> int:
     import cinfer_jax as cj  # noqa: PLC0415
 
     models = _models_arg(args.models)
-    demo, info = load_recording(args)
-    sel = cj.select(demo, models, selector=args.selector)
-    print(json.dumps(sel.to_dict() | {"recording": info}))
-    return 0
+    sel, info, readings = _answer(args, lambda demo: cj.select(demo, models, selector=args.selector),
+                                  lambda s: s.explained, lambda s: s.fits[s.model].quality["poor_fraction"])
+    out = sel.to_dict() | {"recording": info}
+    if readings:
+        out["verdict"]["readings"] = readings
+    if sel.explained:
+        print(json.dumps(out))
+        return 0
+    for line in _unexplained_lines(out["verdict"]["message"], readings):
+        print(f"cinfer: {line}", file=sys.stderr)
+    if args.best_anyway:
+        print(json.dumps(out))
+        return 0
+    print(json.dumps(out | {"model": None}))
+    return EXIT_UNEXPLAINED
 
 
 def cmd_infer(args) -> int:
     import cinfer_jax as cj  # noqa: PLC0415
 
     models = _models_arg(args.models)
-    demo, info = load_recording(args)
     from cinfer_jax.segmentation import InferenceConfig  # noqa: PLC0415
 
-    inference = cj.infer(demo, models, config=InferenceConfig(selector=args.selector), segmentation=args.segmentation)
+    demos = {}
+
+    def run(demo):
+        inference = cj.infer(demo, models, config=InferenceConfig(selector=args.selector),
+                             segmentation=args.segmentation)
+        demos[id(inference)] = demo
+        return inference
+
+    inference, info, readings = _answer(args, run, lambda i: i.explained, lambda i: i.unexplained_fraction)
     if args.figure:
         from cinfer_jax.plotting import plot_inference  # noqa: PLC0415
 
-        _log(f"figure: {plot_inference(demo, inference, args.figure)}")
-    print(json.dumps(inference.to_dict() | {"recording": info}))
-    return 0
+        _log(f"figure: {plot_inference(demos[id(inference)], inference, args.figure)}")
+    out = inference.to_dict() | {"recording": info} | ({"readings": readings} if readings else {})
+    print(json.dumps(out))
+    if inference.explained:
+        return 0
+    worst = max((r for r in inference.rejected if r.kind == "unexplained"), key=lambda r: r.end_index - r.start_index)
+    for line in _unexplained_lines(f"no candidate explains any contact in this recording ({worst.reason})", readings):
+        print(f"cinfer: {line}", file=sys.stderr)
+    return 0 if args.best_anyway else EXIT_UNEXPLAINED
 
 
 def cmd_topics(args) -> int:
@@ -447,9 +577,11 @@ def _input_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("demo", metavar="RECORDING",
                    help="a CSV file (t,px,py,pz,qw,qx,qy,qz,fx,fy,fz,mx,my,mz), a pose CSV (t,px,py,pz,qw,qx,qy,qz) "
                         "with --wrench-csv, a ROS 1 .bag, a ROS 2 bag directory (sqlite3 or MCAP) or an .mcap file")
-    p.add_argument("--wrench-frame", choices=WRENCH_FRAMES, default=None,
+    p.add_argument("--wrench-frame", choices=(*WRENCH_FRAMES, AUTO), default=None,
                    help="axes of the recorded wrench: world, or body (the sensor's, as an F/T sensor reports; its "
-                        "origin is the pose's body origin). Default: world for CSV files (one or two), body for bags")
+                        "origin is the pose's body origin), or auto (the default's, and if the result explains the "
+                        "data poorly the other where that explains it; reported). Default: world for CSV files "
+                        "(one or two), body for bags")
     p.add_argument("--noise", metavar="force=N,moment=NM,...", default=None,
                    help="per-axis noise standard deviations from the data sheets (force N, moment N m, position m, "
                         "orientation rad), used as given; default: estimated (poses: fourth differences; wrench: "
@@ -470,9 +602,10 @@ def _input_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("CSV input")
     g.add_argument("--wrench-csv", metavar="WRENCH.csv", default=None,
                    help="wrench on its own clock (t,fx,fy,fz,mx,my,mz); RECORDING is then the pose CSV")
-    g.add_argument("--quat-order", choices=QUAT_ORDERS, default=None,
-                   help="quaternion component order: wxyz (default: scalar first, columns read by name) or xyzw "
-                        "(the four q columns, in file order, are x, y, z, w)")
+    g.add_argument("--quat-order", choices=(*QUAT_ORDERS, AUTO), default=None,
+                   help="quaternion component order: wxyz (default: scalar first, columns read by name), xyzw "
+                        "(the four q columns, in file order, are x, y, z, w) or auto (wxyz, and if the result "
+                        "explains the data poorly xyzw where that explains it; reported)")
     g.add_argument("--units", choices=UNITS, default="m", help="unit of the positions px, py, pz (default m)")
     g = p.add_argument_group("bag / MCAP input")
     g.add_argument("--pose-topic", metavar="TOPIC", default=None,
@@ -532,6 +665,9 @@ def build_parser() -> argparse.ArgumentParser:
                        help="bic (robust BIC on kinematic + wrench residuals, default; bic_kinematic for a "
                             "pose-only recording), bic_kinematic (poses only), combined (the paper's kinematic + "
                             "wrench tallies), kinematic or penalized")
+        p.add_argument("--best-anyway", action="store_true",
+                       help=f"when no candidate explains the recording, still answer with the best (exit 0; "
+                            f"otherwise the JSON's model is null and the exit status {EXIT_UNEXPLAINED})")
         if name != "select":
             p.add_argument("--figure", default=None, metavar="FIG.png", help="write a figure of the inference here")
             p.add_argument("--segmentation", default="force", choices=("force", "changepoint"),

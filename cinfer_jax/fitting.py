@@ -579,7 +579,7 @@ class FitResult:
     residual_noise: the per-axis sensor noise this fit's wrench residual implies,
         ``{"force", "moment"}`` (NaN where the residual leaves too little rank to tell)
         and their information (:func:`cinfer_jax.noise.residual_noise`).
-    residual_stats: (n, 9) per-sample residual statistics
+    residual_stats: (n, 11) per-sample residual statistics
         (:func:`cinfer_jax.objectives.residual_stats`), the BIC's input.
     covariance: ``{"param_names", "params" (p, p)`` covariance of the flattened
         constrained parameters, ``"geometry": {key: (d, d)}`` (SI units), ``"classical"``

@@ -239,7 +239,9 @@ def _gamma_weights(expected: np.ndarray, live: np.ndarray) -> np.ndarray:
     top = float(np.max(expected, initial=0.0, where=live))
     if not top > 0.0:
         return np.zeros_like(expected)
-    return np.where(live, (top / np.maximum(expected, 1e-9 * top)) ** -2, 0.0)
+    floored = np.maximum(expected, 1e-9 * top)
+    low = float(np.min(floored, initial=top, where=live))
+    return np.where(live, (low / floored) ** 2, 0.0)
 
 
 def residual_noise(stats: np.ndarray, cutoff: float = 16.0, min_info: float = 50.0) -> tuple[float, float, float, float]:
@@ -265,7 +267,7 @@ def residual_noise(stats: np.ndarray, cutoff: float = 16.0, min_info: float = 50
         force_rows = stats[:, 7] > 0.99
         moment_rows = force_rows & (stats[:, 8] > 0.99)
         moving = _residual_noise(_rows_only(stats, force_rows, moment_rows), cutoff, min_info)
-        every = _residual_noise(stats[:, :6], cutoff, min_info)
+        every = _residual_noise(_with_offsets(stats), cutoff, min_info)
         # All samples for a figure where too few samples moved, unless the residual has
         # rank only at rest (that rank is the unremoved friction's, not noise's).  With no
         # sample in motion nothing tells: all samples, whose unremoved friction can only
@@ -278,30 +280,45 @@ def residual_noise(stats: np.ndarray, cutoff: float = 16.0, min_info: float = 50
             source = every if (not np.isfinite(moving[j]) and rows.mean() < 0.5 and ranked) else moving
             out[j], out[2 + j] = source[j], source[2 + j]  # the figure with its own information
         return float(out[0]), float(out[1]), float(out[2]), float(out[3])
-    return _residual_noise(stats, cutoff, min_info)
+    return _residual_noise(stats[:, :6], cutoff, min_info)
+
+
+def _with_offsets(stats: np.ndarray) -> np.ndarray:
+    """``(n, 8)``: the six wrench columns and the twist noise's shares (zeros where the
+    statistics predate them)."""
+    stats = np.asarray(stats, dtype=float)
+    offsets = stats[:, 9:11] if stats.shape[1] >= 11 else np.zeros((len(stats), 2))
+    return np.column_stack([stats[:, :6], offsets])
 
 
 def _rows_only(stats: np.ndarray, force_rows: np.ndarray, moment_rows: np.ndarray) -> np.ndarray:
-    """``stats[:, :6]`` with the force rows (``|F_res|^2, a, b``) outside ``force_rows`` and
-    the moment rows (``|N_res|^2, c, d``) outside ``moment_rows`` zeroed: no rank there."""
-    out = np.array(stats[:, :6], dtype=float)
-    out[np.ix_(~force_rows, [0, 2, 3])] = 0.0
-    out[np.ix_(~moment_rows, [1, 4, 5])] = 0.0
+    """:func:`_with_offsets` with the force rows (``|F_res|^2, a, b, t_F``) outside
+    ``force_rows`` and the moment rows (``|N_res|^2, c, d, t_M``) outside ``moment_rows``
+    zeroed: no rank there."""
+    out = _with_offsets(stats)
+    out[np.ix_(~force_rows, [0, 2, 3, 6])] = 0.0
+    out[np.ix_(~moment_rows, [1, 4, 5, 7])] = 0.0
     return out
 
 
 def _residual_noise(stats: np.ndarray, cutoff: float = 16.0, min_info: float = 50.0) -> tuple[float, float, float, float]:
     """``(s_F, s_M, info_F, info_M)``: per-axis sensor noise from a fit's wrench residuals
-    ``stats (n, 6)``, see :func:`residual_noise`.
+    ``stats (n, 6)``, or ``(n, 8)`` with the twist noise's expected shares ``t_F, t_M``
+    (:func:`cinfer_jax.objectives.residual_stats`), see :func:`residual_noise`.
 
     The method of moments on the samples, trimmed: a sample whose residual is over
     ``cutoff`` times its expectation (static friction at rest, a slip, a glitch; for
     Gaussian noise a chance under 1e-4) is dropped and the estimate repeated until the set
     is stable.  No assumption on how the contact force varies in time: the residual has
-    the reaction removed sample by sample."""
+    the reaction removed sample by sample.  The twist noise's share is known (the
+    recording's velocity noise through the friction direction) and is taken off each
+    expectation, not fitted: ``E = rows @ x + t``; it also weighs the samples, so one whose
+    contact point nearly stops counts for little."""
     stats = np.asarray(stats, dtype=float)
-    ok = np.all(np.isfinite(stats), axis=1)
-    f2, m2, a, b, c, d = stats[ok].T
+    if stats.shape[1] < 8:
+        stats = np.column_stack([stats[:, :6], np.zeros((len(stats), 2))])
+    ok = np.all(np.isfinite(stats[:, :8]), axis=1)
+    f2, m2, a, b, c, d, t_f, t_m = stats[ok, :8].T
     info = np.array([a.sum(), d.sum()])
     known = info >= min_info
     if not known.any():
@@ -309,6 +326,7 @@ def _residual_noise(stats: np.ndarray, cutoff: float = 16.0, min_info: float = 5
     tiny = 1e-300
     rows = np.concatenate([np.column_stack([a, b]), np.column_stack([c, d])])  # E[f2; m2] = rows @ x
     values = np.concatenate([f2, m2])
+    offset = np.concatenate([t_f, t_m])
     live = rows.sum(axis=1) > 1e-9 * max(rows.sum(axis=1).max(), tiny)  # rows with residual rank
     cols = np.flatnonzero(known)
     # Weighted least squares, each row weighted by its expected variance (a squared
@@ -322,19 +340,23 @@ def _residual_noise(stats: np.ndarray, cutoff: float = 16.0, min_info: float = 5
     for j, (value, gain) in enumerate(((f2, a), (m2, d))):
         has = gain > 1e-9 * max(gain.max(initial=0.0), tiny)
         if known[j] and has.any():
-            x[j] = np.median(value[has] / gain[has]) / 0.6
-    expected = rows @ x
+            x[j] = max(np.median((value[has] - offset[j * len(a):(j + 1) * len(a)][has]) / gain[has]) / 0.6, 0.0)
+    expected = rows @ x + offset
     weights = _gamma_weights(expected, live)
-    keep = live & ~np.tile((live & (values > cutoff * expected + tiny)).reshape(2, -1).any(axis=0), 2)
+    keep = live & ~np.tile((live & ((values > cutoff * expected + tiny) | (offset > rows @ x))).reshape(2, -1)
+                           .any(axis=0), 2)
     keep = keep if keep.sum() >= 0.5 * live.sum() else live
     for _ in range(30):
         w = weights * keep
         x = np.zeros(2)
         if not w.any():  # nothing left in the residual: noise-free data
             break
-        x = _nonnegative_wls(rows, values, w, cols)
-        expected = rows @ x
-        outlier = (live & (values > cutoff * expected + tiny)).reshape(2, -1).any(axis=0)  # per sample
+        x = _nonnegative_wls(rows, values - offset, w, cols)
+        expected = rows @ x + offset
+        # A sample also leaves when the twist's share passes the sensor's: its first-order
+        # share is then no longer exact (a direction error is bounded by the friction; the
+        # smoothing's lag at a reversal is not noise), and it would set the figure.
+        outlier = (live & ((values > cutoff * expected + tiny) | (offset > rows @ x))).reshape(2, -1).any(axis=0)
         new = live & ~np.tile(outlier, 2)
         weights = _gamma_weights(expected, live)
         if np.array_equal(new, keep) and _ > 2:
@@ -342,20 +364,61 @@ def _residual_noise(stats: np.ndarray, cutoff: float = 16.0, min_info: float = 5
         if new.sum() >= 0.5 * live.sum():
             keep = new
     sel = keep.reshape(2, -1)
-    own = np.array([a[sel[0]].sum() * x[0], d[sel[1]].sum() * x[1]])
-    cross = np.array([b[sel[0]].sum() * x[1], c[sel[1]].sum() * x[0]])
-    if np.any(known & ~(x > 0.0)) or np.any(known.all() & (cross > own)):
-        # The joint fit puts a figure at zero, or explains a part's residual more by the
-        # other figure's cross term than by its own: the separation rests on the residual
-        # holding exactly the structure the gains predict, which model error (friction
-        # taken along a noisy direction, in one part more than the other) breaks, and it
-        # then underestimated a moment by half (30x the synthetic noise).  So each part is
-        # read alone, its cross term counted as its own noise: an overestimate (1.2-1.5x
-        # on a point contact at 10x noise), which weighs the wrench a little too little,
-        # never too much.
-        x = np.array([f2[sel[0]].sum() / max(a[sel[0]].sum(), tiny), m2[sel[1]].sum() / max(d[sel[1]].sum(), tiny)])
+    if np.any(known & ~(x > 0.0)):
+        # The joint fit puts a figure at zero: the other figure explains both parts, and
+        # the separation rests on the residual holding exactly the structure the gains
+        # predict, which model error (friction taken along a noisy direction, in one
+        # part more than the other) breaks.  So the part whose own figure dominates it
+        # (the anchor) is read alone, its cross term counted as its own noise, and the
+        # other part with the anchor's share taken off as known, where that leaves a
+        # figure; otherwise each is read alone: an overestimate, which weighs the wrench
+        # a little too little, never too much.
+        # (A trigger on "a part explained more by the cross term than by its own" read
+        # the moment part alone on every point contact, whose moment residual is mostly
+        # the force noise through the lever: 1.4-1.75x too high on outside recordings.
+        # Its reason, a moment underestimated by half at 30x the synthetic noise, was the
+        # weights' inversion (fixed in :func:`_gamma_weights`): the joint fit is now
+        # within 0.8-1.04 there, measured at 10x and 30x on five models.)
+        alone = np.array([_one_part(f2[sel[0]], a[sel[0]], t_f[sel[0]], x[0]),
+                          _one_part(m2[sel[1]], d[sel[1]], t_m[sel[1]], x[1])])
+        x = alone.copy()
+        if known.all():
+            shares = np.array([[a[sel[0]].sum(), b[sel[0]].sum()], [c[sel[1]].sum(), d[sel[1]].sum()]])
+            for j in (0, 1):
+                if shares[j, j] * alone[j] >= shares[j, 1 - j] * alone[1 - j]:  # part j is anchored by its own figure
+                    other = 1 - j
+                    values_o, gain_o, offset_o = ((m2, d, t_m + c * alone[0]) if other == 1 else
+                                                  (f2, a, t_f + b * alone[1]))
+                    rest = _one_part(values_o[sel[other]], gain_o[sel[other]], offset_o[sel[other]], x[other])
+                    # Trusted where its share of the part's residual is over twice the
+                    # summed residual's standard error (a squared Gaussian's variance is at
+                    # most 2 E^2): a remainder of noise is no figure.
+                    expected = gain_o[sel[other]] * rest + offset_o[sel[other]]
+                    if rest * gain_o[sel[other]].sum() > 2.0 * np.sqrt(2.0 * np.sum(expected**2)):
+                        x[other] = rest
+                    break
     sigma = np.where(known, np.sqrt(np.maximum(x, 0.0)), np.nan)
     return float(sigma[0]), float(sigma[1]), float(info[0]), float(info[1])
+
+
+def _one_part(values: np.ndarray, gain: np.ndarray, offset: np.ndarray, start: float) -> float:
+    """``x >= 0`` in ``E values = gain x + offset``, by the same gamma weights ``1 / E^2``
+    (iterated): a plain sum would let the samples whose twist share is largest, and
+    whose first-order share overstates a direction error that cannot exceed the
+    friction, decide the figure."""
+    x = max(float(start), 0.0)
+    if not values.size or not gain.any():
+        return x
+    for _ in range(30):
+        expected = np.maximum(gain * x + offset, 1e-300)
+        w = _gamma_weights(expected, np.ones_like(values, dtype=bool))
+        if not w.any():
+            return x
+        new = max(float(np.sum(w * gain * (values - offset)) / max(np.sum(w * gain * gain), 1e-300)), 0.0)
+        if abs(new - x) <= 1e-6 * max(x, 1e-300):
+            return new
+        x = new
+    return x
 
 
 def _nonnegative_wls(rows, values, w, cols) -> np.ndarray:

@@ -378,14 +378,16 @@ def pose_sigmas(scales: ObjectiveScales, noise) -> tuple:
 
 
 RESIDUAL_STATS = ("force2", "moment2", "gain_ff", "gain_fm", "gain_mf", "gain_mm", "pose_z", "gate_linear",
-                  "gate_angular")
+                  "gate_angular", "twist_force2", "twist_moment2")
 
 
 def residual_stats(model: ConstraintModel, scales: ObjectiveScales, alpha, batch: SampleBatch) -> jnp.ndarray:
-    """``(N, 9)`` per sample (:data:`RESIDUAL_STATS`): ``|F_res|^2``, ``|N_res|^2``, the
+    """``(N, 11)`` per sample (:data:`RESIDUAL_STATS`): ``|F_res|^2``, ``|N_res|^2``, the
     gains ``a, b, c, d`` of the linear map from measured wrench to residual, the pose
-    residual's squared Mahalanobis distance ``z``, and the friction rest gate's factors
-    of ``v`` and of ``omega`` (:func:`cinfer_jax.friction.rest_gate`; 1 in motion, 0 at rest).
+    residual's squared Mahalanobis distance ``z``, the friction rest gate's factors
+    of ``v`` and of ``omega`` (:func:`cinfer_jax.friction.rest_gate`; 1 in motion, 0 at
+    rest), and the expected ``|F_res|^2``, ``|N_res|^2`` that the estimated twist's noise
+    puts there (``t_F``, ``t_M``).
 
     **Wrench.**  ``E |F_res|^2 = a s_F^2 + b s_M^2``, ``E |N_res|^2 = c s_F^2 + d s_M^2``
     for white sensor noise of per-axis standard deviations ``s_F``, ``s_M`` (``a =
@@ -399,6 +401,16 @@ def residual_stats(model: ConstraintModel, scales: ObjectiveScales, alpha, batch
     wrench's fourth differences take a chattering contact force for noise.  The gains also
     give the residual's dimension per sample for the BIC.
 
+    **Twist noise.**  A friction rule removes a free magnitude along the estimated contact
+    velocity; an error ``dv`` in that velocity turns the friction force by ``dv / |v_c|``
+    and leaves ``mu lam dv / |v_c|`` in the residual.  Where the contact point nearly stops
+    (a reversal, a pivot) this is many times the sensor noise (measured on outside
+    recordings with chattering contact forces: samples under 3 cm/s read 4.6x the sensor's
+    force variance, over 5 cm/s 1.1-1.3x).  ``t_F = sum_j |dF_res/dxi_j|^2 s_j^2`` over the
+    twist's six components ``xi`` with the recording's velocity noise ``s_j``
+    (:mod:`cinfer_jax.noise`, ``linear_speed``, ``angular_speed``), the first-order
+    expectation, so that ``E |F_res|^2 = a s_F^2 + b s_M^2 + t_F``.
+
     **Pose.**  ``z = Phi^T S^-1 Phi`` with ``S = s_p^2 Phi_r Phi_r^T + s_o^2 Phi_pi Phi_pi^T``
     (k x k, the Jacobians at the smoothed pose, ``s_p``, ``s_o`` the recording's pose noise,
     :mod:`cinfer_jax.noise`): the first-order Mahalanobis distance of the measured pose
@@ -411,16 +423,21 @@ def residual_stats(model: ConstraintModel, scales: ObjectiveScales, alpha, batch
         phi = model.phi(r, q, alpha)
         _, phi_r, phi_pi = phi_and_jacobians(model.phi, rs, qs, alpha)
 
-        def residual(wrench):
-            fit = sample_wrench_fit(model, alpha, rs, qs, v, omega, wrench[:3], wrench[3:], effective=eff,
-                                    jacobians=(phi_r, phi_pi))
+        def residual(wrench, twist):
+            fit = sample_wrench_fit(model, alpha, rs, qs, twist[:3], twist[3:], wrench[:3], wrench[3:],
+                                    effective=eff, jacobians=(phi_r, phi_pi))
             return jnp.concatenate([fit.force_residual, fit.moment_residual])
 
-        wrench = jnp.concatenate([force, moment])
-        res = residual(wrench)
-        jac = jax.jacfwd(residual)(wrench)  # (6, 6)
+        wrench, twist = jnp.concatenate([force, moment]), jnp.concatenate([v, omega])
+        res = residual(wrench, twist)
+        jac, jac_twist = jax.jacfwd(residual, argnums=(0, 1))(wrench, twist)  # (6, 6) each
         sq = jac * jac
         gains = jnp.stack([jnp.sum(sq[:3, :3]), jnp.sum(sq[:3, 3:]), jnp.sum(sq[3:, :3]), jnp.sum(sq[3:, 3:])])
+        # The twist's own noise moves the friction direction (a free magnitude along the
+        # contact velocity): its expected share of each residual part, to first order.
+        twist_var = jnp.concatenate([jnp.full(3, noise[4] ** 2), jnp.full(3, noise[5] ** 2)])
+        spread = jnp.nan_to_num((jac_twist * jac_twist) @ twist_var, nan=0.0, posinf=0.0)
+        offsets = jnp.stack([jnp.sum(spread[:3]), jnp.sum(spread[3:])])
         s_p, s_o = pose_sigmas(scales, noise)
         cov = s_p**2 * phi_r @ phi_r.T + s_o**2 * phi_pi @ phi_pi.T
         k = cov.shape[0]
@@ -429,7 +446,7 @@ def residual_stats(model: ConstraintModel, scales: ObjectiveScales, alpha, batch
         gate_v = jnp.sum(rest_gate(v, eff.rest_linear) * v) / jnp.maximum(v @ v, 1e-300)
         gate_w = jnp.sum(rest_gate(omega, eff.rest_angular) * omega) / jnp.maximum(omega @ omega, 1e-300)
         return jnp.concatenate([jnp.stack([res[:3] @ res[:3], res[3:] @ res[3:]]), gains, z[None],
-                                jnp.stack([gate_v, gate_w])])
+                                jnp.stack([gate_v, gate_w]), offsets])
 
     return jax.vmap(one)(batch.position, batch.quat, batch.smooth_position, batch.smooth_quat, batch.velocity,
                          batch.angular_velocity, batch.force, batch.moment, _noise_rows(batch))

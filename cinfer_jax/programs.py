@@ -23,7 +23,9 @@ when it is on.  :func:`clear` drops everything at any time.
 fit's summary and covariance, metrics: functions marked :func:`one_shot`) compiles at
 XLA's backend optimisation level 0; loops (IRLS, the solvers) at the default level.
 
-**Across processes** (:func:`enable_persistent_cache`, on in the CLI): JAX's persistent
+**Across processes** (:func:`enable_persistent_cache`, on by default from the first
+program built, in the CLI and the Python API alike; ``CINFER_CACHE_DIR=off`` or
+:func:`disable_persistent_cache` turn it off): JAX's persistent
 compilation cache skips only XLA compilation; tracing and lowering (seconds per program
 on CPU) would still be paid by every process.  So each traced and lowered program is
 also saved with :mod:`jax.export`, keyed by the function, the static values (a model by
@@ -59,7 +61,7 @@ MAP_BUDGET = 0.5  # fraction of vm.max_map_count the process may map before a cl
 _CACHE: "OrderedDict[tuple, Program]" = OrderedDict()
 _STATS = {"built": 0, "evicted": 0, "exported": 0, "loaded": 0, "load_failed": 0, "cleared": 0}
 _TRACES: dict = {}
-_PERSIST = {"dir": None}
+_PERSIST = {"dir": None, "configured": False}  # configured: a caller chose (else the default at first use)
 # XLA compilations (and the compilation-cache writes that follow them) run one at a
 # time: a cache write serialising one executable while another thread compiled aborted
 # the process (measured once in the slow tests, select's two worker threads).  Tracing
@@ -258,6 +260,8 @@ def compiler_options(fn: Callable | None) -> dict | None:
 def get(fn: Callable, *static, **jit_options) -> Program:
     """The program ``jit(partial(fn, *static), **jit_options)``, built once per key."""
     key = (fn, static, tuple(sorted(jit_options.items())))
+    if not _PERSIST["configured"]:
+        _default_persistence()
     with _CACHE_LOCK:
         program = _CACHE.get(key)
         if program is None:
@@ -349,12 +353,28 @@ def default_cache_root() -> Path | None:
     return None if root.strip().lower() in ("", "off", "0", "none") else Path(root)
 
 
+def _default_persistence() -> None:
+    """On first use, unless a caller chose: the persistent caches at
+    :func:`default_cache_root` (off with ``CINFER_CACHE_DIR=off`` or
+    :func:`disable_persistent_cache`).  Why on by default: a script's ``cj.select`` traced
+    and compiled every program again in every process (about 60 s where a warm CLI took
+    5 s); the cache's keys hold jax's and cinfer_jax's versions and sources, so a stale
+    entry is never loaded."""
+    with _CACHE_LOCK:
+        if _PERSIST["configured"]:
+            return
+        _PERSIST["configured"] = True
+    if default_cache_root() is not None:
+        enable_persistent_cache()
+
+
 def enable_persistent_cache(root: str | os.PathLike | None = None, xla: bool = True) -> Path | None:
     """Persist compiled programs under ``root`` (default :func:`default_cache_root`):
     XLA executables in ``root/xla`` (JAX's compilation cache; ``xla=False`` leaves that
     setting alone) and traced programs in ``root/programs``.  Returns the root, or
     ``None`` if disabled or not writable.  Call it before the first compilation: JAX
     fixes its compilation cache directory then."""
+    _PERSIST["configured"] = True
     root = Path(root) if root is not None else default_cache_root()
     if root is None:
         return None
@@ -368,13 +388,29 @@ def enable_persistent_cache(root: str | os.PathLike | None = None, xla: bool = T
         jax.config.update("jax_compilation_cache_dir", str(root / "xla"))
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
         jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+        _recheck_xla_cache()
     _PERSIST["dir"] = str(root / "programs")
     return root
 
 
-def disable_persistent_cache() -> str | None:
-    """Stop saving and loading traced programs (the XLA cache setting is left as is);
-    returns the directory that was in use (for :func:`use_program_dir`)."""
+def _recheck_xla_cache() -> None:
+    """JAX decides once, at its first compilation, whether its compilation cache is on;
+    a program compiled before (an eager ``jnp`` call at import) fixed it off.  Resetting
+    makes the next compilation read the setting again."""
+    try:
+        from jax._src import compilation_cache
+        compilation_cache.reset_cache()
+    except (ImportError, AttributeError):  # another jax: the setting holds from the next process
+        pass
+
+
+def disable_persistent_cache(xla: bool = False) -> str | None:
+    """Stop saving and loading traced programs (and, with ``xla``, XLA executables);
+    returns the directory that was in use (for :func:`use_program_dir`).  Call it before
+    the first fit to keep a process off disk entirely (or set ``CINFER_CACHE_DIR=off``)."""
+    if xla:
+        jax.config.update("jax_compilation_cache_dir", None)
+        _recheck_xla_cache()
     return use_program_dir(None)
 
 
@@ -382,6 +418,7 @@ def use_program_dir(directory: str | os.PathLike | None) -> str | None:
     """Save and load traced programs in ``directory`` (``None``: in memory only) and
     return the previous one, so a caller can restore it."""
     previous = _PERSIST["dir"]
+    _PERSIST["configured"] = True
     _PERSIST["dir"] = None if directory is None else str(directory)
     return previous
 

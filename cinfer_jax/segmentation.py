@@ -33,7 +33,8 @@ from cinfer_jax.changepoint import Boundary, ChangepointConfig, run_changepoints
 from cinfer_jax.data import Demonstration, find_gaps, split_runs
 from cinfer_jax.noise import estimate_noise
 from cinfer_jax.noise import report as noise_report
-from cinfer_jax.selection import DEFAULT_SELECTOR, SELECTORS, Selection, SelectionConfig, select_many, tallies
+from cinfer_jax.selection import (
+    DEFAULT_SELECTOR, LIKELIHOOD_KINDS, SELECTORS, Selection, SelectionConfig, select_many, tallies)
 
 METRIC_NAMES = ("position", "orientation", "force", "moment")
 SEGMENTATIONS = ("force", "changepoint")
@@ -102,6 +103,8 @@ class Segment:
         return {"start_index": self.start_index, "end_index": self.end_index, "start_time": self.start_time,
                 "end_time": self.end_time, "model": self.model, "tie": self.selection.tie,
                 "selector": self.selection.selector, "likelihoods": self.likelihoods,
+                "likelihood_kind": LIKELIHOOD_KINDS[self.selection.selector],
+                "quality": dict(self.selection.fits[self.model].quality),
                 "geometry": {k: np.asarray(v).tolist() for k, v in self.geometry.items()}}
 
 
@@ -111,9 +114,11 @@ class Rejected:
     end_index: int
     reason: str
     model: str | None = None
+    kind: str = "null_hypothesis"  # or "unexplained": the best candidate explains it poorly
 
     def to_dict(self) -> dict:
-        return {"start_index": self.start_index, "end_index": self.end_index, "reason": self.reason}
+        return {"start_index": self.start_index, "end_index": self.end_index, "reason": self.reason,
+                "kind": self.kind, "best": self.model}
 
 
 @dataclass(frozen=True)
@@ -125,8 +130,24 @@ class Inference:
     boundaries: list = field(default_factory=list)  # changepoint Boundary s inside force runs
     segmentation: str = "force"
 
+    @property
+    def explained(self) -> bool:
+        """False when no constraint was kept and some contact piece was rejected because
+        no candidate explains it (not merely by the null hypothesis, which rejects carries
+        by design): the recording's answer is then "nothing explains this"."""
+        return bool(self.segments) or not any(r.kind == "unexplained" for r in self.rejected)
+
+    @property
+    def unexplained_fraction(self) -> float:
+        """The share of the contact pieces' samples in pieces no candidate explains."""
+        spans = [(p.start_index, p.end_index) for p in (*self.segments, *self.rejected)]
+        total = sum(b - a for a, b in spans)
+        bad = sum(r.end_index - r.start_index for r in self.rejected if r.kind == "unexplained")
+        return bad / total if total else 0.0
+
     def to_dict(self) -> dict:
-        return {"segments": [s.to_dict() for s in self.segments], "rejected": [r.to_dict() for r in self.rejected],
+        return {"explained": self.explained,
+                "segments": [s.to_dict() for s in self.segments], "rejected": [r.to_dict() for r in self.rejected],
                 "boundaries": [b.to_dict() for b in self.boundaries], "segmentation": self.segmentation,
                 "noise": self.noise}
 
@@ -142,6 +163,13 @@ def null_hypothesis(selection: Selection, config: InferenceConfig) -> str | None
         return (f"null hypothesis: {shares[worst]:.0%} of samples exceed the {METRIC_NAMES[worst]} threshold "
                 f"for the best model ({selection.model})")
     return None
+
+
+def unexplained_piece(selection: Selection) -> str:
+    """The rejection reason of a piece no candidate explains (:attr:`Selection.explained`)."""
+    poor = selection.fits[selection.model].quality.get("poor_fraction", float("nan"))
+    return f"no candidate explains this piece: the best, {selection.model}, leaves {poor:.0%} of samples above 5x " \
+           "the noise scales"
 
 
 def infer(demo: Demonstration, models=None, config: InferenceConfig | None = None, seed: int = 0,
@@ -189,12 +217,16 @@ def infer_selectors(demo: Demonstration, models=None, config: InferenceConfig | 
         for (a, b), sel in zip(pieces, selections):
             if sel.selector != name and name in sel.choices and selectors[0] == sel.selector:
                 sel = sel.as_selector(name)
-            reason = null_hypothesis(sel, config)
+            # The null hypothesis (a tallied metric over its share: a carry), else the
+            # selection's own verdict (the best candidate explains the piece poorly).
+            reason, kind = null_hypothesis(sel, config), "null_hypothesis"
+            if reason is None and not sel.explained:
+                reason, kind = unexplained_piece(sel), "unexplained"
             if reason:
-                if rejected and rejected[-1].end_index == a:  # one rejected span, not its pieces
+                if rejected and rejected[-1].end_index == a and rejected[-1].kind == kind:  # one span, not its pieces
                     rejected[-1] = replace(rejected[-1], end_index=b)
                 else:
-                    rejected.append(Rejected(a, b, reason, sel.model))
+                    rejected.append(Rejected(a, b, reason, sel.model, kind))
             else:
                 segments.append(Segment(a, b, float(demo.time[a]), float(demo.time[b - 1]), sel.model,
                                         sel.likelihoods, sel.fits[sel.model].geometry, sel))

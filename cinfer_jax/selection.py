@@ -469,13 +469,55 @@ class Selection:
         """Models tied for this selection's choice (``[]``: no tie)."""
         return list(self.ties.get(self.selector, []))
 
+    @property
+    def explained(self) -> bool:
+        """Whether the chosen model explains the recording: :attr:`FitResult.poor` of its
+        fit (most samples' residuals over 5x the noise scales), the rule of ``fit``'s
+        warning.  Why: a selection always names the best candidate, also when none holds
+        (a wrench in sensor axes read as world, scalar-last quaternions, a constraint
+        outside the candidates): the name alone is then a confident wrong answer."""
+        return not self.fits[self.model].poor
+
+    def verdict(self) -> dict:
+        """The chosen fit's quality and whether it explains the recording; when not, the
+        message and the usual causes (:data:`UNEXPLAINED_CAUSES`)."""
+        fit = self.fits[self.model]
+        out = {"explained": self.explained, "best": self.model, "quality": dict(fit.quality)}
+        if not self.explained:
+            out |= {"message": unexplained_message(self.model, fit.quality.get("poor_fraction", float("nan"))),
+                    "likely_causes": list(UNEXPLAINED_CAUSES)}
+        return out
+
     def to_dict(self) -> dict:
-        return {"model": self.model, "selector": self.selector, "tie": self.tie, "likelihoods": self.likelihoods,
+        return {"model": self.model, "selector": self.selector, "verdict": self.verdict(),
+                "likelihood_kind": LIKELIHOOD_KINDS[self.selector], "tie": self.tie, "likelihoods": self.likelihoods,
                 "choices": self.choices, "ties": {k: list(v) for k, v in self.ties.items()},
                 "bic": self.bic, "bic_kinematic": self.bic_kinematic,
                 "noise": self.noise, "notes": list(self.notes),
                 "fits": {m: {"geometry": f.to_dict()["geometry"], "objective": f.objective,
                              "quality": f.quality} for m, f in self.fits.items()}}
+
+
+# What ``Selection.likelihoods`` are, per selector (the JSON's ``likelihood_kind``).
+LIKELIHOOD_KINDS = {
+    "bic": "posterior probability of each candidate (BIC evidence, equal priors)",
+    "bic_kinematic": "posterior probability of each candidate (kinematic BIC evidence, equal priors)",
+    "combined": "the paper's likelihood: 1 / combined error (tallies), normalised; not a probability",
+    "kinematic": "the paper's likelihood: 1 / kinematic error (tallies), normalised; not a probability",
+    "penalized": "the paper's kinematic likelihoods before the parameter penalty; not a probability",
+}
+UNEXPLAINED_CAUSES = (
+    "the wrench in other axes than stated (--wrench-frame world|body|auto; a sensor reports its own, body axes)",
+    "the quaternion order (--quat-order wxyz|xyzw|auto; the columns' names do not fix their order in every exporter)",
+    "the units of the positions (--units m|mm)",
+    "a constraint outside the candidates (--models, --models-from)",
+)
+
+
+def unexplained_message(best: str, poor_fraction: float) -> str:
+    """The one line a command prints when no candidate explains a recording."""
+    return (f"no candidate explains this recording: the best, {best}, leaves {poor_fraction:.0%} of samples above "
+            "5x the noise scales")
 
 
 def _selection(fits: dict[str, FitResult], metrics: dict[str, SampleMetrics], selector: str,

@@ -76,8 +76,10 @@ def split_segments(demo: Demonstration, seconds: float) -> list[Demonstration]:
 @dataclass(frozen=True)
 class SelectionStudyConfig:
     """Experiment 2.  segment_seconds: the paper's 3.33 s.  training_per_model: segments
-    per true model used to grid-search (beta, gamma) (paper: 10 per model, 80 in all);
-    the rest are the test split.  selection: fitting and tally settings (the paper fits
+    per true model used to grid-search (beta, gamma) over ``betas`` x ``gammas`` (paper:
+    10 per model, 80 in all), unless ``selection.beta`` or ``gamma`` is given (not the
+    library default): then that value is used (:func:`penalty_grid`); the rest are the
+    test split.  selection: fitting and tally settings (the paper fits
     every candidate kinematically)."""
 
     population: Population = field(default_factory=Population)
@@ -87,6 +89,18 @@ class SelectionStudyConfig:
     selection: SelectionConfig = field(default_factory=lambda: SelectionConfig(default_method="kinematic"))
     betas: tuple[float, ...] = tuple(np.round(np.linspace(0.0, 3.0, 31), 3))
     gammas: tuple[float, ...] = tuple(np.round(np.linspace(0.0, 1.0, 21), 3))
+
+
+def penalty_grid(config: SelectionStudyConfig) -> tuple[tuple, tuple, bool]:
+    """``(betas, gammas, searched)``: the penalised selector's grid, or, where the study's
+    ``selection.beta`` / ``gamma`` differ from :class:`SelectionConfig`'s defaults (a user
+    gave them, e.g. the Hydra override ``selection.beta=1.2``), those values alone.  Why:
+    the grid search replaced a given value silently (the log said beta 0.00)."""
+    default = SelectionConfig()
+    given = (config.selection.beta, config.selection.gamma) != (default.beta, default.gamma)
+    if given:
+        return (float(config.selection.beta),), (float(config.selection.gamma),), False
+    return tuple(config.betas), tuple(config.gammas), True
 
 
 def selection_recordings(models: Sequence[str], population: Population | None = None) -> dict[str, list]:
@@ -128,8 +142,11 @@ def selection_study(recordings: Mapping[str, Sequence[Demonstration]] | None = N
     train = [j for j, s in enumerate(split) if s == "train"]
     test = [j for j, s in enumerate(split) if s == "test"] or train
     counts, tie_break = selection.param_counts, selection.tie_break
+    betas, gammas, searched = penalty_grid(config)
+    if progress and not searched:
+        progress(f"selection study: beta {selection.beta:g}, gamma {selection.gamma:g} as given (not grid-searched)")
     beta, gamma, train_acc = fit_penalty([selections[j] for j in train], [labels[j] for j in train],
-                                         np.asarray(config.betas), np.asarray(config.gammas), counts, tie_break)
+                                         np.asarray(betas), np.asarray(gammas), counts, tie_break)
     choices = {"kinematic": [s.choices["kinematic"] for s in selections],
                "penalized": [penalized_choice(likelihoods(s.kinematic_errors), beta, gamma, counts, tie_break)
                              for s in selections],
@@ -140,7 +157,8 @@ def selection_study(recordings: Mapping[str, Sequence[Demonstration]] | None = N
                                                                                       "bic_kinematic")}
     classes = list(dict.fromkeys(list(config.models) + list(recordings)))
     result = {"classes": classes, "labels": labels, "split": split, "choices": choices,
-              "beta": beta, "gamma": gamma, "penalty_training_accuracy": train_acc, "accuracy": {}, "confusion": {},
+              "beta": beta, "gamma": gamma, "penalty_searched": searched,
+              "penalty_training_accuracy": train_acc, "accuracy": {}, "confusion": {},
               "test_segments_with_ties": ties}
     for name, picks in choices.items():
         result["accuracy"][name] = float(np.mean([picks[j] == labels[j] for j in test]))

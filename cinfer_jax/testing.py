@@ -8,7 +8,7 @@ own model, in one line::
 :func:`check_model` checks, in order:
 
 1. the record: ``phi`` returns a vector, ``dof`` is ``6 - k`` (or declared within
-   ``0..6``), a sampler and a :class:`~cinfer_jax.friction.Friction` that synthesises;
+   ``0..6``), a :class:`~cinfer_jax.friction.Friction` that synthesises;
 2. angular rows: scaling the world by 2 about the origin doubles every length row and
    leaves every angular row (:func:`cinfer_jax.models.base.row_scaling`); no row mixes the
    two, and the model's ``angular_rows`` are exactly the rows that stay;
@@ -24,9 +24,16 @@ own model, in one line::
 7. recovery (``recovery=True``): a 10 s synthetic demonstration fitted by each method
    recovers every geometry entry within its type's tolerance (directions ``angle_deg``,
    points and lengths ``distance_m``, pitches ``relative``).
+
+Checks 3, 5 and 7 need the model's sampler (``register_model(..., sampler=...)``, built
+from :mod:`cinfer_jax.models.sampling`); a model without one gets 1, 2, 4 (at a random
+pose) and 6, and a :class:`ModelCheckWarning` naming the skipped ones
+(:attr:`ModelCheck.skipped`).
 """
 
 from __future__ import annotations
+
+import warnings
 
 import jax
 import jax.numpy as jnp
@@ -51,7 +58,6 @@ def check_record(model: ConstraintModel) -> None:
     if model.declared_dof is None:
         _check(model.dof == 6 - k, f"{model.name}: dof {model.dof} != 6 - k")
     _check(0 <= model.dof <= 6, f"{model.name}: dof {model.dof} outside 0..6")
-    _check(model.sampler is not None, f"{model.name}: no sampler (register_model(..., sampler=...))")
     _check(isinstance(model.friction, Friction), f"{model.name}: friction is not a Friction")
     _check(len(model.geometry_types) > 0, f"{model.name}: no geometry")
 
@@ -90,12 +96,19 @@ def check_phi_vanishes(model: ConstraintModel, seed: int = 0, atol: float = 1e-9
 
 
 def check_jacobians(model: ConstraintModel, seed: int = 0, atol: float = 1e-7) -> None:
-    demo, truth = _clean(model, seed, friction=False)
+    """At a pose of the sampler's trajectory and parameters near its truth; without a
+    sampler at a random pose and random parameters (the identities hold anywhere)."""
     rng = np.random.default_rng(seed)
-    raw = {k: jnp.asarray(v + 0.05 * rng.normal(size=np.shape(v))) for k, v in truth.params.items()}
+    if model.sampler is not None:
+        demo, truth = _clean(model, seed, friction=False)
+        raw = {k: jnp.asarray(v + 0.05 * rng.normal(size=np.shape(v))) for k, v in truth.params.items()}
+        i = int(rng.integers(len(demo)))
+        r, q = jnp.asarray(demo.position[i]), jnp.asarray(demo.quat[i])
+    else:
+        raw = {n: jnp.asarray(rng.normal(scale=0.2 if p.is_length else 1.0, size=p.shape)) for n, p in model.params.items()}
+        q = rng.normal(size=4)
+        r, q = jnp.asarray(rng.normal(scale=0.3, size=3)), jnp.asarray(q / np.linalg.norm(q))
     alpha = model.constrain(raw)
-    i = int(rng.integers(len(demo)))
-    r, q = jnp.asarray(demo.position[i]), jnp.asarray(demo.quat[i])
     h = 1e-6
 
     @jax.jit
@@ -183,8 +196,28 @@ def check_model(model, *, seed: int = 0, recovery: bool = True, **recovery_optio
     model = get_model(model)
     check_record(model)
     check_angular_rows(model)
-    check_phi_vanishes(model, seed)
     check_jacobians(model, seed)
-    check_friction(model, seed)
     check_degenerate(model)
-    return check_recovery(model, seed, **recovery_options) if recovery else {}
+    if model.sampler is None:
+        # The rest need trajectories that satisfy the constraint: run what can be run, say what was not.
+        skipped = ["phi vanishes on the sampler's trajectories", "friction synthesised = removed"] + \
+            (["recovery"] if recovery else [])
+        warnings.warn(f"{model.name}: no sampler (register_model(..., sampler=...)), so these checks were skipped: "
+                      f"{'; '.join(skipped)}", ModelCheckWarning, stacklevel=2)
+        return ModelCheck(skipped=skipped)
+    check_phi_vanishes(model, seed)
+    check_friction(model, seed)
+    return ModelCheck(check_recovery(model, seed, **recovery_options) if recovery else {})
+
+
+class ModelCheckWarning(UserWarning):
+    """:func:`check_model` skipped checks (the model has no sampler)."""
+
+
+class ModelCheck(dict):
+    """:func:`check_model`'s result: the recovery errors ``{method: {key: error}}`` (empty
+    without recovery) and ``skipped``, the checks that could not run."""
+
+    def __init__(self, errors=(), skipped=()):
+        super().__init__(errors)
+        self.skipped = list(skipped)

@@ -56,6 +56,9 @@ if _CACHE_MODE != "0":
         _CACHE_ROOT = _cache_root()
         programs.enable_persistent_cache(_CACHE_ROOT)
     os.environ["CINFER_CACHE_DIR"] = _CACHE_ROOT
+else:  # no cache at all (the library's default would use ~/.cache/cinfer_jax)
+    programs.disable_persistent_cache(xla=True)
+    os.environ["CINFER_CACHE_DIR"] = "off"
 
 
 # A test still running after this long is hung (the longest, the slow calibration, takes

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import cinfer_jax as cj
-from cinfer_jax import cli, friction, synthetic
+from cinfer_jax import cli, friction, synthetic, testing
 from cinfer_jax.geometry import rotation_matrix
 from cinfer_jax.models import BUILTIN_MODELS, Param, Point
 from cinfer_jax.testing import check_model
@@ -88,7 +88,6 @@ def _pinned(name, **overrides):
 @pytest.mark.parametrize("mistake, message", [
     ({"angular_rows": (1,)}, "angular_rows=\\(1,\\) but the rows that do not scale"),
     ({"params": {"contact_body": Param((3,)), "center": Param((3,), init="position")}}, "scale neither"),
-    ({"sampler": None}, "no sampler"),
 ])
 def test_check_model_catches_mistakes(mistake, message):
     name = "test_pinned_wrong"
@@ -96,6 +95,21 @@ def test_check_model_catches_mistakes(mistake, message):
         model = _pinned(name, **mistake)
         with pytest.raises(AssertionError, match=message):
             check_model(model, recovery=False)
+    finally:
+        cj.models.unregister_model(name)
+
+
+def test_check_model_without_a_sampler_runs_the_other_checks_and_says_what_it_skipped():
+    name = "test_pinned_no_sampler"
+    try:
+        with pytest.warns(testing.ModelCheckWarning, match="no sampler.*skipped: phi vanishes.*friction.*recovery"):
+            report = check_model(_pinned(name, sampler=None))
+        assert report.skipped == ["phi vanishes on the sampler's trajectories", "friction synthesised = removed",
+                                  "recovery"]
+        cj.models.unregister_model(name)
+        # The checks that need no sampler still run: a wrong angular_rows is caught.
+        with pytest.raises(AssertionError, match="angular_rows"):
+            check_model(_pinned(name, sampler=None, angular_rows=(1,)), recovery=False)
     finally:
         cj.models.unregister_model(name)
 

@@ -310,9 +310,11 @@ def test_fit_vs_samples_tiny_and_multirun_equal(tmp_path):
 def test_model_selection_tiny(tmp_path):
     import model_selection
 
+    # selection.beta given (the README's example): used as given, never replaced by the grid search.
     cfg = composed("model_selection", ["experiment=tiny", "population.trials=1", "models=[planar_relaxed,prismatic_relaxed]",
-                                       "training_per_model=1"])
+                                       "training_per_model=1", "selection.beta=1.2"])
     result = model_selection.run(cfg, tmp_path)
+    assert result["beta"] == 1.2 and result["penalty_searched"] is False
     assert (tmp_path / "results.json").exists() and (tmp_path / "choices.csv").exists()
     assert result["figure"].stat().st_size > 10_000
     assert len(result["labels"]) == 6 and result["split"].count("train") == 2

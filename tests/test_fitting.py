@@ -30,7 +30,7 @@ def test_recovers_every_model(name, method):
         limit = 1.0 if evaluation.error_units(name)[key] == "deg" else 2e-3
         assert err < limit, (key, err, errors)
     assert result.model == name and result.method == method
-    assert np.isfinite(result.objective) and result.status_name in ("success", "max_iterations")
+    assert np.isfinite(result.objective) and result.status_name in ("converged", "iteration_limit_small_gradient")
     assert set(result.geometry) == set(truth.geometry)
 
 
@@ -214,7 +214,7 @@ def test_optax_lbfgs_solver_behind_our_interface():
     result = cj.fit(demo[:240], "planar_relaxed", config=config)
     errors = evaluation.geometry_errors(truth.geometry, result.geometry)
     assert errors["normal"] < 1.0 and errors["offset"] < 2e-3, errors
-    assert result.status_name in ("success", "max_iterations")
+    assert result.status_name in ("converged", "iteration_limit_small_gradient")
 
 
 def test_a_ninth_model_defined_outside_the_package():

@@ -50,6 +50,65 @@ def test_residual_noise_recovers_the_sensor_noise_through_the_residual_maps(rank
     assert info_f > 50 and info_m > 50
 
 
+def _point_contact_stats(rng, n, s_f, s_m, lever=0.13, twist_share=None):
+    """Residual statistics of a point contact: the moment residual holds the force noise
+    through the lever (at 13 cm about 65 % of the moment residual's variance, as on the
+    outside recordings' pens), and, where given, a twist noise share
+    ``twist_share (n, 2)`` of known expectation."""
+    maps = []
+    for _ in range(n):
+        basis = np.linalg.qr(rng.normal(size=(6, 6)))[0][:, :4]
+        arm = rng.normal(size=3)
+        arm *= lever / np.linalg.norm(arm)
+        cross = np.array([[0, -arm[2], arm[1]], [arm[2], 0, -arm[0]], [-arm[1], arm[0], 0]])
+        lift = np.block([[np.eye(3), np.zeros((3, 3))], [-cross, np.eye(3)]])  # N about the origin: N_c + r x F
+        units = np.diag(np.r_[np.ones(3), 10.0 * np.ones(3)])  # a projector with moments in their own units
+        maps.append(lift @ np.linalg.inv(units) @ (basis @ basis.T) @ units @ np.linalg.inv(lift))
+    maps = np.array(maps)
+    wrench = rng.normal(size=(n, 6)) * np.r_[s_f * np.ones(3), s_m * np.ones(3)]
+    res = np.einsum("nij,nj->ni", maps, wrench)
+    sq = maps**2
+    offsets = np.zeros((n, 2)) if twist_share is None else twist_share
+    # A share of known expectation: Gaussian with that variance spread over three axes.
+    res[:, :3] += rng.normal(size=(n, 3)) * np.sqrt(offsets[:, :1] / 3)
+    res[:, 3:] += rng.normal(size=(n, 3)) * np.sqrt(offsets[:, 1:] / 3)
+    gates = np.ones((n, 2))
+    return np.column_stack([np.sum(res[:, :3] ** 2, 1), np.sum(res[:, 3:] ** 2, 1), sq[:, :3, :3].sum((1, 2)),
+                            sq[:, :3, 3:].sum((1, 2)), sq[:, 3:, :3].sum((1, 2)), sq[:, 3:, 3:].sum((1, 2)),
+                            np.zeros(n), gates, offsets])
+
+
+@pytest.mark.parametrize("seed", [11, 12, 13])
+def test_residual_noise_separates_a_moment_residual_made_mostly_of_force_noise(seed):
+    """The moment residual of a point contact is mostly the force noise through the lever;
+    reading the moment part alone put its figure 1.4-1.75x too high (outside recordings),
+    and so did weights that grew with a row's expectation (they were ``E^2``, not
+    ``1 / E^2``: the force rows set both figures).  Seeds 11-13 (none used in developing
+    the estimator)."""
+    rng = np.random.default_rng(seed)
+    s_f, s_m = 0.05, 0.003
+    stats = _point_contact_stats(rng, 800, s_f, s_m)
+    f, m, _, _ = residual_noise(stats)
+    assert abs(f / s_f - 1) < 0.15 and abs(m / s_m - 1) < 0.2, (f / s_f, m / s_m)
+
+
+@pytest.mark.parametrize("seed", [21, 22])
+def test_residual_noise_takes_off_the_twist_noise_share(seed):
+    """Where the contact point nearly stops, the friction direction's error (a known
+    share, ``t_F``, ``t_M``) is many times the sensor's; taken off and those samples
+    weighed down, the figures stay the sensor's (counted as noise they read 2-5x)."""
+    rng = np.random.default_rng(seed)
+    n, s_f, s_m = 800, 0.05, 0.003
+    share = np.zeros((n, 2))
+    slow = rng.random(n) < 0.3
+    share[slow] = rng.uniform(0.5, 30.0, size=(slow.sum(), 1)) * np.array([4 * s_f**2, 2 * s_m**2])
+    stats = _point_contact_stats(rng, n, s_f, s_m, twist_share=share)
+    f, m, _, _ = residual_noise(stats)
+    assert abs(f / s_f - 1) < 0.2 and abs(m / s_m - 1) < 0.25, (f / s_f, m / s_m)
+    counted, _, _, _ = residual_noise(stats[:, :9])  # the same residuals without the shares
+    assert counted / s_f > 1.5
+
+
 def test_residual_noise_says_when_the_residual_has_no_rank():
     stats = np.zeros((100, 6))  # e.g. a prismatic joint: reaction and friction explain all six
     f, m, info_f, info_m = residual_noise(stats)
