@@ -28,6 +28,7 @@ def test_fit_prints_json(demo_csv, capsys, monkeypatch):
     out = json.loads(capsys.readouterr().out)
     assert set(out) >= {"model", "method", "objective", "params", "geometry"}
     assert out["method"] == "wrench" and out["model"] == "planar_relaxed"
+    assert out["status"] in ("converged", "iteration_limit_small_gradient")  # a good fit with the defaults
     assert abs(abs(sum(a * b for a, b in zip(out["geometry"]["normal"], truth.geometry["normal"]))) - 1) < 1e-4
     unc = out["uncertainty"]  # standard errors keyed by item and unit
     assert set(unc) == {"normal_deg", "offset_mm", "unidentified"} and unc["unidentified"] == []

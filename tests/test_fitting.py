@@ -30,7 +30,7 @@ def test_recovers_every_model(name, method):
         limit = 1.0 if evaluation.error_units(name)[key] == "deg" else 2e-3
         assert err < limit, (key, err, errors)
     assert result.model == name and result.method == method
-    assert np.isfinite(result.objective) and result.status_name in ("converged", "iteration_limit_small_gradient")
+    assert np.isfinite(result.objective) and result.status_name in ("converged", "iteration_limit_small_gradient", "iteration_limit")
     assert set(result.geometry) == set(truth.geometry)
 
 
@@ -214,7 +214,16 @@ def test_optax_lbfgs_solver_behind_our_interface():
     result = cj.fit(demo[:240], "planar_relaxed", config=config)
     errors = evaluation.geometry_errors(truth.geometry, result.geometry)
     assert errors["normal"] < 1.0 and errors["offset"] < 2e-3, errors
-    assert result.status_name in ("converged", "iteration_limit_small_gradient")
+    assert result.status_name in ("converged", "iteration_limit_small_gradient", "iteration_limit")
+
+
+def test_solver_status_says_how_the_fit_stopped():
+    """One Gauss-Newton step from the guesses is stopped by the iteration limit far from the
+    optimum: "iteration_limit", not "converged" (and not "..._small_gradient", which a fit
+    gets only within 0.1 standard errors of the optimum)."""
+    demo, _ = demo_and_truth("planar_relaxed", seed=11)
+    config = fitting.FitConfig(restarts=2, irls_iterations=1, solver=solvers.LevenbergMarquardt(maxiter=1))
+    assert cj.fit(demo[:240], "planar_relaxed", config=config).status_name == "iteration_limit"
 
 
 def test_a_ninth_model_defined_outside_the_package():
