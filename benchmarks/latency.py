@@ -9,11 +9,14 @@
    ``cost_analysis`` flop count of the compiled step) against its measured time.
 2. The CLI as fresh processes (``cinfer fit`` planar, ``cinfer select`` all eight models,
    ``cinfer infer`` of the espresso composite): cold (empty caches in a temp dir) and
-   warm (the median of the next three runs with the same cache).
+   warm (the median of the next three runs with the same cache); the same for a Python
+   script calling ``cj.fit`` and ``cj.select`` (``python -c``).
 
 Writes ``benchmarks/results/latency.json``; the last line printed is
-``RESULT fit_warm_s=.. select_warm_s=.. select_cold_s=.. infer_warm_s=.. trace_s=..``
-(``trace_s``: the planar fitting program's trace + lower time in process).
+``RESULT fit_warm_s=.. select_warm_s=.. select_cold_s=.. infer_warm_s=.. trace_s=.. api_fit_vs_cli=..
+api_select_vs_cli=..`` (``trace_s``: the planar fitting program's trace + lower time in process;
+``api_*_vs_cli``: a script's ``cj.fit`` / ``cj.select`` in a second process, the
+persistent cache on by default, over the warm CLI's time).
 """
 
 from __future__ import annotations
@@ -122,11 +125,18 @@ def in_process(models):
 WARM_RUNS = 3
 
 
+API_SCRIPTS = {  # a researcher's script: the Python API with its defaults (the persistent cache on)
+    "api_fit": "import cinfer_jax as cj; cj.fit(cj.load_csv('planar.csv'), 'planar')",
+    "api_select": "import cinfer_jax as cj; cj.select(cj.load_csv('planar.csv'))",
+}
+
+
 def cli(args, cache, cwd):
     env = dict(os.environ, CINFER_CACHE_DIR=str(cache), CINFER_QUIET="1")
     t0 = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-m", "cinfer_jax.cli", *args], cwd=cwd, env=env,
-                          capture_output=True, text=True)
+    command = [sys.executable, "-c", API_SCRIPTS[args[0]]] if args[0] in API_SCRIPTS else \
+        [sys.executable, "-m", "cinfer_jax.cli", *args]
+    proc = subprocess.run(command, cwd=cwd, env=env, capture_output=True, text=True)
     elapsed = time.perf_counter() - t0
     if proc.returncode != 0:
         raise RuntimeError(f"cinfer {' '.join(args)} failed: {proc.stderr.strip().splitlines()[-1:]}")
@@ -141,15 +151,17 @@ def end_to_end(tmp: Path):
     models = ",".join(composite.ESPRESSO_MODELS)
     commands = {"fit": ["fit", "planar.csv", "--model", "planar"],
                 "select": ["select", "planar.csv"],
-                "infer": ["infer", "espresso.csv", "--models", models]}
+                "infer": ["infer", "espresso.csv", "--models", models],
+                "api_fit": ["api_fit"], "api_select": ["api_select"]}
     out = {}
     for key, args in commands.items():
         cache = tmp / f"cache_{key}"
         cold = cli(args, cache, tmp)
         warm_runs = [cli(args, cache, tmp) for _ in range(WARM_RUNS)]
         warm = float(np.median(warm_runs))  # one run varies by ~1 s on a shared 2-core machine
-        out[key] = {"command": "cinfer " + " ".join(args), "cold_s": cold, "warm_s": warm, "warm_runs_s": warm_runs}
-        print(f"cinfer {key:6s} cold {cold:6.1f} s  warm {warm:5.1f} s", flush=True)
+        command = f"python -c \"{API_SCRIPTS[key]}\"" if key in API_SCRIPTS else "cinfer " + " ".join(args)
+        out[key] = {"command": command, "cold_s": cold, "warm_s": warm, "warm_runs_s": warm_runs}
+        print(f"{key:10s} cold {cold:6.1f} s  warm {warm:5.1f} s", flush=True)
     return out
 
 
@@ -157,6 +169,7 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="in-process splits for planar only")
     args = parser.parse_args()
+    programs.disable_persistent_cache(xla=True)  # in process: compile times are real, not loads from disk
     models = ("planar",) if args.quick else tuple(cj.list_models()[:8])
     report = {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
               "devices": str(jax.devices()), "jax": jax.__version__}
@@ -167,13 +180,17 @@ def main():
     report["summary"] = {"fit_warm_s": report["cli"]["fit"]["warm_s"], "select_warm_s": report["cli"]["select"]["warm_s"],
                          "select_cold_s": report["cli"]["select"]["cold_s"],
                          "infer_warm_s": report["cli"]["infer"]["warm_s"],
-                         "trace_s": planar["fit"]["trace_s"] + planar["fit"]["lower_s"]}
+                         "trace_s": planar["fit"]["trace_s"] + planar["fit"]["lower_s"],
+                         # A script's second process against the warm CLI (issue 30: within 1.5x).
+                         "api_fit_vs_cli": report["cli"]["api_fit"]["warm_s"] / report["cli"]["fit"]["warm_s"],
+                         "api_select_vs_cli": report["cli"]["api_select"]["warm_s"] / report["cli"]["select"]["warm_s"]}
     path = HERE / "results" / ("latency_quick.json" if args.quick else "latency.json")
     path.parent.mkdir(exist_ok=True)
     path.write_text(json.dumps(report, indent=2))
     s = report["summary"]
     print(f"RESULT fit_warm_s={s['fit_warm_s']:.2f} select_warm_s={s['select_warm_s']:.2f} "
-          f"select_cold_s={s['select_cold_s']:.1f} infer_warm_s={s['infer_warm_s']:.2f} trace_s={s['trace_s']:.2f}")
+          f"select_cold_s={s['select_cold_s']:.1f} infer_warm_s={s['infer_warm_s']:.2f} trace_s={s['trace_s']:.2f} "
+          f"api_fit_vs_cli={s['api_fit_vs_cli']:.2f} api_select_vs_cli={s['api_select_vs_cli']:.2f}")
 
 
 if __name__ == "__main__":

@@ -9,7 +9,9 @@ It is a *validation* set: read where the method fails and why, never fit constan
 (a hidden test set from the same generator, other seeds, grades the work).  Parts:
 
 * ``noise``: the noise estimate of every recording against the generator's figures
-  (0.3 mm, 0.3 deg, 0.05 N, 0.003 N m times ``noise_scale``), as ratios;
+  (0.3 mm, 0.3 deg, 0.05 N, 0.003 N m times ``noise_scale``), as ratios; the share of
+  white-contact-force figures within 30 % counts the figures a fit identifies (a
+  prismatic joint's wrench residual has no rank: "not estimated");
 * ``fits``: every recording of ``fit_10s/`` fitted with its true model, wrench and
   kinematic, worst direction (deg) and point/length (mm) error; pass: 1 deg and 2 mm;
 * ``select``: ``select_3s/``, ``noise10x_10s/``, ``pauses_10s/`` among the eight default
@@ -19,7 +21,9 @@ It is a *validation* set: read where the method fails and why, never fit constan
   ``planar_relaxed-*`` recording (slices: the whole recording's velocities and noise
   model), median normal error by both methods;
 * ``composites``: ``composites/`` inferred with the espresso candidates under both
-  segmentations: true constraints found (same model, IoU >= 0.5) and spurious segments.
+  segmentations: true constraints found (a kept segment of the same model, IoU >= 0.8)
+  and extraneous kept segments (overlapping no true constraint by IoU >= 0.5);
+* ``long``: the same on ``long_recording/`` (5 minutes, 60 constraints, 20 loaded carries).
 
 The last line is ``RESULT key=value ...``; the JSON holds every per-recording figure.
 """
@@ -42,7 +46,7 @@ from cinfer_jax.models import BUILTIN_MODELS, list_models
 from cinfer_jax.noise import estimate_noise
 from cinfer_jax.selection import SELECTORS, SelectionConfig, select_many
 
-PARTS = ("noise", "fits", "select", "windows", "composites")
+PARTS = ("noise", "fits", "select", "windows", "composites", "long")
 DEFAULT_ROOT = Path(__file__).resolve().parents[1].parent / "shared" / "validation"
 NOISE = {"position": 0.3e-3, "orientation": np.deg2rad(0.3), "force": 0.05, "moment": 0.003}
 
@@ -77,8 +81,14 @@ def part_noise(root, truth):
                      **{k: getattr(n, k) / (NOISE[k] * s) for k in NOISE},
                      "source": getattr(n, "source", {}), "fit_noise": None if fitted is None else fitted.noise})
     white = [r for r in rows if r["contact_force"] == "white"]
-    within = [max(abs(r["force"] - 1), abs(r["moment"] - 1)) <= 0.3 for r in white]
-    return {"rows": rows, "white_within_30pct": float(np.mean(within)) if within else None}
+    # Per figure the fit identifies (a prismatic joint's residual has no rank: its wrench
+    # noise stays "not estimated", the paper's scales, and is not counted).
+    figures = [r[k] for r in white for k in ("force", "moment") if r[k] > 0.0]
+    within = [abs(x - 1) <= 0.3 for x in figures]
+    unidentified = sum(1 for r in white for k in ("force", "moment") if r[k] == 0.0)
+    return {"rows": rows, "white_within_30pct": float(np.mean(within)) if within else None,
+            "white_identified": len(figures), "white_unidentified": unidentified,
+            "white_worst_ratio": float(max(figures, key=lambda x: abs(np.log(x)))) if figures else None}
 
 
 def part_fits(root, truth):
@@ -144,26 +154,43 @@ def _iou(a, b):
     return inter / max(max(a[1], b[1]) - min(a[0], b[0]), 1)
 
 
-def part_composites(root, truth):
+FOUND_IOU = 0.8  # a true constraint is found by a kept segment of its model overlapping it this much
+EXTRA_IOU = 0.5  # a kept segment overlapping no true constraint this much is extraneous
+
+
+def _score_inference(entry, inference) -> dict:
+    segs = [(s.start_index, s.end_index, s.model) for s in inference.segments]
+    ious = [max([_iou((a, b), (t["start_index"], t["end_index"])) for a, b, m in segs if m == t["model"]], default=0.0)
+            for t in entry["segments"]]
+    extra = [s for s in segs if not any(_iou(s[:2], (t["start_index"], t["end_index"])) >= EXTRA_IOU
+                                        for t in entry["segments"])]
+    return {"file": entry["file"], "segments": segs, "iou": ious, "found": [i >= FOUND_IOU for i in ious],
+            "extraneous": len(extra), "rejected": [r.to_dict() for r in inference.rejected]}
+
+
+def _infer_part(root, entries, label):
     out = {}
     for segmentation in ("force", "changepoint"):
-        found = total = spurious = 0
         rows = []
-        for e in truth:
-            if not e["file"].startswith("composites/"):
-                continue
-            demo = load(root, e)
-            inf = cj.infer(demo, models=composite.ESPRESSO_MODELS, segmentation=segmentation)
-            segs = [(s.start_index, s.end_index, s.model) for s in inf.segments]
-            hits = [any(m == t["model"] and _iou((a, b), (t["start_index"], t["end_index"])) >= 0.5
-                        for a, b, m in segs) for t in e["segments"]]
-            extra = [s for s in segs if not any(_iou(s[:2], (t["start_index"], t["end_index"])) >= 0.5
-                                                for t in e["segments"])]
-            found, total, spurious = found + sum(hits), total + len(hits), spurious + len(extra)
-            rows.append({"file": e["file"], "segments": segs, "found": hits, "spurious": len(extra)})
-        out[segmentation] = {"found": found, "total": total, "spurious": spurious, "rows": rows}
-        log(f"composites: {segmentation}: {found}/{total} found, {spurious} spurious")
+        t0 = time.perf_counter()
+        for e in entries:
+            inference = cj.infer(load(root, e), models=composite.ESPRESSO_MODELS, segmentation=segmentation)
+            rows.append(_score_inference(e, inference))
+        found, total = sum(sum(r["found"]) for r in rows), sum(len(r["found"]) for r in rows)
+        extra = sum(r["extraneous"] for r in rows)
+        out[segmentation] = {"found": found, "total": total, "extraneous": extra, "rows": rows,
+                             "seconds": time.perf_counter() - t0}
+        log(f"{label}: {segmentation}: {found}/{total} found (model, IoU >= {FOUND_IOU}), {extra} extraneous, "
+            f"{out[segmentation]['seconds']:.0f} s")
     return out
+
+
+def part_composites(root, truth):
+    return _infer_part(root, [e for e in truth if e["file"].startswith("composites/")], "composites")
+
+
+def part_long(root, truth):
+    return _infer_part(root, [e for e in truth if e["file"].startswith("long_recording/")], "long_recording")
 
 
 def main(argv=None) -> int:
@@ -189,7 +216,9 @@ def main(argv=None) -> int:
     args.out.write_text(json.dumps(results, indent=1, default=float))
     summary = []
     if "noise" in results:
-        summary.append(f"noise_white_within_30pct={results['noise']['white_within_30pct']:.2f}")
+        n = results["noise"]
+        summary.append(f"noise_white_within_30pct={n['white_within_30pct']:.2f} "
+                       f"noise_white_identified={n['white_identified']} noise_white_worst={n['white_worst_ratio']:.2f}")
     if "fits" in results:
         summary.append(f"fits_pass={results['fits']['pass_fraction']:.2f}")
     if "select" in results:
@@ -198,9 +227,9 @@ def main(argv=None) -> int:
     if "windows" in results:
         summary += [f"window12_{m}_{meth}_deg={res[meth]['median_normal_deg']:.2f}"
                     for m, res in results["windows"].items() for meth in ("wrench", "kinematic")]
-    if "composites" in results:
-        summary += [f"composites_{s}={r['found']}/{r['total']}+{r['spurious']}"
-                    for s, r in results["composites"].items()]
+    for part in ("composites", "long"):
+        if part in results:
+            summary += [f"{part}_{s}={r['found']}/{r['total']}+{r['extraneous']}" for s, r in results[part].items()]
     print("RESULT " + " ".join(summary))
     return 0
 

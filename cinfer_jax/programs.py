@@ -114,7 +114,9 @@ class Program:
         thread could be compiling, and never finished.  Not reproduced locally, so
         the conservative order stays."""
         directory = _PERSIST["dir"]
-        if directory is None or self._key is None:
+        # An exported program runs on one device: with several (sharded fits) the traced
+        # programs stay in memory; XLA's own cache still serves the compilation.
+        if directory is None or self._key is None or jax.device_count() > 1:
             lowered, save = self.jitted.lower(*args), None
         else:
             program, save = self._load_or_export(Path(directory), signature, args)
@@ -399,7 +401,16 @@ def _recheck_xla_cache() -> None:
     makes the next compilation read the setting again."""
     try:
         from jax._src import compilation_cache
-        compilation_cache.reset_cache()
+        if compilation_cache._cache_checked or compilation_cache.is_initialized():  # else nothing was fixed yet
+            import logging  # noqa: PLC0415
+
+            log = logging.getLogger(compilation_cache.__name__)  # its INFO line reached a Hydra job's stdout
+            level = log.level
+            log.setLevel(logging.WARNING)
+            try:
+                compilation_cache.reset_cache()
+            finally:
+                log.setLevel(level)
     except (ImportError, AttributeError):  # another jax: the setting holds from the next process
         pass
 

@@ -476,15 +476,17 @@ class Selection:
         warning.  Why: a selection always names the best candidate, also when none holds
         (a wrench in sensor axes read as world, scalar-last quaternions, a constraint
         outside the candidates): the name alone is then a confident wrong answer."""
-        return not self.fits[self.model].poor
+        fit = self.fits.get(self.model)
+        return fit is None or not fit.poor  # no fit to judge (a selection built by hand): not refuted
 
     def verdict(self) -> dict:
         """The chosen fit's quality and whether it explains the recording; when not, the
         message and the usual causes (:data:`UNEXPLAINED_CAUSES`)."""
-        fit = self.fits[self.model]
-        out = {"explained": self.explained, "best": self.model, "quality": dict(fit.quality)}
+        fit = self.fits.get(self.model)
+        quality = dict(fit.quality) if fit is not None else {}
+        out = {"explained": self.explained, "best": self.model, "quality": quality}
         if not self.explained:
-            out |= {"message": unexplained_message(self.model, fit.quality.get("poor_fraction", float("nan"))),
+            out |= {"message": unexplained_message(self.model, quality.get("poor_fraction", float("nan"))),
                     "likely_causes": list(UNEXPLAINED_CAUSES)}
         return out
 

@@ -94,7 +94,7 @@ def test_console_script_end_to_end(tmp_path):
 def test_help_lists_choices_and_generate_lists_espresso(capsys):
     assert cli.main(["fit", "--help"]) == 0
     text = capsys.readouterr().out
-    for piece in ("{wrench,kinematic}", "{world,body}", "{wxyz,xyzw}", "--pose-topic TOPIC", "--time-offset SECONDS",
+    for piece in ("{wrench,kinematic}", "{world,body,auto}", "{wxyz,xyzw,auto}", "--pose-topic TOPIC", "--time-offset SECONDS",
                   "planar_relaxed"):
         assert piece in text, piece
     assert cli.main(["generate", "--help"]) == 0

@@ -118,6 +118,38 @@ def test_recovery_with_pauses_and_compensated_sensor_effects(name):
     assert result.noise["adaptive"] and "estimate" in result.noise and not result.poor
 
 
+def _about(axis, deg):
+    axis = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
+    return (np.cos(np.radians(deg) / 2), *(np.sin(np.radians(deg) / 2) * axis))
+
+
+@pytest.mark.parametrize("offset, axis, deg", [((0.08, 0.02, -0.03), (1, 1, 0), 30.0), ((0.15, -0.05, 0.02), (0, 1, 1), 90.0)])
+def test_an_offset_sensor_is_exact_within_a_millimetre(offset, axis, deg):
+    """A pen's F/T sensor 8-15 cm from the tracked origin, turned 30-90 deg, with a bias
+    and a 0.4 kg tool below it; its noise (0.1 N, 0.005 N m) in its own axes about its own
+    origin, poses 0.5 mm / 0.5 deg.  Compensated with the setup (N_body = A_s N_c + p x F),
+    the plane and contact point are within 1 mm of the same recording's fit with the
+    sensor at the origin (same noise draws).  Seed 7 (no method developed on it)."""
+    rng = np.random.default_rng(7)
+    quiet = synthetic.SyntheticConfig(duration=6.0, noise=synthetic.NoiseConfig(5e-4, 0.5, 0.0, 0.0))
+    demo, truth = synthetic.generate("point_on_plane", seed=7, config=quiet)
+    setup = sensor.SensorSetup(sensor_pose=(*offset, *_about(axis, deg)), bias=SENSOR["bias"], tool_mass=0.4,
+                               tool_com=(0.01, 0.0, 0.03))
+    noise_f, noise_n = rng.normal(scale=0.1, size=demo.force.shape), rng.normal(scale=0.005, size=demo.force.shape)
+    f_s, n_s = setup.measure(demo.quat, demo.force, demo.moment)
+    force, moment, _ = setup.compensate(demo.quat, f_s + noise_f, n_s + noise_n)
+    at_origin = sensor.SensorSetup()
+    f_o, n_o = at_origin.measure(demo.quat, demo.force, demo.moment)
+    force_o, moment_o, _ = at_origin.compensate(demo.quat, f_o + noise_f, n_o + noise_n)
+    fits = [cj.fit(cj.Demonstration.from_arrays(demo.time, demo.position, demo.quat, f, n), "point_on_plane", **FAST)
+            for f, n in ((force, moment), (force_o, moment_o))]
+    offset_fit, origin_fit = (evaluation.geometry_errors(truth.geometry, f.geometry, "point_on_plane") for f in fits)
+    assert origin_fit["offset"] < 1e-3 and origin_fit["normal"] < 0.5, origin_fit
+    assert abs(offset_fit["offset"] - origin_fit["offset"]) < 1e-3, (offset_fit, origin_fit)
+    gap = np.linalg.norm(fits[0].geometry["contact_point_body"] - fits[1].geometry["contact_point_body"])
+    assert gap < 1e-3 and abs(offset_fit["normal"] - origin_fit["normal"]) < 0.5, (gap, offset_fit, origin_fit)
+
+
 def test_other_noise_does_not_retrace_and_is_reported(steady_programs):
     config = fitting.FitConfig(restarts=2, irls_iterations=2)
     a, _ = synthetic.generate("planar_relaxed", seed=4, config=replace(BASE, duration=1.0))
