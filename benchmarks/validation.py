@@ -23,7 +23,10 @@ It is a *validation* set: read where the method fails and why, never fit constan
 * ``composites``: ``composites/`` inferred with the espresso candidates under both
   segmentations: true constraints found (a kept segment of the same model, IoU >= 0.8)
   and extraneous kept segments (overlapping no true constraint by IoU >= 0.5);
-* ``long``: the same on ``long_recording/`` (5 minutes, 60 constraints, 20 loaded carries).
+* ``long``: the same on ``long_recording/`` (5 minutes, 60 constraints, 20 loaded carries);
+* ``coverage``: windows of 40, 120 and 360 samples (6 per recording) and the whole of
+  every ``fit_10s/`` recording fitted with its model: how often each item's nominal 95 %
+  region covers the truth, per item and window length (asked: 85-99 % in every cell).
 
 The last line is ``RESULT key=value ...``; the JSON holds every per-recording figure.
 """
@@ -46,7 +49,7 @@ from cinfer_jax.models import BUILTIN_MODELS, list_models
 from cinfer_jax.noise import estimate_noise
 from cinfer_jax.selection import SELECTORS, SelectionConfig, select_many
 
-PARTS = ("noise", "fits", "select", "windows", "composites", "long")
+PARTS = ("noise", "fits", "select", "windows", "composites", "long", "coverage")
 DEFAULT_ROOT = Path(__file__).resolve().parents[1].parent / "shared" / "validation"
 NOISE = {"position": 0.3e-3, "orientation": np.deg2rad(0.3), "force": 0.05, "moment": 0.003}
 
@@ -193,6 +196,52 @@ def part_long(root, truth):
     return _infer_part(root, [e for e in truth if e["file"].startswith("long_recording/")], "long_recording")
 
 
+COVERAGE_WINDOWS = (40, 120, 360, None)  # samples (None: the whole recording)
+COVERAGE_PER_LENGTH = 6  # evenly spread, disjoint windows per recording and length
+
+
+def part_coverage(root, truth):
+    """How often the nominal 95 % region of each geometry item covers the truth, per item
+    and window length, on ``fit_10s/`` (every model, both contact-force kinds)."""
+    from cinfer_jax import uncertainty  # noqa: PLC0415
+
+    rows = []
+    for e in truth:
+        if not e["file"].startswith("fit_10s/"):
+            continue
+        demo = load(root, e)
+        model = cj.get_model(e["model"])
+        for size in COVERAGE_WINDOWS:
+            if size is None:
+                windows = [demo]
+            else:
+                starts = np.linspace(0, len(demo) - size, COVERAGE_PER_LENGTH).astype(int)
+                windows = [demo[a:a + size] for a in starts]
+            for fit in fit_many(windows, model, cj.FitConfig()):
+                keys = [k for k in model.geometry_types if k in e["geometry"]]
+                # Items the truth does not give are filled with the fit's own (and not counted).
+                covered = uncertainty.covers(model, dict(fit.geometry) | {k: e["geometry"][k] for k in keys},
+                                             fit.geometry, fit.covariance["geometry"])
+                for key in keys:
+                    rows.append({"file": e["file"], "model": e["model"], "contact_force": e["contact_force"],
+                                 "window": size or len(demo), "whole": size is None, "item": key,
+                                 "covered": bool(covered[key]),
+                                 "unidentified": key in fit.uncertainty["unidentified"]})
+        log(f"coverage: {e['file']}: {np.mean([r['covered'] for r in rows if r['file'] == e['file']]):.2f}")
+    table = {}
+    for r in rows:
+        label = "whole" if r["whole"] else str(r["window"])
+        table.setdefault(r["item"], {}).setdefault(label, []).append(r["covered"])
+    summary = {item: {w: {"coverage": float(np.mean(v)), "n": len(v)} for w, v in by.items()} for item, by in table.items()}
+    by_window = {}
+    for r in rows:
+        by_window.setdefault("whole" if r["whole"] else str(r["window"]), []).append(r["covered"])
+    cells = [c["coverage"] for by in summary.values() for c in by.values()]
+    return {"rows": rows, "per_item": summary, "per_window": {w: float(np.mean(v)) for w, v in by_window.items()},
+            "overall": float(np.mean([r["covered"] for r in rows])), "worst_cell": float(min(cells)),
+            "cells_within_85_99": float(np.mean([0.85 <= c <= 0.99 for c in cells]))}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--root", type=Path, default=DEFAULT_ROOT)
@@ -227,6 +276,10 @@ def main(argv=None) -> int:
     if "windows" in results:
         summary += [f"window12_{m}_{meth}_deg={res[meth]['median_normal_deg']:.2f}"
                     for m, res in results["windows"].items() for meth in ("wrench", "kinematic")]
+    if "coverage" in results:
+        c = results["coverage"]
+        summary.append(f"coverage_overall={c['overall']:.3f} coverage_worst_cell={c['worst_cell']:.2f} "
+                       f"coverage_cells_in_85_99={c['cells_within_85_99']:.2f}")
     for part in ("composites", "long"):
         if part in results:
             summary += [f"{part}_{s}={r['found']}/{r['total']}+{r['extraneous']}" for s, r in results[part].items()]

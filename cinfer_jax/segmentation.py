@@ -34,7 +34,8 @@ from cinfer_jax.data import Demonstration, find_gaps, split_runs
 from cinfer_jax.noise import estimate_noise
 from cinfer_jax.noise import report as noise_report
 from cinfer_jax.selection import (
-    DEFAULT_SELECTOR, LIKELIHOOD_KINDS, SELECTORS, Selection, SelectionConfig, select_many, tallies)
+    DEFAULT_SELECTOR, LIKELIHOOD_KINDS, SELECTORS, Selection, SelectionConfig, evidence, select_many, tallies,
+    widths_of)
 
 METRIC_NAMES = ("position", "orientation", "force", "moment")
 SEGMENTATIONS = ("force", "changepoint")
@@ -165,6 +166,96 @@ def null_hypothesis(selection: Selection, config: InferenceConfig) -> str | None
     return None
 
 
+# What a kept piece's fit must determine to count as a constraint, per unit of its items'
+# standard errors (:mod:`cinfer_jax.uncertainty`): a direction to 5 deg, a point, offset or
+# length to 10 mm, a pitch to 1 mm/rad.  Chosen as the level at which "where" is answered
+# at all for a hand-held tool, before any evaluation; the structural test (an item the
+# data do not determine) is the fit's own ``unidentified`` list.
+PIECE_LIMITS = {"deg": 5.0, "mm": 10.0, "": 1e-3}
+
+
+def k_of(selection: Selection, model: str, selectors) -> str:
+    """A selector (of ``selectors``, else the selection's own) that chose ``model``."""
+    return next((k for k in selectors if selection.choices.get(k) == model), selection.selector)
+
+
+def piece_identification(demo: Demonstration, pieces, selections, config: InferenceConfig,
+                         selectors=(DEFAULT_SELECTOR,)) -> dict:
+    """``{(start, end, model): reason}`` for the pieces whose chosen fit does not identify
+    its constraint: an item the data do not determine (the fit's ``unidentified``), or a
+    standard error over :data:`PIECE_LIMITS`.  Each chosen model is refitted once, with
+    its uncertainty, to all pieces that chose it (the selection's fits skip it)."""
+    from cinfer_jax.fitting import fit_many  # noqa: PLC0415
+
+    groups: dict = {}
+    for (a, b), sel in zip(pieces, selections):
+        for name in {sel.choices.get(k, sel.model) for k in selectors} | {sel.model}:
+            if null_hypothesis(sel.as_selector(k_of(sel, name, selectors)), config) is None:
+                groups.setdefault(name, []).append((a, b))
+    out = {}
+    for name, spans in groups.items():
+        fit_config = replace(config.selection.fit, method=config.selection.method_for(name), uncertainty=True)
+        fits = fit_many([demo[a:b] for a, b in spans], name, fit_config)
+        for (a, b), fit in zip(spans, fits):
+            unc = fit.uncertainty
+            over = [f"{k} {v:.3g}" for k, v in unc.items() if k != "unidentified" and np.isfinite(v)
+                    and v > PIECE_LIMITS[k.rsplit("_", 1)[-1] if k.rsplit("_", 1)[-1] in PIECE_LIMITS else ""]]
+            if unc.get("unidentified"):
+                out[(a, b, name)] = (f"not identified: the data do not determine {', '.join(unc['unidentified'])} "
+                                     f"of the best model ({name})")
+            elif over:
+                limits = ", ".join(f"{v:g} {u or 'm/rad'}" for u, v in PIECE_LIMITS.items())
+                out[(a, b, name)] = (f"not identified: standard errors {', '.join(over)} over the limits ({limits}) "
+                                     f"for the best model ({name})")
+    return out
+
+
+def merge_unearned_boundaries(demo: Demonstration, pieces, selections, config: InferenceConfig, seed: int = 0):
+    """Join neighbouring pieces whose boundary the selection's own likelihood does not
+    support: where the best model of the two joined has at least the BIC evidence of the
+    two apart, less a changepoint's own cost (half a log sample count: one parameter),
+    all three scored with the joined samples' prior widths (:func:`cinfer_jax.selection.evidence`).
+    Only pieces that would each be kept (past the null hypothesis, explained) are joined:
+    a carry joined to a constraint would stretch it.  Why: the changepoint search scores
+    windows on subsamples with its own penalty, and pieces it cut at a constraint's end
+    were kept as constraints of their own (measured on an outside 5-minute recording:
+    seven such pieces of 0.5-0.6 s).  Repeated until no
+    neighbours join; every pair of a round in one :func:`select_many`."""
+    pieces, selections = list(pieces), list(selections)
+
+    def kept(sel):  # a piece that would be kept as a constraint (a carry is never joined to one)
+        return null_hypothesis(sel, config) is None and sel.explained
+
+    for _ in range(8):
+        pairs = [k for k in range(len(pieces) - 1)
+                 if pieces[k][1] == pieces[k + 1][0] and kept(selections[k]) and kept(selections[k + 1])]
+        if not pairs:
+            break
+        joined = select_many([demo[pieces[k][0]:pieces[k + 1][1]] for k in pairs], selector=selections[0].selector,
+                             config=config.selection, seed=seed)
+        gains = []
+        for k, sel in zip(pairs, joined):
+            (a, b), (_, c) = pieces[k], pieces[k + 1]
+            widths = widths_of(demo[a:c], config.selection)  # one prior for both: evidences then add
+            apart = (evidence(selections[k], demo[a:b], widths, config.selection)
+                     + evidence(selections[k + 1], demo[b:c], widths, config.selection) - 0.5 * np.log(c - a))
+            gains.append((evidence(sel, demo[a:c], widths, config.selection) - apart, k, sel))
+        merged, used = False, set()
+        for gain, k, sel in sorted(gains, key=lambda g: -g[0]):  # the best-supported joins first
+            if gain < 0.0 or k in used or k + 1 in used:
+                continue
+            used |= {k, k + 1}
+            pieces[k] = (pieces[k][0], pieces[k + 1][1])
+            selections[k] = sel
+            pieces[k + 1] = selections[k + 1] = None
+            merged = True
+        pieces = [p for p in pieces if p is not None]
+        selections = [s for s in selections if s is not None]
+        if not merged:
+            break
+    return pieces, selections
+
+
 def unexplained_piece(selection: Selection) -> str:
     """The rejection reason of a piece no candidate explains (:attr:`Selection.explained`)."""
     poor = selection.fits[selection.model].quality.get("poor_fraction", float("nan"))
@@ -209,6 +300,9 @@ def infer_selectors(demo: Demonstration, models=None, config: InferenceConfig | 
         pieces = split_runs_at(runs, cuts)
     demos = [demo[a:b] for a, b in pieces]  # slices: the whole recording's noise model
     selections = select_many(demos, selector=selectors[0], config=config.selection, seed=seed)
+    if config.segmentation == "changepoint":
+        pieces, selections = merge_unearned_boundaries(demo, pieces, selections, config, seed)
+    identified = piece_identification(demo, pieces, selections, config, selectors)
     # The wrench noise as the segments' fits found it (cinfer_jax.noise).
     noise = noise_report(estimate_noise(demo), adaptive=config.selection.thresholds.adaptive)
     out = {}
@@ -222,6 +316,8 @@ def infer_selectors(demo: Demonstration, models=None, config: InferenceConfig | 
             reason, kind = null_hypothesis(sel, config), "null_hypothesis"
             if reason is None and not sel.explained:
                 reason, kind = unexplained_piece(sel), "unexplained"
+            if reason is None and identified.get((a, b, sel.model)):
+                reason, kind = identified[(a, b, sel.model)], "unidentified"
             if reason:
                 if rejected and rejected[-1].end_index == a and rejected[-1].kind == kind:  # one span, not its pieces
                     rejected[-1] = replace(rejected[-1], end_index=b)

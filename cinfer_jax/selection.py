@@ -551,6 +551,26 @@ def _selection(fits: dict[str, FitResult], metrics: dict[str, SampleMetrics], se
                      tuple(notes), ties, bic_w, bic_k)
 
 
+def evidence(selection: Selection, demo: Demonstration, widths: tuple[float, float], config: SelectionConfig) -> float:
+    """The chosen model's BIC log-evidence on ``demo`` (the samples ``selection`` was made
+    on) with the given log prior widths: evidences of different sample sets add only
+    when their widths are the same (:func:`log_widths` spans the data given), e.g. two
+    neighbouring pieces scored against the two joined."""
+    noise = estimate_noise(demo)
+    units = bic_units(config.fit.scales, noise)
+    model = selection.model
+    kinematic = selection.selector == "bic_kinematic"
+    with_wrench, kinematic_only = bic_scores(
+        {model: selection.metrics[model]}, units, widths, wrench=not kinematic and has_wrench(demo),
+        moving=moving_samples(demo, config.fit.scales, noise), stats={model: selection.fits[model].residual_stats})
+    return float((kinematic_only if kinematic else with_wrench)[model])
+
+
+def widths_of(demo: Demonstration, config: SelectionConfig) -> tuple[float, float]:
+    """:func:`log_widths` of ``demo`` in the BIC's units under its noise model."""
+    return log_widths(demo, bic_units(config.fit.scales, estimate_noise(demo)))
+
+
 POSE_ONLY_NOTE = ("pose-only recording (no wrench, or an all-zero wrench): fitted kinematically and selected with "
                   "the penalized kinematic selector")
 POSE_ONLY_BIC_NOTE = ("pose-only recording (no wrench, or an all-zero wrench): fitted kinematically and selected with "
