@@ -16,6 +16,7 @@ import numpy as np
 from cinfer_jax.data import Demonstration
 from cinfer_jax.linalg import finite_or_identity, spd_solve, symmetric_eigh
 from cinfer_jax.noise import estimate_noise
+from cinfer_jax.velocity import DEFAULT_WINDOW_S
 
 
 class SampleBatch(NamedTuple):
@@ -28,9 +29,19 @@ class SampleBatch(NamedTuple):
     force: jnp.ndarray  # (N, 3)
     moment: jnp.ndarray  # (N, 3) about the body origin
     mask: jnp.ndarray  # (N,) 1 for real samples, 0 for padding
-    noise: jnp.ndarray  # (N, 6) the recording's noise estimate, every row alike (cinfer_jax.noise.COLUMNS)
+    noise: jnp.ndarray  # (N, 7) the recording's noise estimate (cinfer_jax.noise.COLUMNS) and its errors'
+    #                      correlation length in samples (correlation_samples), every row alike
     smooth_position: jnp.ndarray  # (N, 3) local-quadratic fits of the poses (cinfer_jax.velocity.smooth_poses):
     smooth_quat: jnp.ndarray  # (N, 4) the wrench term's regressors (cinfer_jax.objectives.kinematic_rows)
+
+
+def correlation_samples(demo: Demonstration) -> float:
+    """Over how many samples a fit's per-sample errors are correlated: the wrench rows use
+    poses and velocities smoothed over :data:`cinfer_jax.velocity.DEFAULT_WINDOW_S`, so
+    samples closer than that share their errors (the uncertainty's HAC bandwidth,
+    :func:`cinfer_jax.uncertainty.laplace`)."""
+    rate = demo.sample_rate if len(demo) > 1 else 1.0
+    return float(max(1.0, np.ceil(DEFAULT_WINDOW_S * rate)))
 
 
 def bucket_size(n: int) -> int:
@@ -51,7 +62,7 @@ def batch_from_demo(demo: Demonstration, pad_to: int | None = None) -> SampleBat
         raise ValueError(f"pad_to={size} is smaller than the {n} samples")
     idx = np.minimum(np.arange(size), n - 1)
     mask = (np.arange(size) < n).astype(float)
-    noise = np.broadcast_to(estimate_noise(demo).vector(), (size, 6)).copy()
+    noise = np.broadcast_to(np.append(estimate_noise(demo).vector(), correlation_samples(demo)), (size, 7)).copy()
     return SampleBatch(*(np.asarray(a[idx]) for a in (demo.position, demo.quat, demo.velocity,
                                                       demo.angular_velocity, demo.force, demo.moment)),
                        mask=mask, noise=noise, smooth_position=np.asarray(demo.smooth_position[idx]),

@@ -752,10 +752,10 @@ def make_results(model: ConstraintModel, config: FitConfig, batch: SampleBatch, 
 
 
 def noise_report(row, scales: ObjectiveScales) -> dict:
-    """The JSON ``"noise"`` entry of a fit from its batch's noise row (6,)."""
+    """The JSON ``"noise"`` entry of a fit from its batch's noise row (7,)."""
     from cinfer_jax import noise as noise_mod  # noqa: PLC0415
 
-    row = [float(x) for x in row]
+    row = [float(x) for x in row[:len(noise_mod.COLUMNS)]]  # the batch's last column is no noise figure
     estimate = noise_mod.NoiseModel(*row, wrench=bool(row[2] > 0.0 or row[3] > 0.0))
     return noise_mod.report(estimate, adaptive=scales.adaptive, scales=scales)
 

@@ -1,4 +1,4 @@
-"""Segmentation by force thresholding (and, by default, changepoints inside force runs),
+"""Segmentation by force thresholding (and, optionally, changepoints inside force runs),
 the constraint null hypothesis, and end-to-end inference (paper Section VII).
 
 1. **Threshold.**  ``|F|`` smoothed over 5 samples is compared with a threshold; by
@@ -10,9 +10,10 @@ the constraint null hypothesis, and end-to-end inference (paper Section VII).
    constraint changes while the force stays on (:mod:`cinfer_jax.changepoint`: binary
    segmentation by the best candidate model's robust fit cost plus a BIC-like penalty
    per piece); ``"force"`` (the default) keeps the paper's runs as they are.  Not the
-   default because on the espresso study (9 recordings) it kept 2 extraneous segments
-   (an axial piece cut in two, a piece of a carry accepted as axial-relaxed) where
-   ``"force"`` kept none; on contiguous constraints it is the only one that works.
+   default because on the espresso study (18 recordings, this stop) it kept 7 extraneous
+   pieces (0.6 s fragments of a lifted cup's carry accepted as axial-relaxed) where
+   ``"force"`` kept none; on contiguous constraints, and on the outside composites and
+   long recording, it is the only one that works (README, "changepoints").
 2. **Selection** of every candidate model for every segment (:mod:`cinfer_jax.selection`).
 3. **Null hypothesis.**  For the selected model, each metric's per-sample tallies
    ``V_r, V_q, V_f, V_n`` (the selection thresholds, which sit above the noise); if any
@@ -20,6 +21,11 @@ the constraint null hypothesis, and end-to-end inference (paper Section VII).
    positive (e.g. carrying an object while accelerating).  Adjacent rejected pieces
    of one run are reported as one rejected span (a carry is no constraint at all, so
    the changepoint search may cut it where different models fit its parts least badly).
+4. **A kept piece earns its constraint**: explained by its best model
+   (:attr:`cinfer_jax.selection.Selection.explained`, else ``"unexplained"``), every
+   item identified within :data:`PIECE_LIMITS` (else ``"unidentified"``), and, with
+   changepoints, its boundaries supported by the BIC evidence
+   (:func:`merge_unearned_boundaries`).
 """
 
 from __future__ import annotations

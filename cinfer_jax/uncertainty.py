@@ -11,7 +11,7 @@ the **M-estimator sandwich** of that objective (with one IRLS iteration, plain l
 squares: ``rho' = 1``, ``rho'' = 0``)::
 
     H = sum_i [ 2 rho'(E_i) J_i^T J_i + rho''(E_i) g_i g_i^T ],   g_i = 2 J_i^T e_i
-    M = n / (n - m) sum_i rho'(E_i)^2 g_i g_i^T
+    M = n / (n - m) sum_i rho'(E_i)^2 g_i g_i^T     (or its Newey-West form, :func:`hac_meat`)
     Cov = H^+ M H^+
 
 ``J_i = de_i / dtheta`` is differentiated *through* the per-sample multiplier least
@@ -85,6 +85,47 @@ def full_residuals(model: ConstraintModel, method, scales: ObjectiveScales, alph
     return residual_rows(alpha, batch, weights, model, method, scales, fixed_multipliers=False)
 
 
+# The HAC bandwidth's cap as a share of the samples; 0 turns the HAC meat off (the plain
+# sum of outer products).  Off by default, measured: on the outside validation windows
+# (fit_10s/, every model, 40 / 120 / 360 samples and whole recordings, 1,400 items) the
+# nominal 95 % regions covered the truth in 0.45 / 0.69 / 0.78 / 0.73 without it and in
+# 0.35 / 0.57 / 0.72 / 0.77 with the bandwidth at the 0.2 s smoothing window (capped at a
+# quarter of the samples).  The under-coverage is not the serial correlation the HAC
+# corrects (README, "How sure is the fit?").
+HAC_MAX_SHARE = 0.0
+
+
+def _bandwidth(batch, n):
+    """The HAC bandwidth in samples: the errors' correlation length (the batch's last noise
+    column, :func:`cinfer_jax.batch.correlation_samples`), at most :data:`HAC_MAX_SHARE` of
+    the samples (a window shorter than a few correlation lengths cannot estimate its
+    long-run variance: at a bandwidth near its length the scores, which sum to zero at the
+    optimum, cancel)."""
+    lag = batch.noise[0, 6] if batch.noise.shape[-1] > 6 else jnp.asarray(0.0)
+    return jnp.clip(jnp.minimum(lag, HAC_MAX_SHARE * n), 0.0, n)
+
+
+def hac_meat(score: jnp.ndarray, lag) -> jnp.ndarray:
+    """``sum_{|l| <= L} (1 - |l| / (L + 1)) Gamma_l`` (Newey-West, Bartlett weights) of the
+    per-sample scores ``score (N, m)`` (time order, padding zero), bandwidth ``L = lag``
+    (traced): computed exactly as ``(1 / (L + 1)) sum_t S_t S_t^T`` over every window
+    ``S_t`` of ``L + 1`` consecutive scores that overlaps the samples (``O(N m^2)``, one
+    program for any bandwidth).  ``L = 0``: the plain ``sum_i s_i s_i^T``.
+
+    Why: the wrench rows use poses and velocities smoothed over 0.2 s (24 samples at
+    120 Hz), and two-clock data are low-passed, so neighbouring samples' scores are
+    correlated and the independent-sample meat is too small (outside recordings: 95 %
+    regions covered the truth in 0.74 of the cases)."""
+    n = score.shape[0]
+    lag = jnp.round(jnp.asarray(lag, score.dtype))
+    csum = jnp.concatenate([jnp.zeros((1, score.shape[1]), score.dtype), jnp.cumsum(score, axis=0)])
+    starts = jnp.arange(-n, n)  # every window [t, t + L] that can overlap [0, n) for L < n
+    hi = jnp.clip(starts + lag.astype(jnp.int32) + 1, 0, n)
+    lo = jnp.clip(starts, 0, n)
+    sums = csum[hi] - csum[lo]
+    return sums.T @ sums / (lag + 1.0)
+
+
 def laplace(model: ConstraintModel, method, scales: ObjectiveScales, alpha, batch, weights=None,
             exponent: float | None = 1.0) -> dict:
     """Covariances of one fit (traceable; see the module docstring).
@@ -146,7 +187,8 @@ def laplace(model: ConstraintModel, method, scales: ObjectiveScales, alpha, batc
 
     n = jnp.maximum(jnp.sum(mask), 1.0)
     score = rho1[:, None] * grad
-    meat = score.T @ score * (n / jnp.maximum(n - m, 1.0))
+    lag = _bandwidth(batch, n)
+    meat = hac_meat(score, lag) * (n / jnp.maximum(n - m, 1.0))
     s2 = jnp.sum(rho1 * err) / jnp.maximum(n * k - m, 1.0)
     weak = 2.0 * s2 * (vec * inv_weak) @ vec.T
     sandwich = binv @ meat @ binv

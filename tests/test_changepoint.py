@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import cinfer_jax as cj
-from cinfer_jax import changepoint, cli, composite, segmentation, studies
+from cinfer_jax import changepoint, cli, composite, segmentation, studies, synthetic
 from conftest import FAST_ESPRESSO
 
 
@@ -91,3 +91,27 @@ def test_espresso_changepoints_find_what_force_finds():
     with_cp, force = study("changepoint"), study("force")
     assert force["correct"] == force["constraints"] > 0, force
     assert with_cp["correct"] == force["correct"], (with_cp, force)
+
+
+def test_kept_pieces_earn_their_boundary_and_their_constraint():
+    """Two halves of one slide are joined (the BIC evidence of the two joined, under one
+    prior width, beats the two apart less a changepoint's cost); a slide and a drawer
+    that follow each other keep their boundary; a piece too short to say where its
+    constraint is is not kept.  Seed 83 (no method developed on it)."""
+    from cinfer_jax.selection import SelectionConfig, select_many
+
+    demo, spans = composite.contiguous_composite((("planar_relaxed", 3.0), ("prismatic_relaxed", 3.0)), seed=83)
+    slide, drawer = [(s.start_index, s.end_index) for s in spans if s.kind != "free"][:2]
+    middle = (slide[0] + slide[1]) // 2
+    pieces = [(slide[0], middle), (middle, slide[1]), (slide[1], drawer[1])]  # contiguous: no free space between
+    config = segmentation.InferenceConfig(selection=SelectionConfig(models=composite.ESPRESSO_MODELS))
+    selections = select_many([demo[a:b] for a, b in pieces], config=config.selection)
+    joined, chosen = segmentation.merge_unearned_boundaries(demo, pieces, selections, config)
+    assert joined == [(slide[0], slide[1]), (slide[1], drawer[1])], joined
+    assert [s.model for s in chosen] == ["planar_relaxed", "prismatic_relaxed"]
+    # 0.1 s of a hinge: its axis is not determined to 5 deg (8.5 deg measured).
+    hinge, _ = synthetic.generate("axial_relaxed", seed=83, config=synthetic.SyntheticConfig(duration=2.0))
+    short = [(60, 72)]
+    reasons = segmentation.piece_identification(hinge, short, select_many([hinge[a:b] for a, b in short],
+                                                                           config=config.selection), config)
+    assert reasons and next(iter(reasons.values())).startswith("not identified"), reasons

@@ -7,6 +7,7 @@ demonstrations, 4 restarts x 5 IRLS iterations), so they add no compilation ther
 
 import json
 
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -202,3 +203,16 @@ def test_calibration_over_200_fits(tmp_path):
     out = json.loads((tmp_path / "calib.json").read_text())
     assert out["fits"] >= 200
     assert 0.85 <= out["coverage"] <= 0.99, {k: v for k, v in out.items() if k != "rows"}
+
+
+@pytest.mark.parametrize("lag", [0, 3, 24])
+def test_hac_meat_is_the_bartlett_sum_of_autocovariances(lag):
+    """The windowed-sum form equals Newey-West's ``sum_{|l|<=L} (1 - |l|/(L+1)) Gamma_l``."""
+    from cinfer_jax.uncertainty import hac_meat
+
+    rng = np.random.default_rng(3)
+    s = rng.normal(size=(60, 4))
+    n = len(s)
+    expected = sum((1 - abs(l) / (lag + 1)) * (s[max(l, 0):n + min(l, 0)].T @ s[max(-l, 0):n - max(l, 0)])
+                   for l in range(-lag, lag + 1))
+    np.testing.assert_allclose(np.asarray(hac_meat(jnp.asarray(s), lag)), expected, rtol=1e-12, atol=1e-12)
