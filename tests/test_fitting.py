@@ -222,8 +222,10 @@ def test_solver_status_says_how_the_fit_stopped():
     optimum: "iteration_limit", not "converged" (and not "..._small_gradient", which a fit
     gets only within 0.1 standard errors of the optimum)."""
     demo, _ = demo_and_truth("planar_relaxed", seed=11)
+    # The program of test_no_recompilation_within_a_size_bucket (the iteration limits are
+    # traced), on its bucket: no new compiled signature for that test to count.
     config = fitting.FitConfig(restarts=2, irls_iterations=1, solver=solvers.LevenbergMarquardt(maxiter=1))
-    assert cj.fit(demo[:240], "planar_relaxed", config=config).status_name == "iteration_limit"
+    assert cj.fit(demo[:100], "planar_relaxed", config=config).status_name == "iteration_limit"
 
 
 def test_a_ninth_model_defined_outside_the_package():
