@@ -341,10 +341,18 @@ def _residual_noise(stats: np.ndarray, cutoff: float = 16.0, min_info: float = 5
         has = gain > 1e-9 * max(gain.max(initial=0.0), tiny)
         if known[j] and has.any():
             x[j] = max(np.median((value[has] - offset[j * len(a):(j + 1) * len(a)][has]) / gain[has]) / 0.6, 0.0)
+    def kept(x):
+        """The rows of the samples that stay: none over ``cutoff`` times its expectation,
+        and none whose twist share passes the sensor's (its first-order share is then no
+        longer exact: a direction error is bounded by the friction, the smoothing's lag
+        at a reversal is not noise; it would set the figure)."""
+        noise = rows @ x
+        out = (live & ((values > cutoff * (noise + offset) + tiny) | (offset > noise))).reshape(2, -1).any(axis=0)
+        return live & ~np.tile(out, 2)
+
     expected = rows @ x + offset
     weights = _gamma_weights(expected, live)
-    keep = live & ~np.tile((live & ((values > cutoff * expected + tiny) | (offset > rows @ x))).reshape(2, -1)
-                           .any(axis=0), 2)
+    keep = kept(x)
     keep = keep if keep.sum() >= 0.5 * live.sum() else live
     for _ in range(30):
         w = weights * keep
@@ -353,11 +361,7 @@ def _residual_noise(stats: np.ndarray, cutoff: float = 16.0, min_info: float = 5
             break
         x = _nonnegative_wls(rows, values - offset, w, cols)
         expected = rows @ x + offset
-        # A sample also leaves when the twist's share passes the sensor's: its first-order
-        # share is then no longer exact (a direction error is bounded by the friction; the
-        # smoothing's lag at a reversal is not noise), and it would set the figure.
-        outlier = (live & ((values > cutoff * expected + tiny) | (offset > rows @ x))).reshape(2, -1).any(axis=0)
-        new = live & ~np.tile(outlier, 2)
+        new = kept(x)
         weights = _gamma_weights(expected, live)
         if np.array_equal(new, keep) and _ > 2:
             break
@@ -377,8 +381,8 @@ def _residual_noise(stats: np.ndarray, cutoff: float = 16.0, min_info: float = 5
         # the moment part alone on every point contact, whose moment residual is mostly
         # the force noise through the lever: 1.4-1.75x too high on outside recordings.
         # Its reason, a moment underestimated by half at 30x the synthetic noise, was the
-        # weights' inversion (fixed in :func:`_gamma_weights`): the joint fit is now
-        # within 0.8-1.04 there, measured at 10x and 30x on five models.)
+        # weights' inversion (fixed in :func:`_gamma_weights`): the joint fit's moment
+        # figures are now 0.85-1.03x there, measured at 10x and 30x on five models.)
         alone = np.array([_one_part(f2[sel[0]], a[sel[0]], t_f[sel[0]], x[0]),
                           _one_part(m2[sel[1]], d[sel[1]], t_m[sel[1]], x[1])])
         x = alone.copy()

@@ -41,7 +41,7 @@ from cinfer_jax.noise import estimate_noise
 from cinfer_jax.noise import report as noise_report
 from cinfer_jax.selection import (
     DEFAULT_SELECTOR, LIKELIHOOD_KINDS, SELECTORS, Selection, SelectionConfig, evidence, select_many, tallies,
-    widths_of)
+    unexplained_message, widths_of)
 
 METRIC_NAMES = ("position", "orientation", "force", "moment")
 SEGMENTATIONS = ("force", "changepoint")
@@ -180,7 +180,7 @@ def null_hypothesis(selection: Selection, config: InferenceConfig) -> str | None
 PIECE_LIMITS = {"deg": 5.0, "mm": 10.0, "": 1e-3}
 
 
-def k_of(selection: Selection, model: str, selectors) -> str:
+def _selector_choosing(selection: Selection, model: str, selectors) -> str:
     """A selector (of ``selectors``, else the selection's own) that chose ``model``."""
     return next((k for k in selectors if selection.choices.get(k) == model), selection.selector)
 
@@ -196,7 +196,9 @@ def piece_identification(demo: Demonstration, pieces, selections, config: Infere
     groups: dict = {}
     for (a, b), sel in zip(pieces, selections):
         for name in {sel.choices.get(k, sel.model) for k in selectors} | {sel.model}:
-            if null_hypothesis(sel.as_selector(k_of(sel, name, selectors)), config) is None:
+            # Only pieces that would otherwise be kept (past the null hypothesis, explained).
+            if null_hypothesis(sel.as_selector(_selector_choosing(sel, name, selectors)), config) is None \
+                    and not sel.fits[name].poor:
                 groups.setdefault(name, []).append((a, b))
     out = {}
     for name, spans in groups.items():
@@ -262,13 +264,6 @@ def merge_unearned_boundaries(demo: Demonstration, pieces, selections, config: I
     return pieces, selections
 
 
-def unexplained_piece(selection: Selection) -> str:
-    """The rejection reason of a piece no candidate explains (:attr:`Selection.explained`)."""
-    poor = selection.fits[selection.model].quality.get("poor_fraction", float("nan"))
-    return f"no candidate explains this piece: the best, {selection.model}, leaves {poor:.0%} of samples above 5x " \
-           "the noise scales"
-
-
 def infer(demo: Demonstration, models=None, config: InferenceConfig | None = None, seed: int = 0,
           segmentation: str | None = None) -> Inference:
     """Which constraints occur in a recording, when, and where.
@@ -321,7 +316,8 @@ def infer_selectors(demo: Demonstration, models=None, config: InferenceConfig | 
             # selection's own verdict (the best candidate explains the piece poorly).
             reason, kind = null_hypothesis(sel, config), "null_hypothesis"
             if reason is None and not sel.explained:
-                reason, kind = unexplained_piece(sel), "unexplained"
+                poor = sel.fits[sel.model].quality.get("poor_fraction", float("nan"))
+                reason, kind = unexplained_message(sel.model, poor, "piece"), "unexplained"
             if reason is None and identified.get((a, b, sel.model)):
                 reason, kind = identified[(a, b, sel.model)], "unidentified"
             if reason:

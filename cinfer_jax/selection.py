@@ -516,9 +516,9 @@ UNEXPLAINED_CAUSES = (
 )
 
 
-def unexplained_message(best: str, poor_fraction: float) -> str:
-    """The one line a command prints when no candidate explains a recording."""
-    return (f"no candidate explains this recording: the best, {best}, leaves {poor_fraction:.0%} of samples above "
+def unexplained_message(best: str, poor_fraction: float, what: str = "recording") -> str:
+    """The one line said when no candidate explains a recording (or a piece of one)."""
+    return (f"no candidate explains this {what}: the best, {best}, leaves {poor_fraction:.0%} of samples above "
             "5x the noise scales")
 
 
