@@ -33,6 +33,22 @@ class SampleBatch(NamedTuple):
     #                      correlation length in samples (correlation_samples), every row alike
     smooth_position: jnp.ndarray  # (N, 3) local-quadratic fits of the poses (cinfer_jax.velocity.smooth_poses):
     smooth_quat: jnp.ndarray  # (N, 4) the wrench term's regressors (cinfer_jax.objectives.kinematic_rows)
+    turned: jnp.ndarray  # (N, 3) world-frame rotation since the first sample (accumulated_rotation)
+
+
+def accumulated_rotation(time: np.ndarray, angular_velocity: np.ndarray) -> np.ndarray:
+    """(N, 3) ``integral_0^t omega dt`` (trapezoids, world frame), zero at the first sample.
+
+    For a turn about a fixed axis ``a``, ``a . turned`` is the angle turned, unwrapped:
+    what a screw's helix needs where a pose gives the angle only modulo a turn
+    (:attr:`cinfer_jax.models.base.ConstraintModel.uses_turned`).  The estimated
+    ``omega`` is a local-polynomial slope of the poses, so its integral follows the
+    smoothed orientation and does not drift like integrated noise."""
+    time, omega = np.asarray(time, dtype=float), np.asarray(angular_velocity, dtype=float)
+    if len(time) < 2:
+        return np.zeros_like(omega)
+    steps = 0.5 * (omega[1:] + omega[:-1]) * np.diff(time)[:, None]
+    return np.concatenate([np.zeros((1, 3)), np.cumsum(steps, axis=0)])
 
 
 def correlation_samples(demo: Demonstration) -> float:
@@ -66,7 +82,8 @@ def batch_from_demo(demo: Demonstration, pad_to: int | None = None) -> SampleBat
     return SampleBatch(*(np.asarray(a[idx]) for a in (demo.position, demo.quat, demo.velocity,
                                                       demo.angular_velocity, demo.force, demo.moment)),
                        mask=mask, noise=noise, smooth_position=np.asarray(demo.smooth_position[idx]),
-                       smooth_quat=np.asarray(demo.smooth_quat[idx]))
+                       smooth_quat=np.asarray(demo.smooth_quat[idx]),
+                       turned=accumulated_rotation(demo.time, demo.angular_velocity)[idx])
 
 
 def stack_batches(demos, pad_to: int | None = None) -> SampleBatch:

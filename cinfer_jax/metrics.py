@@ -81,18 +81,21 @@ class SampleMetrics(NamedTuple):
 
 
 @programs.inline_calls
-def _closest_pose_residual(model: ConstraintModel, penalty_weight: float, x, r, q, alpha):
-    """Residuals of the closest-pose problem for one sample; ``x = [r* (3), q* (4)]``."""
+def _closest_pose_residual(model: ConstraintModel, penalty_weight: float, x, r, q_turned, alpha):
+    """Residuals of the closest-pose problem for one sample; ``x = [r* (3), q* (4)]``,
+    ``q_turned`` the measured quaternion and the accumulated rotation (one lane argument)."""
+    q, turned = q_turned
     root_w = jnp.sqrt(penalty_weight)
     r_star, q_star = x[:3], x[3:]
     angle = quat_log(quat_multiply(quat_conjugate(q), safe_normalize(q_star)))
-    return jnp.concatenate([r_star - r, angle, root_w * model.phi(r_star, q_star, alpha),
+    return jnp.concatenate([r_star - r, angle, root_w * model.phi_at(r_star, q_star, alpha, turned),
                             root_w * (q_star @ q_star - 1.0)[None]])
 
 
-def closest_poses(model: ConstraintModel, config: MetricConfig, alpha, position, quat, lanes=None):
+def closest_poses(model: ConstraintModel, config: MetricConfig, alpha, position, quat, lanes=None, turned=None):
     """``(r*, q*)`` of many samples: Levenberg-Marquardt from the measured poses, the loop
-    outside and the per-sample step vmapped inside (traceable).
+    outside and the per-sample step vmapped inside (traceable).  ``turned``: the samples'
+    accumulated rotations (:attr:`cinfer_jax.batch.SampleBatch.turned`; zeros if not given).
 
     ``lanes(f)`` maps a per-sample ``f(x, r, q, alpha)`` over the samples' axes; by default
     ``position (N, 3)``, ``quat (N, 4)`` share one ``alpha``.
@@ -101,15 +104,16 @@ def closest_poses(model: ConstraintModel, config: MetricConfig, alpha, position,
     solver = LevenbergMarquardt(maxiter=config.closest_pose_iterations)
     res = functools.partial(_closest_pose_residual, model, config.penalty_weight)
     x0 = jnp.concatenate([position, quat], axis=-1)
-    state = run_lanes(solver, res, x0, (position, quat, alpha), lanes)
+    turned = jnp.zeros_like(position) if turned is None else turned
+    state = run_lanes(solver, res, x0, (position, (quat, turned), alpha), lanes)
     x = jnp.where(jnp.isfinite(state.cost)[..., None], state.x, x0)
     return x[..., :3], x[..., 3:] / jnp.linalg.norm(x[..., 3:], axis=-1, keepdims=True)
 
 
 @programs.inline_calls
-def _wrench_metrics(model, config, alpha, r, q, v, omega, force, moment, noise):
+def _wrench_metrics(model, config, alpha, r, q, v, omega, force, moment, noise, turned):
     fit = sample_wrench_fit(model, alpha, r, q, v, omega, force, moment,
-                            effective=effective_scales(config.scales, noise))
+                            effective=effective_scales(config.scales, noise), turned=turned)
     res_f, res_n = safe_norm(fit.force_residual), safe_norm(fit.moment_residual)
     k = MULTIPLES
     use = noise if config.adaptive else jnp.zeros_like(noise)
@@ -132,12 +136,12 @@ def batch_metrics(model: ConstraintModel, config: MetricConfig, alpha, batch):
     """``(d_r, d_q, e_f, e_n, f_res, n_res)``, (D, N) each, of fits ``alpha (D, ...)`` over stacked
     (padded) batches ``(D, N, ...)`` (traceable)."""
     lanes = lambda f: jax.vmap(jax.vmap(f, in_axes=(0, 0, 0, None)), in_axes=(0, 0, 0, 0))  # noqa: E731
-    r_star, q_star = closest_poses(model, config, alpha, batch.position, batch.quat, lanes)
+    r_star, q_star = closest_poses(model, config, alpha, batch.position, batch.quat, lanes, batch.turned)
     d_r, d_q = jax.vmap(jax.vmap(pose_distances))(batch.position, batch.quat, r_star, q_star)
     per_sample = functools.partial(_wrench_metrics, model, config)
-    e_f, e_n, f_res, n_res = jax.vmap(jax.vmap(per_sample, in_axes=(None, 0, 0, 0, 0, 0, 0, 0)))(
+    e_f, e_n, f_res, n_res = jax.vmap(jax.vmap(per_sample, in_axes=(None, 0, 0, 0, 0, 0, 0, 0, 0)))(
         alpha, batch.smooth_position, batch.smooth_quat, batch.velocity, batch.angular_velocity, batch.force,
-        batch.moment, batch.noise)  # the wrench's regressors at the smoothed poses, as the objective
+        batch.moment, batch.noise, batch.turned)  # the wrench's regressors at the smoothed poses, as the objective
     return d_r, d_q, e_f, e_n, f_res, n_res
 
 

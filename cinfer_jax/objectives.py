@@ -192,7 +192,7 @@ def admissible_twist(phi_r, phi_pi, v, omega, effective: Effective) -> tuple[jnp
 
 def sample_wrench_fit(model: ConstraintModel, alpha, r, q, v, omega, force, moment,
                       fixed_multipliers: bool = False, effective: Effective | None = None,
-                      jacobians: tuple | None = None) -> MultiplierFit:
+                      jacobians: tuple | None = None, turned=None) -> MultiplierFit:
     """Friction removal and multiplier least squares for one sample (``alpha`` constrained).
 
     With ``effective`` (the sample's :class:`Effective`), velocities within the noise of
@@ -201,13 +201,16 @@ def sample_wrench_fit(model: ConstraintModel, alpha, r, q, v, omega, force, mome
     the least squares weighs moments by ``force / moment`` scale.
     ``fixed_multipliers`` holds the optimal ``lam`` constant for differentiation
     (``stop_gradient``), for the Gauss-Newton residual form (see :func:`residuals`).
-    ``jacobians``: ``(Phi_r, Phi_pi)`` when the caller has them already.
+    ``jacobians``: ``(Phi_r, Phi_pi)`` when the caller has them already; ``turned``: the
+    sample's accumulated rotation (:meth:`ConstraintModel.phi_at`) otherwise.
     """
     moment_weight = 1.0
     if effective is not None:
         v, omega = rest_gate(v, effective.rest_linear), rest_gate(omega, effective.rest_angular)
         moment_weight = effective.force / effective.moment
-    phi_r, phi_pi = constraint_jacobians(model.phi, r, q, alpha) if jacobians is None else jacobians
+    if jacobians is None:
+        jacobians = constraint_jacobians(lambda r_, q_, a_: model.phi_at(r_, q_, a_, turned), r, q, alpha)
+    phi_r, phi_pi = jacobians
     fixed = jax.lax.stop_gradient
     if effective is not None:
         # Held fixed for differentiation (like IRLS weights): the friction direction's
@@ -228,7 +231,7 @@ def _noise_rows(batch: SampleBatch) -> jnp.ndarray:
 
 
 def kinematic_rows(model: ConstraintModel, scales: ObjectiveScales, alpha, r, q, r_smooth, q_smooth, noise,
-                   eff: Effective):
+                   eff: Effective, turned=None):
     """One sample's kinematic rows: ``(Phi_r, Phi_pi, Phi, e)``; ``Phi`` (k,) at the
     measured pose ``(r, q)``, the Jacobians (k, 3) at the smoothed pose
     (:func:`cinfer_jax.velocity.smooth_poses`), ``e`` (k,) dimensionless with ``|e|^2``
@@ -261,8 +264,9 @@ def kinematic_rows(model: ConstraintModel, scales: ObjectiveScales, alpha, r, q,
     smoothed pose they carry ~0.3x of it (30 s point-on-plane at 10x noise: plane offset
     2.4 mm off with the measured pose there, 1.7 mm with the smoothed one).
     """
-    phi = model.phi(r, q, alpha)
-    _, phi_r, phi_pi = phi_and_jacobians(model.phi, r_smooth, q_smooth, alpha)
+    phi_of = lambda r_, q_, a_: model.phi_at(r_, q_, a_, turned)  # noqa: E731
+    phi = phi_of(r, q, alpha)
+    _, phi_r, phi_pi = phi_and_jacobians(phi_of, r_smooth, q_smooth, alpha)
     angular = scales.angular_mask(model)
     if not scales.adaptive:
         return phi_r, phi_pi, phi, phi / jnp.where(angular, eff.angle, eff.length)
@@ -272,16 +276,61 @@ def kinematic_rows(model: ConstraintModel, scales: ObjectiveScales, alpha, r, q,
     return phi_r, phi_pi, phi, phi / jnp.sqrt(variance)
 
 
+# The twist rows' floor, in units of the rest-gate floors (which are about twice the
+# velocity noise): 3 mm/s and 0.045 rad/s, three times the noise, as the kinematic rows'
+# paper scales (1 mm, 1 deg) are about three times the pose noise.  A floor is needed
+# because a smoothed twist is not only noisy: on a curved path the local quadratic's slope
+# is off by O(h^2) times the path's third derivative (measured on an outside axial-relaxed
+# recording: with a floor at the noise level the radius came 3.4 mm off, 0.11 mm without
+# twist rows, 1.0 mm with this floor).
+TWIST_FLOOR = 1.5
+
+
+def twist_rows(phi_r, phi_pi, v, omega, noise, eff: Effective, scales: ObjectiveScales) -> jnp.ndarray:
+    """One sample's twist rows (k,), dimensionless: the measured (rest-gated) twist's
+    violation of the constraint's time derivative, ``Phi_r v + Phi_pi omega``, over its
+    standard deviation under the velocity noise, ``sqrt(m S_j)`` with
+    ``S_j = s_v^2 |Phi_r,j|^2 + s_w^2 |Phi_pi,j|^2`` (``s_v``, ``s_w`` the recording's
+    velocity noise, :mod:`cinfer_jax.noise`, plus :data:`TWIST_FLOOR` times the rest-gate
+    floors in quadrature, as the kinematic rows' paper scales) and ``m`` the samples over which the smoothed
+    twist's errors are correlated (:func:`cinfer_jax.batch.correlation_samples`: the
+    rows of neighbouring samples share their noise, so each counts ``1 / m``).  Zeros
+    without the noise model (``adaptive`` off: the paper's objective).
+
+    Why: the wrench method projects the twist onto the admissible motions before the
+    friction rule (:func:`admissible_twist`, the maximum-likelihood twist given the
+    constraint); that projection's cost is the likelihood of the measured twist, and it
+    belongs in the objective with it.  Without it, a friction rule that removes a free
+    magnitude along the projected velocity absorbs any tilt of a plane *toward* the
+    motion (every normal in the span of the true normal and the velocity leaves the same
+    residual), which only the direction of motion tells.  On a few-sample window that
+    direction is known from the velocity (smoothed over neighbouring samples), hardly
+    from the window's own positions (measured on outside 12-sample windows, median normal
+    error: planar-relaxed 1.0 deg without twist rows, 4 deg from the wrench alone, 0.53 deg
+    with them; point-on-plane 1.12 and 1.07 deg).  Used by the wrench method only: the kinematic method uses no twist."""
+    if not scales.adaptive:
+        return jnp.zeros(phi_r.shape[0], dtype=phi_r.dtype)
+    v, omega = rest_gate(v, eff.rest_linear), rest_gate(omega, eff.rest_angular)
+    rate = phi_r @ v + phi_pi @ omega
+    s_v2 = noise[4] ** 2 + (TWIST_FLOOR * LINEAR_SPEED_FLOOR) ** 2
+    s_w2 = noise[5] ** 2 + (TWIST_FLOOR * ANGULAR_SPEED_FLOOR) ** 2
+    variance = s_v2 * jnp.sum(phi_r * phi_r, axis=1) + s_w2 * jnp.sum(phi_pi * phi_pi, axis=1)
+    variance = jnp.maximum(variance * jnp.maximum(noise[6], 1.0), jnp.finfo(variance.dtype).tiny)
+    return rate / jnp.sqrt(variance)
+
+
 class Terms(NamedTuple):
     """Per-sample terms (N,) each: ``kin_m2`` ``|Phi|^2`` in m^2 (angular rows at
     ``length / angle``), ``kin`` the dimensionless kinematic error
     (:func:`kinematic_rows`), ``force2`` ``|F_res|^2`` (N^2), ``moment2`` ``|N_res|^2``
-    ((N m)^2), and the :class:`Effective` scales."""
+    ((N m)^2), ``twist`` the squared twist rows (:func:`twist_rows`; zero for the
+    kinematic method), and the :class:`Effective` scales."""
 
     kin_m2: jnp.ndarray
     kin: jnp.ndarray
     force2: jnp.ndarray
     moment2: jnp.ndarray
+    twist: jnp.ndarray
     eff: Effective
 
 
@@ -290,20 +339,21 @@ def sample_terms(model: ConstraintModel, method: str, alpha, batch: SampleBatch,
     angular = scales.angular_mask(model)
 
     @programs.inline_calls
-    def one(r, q, rs, qs, v, omega, force, moment, noise):
+    def one(r, q, rs, qs, v, omega, force, moment, noise, turned):
         eff = effective_scales(scales, noise)
-        phi_r, phi_pi, phi, e = kinematic_rows(model, scales, alpha, r, q, rs, qs, noise, eff)
+        phi_r, phi_pi, phi, e = kinematic_rows(model, scales, alpha, r, q, rs, qs, noise, eff, turned)
         phi = phi * (eff.length / jnp.where(angular, eff.angle, eff.length))
         kin_m2, kin = phi @ phi, e @ e
         if method == Method.KINEMATIC:
-            return Terms(kin_m2, kin, jnp.zeros_like(kin), jnp.zeros_like(kin), eff)
+            return Terms(kin_m2, kin, jnp.zeros_like(kin), jnp.zeros_like(kin), jnp.zeros_like(kin), eff)
         fit = sample_wrench_fit(model, alpha, rs, qs, v, omega, force, moment, effective=eff,
                                 jacobians=(phi_r, phi_pi))
+        u = twist_rows(phi_r, phi_pi, v, omega, noise, eff, scales)
         return Terms(kin_m2, kin, fit.force_residual @ fit.force_residual,
-                     fit.moment_residual @ fit.moment_residual, eff)
+                     fit.moment_residual @ fit.moment_residual, u @ u, eff)
 
     return jax.vmap(one)(batch.position, batch.quat, batch.smooth_position, batch.smooth_quat, batch.velocity,
-                         batch.angular_velocity, batch.force, batch.moment, _noise_rows(batch))
+                         batch.angular_velocity, batch.force, batch.moment, _noise_rows(batch), batch.turned)
 
 
 def sample_errors(model: ConstraintModel, method: str, alpha, batch: SampleBatch,
@@ -321,9 +371,10 @@ def sample_errors(model: ConstraintModel, method: str, alpha, batch: SampleBatch
 
 def combined_errors(model, method, alpha, batch, scales) -> jnp.ndarray:
     """``E_i`` (N,): the dimensionless per-sample error that is minimised and reweighted,
-    ``|e|^2 + |F_res|^2 / force^2 + |N_res|^2 / moment^2`` (``e``: :func:`kinematic_rows`)."""
+    ``|e|^2 + |F_res|^2 / force^2 + |N_res|^2 / moment^2 + |u|^2`` (``e``:
+    :func:`kinematic_rows`, ``u``: :func:`twist_rows`)."""
     t = sample_terms(model, method, alpha, batch, scales)
-    return t.kin + t.force2 / t.eff.force**2 + t.moment2 / t.eff.moment**2
+    return t.kin + t.force2 / t.eff.force**2 + t.moment2 / t.eff.moment**2 + t.twist
 
 
 def objective(alpha_raw, batch: SampleBatch, weights: jnp.ndarray, model: ConstraintModel, method: str,
@@ -354,18 +405,19 @@ def residual_rows(alpha, batch: SampleBatch, weights: jnp.ndarray, model: Constr
     root_w = jnp.sqrt(weights)
 
     @programs.inline_calls
-    def one(r, q, rs, qs, v, omega, force, moment, noise, rw):
+    def one(r, q, rs, qs, v, omega, force, moment, noise, rw, turned):
         eff = effective_scales(scales, noise)
-        phi_r, phi_pi, _, e = kinematic_rows(model, scales, alpha, r, q, rs, qs, noise, eff)
+        phi_r, phi_pi, _, e = kinematic_rows(model, scales, alpha, r, q, rs, qs, noise, eff, turned)
         kin = e * rw
         if method == Method.KINEMATIC:
             return kin
         fit = sample_wrench_fit(model, alpha, rs, qs, v, omega, force, moment, fixed_multipliers=fixed_multipliers,
                                 effective=eff, jacobians=(phi_r, phi_pi))
-        return jnp.concatenate([kin, fit.force_residual * (rw / eff.force), fit.moment_residual * (rw / eff.moment)])
+        u = twist_rows(phi_r, phi_pi, v, omega, noise, eff, scales) * rw
+        return jnp.concatenate([kin, fit.force_residual * (rw / eff.force), fit.moment_residual * (rw / eff.moment), u])
 
     return jax.vmap(one)(batch.position, batch.quat, batch.smooth_position, batch.smooth_quat, batch.velocity,
-                         batch.angular_velocity, batch.force, batch.moment, _noise_rows(batch), root_w)
+                         batch.angular_velocity, batch.force, batch.moment, _noise_rows(batch), root_w, batch.turned)
 
 
 def pose_sigmas(scales: ObjectiveScales, noise) -> tuple:
@@ -418,10 +470,11 @@ def residual_stats(model: ConstraintModel, scales: ObjectiveScales, alpha, batch
     arm costs what its noise predicts (the BIC's pose term, :mod:`cinfer_jax.selection`)."""
 
     @programs.inline_calls
-    def one(r, q, rs, qs, v, omega, force, moment, noise):
+    def one(r, q, rs, qs, v, omega, force, moment, noise, turned):
         eff = effective_scales(scales, noise)
-        phi = model.phi(r, q, alpha)
-        _, phi_r, phi_pi = phi_and_jacobians(model.phi, rs, qs, alpha)
+        phi_of = lambda r_, q_, a_: model.phi_at(r_, q_, a_, turned)  # noqa: E731
+        phi = phi_of(r, q, alpha)
+        _, phi_r, phi_pi = phi_and_jacobians(phi_of, rs, qs, alpha)
 
         def residual(wrench, twist):
             fit = sample_wrench_fit(model, alpha, rs, qs, twist[:3], twist[3:], wrench[:3], wrench[3:],
@@ -449,4 +502,4 @@ def residual_stats(model: ConstraintModel, scales: ObjectiveScales, alpha, batch
                                 jnp.stack([gate_v, gate_w]), offsets])
 
     return jax.vmap(one)(batch.position, batch.quat, batch.smooth_position, batch.smooth_quat, batch.velocity,
-                         batch.angular_velocity, batch.force, batch.moment, _noise_rows(batch))
+                         batch.angular_velocity, batch.force, batch.moment, _noise_rows(batch), batch.turned)

@@ -128,3 +128,41 @@ def test_a_constraint_outside_the_candidates_gets_no_candidate(recordings):
     assert "likely causes" in err and "a constraint outside the candidates" in err
     rc, out, _ = _cinfer("select", root / "sphere.csv", "--best-anyway")
     assert rc == 0 and out["model"] == out["verdict"]["best"] and not out["verdict"]["explained"]
+
+
+def test_a_screw_turned_three_times_is_fitted_through_every_turn():
+    """A lead screw turned three full turns (and back by one), written here from the
+    screw's own helix with the project's wrench synthesis (seed 64, not used in
+    developing the turn count): the helix angle must not wrap at +-pi (a pose gives the
+    angle only modulo a turn; ``SampleBatch.turned`` gives the count)."""
+    from cinfer_jax import fit
+    from cinfer_jax.batch import accumulated_rotation
+    from cinfer_jax.models import sampling as S
+    from cinfer_jax.models._common import true_line
+
+    rng = np.random.default_rng(64)
+    t = np.arange(0.0, 8.0, 1 / 120)
+    axis_dir, center = S.random_unit(rng), S.random_centre(rng)
+    line, frame = true_line(axis_dir, center)
+    axis, base = frame[:, 2], S.random_quat(rng)
+    pitch, offset_world = 0.005, -0.06 * S.orthonormal_pair(axis)[0]
+    ease = lambda x: 3 * np.clip(x, 0, 1) ** 2 - 2 * np.clip(x, 0, 1) ** 3  # noqa: E731
+    angle = 6 * np.pi * ease(t / 6.0) - 2 * np.pi * ease((t - 6.0) / 2.0)  # three turns, then one back
+    assert angle.max() > 5.5 * np.pi  # about three turns from the first sample
+    quat = S.rotate_about(axis, angle, base)
+    rot0 = S.rotation(base)
+    offset = rot0.T @ offset_world
+    position = S.body_origin(center + pitch * angle[:, None] * axis, quat, offset)
+    params = {"axis_rotvec": line["line_rotvec"], "axis_offset": line["line_offset"], "pitch": pitch,
+              "phase": center @ axis, "body_axis": rot0.T @ axis, "body_ref": rot0.T @ frame[:, 0],
+              "body_offset": offset}
+    cfg = synthetic.SyntheticConfig(duration=float(t[-1]))
+    pos, q, force, moment, truth = synthetic.constrained_piece("screw", rng, t, cfg, motion=(position, quat, params))
+    demo = synthetic.noisy_demonstration(rng, t, pos, q, force, moment, cfg.noise)
+    turned = accumulated_rotation(demo.time, demo.angular_velocity) @ axis
+    assert np.max(np.abs(turned - angle)) < 0.1  # the accumulated rotation follows the turns
+    result = fit(demo, "screw")
+    err = evaluation.geometry_errors(truth.geometry, result.geometry, "screw")
+    assert err["axis"] < 1.0 and 1e3 * err["point"] < 2.0, err
+    assert err["pitch"] < 0.02, (err, result.geometry["pitch"])
+    assert not result.poor

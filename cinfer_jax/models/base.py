@@ -33,6 +33,7 @@ unconstrained, the paper's ``Phi_p`` equations hold exactly, and (as they do not
 
 from __future__ import annotations
 
+import inspect
 import math
 from dataclasses import dataclass, field
 from typing import Callable, Mapping
@@ -125,6 +126,30 @@ class ConstraintModel:
     default_candidate: bool = False
     independent_reference: bool = False
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
+
+    # -- the constraint ---------------------------------------------------------------
+    @property
+    def uses_turned(self) -> bool:
+        """Whether ``phi`` takes a fourth argument ``turned`` (3,): the world-frame
+        rotation accumulated since the recording's first sample (``integral omega dt``,
+        :attr:`cinfer_jax.batch.SampleBatch.turned`).  A pose tells an angle only modulo
+        a turn; a model whose equation needs the whole angle (a screw's helix) reads the
+        turn count from it."""
+        if "turned" not in self._cache:
+            try:
+                params = list(inspect.signature(self.phi).parameters.values())
+            except (TypeError, ValueError):
+                params = []
+            self._cache["turned"] = len(params) >= 4 and params[3].kind in (
+                inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.POSITIONAL_ONLY)
+        return self._cache["turned"]
+
+    def phi_at(self, r, q, alpha, turned=None):
+        """``phi(r, q, alpha)``, with the sample's accumulated rotation for a model that
+        reads it (:attr:`uses_turned`; ``None``: the angle within a half turn)."""
+        if turned is not None and self.uses_turned:
+            return self.phi(r, q, alpha, turned)
+        return self.phi(r, q, alpha)
 
     # -- derived facts ------------------------------------------------------------------
     @property

@@ -23,10 +23,15 @@ kinematic): with the phase in ``t_bar`` the axis was off by 1.2-7x its standard 
 off the same way) and its 95 % region covered the truth in 2 of 10 fits; with it
 separate, 0.03 deg, 0.1-1.4x, 10 of 10 (median pitch error 3x smaller); by the wrench
 method, 27 fits at 1.5-8 s, 26 of 27 instead of 1 (``experiments/calibration.py``).
-``theta`` lies in ``(-pi, pi]``, so ``u_bar`` is held where the initial guess puts it
-(``stop_gradient``: at ``e1`` for the first sample) and the optimiser cannot move the cut
-into the data; a recording should turn less than half a turn either way from its first
-sample.  Friction: the thread's, removed by its work
+``atan2`` gives ``theta`` only in ``(-pi, pi]``, so ``u_bar`` is held where the initial
+guess puts it (``stop_gradient``: at ``e1`` for the first sample, ``theta ~ 0`` there) and
+the whole angle is ``theta + 2 pi m`` with the turn count
+``m = round((a . turned - theta) / 2 pi)`` from the rotation the recording has turned
+since its first sample (``turned``, :attr:`cinfer_jax.batch.SampleBatch.turned`): a lead
+screw turned three times advances ``6 pi h``, not a sawtooth of ``2 pi h``.  ``m`` is
+piecewise constant (no gradient), right while the first sample's angle and the turned
+angle's error stay within half a turn.  Without ``turned`` (a single pose) the angle is
+taken within half a turn.  Friction: the thread's, removed by its work
 (:class:`cinfer_jax.friction.Thread`).  Geometry: ``axis``, ``point`` (closest to the world
 origin), ``pitch`` (independent of the axis' sign; right-handed positive).
 """
@@ -102,13 +107,17 @@ def _sample(rng, t, cfg):
     sampler=_sample,
     **direction_starts(_start, lambda stats: stats.axes[:, 0]),
 )
-def screw(r, q, alpha):
-    """Screw: a body point on the axis, advancing pitch x angle along it."""
+def screw(r, q, alpha, turned=None):
+    """Screw: a body point on the axis, advancing pitch x angle along it (``turned``: the
+    rotation since the first sample, for the turn count)."""
     frame, rot = plane_frame(alpha["axis_rotvec"]), rotation_matrix(q)
     c = r + rot @ alpha["body_offset"]
     held, s = jax.lax.stop_gradient(alpha["body_ref"]), alpha["body_axis"]
     ref = rot @ (held - (held @ s) * s)  # the same vector, its dependence on s_bar kept
     theta = _atan2(ref @ frame[:, 1], ref @ frame[:, 0])
+    if turned is not None:
+        turns = jnp.round(jax.lax.stop_gradient((frame[:, 2] @ turned - theta) / (2.0 * jnp.pi)))
+        theta = theta + 2.0 * jnp.pi * turns
     return jnp.concatenate([(c - frame[:, :2] @ alpha["axis_offset"]) @ frame[:, :2],
                             jnp.stack([c @ frame[:, 2] - alpha["pitch"] * theta - alpha["phase"]]),
                             (rot @ alpha["body_axis"]) @ frame[:, :2]])
