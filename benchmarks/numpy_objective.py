@@ -7,10 +7,10 @@ squares as one batched ``np.linalg.solve``.  Three models (``point_on_plane``,
 
 The objective, for raw (unconstrained) parameters ``x`` retracted to ``alpha``::
 
-    J(x) = sum_i w_i E_i,    E_i = sum_j Phi_ij^2 / S_ij + |F_res|^2 / force^2 + |N_res|^2 / moment^2
+    J(x) = sum_i w_i E_i,    E_i = sum_j Phi_ij^2 / S_ij + |F_res|^2 / force^2 + |N_res|^2 / moment^2 + |u_i|^2
 
-(the wrench term only for ``method="wrench"``; ``S_i`` the effective variance of
-``Phi_i``, see :func:`sample_terms`), where for each sample
+(the wrench and twist terms only for ``method="wrench"``; ``S_i`` the effective variance
+of ``Phi_i``, ``u_i`` the twist rows, see :func:`sample_terms`), where for each sample
 
     LSQ_i = min_lam |[Phi_r^T; Phi_pi^T] lam + [F_r; N_r]|^2,
     Phi_r = d phi / d r,   Phi_pi = Phi_q (1/2) G(q)^T A(q)^T,
@@ -40,6 +40,7 @@ import numpy as np
 
 LINEAR_SPEED_FLOOR = 2e-3  # m/s, cinfer_jax.friction
 ANGULAR_SPEED_FLOOR = 3e-2  # rad/s
+TWIST_FLOOR = 1.5  # cinfer_jax.objectives.TWIST_FLOOR
 _RIDGE = 1e-10  # cinfer_jax.wrench
 _SMALL_ANGLE_SQ = 1e-8  # cinfer_jax.geometry
 
@@ -346,10 +347,19 @@ def sample_terms(model_name: str, alpha: dict, batch: dict, method: str, length:
         return kin_m2, kin, np.zeros_like(kin), np.zeros_like(kin), eff
     v = rest_gate(np.asarray(batch["velocity"], dtype=float), eff[4])
     omega = rest_gate(np.asarray(batch["angular_velocity"], dtype=float), eff[5])
+    # The twist rows (cinfer_jax.objectives.twist_rows): the gated twist's violation of
+    # Phi_r v + Phi_pi omega = 0 over its noise, each sample counting 1/m.
+    rate = np.einsum("nkj,nj->nk", phi_r, v) + np.einsum("nkj,nj->nk", phi_pi, omega)
+    s_v2 = noise[:, 4:5] ** 2 + (TWIST_FLOOR * LINEAR_SPEED_FLOOR) ** 2
+    s_w2 = noise[:, 5:6] ** 2 + (TWIST_FLOOR * ANGULAR_SPEED_FLOOR) ** 2
+    m = np.maximum(noise[:, 6:7], 1.0) if noise.shape[1] > 6 else np.ones((n, 1))
+    twist_var = np.maximum((s_v2 * np.sum(phi_r**2, axis=2) + s_w2 * np.sum(phi_pi**2, axis=2)) * m,
+                           np.finfo(float).tiny)
+    twist = np.sum(rate**2 / twist_var, axis=1)
     v, omega = admissible_twist(phi_r, phi_pi, v, omega, eff[4], eff[5])
     _, _, _, force_r, moment_r = fn(alpha, *smooth, v, omega, batch["force"], batch["moment"], True)
     f2, n2 = multiplier_lsq(phi_r, phi_pi, force_r, moment_r, eff[2] / eff[3], split=True)
-    return kin_m2, kin, f2, n2, eff
+    return kin_m2, kin + twist, f2, n2, eff
 
 
 def sample_errors(model_name: str, alpha: dict, batch: dict, method: str, length: float = 1e-3,

@@ -56,7 +56,7 @@ from cinfer_jax import programs, progress
 from cinfer_jax.batch import bucket_size
 from cinfer_jax.data import Demonstration
 from cinfer_jax.fitting import FitConfig, _pose_only, run_many, stack_batches
-from cinfer_jax.objectives import combined_errors
+from cinfer_jax.objectives import ObjectiveScales, combined_errors
 from cinfer_jax.models.base import get_model
 from cinfer_jax.noise import NoiseModel, inherit_noise
 
@@ -133,8 +133,12 @@ class WindowCosts:
         keys = jax.random.split(jax.random.PRNGKey(self.seed), len(pieces))
         best = np.full(len(windows), np.inf)
         self.last = [None] * len(windows)  # (model, method, params) of each window's best fit
+        # Without the twist rows: a window's twist is smoothed over 0.2 s, so near a
+        # boundary it mixes both constraints and charges windows on both sides (measured:
+        # a slide's end found 0.12 s late inside the carry that followed, 0.02 s without).
         candidates = [(model, _pose_only(FitConfig(method=self.methods(model.name), restarts=self.config.restarts,
-                                                   irls_iterations=self.config.irls_iterations, uncertainty=False),
+                                                   irls_iterations=self.config.irls_iterations, uncertainty=False,
+                                                   scales=ObjectiveScales(twist=False)),
                                          pieces))
                       for model in self.models if all(len(p) >= model.min_samples for p in pieces)]
 

@@ -101,7 +101,9 @@ class ObjectiveScales:
     own units (0.03 N m = the 0.3 N force scale times a 0.1 m lever, as the synthetic
     sensor noise 0.05 N / 0.005 N m).  ``adaptive``: each scale becomes
     ``max(scale, multiple x`` the recording's estimated noise ``)`` (:mod:`cinfer_jax.noise`);
-    the estimate is an array in the batch, so other noise does not re-trace.
+    the estimate is an array in the batch, so other noise does not re-trace.  ``twist``:
+    the wrench method's twist rows (:func:`twist_rows`; off for the changepoint search's
+    window fits, where a twist smoothed across a boundary charges both sides of it).
     """
 
     length: float = 1e-3  # m
@@ -109,6 +111,7 @@ class ObjectiveScales:
     angle: float = 0.017453292519943295  # rad (1 deg), for a model's angular_rows
     moment: float = 0.03  # N m
     adaptive: bool = True
+    twist: bool = True  # the wrench method's twist rows (twist_rows)
 
     @classmethod
     def paper_literal(cls) -> "ObjectiveScales":
@@ -308,7 +311,7 @@ def twist_rows(phi_r, phi_pi, v, omega, noise, eff: Effective, scales: Objective
     from the window's own positions (measured on outside 12-sample windows, median normal
     error: planar-relaxed 1.0 deg without twist rows, 4 deg from the wrench alone, 0.53 deg
     with them; point-on-plane 1.12 and 1.07 deg).  Used by the wrench method only: the kinematic method uses no twist."""
-    if not scales.adaptive:
+    if not (scales.adaptive and scales.twist):
         return jnp.zeros(phi_r.shape[0], dtype=phi_r.dtype)
     v, omega = rest_gate(v, eff.rest_linear), rest_gate(omega, eff.rest_angular)
     rate = phi_r @ v + phi_pi @ omega

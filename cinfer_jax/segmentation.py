@@ -37,6 +37,7 @@ import numpy as np
 from cinfer_jax import progress
 from cinfer_jax.changepoint import Boundary, ChangepointConfig, run_changepoints, split_runs_at
 from cinfer_jax.data import Demonstration, find_gaps, split_runs
+from cinfer_jax.metrics import SampleMetrics
 from cinfer_jax.noise import estimate_noise
 from cinfer_jax.noise import report as noise_report
 from cinfer_jax.selection import (
@@ -159,12 +160,20 @@ class Inference:
                 "noise": self.noise}
 
 
-def null_hypothesis(selection: Selection, config: InferenceConfig) -> str | None:
-    """The rejection reason, or None if the selected model explains the segment."""
+def _tally_shares(selection: Selection, config: InferenceConfig, model: str | None = None,
+                  part: slice = slice(None)) -> np.ndarray:
+    """(4,) shares of the samples of ``part`` whose metric exceeds its threshold under
+    ``model``'s fit (default: the chosen one), with the selection's own thresholds."""
     thresholds = config.selection.thresholds
     if selection.noise.get("thresholds"):
         thresholds = replace(thresholds, adaptive=False, **{k: v for k, v in selection.noise["thresholds"].items()})
-    shares = tallies(selection.metrics[selection.model], thresholds).mean(axis=0)
+    metrics = selection.metrics[model or selection.model]
+    return tallies(SampleMetrics(*(None if x is None else np.asarray(x)[part] for x in metrics)), thresholds).mean(axis=0)
+
+
+def null_hypothesis(selection: Selection, config: InferenceConfig) -> str | None:
+    """The rejection reason, or None if the selected model explains the segment."""
+    shares = _tally_shares(selection, config)
     worst = int(np.argmax(shares))
     if shares[worst] > config.null_share:
         return (f"null hypothesis: {shares[worst]:.0%} of samples exceed the {METRIC_NAMES[worst]} threshold "
@@ -218,11 +227,39 @@ def piece_identification(demo: Demonstration, pieces, selections, config: Infere
     return out
 
 
+def _one_explains_both(joined: Selection, models, split: int, config: InferenceConfig) -> str | None:
+    """The first of ``models`` (the two pieces' own) whose fit to the joined span explains
+    it (not poor) and passes the null hypothesis on *each* piece alone (no metric's
+    tallied share over ``config.null_share`` left or right of ``split``), else None."""
+    for name in dict.fromkeys(models):
+        fit = joined.fits.get(name)
+        if fit is None or fit.poor or name not in joined.metrics:
+            continue
+        if all(np.max(_tally_shares(joined, config, name, part)) <= config.null_share
+               for part in (slice(0, split), slice(split, None))):
+            return name
+    return None
+
+
+def _choose(selection: Selection, model: str) -> Selection:
+    """``selection`` with ``model`` as its answer (the other fits and scores kept)."""
+    return replace(selection, model=model)
+
+
 def merge_unearned_boundaries(demo: Demonstration, pieces, selections, config: InferenceConfig, seed: int = 0):
     """Join neighbouring pieces whose boundary the selection's own likelihood does not
     support: where the best model of the two joined has at least the BIC evidence of the
     two apart, less a changepoint's own cost (half a log sample count: one parameter),
-    all three scored with the joined samples' prior widths (:func:`cinfer_jax.selection.evidence`).
+    all three scored with the joined samples' prior widths (:func:`cinfer_jax.selection.evidence`),
+    or where one of the two pieces' models, fitted to the joined span, passes the paper's
+    null hypothesis on each piece alone (:func:`_one_explains_both`): the boundary then has
+    no evidence in the paper's own test.  Why the second: over a short piece a smooth path
+    satisfies a *nested* constraint within the noise (any smooth curve is locally a
+    circle), and the BIC scores that coincidence as a constraint, since it takes samples
+    as independent (measured on the espresso study: a planar-relaxed slide's last 0.7 s
+    kept as axial-relaxed, the circle's axis along the plane's normal).  A true change
+    fails it: a ruler's side force is no point-on-plane reaction, a drawer's turn no
+    prismatic motion.
     Only pieces that would each be kept (past the null hypothesis, explained) are joined:
     a carry joined to a constraint would stretch it.  Why: the changepoint search scores
     windows on subsamples with its own penalty, and pieces it cut at a constraint's end
@@ -247,7 +284,11 @@ def merge_unearned_boundaries(demo: Demonstration, pieces, selections, config: I
             widths = widths_of(demo[a:c], config.selection)  # one prior for both: evidences then add
             apart = (evidence(selections[k], demo[a:b], widths, config.selection)
                      + evidence(selections[k + 1], demo[b:c], widths, config.selection) - 0.5 * np.log(c - a))
-            gains.append((evidence(sel, demo[a:c], widths, config.selection) - apart, k, sel))
+            gain = evidence(sel, demo[a:c], widths, config.selection) - apart
+            one = _one_explains_both(sel, (selections[k].model, selections[k + 1].model), b - a, config)
+            if one is not None:  # no evidence of a change in the paper's own test: join under that model
+                sel, gain = (sel if one == sel.model else _choose(sel, one)), max(gain, 0.0)
+            gains.append((gain, k, sel))
         merged, used = False, set()
         for gain, k, sel in sorted(gains, key=lambda g: -g[0]):  # the best-supported joins first
             if gain < 0.0 or k in used or k + 1 in used:

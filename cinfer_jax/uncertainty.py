@@ -95,6 +95,24 @@ def full_residuals(model: ConstraintModel, method, scales: ObjectiveScales, alph
 HAC_MAX_SHARE = 0.0
 
 
+def _meat_gradient(model: ConstraintModel, method, batch, js, rows):
+    """(N, m) ``dE_i / dtheta`` for the meat, the twist rows' part times ``sqrt(m_c)``
+    (``m_c`` the samples a smoothed twist shares its noise with,
+    :func:`cinfer_jax.batch.correlation_samples`).  Why: the objective counts each twist
+    row ``1 / m_c`` (:func:`cinfer_jax.objectives.twist_rows`), right for the bread, but
+    the rows of neighbouring samples carry nearly the same noise, so the variance of their
+    summed scores is ``m_c`` times what independent samples would give; without the factor
+    a 12-sample hinge window reported its axis to 1.8 deg where it was 20 deg off
+    (8.5 deg before the twist rows).  The twist rows are the last ``k`` of each sample's
+    rows for the wrench method (:func:`cinfer_jax.objectives.residual_rows`)."""
+    k = model.num_equations
+    if not Method.parse(method).uses_wrench or rows.shape[1] < 6 + 2 * k:
+        return 2.0 * jnp.einsum("nkm,nk->nm", js, rows)
+    m_c = jnp.sqrt(jnp.maximum(batch.noise[:, 6], 1.0))[:, None]
+    scale = jnp.concatenate([jnp.ones_like(rows[:, :-k]), jnp.broadcast_to(m_c, rows[:, -k:].shape)], axis=1)
+    return 2.0 * jnp.einsum("nkm,nk->nm", js, rows * scale)
+
+
 def _bandwidth(batch, n):
     """The HAC bandwidth in samples: the errors' correlation length (the batch's last noise
     column, :func:`cinfer_jax.batch.correlation_samples`), at most :data:`HAC_MAX_SHARE` of
@@ -186,7 +204,7 @@ def laplace(model: ConstraintModel, method, scales: ObjectiveScales, alpha, batc
     binv = (vec * inv_ident) @ vec.T
 
     n = jnp.maximum(jnp.sum(mask), 1.0)
-    score = rho1[:, None] * grad
+    score = rho1[:, None] * _meat_gradient(model, method, batch, js, rows)
     lag = _bandwidth(batch, n)
     meat = hac_meat(score, lag) * (n / jnp.maximum(n - m, 1.0))
     s2 = jnp.sum(rho1 * err) / jnp.maximum(n * k - m, 1.0)
