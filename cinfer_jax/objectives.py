@@ -50,6 +50,7 @@ have weight zero everywhere.
 from __future__ import annotations
 
 import enum
+import functools
 from dataclasses import dataclass
 
 import jax
@@ -212,7 +213,7 @@ def sample_wrench_fit(model: ConstraintModel, alpha, r, q, v, omega, force, mome
         v, omega = rest_gate(v, effective.rest_linear), rest_gate(omega, effective.rest_angular)
         moment_weight = effective.force / effective.moment
     if jacobians is None:
-        jacobians = constraint_jacobians(lambda r_, q_, a_: model.phi_at(r_, q_, a_, turned), r, q, alpha)
+        jacobians = constraint_jacobians(functools.partial(model.phi_at, turned=turned), r, q, alpha)
     phi_r, phi_pi = jacobians
     fixed = jax.lax.stop_gradient
     if effective is not None:
@@ -267,7 +268,7 @@ def kinematic_rows(model: ConstraintModel, scales: ObjectiveScales, alpha, r, q,
     smoothed pose they carry ~0.3x of it (30 s point-on-plane at 10x noise: plane offset
     2.4 mm off with the measured pose there, 1.7 mm with the smoothed one).
     """
-    phi_of = lambda r_, q_, a_: model.phi_at(r_, q_, a_, turned)  # noqa: E731
+    phi_of = functools.partial(model.phi_at, turned=turned)
     phi = phi_of(r, q, alpha)
     _, phi_r, phi_pi = phi_and_jacobians(phi_of, r_smooth, q_smooth, alpha)
     angular = scales.angular_mask(model)
@@ -475,7 +476,7 @@ def residual_stats(model: ConstraintModel, scales: ObjectiveScales, alpha, batch
     @programs.inline_calls
     def one(r, q, rs, qs, v, omega, force, moment, noise, turned):
         eff = effective_scales(scales, noise)
-        phi_of = lambda r_, q_, a_: model.phi_at(r_, q_, a_, turned)  # noqa: E731
+        phi_of = functools.partial(model.phi_at, turned=turned)
         phi = phi_of(r, q, alpha)
         _, phi_r, phi_pi = phi_and_jacobians(phi_of, rs, qs, alpha)
 

@@ -241,11 +241,6 @@ def _one_explains_both(joined: Selection, models, split: int, config: InferenceC
     return None
 
 
-def _choose(selection: Selection, model: str) -> Selection:
-    """``selection`` with ``model`` as its answer (the other fits and scores kept)."""
-    return replace(selection, model=model)
-
-
 def merge_unearned_boundaries(demo: Demonstration, pieces, selections, config: InferenceConfig, seed: int = 0):
     """Join neighbouring pieces whose boundary the selection's own likelihood does not
     support: where the best model of the two joined has at least the BIC evidence of the
@@ -287,7 +282,7 @@ def merge_unearned_boundaries(demo: Demonstration, pieces, selections, config: I
             gain = evidence(sel, demo[a:c], widths, config.selection) - apart
             one = _one_explains_both(sel, (selections[k].model, selections[k + 1].model), b - a, config)
             if one is not None:  # no evidence of a change in the paper's own test: join under that model
-                sel, gain = (sel if one == sel.model else _choose(sel, one)), max(gain, 0.0)
+                sel, gain = replace(sel, model=one), max(gain, 0.0)
             gains.append((gain, k, sel))
         merged, used = False, set()
         for gain, k, sel in sorted(gains, key=lambda g: -g[0]):  # the best-supported joins first

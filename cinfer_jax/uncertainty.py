@@ -95,9 +95,9 @@ def full_residuals(model: ConstraintModel, method, scales: ObjectiveScales, alph
 HAC_MAX_SHARE = 0.0
 
 
-def _meat_gradient(model: ConstraintModel, method, batch, js, rows):
-    """(N, m) ``dE_i / dtheta`` for the meat, the twist rows' part times ``sqrt(m_c)``
-    (``m_c`` the samples a smoothed twist shares its noise with,
+def _meat_gradient(model: ConstraintModel, method, batch, js, rows, grad):
+    """(N, m) ``dE_i / dtheta`` for the meat: ``grad`` with the twist rows' part times
+    ``sqrt(m_c)`` (``m_c`` the samples a smoothed twist shares its noise with,
     :func:`cinfer_jax.batch.correlation_samples`).  Why: the objective counts each twist
     row ``1 / m_c`` (:func:`cinfer_jax.objectives.twist_rows`), right for the bread, but
     the rows of neighbouring samples carry nearly the same noise, so the variance of their
@@ -107,10 +107,9 @@ def _meat_gradient(model: ConstraintModel, method, batch, js, rows):
     rows for the wrench method (:func:`cinfer_jax.objectives.residual_rows`)."""
     k = model.num_equations
     if not Method.parse(method).uses_wrench or rows.shape[1] < 6 + 2 * k:
-        return 2.0 * jnp.einsum("nkm,nk->nm", js, rows)
-    m_c = jnp.sqrt(jnp.maximum(batch.noise[:, 6], 1.0))[:, None]
-    scale = jnp.concatenate([jnp.ones_like(rows[:, :-k]), jnp.broadcast_to(m_c, rows[:, -k:].shape)], axis=1)
-    return 2.0 * jnp.einsum("nkm,nk->nm", js, rows * scale)
+        return grad
+    extra = jnp.sqrt(jnp.maximum(batch.noise[:, 6], 1.0)) - 1.0
+    return grad + 2.0 * extra[:, None] * jnp.einsum("nkm,nk->nm", js[:, -k:], rows[:, -k:])
 
 
 def _bandwidth(batch, n):
@@ -204,7 +203,7 @@ def laplace(model: ConstraintModel, method, scales: ObjectiveScales, alpha, batc
     binv = (vec * inv_ident) @ vec.T
 
     n = jnp.maximum(jnp.sum(mask), 1.0)
-    score = rho1[:, None] * _meat_gradient(model, method, batch, js, rows)
+    score = rho1[:, None] * _meat_gradient(model, method, batch, js, rows, grad)
     lag = _bandwidth(batch, n)
     meat = hac_meat(score, lag) * (n / jnp.maximum(n - m, 1.0))
     s2 = jnp.sum(rho1 * err) / jnp.maximum(n * k - m, 1.0)
