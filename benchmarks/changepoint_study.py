@@ -27,9 +27,12 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from cinfer_jax import composite, segmentation, selection, studies  # noqa: E402
-from cinfer_jax.fitting import FitConfig  # noqa: E402
-from cinfer_jax.solvers import LevenbergMarquardt  # noqa: E402
+from cinfer_jax.synthetic import composite  # noqa: E402
+from cinfer_jax.inference import segmentation  # noqa: E402
+from cinfer_jax.inference import selection  # noqa: E402
+from cinfer_jax.studies import paper as studies  # noqa: E402
+from cinfer_jax.fitting.api import FitConfig  # noqa: E402
+from cinfer_jax.fitting.solvers import LevenbergMarquardt  # noqa: E402
 
 MODELS = {"pen_ruler": ["point_on_plane", "point_on_line", "planar_relaxed"],
           "slide_carry_drawer": list(composite.ESPRESSO_MODELS),
@@ -63,9 +66,8 @@ def main(argv=None) -> int:
     if "espresso" not in skip:
         situated = studies.SituatedStudyConfig(population=studies.Population(trials=args.espresso_trials))
         if fit is not None:
-            situated = studies.SituatedStudyConfig(population=situated.population, inference=segmentation.InferenceConfig(
-                selection=selection.SelectionConfig(models=composite.ESPRESSO_MODELS,
-                                                    methods=composite.ESPRESSO_METHODS, fit=fit)))
+            situated = studies.SituatedStudyConfig(population=situated.population,
+                                                   inference=studies.espresso_inference(fit=fit))
         for seg in ("changepoint", "force"):
             cfg = studies.SituatedStudyConfig(population=situated.population, inference=segmentation.InferenceConfig(
                 selection=situated.inference.selection, segmentation=seg))
@@ -94,9 +96,7 @@ def main(argv=None) -> int:
         from cinfer_jax.plotting import plot_inference  # noqa: PLC0415
 
         demo, _ = composite.contiguous_composite(composite.CONTIGUOUS_TASKS["slide_carry_drawer"], seed=seeds[0])
-        cfg = segmentation.InferenceConfig(selection=selection.SelectionConfig(
-            models=composite.ESPRESSO_MODELS, methods=composite.ESPRESSO_METHODS,
-            **({} if fit is None else {"fit": fit})))
+        cfg = studies.espresso_inference(**({} if fit is None else {"fit": fit}))
         inference = segmentation.infer(demo, config=cfg)
         plot_inference(demo, inference, ROOT / "docs" / "changepoint.png",
                        title="slide, loaded carry, drawer: one force run, cut at changepoints")

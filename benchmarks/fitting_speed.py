@@ -42,8 +42,11 @@ import scipy.optimize
 from jax.flatten_util import ravel_pytree
 
 import cinfer_jax as cj
-from cinfer_jax import fitting, objectives, programs, synthetic
-from cinfer_jax.evaluation import summarize_errors
+from cinfer_jax.fitting import api as fitting
+from cinfer_jax.fitting import objectives
+from cinfer_jax.jit import programs
+from cinfer_jax.synthetic import generator as synthetic
+from cinfer_jax.inference.evaluation import summarize_errors
 
 HERE = Path(__file__).parent
 _spec = importlib.util.spec_from_file_location("numpy_objective", HERE / "numpy_objective.py")

@@ -36,8 +36,14 @@ import jax
 import numpy as np
 
 import cinfer_jax as cj
-from cinfer_jax import composite, fitting, metrics, objectives, programs, solvers, synthetic
-from cinfer_jax.batch import stack_batches
+from cinfer_jax.synthetic import composite
+from cinfer_jax.fitting import api as fitting
+from cinfer_jax.inference import metrics
+from cinfer_jax.fitting import objectives
+from cinfer_jax.jit import programs
+from cinfer_jax.fitting import solvers
+from cinfer_jax.synthetic import generator as synthetic
+from cinfer_jax.data.batch import stack_batches
 from jax.flatten_util import ravel_pytree
 
 HERE = Path(__file__).parent

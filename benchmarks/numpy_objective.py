@@ -1,4 +1,4 @@
-"""Plain-NumPy reference of ``cinfer_jax.objectives.objective`` (no JAX in this module).
+"""Plain-NumPy reference of ``cinfer_jax.fitting.objectives.objective`` (no JAX in this module).
 
 The baseline "what a researcher without JAX would write" for the scipy comparison:
 vectorised over the N samples, analytic Jacobians, the per-sample multiplier least
@@ -38,11 +38,11 @@ import math
 
 import numpy as np
 
-LINEAR_SPEED_FLOOR = 2e-3  # m/s, cinfer_jax.friction
+LINEAR_SPEED_FLOOR = 2e-3  # m/s, cinfer_jax.core.friction
 ANGULAR_SPEED_FLOOR = 3e-2  # rad/s
-TWIST_FLOOR = 1.5  # cinfer_jax.objectives.TWIST_FLOOR
-_RIDGE = 1e-10  # cinfer_jax.wrench
-_SMALL_ANGLE_SQ = 1e-8  # cinfer_jax.geometry
+TWIST_FLOOR = 1.5  # cinfer_jax.fitting.objectives.TWIST_FLOOR
+_RIDGE = 1e-10  # cinfer_jax.core.jacobians
+_SMALL_ANGLE_SQ = 1e-8  # cinfer_jax.core.geometry
 
 # Raw parameters per model in the model's declaration order (the order constrain() runs
 # in): name -> (shape, unit, orthogonal_to).
@@ -140,7 +140,7 @@ def phi_pi_row(q: np.ndarray, ac: np.ndarray, u: np.ndarray) -> np.ndarray:
 
 
 def phi_pi_row_literal(q: np.ndarray, u: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """The same row as cinfer_jax.wrench forms it: ``(u^T d(A c)/dq) (1/2) G^T A^T``."""
+    """The same row as cinfer_jax.core.jacobians forms it: ``(u^T d(A c)/dq) (1/2) G^T A^T``."""
     return _q_row_to_pi(q, _row_dAc_dq(q, u, c))
 
 
@@ -167,7 +167,7 @@ def _q_row_to_pi(q: np.ndarray, row_q: np.ndarray) -> np.ndarray:
 
 
 def _soft_unit(x: np.ndarray, scale: float) -> np.ndarray:
-    """``x / sqrt(|x|^2 + scale^2)`` row-wise (cinfer_jax.geometry.soft_unit)."""
+    """``x / sqrt(|x|^2 + scale^2)`` row-wise (cinfer_jax.core.geometry.soft_unit)."""
     return x / np.sqrt(_dot(x, x) + scale * scale)[:, None]
 
 
@@ -251,7 +251,7 @@ def multiplier_lsq(phi_r, phi_pi, force_r, moment_r, moment_weight=1.0, split: b
     ``b = -[F_r; N_r]``: ``lam = (A^T A + rho I)^{-1} A^T b``,
     ``rho = 1e-10 (tr(A^T A)/k + 1e-12)``.  Returns ``|Phi_r^T lam + F_r|^2 +
     |Phi_pi^T lam + N_r|^2`` (N,).  ``moment_weight`` (per sample or scalar) multiplies
-    the moment rows of ``A`` and ``b`` (cinfer_jax.wrench.multiplier_lsq); ``split``
+    the moment rows of ``A`` and ``b`` (cinfer_jax.core.jacobians.multiplier_lsq); ``split``
     returns the unweighted force and moment parts separately."""
     c = np.broadcast_to(np.asarray(moment_weight, dtype=float), (phi_r.shape[0],))[:, None, None]
     a = np.concatenate([phi_r, c * phi_pi], axis=2)  # (N, k, 6) = A^T
@@ -269,13 +269,13 @@ def multiplier_lsq(phi_r, phi_pi, force_r, moment_r, moment_weight=1.0, split: b
     return (f2, n2) if split else f2 + n2
 
 
-# cinfer_jax.noise.MULTIPLES: scales are max(constant, multiple x the batch's noise estimate).
+# cinfer_jax.data.noise.MULTIPLES: scales are max(constant, multiple x the batch's noise estimate).
 MULTIPLES = {"length": 2.5, "angle": 2.5, "force": 4.0, "moment": 4.0, "rest": 6.0}
 
 
 def effective(batch: dict, length, force, angle, moment):
     """Per-sample ``(length, angle, force, moment, rest_linear, rest_angular)`` (N,) each
-    from ``batch["noise"]`` (N, 6) (cinfer_jax.objectives.effective_scales); constants
+    from ``batch["noise"]`` (N, 6) (cinfer_jax.fitting.objectives.effective_scales); constants
     when the batch has no noise column."""
     n = len(batch["position"])
     noise = np.asarray(batch.get("noise", np.zeros((n, 6))), dtype=float)
@@ -286,20 +286,20 @@ def effective(batch: dict, length, force, angle, moment):
 
 
 def rest_gate(x: np.ndarray, threshold: np.ndarray) -> np.ndarray:
-    """cinfer_jax.friction.rest_gate row-wise: ``x |x|^8 / (|x|^8 + c^8)``."""
+    """cinfer_jax.core.friction.rest_gate row-wise: ``x |x|^8 / (|x|^8 + c^8)``."""
     s2 = _dot(x, x) / threshold**2
     s8 = s2**4
     return x * (s8 / (s8 + 1.0))[:, None]
 
 
 # Dimensionless (unit-vector) equations, scaled by an angle instead of a length
-# (cinfer_jax.objectives.ObjectiveScales.angle, models' angular_rows).
+# (cinfer_jax.fitting.objectives.ObjectiveScales.angle, models' angular_rows).
 ANGULAR_ROWS = {"prismatic": (2, 3, 4)}
 ANGLE_SCALE = math.radians(1.0)
 
 
 def admissible_twist(phi_r, phi_pi, v, omega, rest_linear, rest_angular):
-    """cinfer_jax.objectives.admissible_twist row-wise: ``t - S C^T (C S C^T + rho I)^{-1} C t``
+    """cinfer_jax.fitting.objectives.admissible_twist row-wise: ``t - S C^T (C S C^T + rho I)^{-1} C t``
     with ``C = [Phi_r Phi_pi]`` (N, k, 6), ``S = diag(c_v^2 I, c_w^2 I)``,
     ``rho = 1e-10 (tr/k + tiny^0.5)``."""
     c = np.concatenate([phi_r, phi_pi], axis=2)
@@ -330,7 +330,7 @@ def sample_terms(model_name: str, alpha: dict, batch: dict, method: str, length:
     noise = np.asarray(batch.get("noise", np.zeros((n, 6))), dtype=float)
     fn = _MODEL_FNS[model_name]
     # Phi at the measured pose; the Jacobians and the friction rule (the wrench term's
-    # regressors) at the smoothed pose, as cinfer_jax.objectives.kinematic_rows.
+    # regressors) at the smoothed pose, as cinfer_jax.fitting.objectives.kinematic_rows.
     smooth = (batch.get("smooth_position", batch["position"]), batch.get("smooth_quat", batch["quat"]))
     phi = fn(alpha, batch["position"], batch["quat"], None, None, None, None, False)[0]
     _, phi_r, phi_pi, _, _ = fn(alpha, *smooth, None, None, None, None, False)
@@ -347,7 +347,7 @@ def sample_terms(model_name: str, alpha: dict, batch: dict, method: str, length:
         return kin_m2, kin, np.zeros_like(kin), np.zeros_like(kin), eff
     v = rest_gate(np.asarray(batch["velocity"], dtype=float), eff[4])
     omega = rest_gate(np.asarray(batch["angular_velocity"], dtype=float), eff[5])
-    # The twist rows (cinfer_jax.objectives.twist_rows): the gated twist's violation of
+    # The twist rows (cinfer_jax.fitting.objectives.twist_rows): the gated twist's violation of
     # Phi_r v + Phi_pi omega = 0 over its noise, each sample counting 1/m.
     rate = np.einsum("nkj,nj->nk", phi_r, v) + np.einsum("nkj,nj->nk", phi_pi, omega)
     s_v2 = noise[:, 4:5] ** 2 + (TWIST_FLOOR * LINEAR_SPEED_FLOOR) ** 2

@@ -1,7 +1,7 @@
 """Selectors side by side (issue 14): combined tallies, penalised kinematic, BIC
 (kinematic + wrench) and BIC (kinematic only), on experiment 2 (model selection,
-:func:`cinfer_jax.studies.selection_study`) and experiment 3 (the situated task,
-:func:`cinfer_jax.studies.situated_study`), at the paper's noise and at 10x noise, with
+:func:`cinfer_jax.studies.paper.selection_study`) and experiment 3 (the situated task,
+:func:`cinfer_jax.studies.paper.situated_study`), at the paper's noise and at 10x noise, with
 pose-only demonstrations (the same recordings with the wrench zeroed) included.
 
     PYTHONPATH=. python benchmarks/selector_study.py [--demonstrators 2] [--trials 1] [--situated 3]
@@ -16,7 +16,6 @@ half for the test; experiment 3 with ``--situated`` espresso demonstrations.  Wr
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import sys
 import time
@@ -25,8 +24,8 @@ from pathlib import Path
 import numpy as np
 
 import cinfer_jax as cj
-from cinfer_jax import studies
-from cinfer_jax.synthetic import SyntheticConfig
+from cinfer_jax.studies import paper as studies
+from cinfer_jax.synthetic.generator import SyntheticConfig
 
 COLUMNS = {"combined": "combined tallies", "penalized": "penalised kinematic",
            "bic": "BIC (kinematic + wrench)", "bic_kinematic": "BIC (kinematic only)"}
@@ -124,7 +123,7 @@ def main(argv=None):
     p.add_argument("--out", default="benchmarks/results/selector_study.json")
     p.add_argument("--figure", default="docs/selector_study.png", help="PNG (docs/ is where figures are tracked)")
     args = p.parse_args(argv)
-    from cinfer_jax import programs  # noqa: PLC0415
+    from cinfer_jax.jit import programs  # noqa: PLC0415
 
     programs.enable_persistent_cache("/tmp/cinfer-selector-study-cache")
     results = {"population": {"experiment2": f"{args.demonstrators} demonstrators x {args.trials} trials x 10 s per "

@@ -16,7 +16,10 @@ from pathlib import Path
 import jax
 
 import cinfer_jax as cj
-from cinfer_jax import fitting, programs, solvers, synthetic
+from cinfer_jax.fitting import api as fitting
+from cinfer_jax.jit import programs
+from cinfer_jax.fitting import solvers
+from cinfer_jax.synthetic import generator as synthetic
 
 
 def timed(fn, repeats):

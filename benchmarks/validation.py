@@ -43,11 +43,12 @@ from pathlib import Path
 import numpy as np
 
 import cinfer_jax as cj
-from cinfer_jax import composite, evaluation
-from cinfer_jax.fitting import fit_many
-from cinfer_jax.models import BUILTIN_MODELS, list_models
-from cinfer_jax.noise import estimate_noise
-from cinfer_jax.selection import SELECTORS, SelectionConfig, select_many
+from cinfer_jax.synthetic import composite
+from cinfer_jax.inference import evaluation
+from cinfer_jax.fitting.api import fit_many
+from cinfer_jax.models import PAPER_MODELS, list_models
+from cinfer_jax.data.noise import estimate_noise
+from cinfer_jax.inference.selection import SELECTORS, SelectionConfig, select_many
 
 PARTS = ("noise", "fits", "select", "windows", "composites", "long", "coverage")
 DEFAULT_ROOT = Path(__file__).resolve().parents[1].parent / "shared" / "validation"
@@ -124,9 +125,9 @@ def part_select(root, truth):
     out = {}
     for folder in ("select_3s", "noise10x_10s", "pauses_10s"):
         entries = [e for e in truth if e["file"].startswith(folder + "/")]
-        out[folder] = _select_folder(root, entries, list(BUILTIN_MODELS), config)
+        out[folder] = _select_folder(root, entries, list(PAPER_MODELS), config)
         log(f"select: {folder}: {out[folder]['accuracy']}")
-    entries = [e for e in truth if e["file"].startswith("fit_10s/") and e["model"] not in BUILTIN_MODELS]
+    entries = [e for e in truth if e["file"].startswith("fit_10s/") and e["model"] not in PAPER_MODELS]
     out["extra_among_all"] = _select_folder(root, entries, list(list_models()), config)
     log(f"select: ball_joint/screw/cylindrical among all: {out['extra_among_all']['accuracy']}")
     return out
@@ -203,7 +204,7 @@ COVERAGE_PER_LENGTH = 6  # evenly spread, disjoint windows per recording and len
 def part_coverage(root, truth):
     """How often the nominal 95 % region of each geometry item covers the truth, per item
     and window length, on ``fit_10s/`` (every model, both contact-force kinds)."""
-    from cinfer_jax import uncertainty  # noqa: PLC0415
+    from cinfer_jax.fitting import uncertainty  # noqa: PLC0415
 
     rows = []
     for e in truth:

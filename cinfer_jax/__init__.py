@@ -17,6 +17,19 @@ eight programs, against the kernel's limit of 65,530 per process), run times wit
 10 %, results equal within solver tolerance.  Set the flag yourself to choose otherwise.
 
 Quaternions are scalar-first ``(w, x, y, z)``, world-from-body, everywhere.
+
+**Layers**, each importing only from those below it (an ``import-linter`` contract in
+``pyproject.toml``, run by ``tests/test_architecture.py``)::
+
+    cli                                  the ``cinfer`` command
+    plotting | testing | studies         figures, check_model, the paper's experiments
+    inference                            metrics, selection, segmentation (Section VII)
+    fitting                              objectives, solvers, IRLS, uncertainty (V-VI)
+    synthetic                            the project's generator
+    models                               the registry, one file per constraint (III)
+    data                                 recordings, readers, velocities, noise
+    jit                                  compiled programs and their cache
+    core                                 geometry, linear algebra, friction, Jacobians
 """
 
 import os
@@ -28,18 +41,19 @@ import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
-from cinfer_jax.data import Demonstration, DemonstrationError  # noqa: E402
-from cinfer_jax.fitting import FitConfig, FitError, FitResult, fit  # noqa: E402
-from cinfer_jax.io import load_csv, save_csv  # noqa: E402
-from cinfer_jax.bags import list_topics, load_bag  # noqa: E402
+from cinfer_jax.core import friction  # noqa: E402  (model files name their friction law: cj.friction.point_contact)
+from cinfer_jax.data.demonstration import Demonstration, DemonstrationError  # noqa: E402
+from cinfer_jax.fitting.api import FitConfig, FitError, FitResult, fit  # noqa: E402
+from cinfer_jax.data.io import load_csv, save_csv  # noqa: E402
+from cinfer_jax.data.bags import list_topics, load_bag  # noqa: E402
 from cinfer_jax.models import (  # noqa: E402
     ConstraintModel, Param, UnknownModelError, get_model, list_models, register_model)
-from cinfer_jax.segmentation import Inference, InferenceConfig, infer  # noqa: E402
-from cinfer_jax.selection import Selection, SelectionConfig, select  # noqa: E402
+from cinfer_jax.inference.segmentation import Inference, InferenceConfig, infer  # noqa: E402
+from cinfer_jax.inference.selection import Selection, SelectionConfig, select  # noqa: E402
 
-__version__ = "0.1.0"
+from cinfer_jax._version import __version__  # noqa: E402
 
-__all__ = ["Demonstration", "DemonstrationError", "FitConfig", "FitError", "FitResult", "fit", "load_csv", "load_bag", "list_topics",
+__all__ = ["friction", "Demonstration", "DemonstrationError", "FitConfig", "FitError", "FitResult", "fit", "load_csv", "load_bag", "list_topics",
            "save_csv", "ConstraintModel", "Param", "UnknownModelError", "get_model", "list_models",
            "register_model", "Inference", "InferenceConfig", "infer", "Selection", "SelectionConfig", "select",
            "__version__"]

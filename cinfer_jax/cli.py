@@ -27,8 +27,6 @@ with ``--wrench-frame auto`` / ``--quat-order auto``.
 from __future__ import annotations
 
 import argparse
-import importlib
-import importlib.util
 import json
 import os
 import sys
@@ -38,6 +36,27 @@ from pathlib import Path
 
 import numpy as np
 
+import cinfer_jax as cj
+from cinfer_jax import __version__, save_csv
+from cinfer_jax.core import progress
+from cinfer_jax.data import bags, noise, sensor, streams
+from cinfer_jax.data.demonstration import GAP_FACTOR, gap_spans
+from cinfer_jax.data.io import save_streams_csv
+from cinfer_jax.fitting.objectives import METHODS  # the names of objectives.Method, checked once there
+from cinfer_jax.inference.evaluation import summarize_errors
+from cinfer_jax.fitting.api import FitConfig
+from cinfer_jax.inference.segmentation import SEGMENTATIONS, InferenceConfig
+from cinfer_jax.inference.selection import SELECTORS, UNEXPLAINED_CAUSES
+from cinfer_jax.jit import programs
+from cinfer_jax.models import default_candidates, get_model, list_models
+from cinfer_jax.models import import_models as models_import
+from cinfer_jax.plotting import plot_fit, plot_inference
+from cinfer_jax.studies.paper import espresso_inference
+from cinfer_jax.synthetic import composite
+from cinfer_jax.synthetic import generator as synthetic
+
+# The defaults of fit and infer live in their dataclasses; the CLI's options read them.
+_FIT, _INFER = FitConfig(), InferenceConfig()
 WRENCH_FRAMES = ("world", "body")
 QUAT_ORDERS = ("wxyz", "xyzw")
 AUTO = "auto"  # --wrench-frame auto / --quat-order auto: the reading that explains the recording
@@ -46,12 +65,6 @@ UNITS = ("m", "mm")
 CLOCKS = ("header", "receive")
 GENERATE_FORMATS = ("csv", "ros1", "ros2-mcap", "ros2-sqlite3", "mcap")
 POSE_TYPES = ("PoseStamped", "TransformStamped", "tf")
-
-
-from cinfer_jax import progress  # noqa: E402
-from cinfer_jax.objectives import METHODS  # noqa: E402  (the names of objectives.Method, checked once there)
-from cinfer_jax.models import BUILTIN_MODELS  # noqa: E402
-from cinfer_jax.selection import DEFAULT_SELECTOR, SELECTORS  # noqa: E402
 
 
 class CliError(Exception):
@@ -78,44 +91,24 @@ def _warn_line(message, category, filename, lineno, file=None, line=None):  # wa
 def setup_compilation_cache() -> None:
     """Persistent program caches (on by default; CINFER_CACHE_DIR=off disables them):
     XLA executables and traced programs under ``~/.cache/cinfer_jax`` (see
-    :mod:`cinfer_jax.programs`)."""
-    from cinfer_jax import programs  # noqa: PLC0415
+    :mod:`cinfer_jax.jit.programs`)."""
 
     if programs.default_cache_root() is not None and programs.enable_persistent_cache() is None:
         _log(f"warning: cannot use the program cache at {programs.default_cache_root()}")
 
 
 def import_models(spec: str) -> None:
-    """Import user models: a Python file (``my_models.py``) or an importable module name
-    (``mypkg.models``); registering happens on import (``@cj.register_model``)."""
-    path = Path(spec)
+    """``--models-from``: :func:`cinfer_jax.models.import_models`, any failure one line."""
     try:
-        if spec.endswith(".py") or path.is_file():
-            if not path.is_file():
-                raise CliError(f"--models-from {spec}: no such file")
-            name = f"cinfer_user_models_{path.stem}"
-            loaded = sys.modules.get(name)
-            if loaded is not None and Path(getattr(loaded, "__file__", "")).resolve() == path.resolve():
-                return  # imported already in this process (its models are registered)
-            module_spec = importlib.util.spec_from_file_location(name, path)
-            module = importlib.util.module_from_spec(module_spec)
-            sys.modules[name] = module
-            try:
-                module_spec.loader.exec_module(module)
-            except BaseException:
-                sys.modules.pop(name, None)
-                raise
-        else:
-            importlib.import_module(spec)
-    except CliError:
-        raise
+        models_import([spec])
+    except FileNotFoundError:
+        raise CliError(f"--models-from {spec}: no such file") from None
     except Exception as exc:  # noqa: BLE001  (user code: any failure is one line)
         raise CliError(f"--models-from {spec}: cannot import ({type(exc).__name__}: {' '.join(str(exc).split())})") from None
 
 
 def _model_name(name: str) -> str:
     """Validate the name up front (before reading files); UnknownModelError is one line."""
-    from cinfer_jax.models import get_model  # noqa: PLC0415
 
     return get_model(name).name
 
@@ -123,7 +116,6 @@ def _model_name(name: str) -> str:
 def _models_arg(text):
     if text is None:
         return None
-    from cinfer_jax.models import get_model  # noqa: PLC0415
 
     names = tuple(get_model(m.strip()).name for m in text.split(",") if m.strip())
     if not names:
@@ -140,7 +132,6 @@ _CSV_ONLY = ("quat_order", "wrench_csv")
 def _compensate(args, demo, info):
     """Apply --sensor-pose / --bias / --tool-mass / --tool-com (the wrench as loaded is
     read back in body axes: the sensor's own with --wrench-frame body)."""
-    from cinfer_jax import sensor  # noqa: PLC0415
 
     pose, bias = getattr(args, "sensor_pose", None), getattr(args, "bias", "none")
     mass, com = getattr(args, "tool_mass", None), getattr(args, "tool_com", None)
@@ -167,9 +158,6 @@ def _compensate(args, demo, info):
 
 def load_recording(args):
     """``(demo, info)`` from the input options; ``info`` goes into the JSON output."""
-    import cinfer_jax as cj  # noqa: PLC0415
-    from cinfer_jax import bags  # noqa: PLC0415
-    from cinfer_jax.data import gap_spans  # noqa: PLC0415
 
     path = Path(args.demo)
     if not path.exists():
@@ -198,8 +186,6 @@ def load_recording(args):
         info = {"path": str(path), "format": "csv"} | ({"wrench_csv": str(args.wrench_csv)} if args.wrench_csv else {})
     demo, info = _compensate(args, demo, info)
     if getattr(args, "noise", None):
-        from cinfer_jax import noise  # noqa: PLC0415
-
         try:
             noise.set_noise(demo, **noise.parse_noise(args.noise))
         except ValueError as exc:
@@ -218,8 +204,6 @@ def _stated(value):
 
 
 def _is_bag(args) -> bool:
-    from cinfer_jax import bags  # noqa: PLC0415
-
     return bags.is_bag(Path(args.demo)) and not args.wrench_csv
 
 
@@ -295,8 +279,6 @@ def _answer(args, run, explained, poor_of):
 
 
 def _unexplained_lines(message: str, readings: dict | None) -> list:
-    from cinfer_jax.selection import UNEXPLAINED_CAUSES  # noqa: PLC0415
-
     if readings and readings.get("explains"):
         return [message, f"read with {readings['explains']} the recording is explained: rerun with "
                          f"{readings['explains']} (or 'auto')"]
@@ -308,16 +290,16 @@ def _unexplained_lines(message: str, readings: dict | None) -> list:
 # --- commands ------------------------------------------------------------------------------
 
 def cmd_fit(args) -> int:
-    import cinfer_jax as cj  # noqa: PLC0415
-
     model = _model_name(args.model)
     t0 = time.perf_counter()
+    demo_of = {}  # id(result) -> the reading it was fitted to (the figure draws that one)
 
     def run(demo):
         progress.step(f"fitting {model} ({args.method}) to {len(demo)} samples")
         fitted = cj.fit(demo, model, args.method, restarts=args.restarts, irls_iterations=args.irls_iterations,
                         seed=args.seed)
         progress.done()
+        demo_of[id(fitted)] = demo
         return fitted
 
     result, info, readings = _answer(args, run, lambda r: not r.poor, lambda r: r.quality["poor_fraction"])
@@ -335,15 +317,11 @@ def cmd_fit(args) -> int:
                       "quality": out["quality"], "uncertainty": out["uncertainty"], "recording": info}
                      | ({"readings": readings} if readings else {})))
     if args.figure:
-        from cinfer_jax.plotting import plot_fit  # noqa: PLC0415
-
-        _log(f"figure: {plot_fit(demo, result, args.figure)}")
+        _log(f"figure: {plot_fit(demo_of[id(result)], result, args.figure)}")
     return 0
 
 
 def cmd_select(args) -> int:
-    import cinfer_jax as cj  # noqa: PLC0415
-
     models = _models_arg(args.models)
     sel, info, readings = _answer(args, lambda demo: cj.select(demo, models, selector=args.selector),
                                   lambda s: s.explained, lambda s: s.fits[s.model].quality["poor_fraction"])
@@ -363,10 +341,7 @@ def cmd_select(args) -> int:
 
 
 def cmd_infer(args) -> int:
-    import cinfer_jax as cj  # noqa: PLC0415
-
     models = _models_arg(args.models)
-    from cinfer_jax.segmentation import InferenceConfig  # noqa: PLC0415
 
     demos = {}
 
@@ -378,8 +353,6 @@ def cmd_infer(args) -> int:
 
     inference, info, readings = _answer(args, run, lambda i: i.explained, lambda i: i.unexplained_fraction)
     if args.figure:
-        from cinfer_jax.plotting import plot_inference  # noqa: PLC0415
-
         _log(f"figure: {plot_inference(demos[id(inference)], inference, args.figure)}")
     out = inference.to_dict() | {"recording": info} | ({"readings": readings} if readings else {})
     print(json.dumps(out))
@@ -392,8 +365,6 @@ def cmd_infer(args) -> int:
 
 
 def cmd_topics(args) -> int:
-    from cinfer_jax import bags  # noqa: PLC0415
-
     path = Path(args.bag)
     if not path.exists():
         raise CliError(f"{path}: no such file or directory")
@@ -407,9 +378,6 @@ def cmd_topics(args) -> int:
 
 
 def cmd_generate(args) -> int:
-    from cinfer_jax import bags, composite, save_csv, streams, synthetic  # noqa: PLC0415
-    from cinfer_jax.io import save_streams_csv  # noqa: PLC0415
-
     out = Path(args.out)
     fmt = args.format or {".csv": "csv", ".bag": "ros1", ".mcap": "mcap"}.get(out.suffix)
     if fmt is None:
@@ -449,8 +417,6 @@ def cmd_generate(args) -> int:
 
 
 def cmd_models(args) -> int:
-    from cinfer_jax.models import get_model, list_models  # noqa: PLC0415
-
     rows = []
     for name in list_models():
         m = get_model(name)
@@ -462,8 +428,6 @@ def cmd_models(args) -> int:
 
 def cmd_recovery(args) -> int:
     """Generate a synthetic demonstration of every model, fit it both ways, print a table."""
-    import cinfer_jax as cj  # noqa: PLC0415
-    from cinfer_jax import synthetic  # noqa: PLC0415
 
     print(f"{'model':<18} {'method':<10} {'angle err (deg)':>15} {'offset err (mm)':>16} {'time (s)':>9}")
     for i, name in enumerate(cj.list_models()):
@@ -477,23 +441,13 @@ def cmd_recovery(args) -> int:
     return 0
 
 
-def _espresso_config():
-    from cinfer_jax import composite, segmentation, selection  # noqa: PLC0415
-
-    return segmentation.InferenceConfig(selection=selection.SelectionConfig(
-        models=composite.ESPRESSO_MODELS, methods=composite.ESPRESSO_METHODS))
-
-
 def cmd_demo(args) -> int:
     """The main job on a built-in default: a synthetic espresso task, inferred end to end."""
-    import cinfer_jax as cj  # noqa: PLC0415
-    from cinfer_jax import composite  # noqa: PLC0415
-    from cinfer_jax.plotting import plot_inference  # noqa: PLC0415
 
     t0 = time.perf_counter()
     demo, spans = composite.espresso_task(seed=args.seed)
     _log(f"generated a synthetic espresso task: {len(demo)} samples, {demo.duration:.1f} s")
-    inference = cj.infer(demo, config=_espresso_config())
+    inference = cj.infer(demo, config=espresso_inference())
     elapsed = time.perf_counter() - t0
     print("ground truth:")
     for s in spans:
@@ -518,7 +472,6 @@ def cmd_demo(args) -> int:
 
 def geometry_errors(truth: dict, fitted: dict) -> tuple[float, float]:
     """(worst direction error in degrees, worst point/offset error in metres), sign-agnostic."""
-    from cinfer_jax.evaluation import summarize_errors  # noqa: PLC0415
 
     errs = summarize_errors(truth, fitted)
     return errs["angle_deg"], errs["distance_m"]
@@ -572,8 +525,6 @@ def _common(parser: argparse.ArgumentParser, top: bool) -> None:
 
 
 def _input_options(p: argparse.ArgumentParser) -> None:
-    from cinfer_jax.data import GAP_FACTOR  # noqa: PLC0415
-
     p.add_argument("demo", metavar="RECORDING",
                    help="a CSV file (t,px,py,pz,qw,qx,qy,qz,fx,fy,fz,mx,my,mz), a pose CSV (t,px,py,pz,qw,qx,qy,qz) "
                         "with --wrench-csv, a ROS 1 .bag, a ROS 2 bag directory (sqlite3 or MCAP) or an .mcap file")
@@ -586,7 +537,7 @@ def _input_options(p: argparse.ArgumentParser) -> None:
                    help="per-axis noise standard deviations from the data sheets (force N, moment N m, position m, "
                         "orientation rad), used as given; default: estimated (poses: fourth differences; wrench: "
                         "what the fitted constraint leaves unexplained)")
-    s = p.add_argument_group("wrench sensor compensation (cinfer_jax.sensor)")
+    s = p.add_argument_group("wrench sensor compensation (cinfer_jax.data.sensor)")
     s.add_argument("--sensor-pose", metavar="x,y,z,qw,qx,qy,qz", default=None,
                    help="the F/T sensor's origin and axes in the body frame; the wrench (sensor axes, about the "
                         "sensor origin: use --wrench-frame body) is moved to the body origin, N = N_s + p x F")
@@ -629,9 +580,6 @@ def _input_options(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from cinfer_jax import __version__  # noqa: PLC0415
-    from cinfer_jax.models import list_models  # noqa: PLC0415
-
     models = list_models()
     parser = _Parser(prog="cinfer", description="Infer geometric constraints from pose and wrench recordings. "
                      "stdout carries only results (JSON); logs and warnings go to stderr.")
@@ -644,11 +592,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("fit", parents=[common], help="fit one constraint model to a recording")
     _input_options(p)
     p.add_argument("--model", required=True, metavar="NAME", help=f"the model: {', '.join(models)}")
-    p.add_argument("--method", choices=METHODS, default="wrench",
-                   help="wrench (kinematic + wrench, the paper's method; default) or kinematic")
-    p.add_argument("--restarts", type=_positive_int, default=8, metavar="N", help="random restarts (default 8)")
-    p.add_argument("--irls-iterations", type=_positive_int, default=10, metavar="N",
-                   help="robust reweighting iterations (default 10)")
+    p.add_argument("--method", choices=METHODS, default=_FIT.method.value,
+                   help="wrench (kinematic + wrench, the paper's method) or kinematic (default %(default)s)")
+    p.add_argument("--restarts", type=_positive_int, default=_FIT.restarts, metavar="N",
+                   help="random restarts (default %(default)s)")
+    p.add_argument("--irls-iterations", type=_positive_int, default=_FIT.irls_iterations, metavar="N",
+                   help="robust reweighting iterations (default %(default)s)")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the restarts (default 0)")
     p.add_argument("--figure", default=None, metavar="FIG.png",
                    help="write a figure of the fit here (trajectory, constraint, 95%% error cones of its directions)")
@@ -660,8 +609,8 @@ def build_parser() -> argparse.ArgumentParser:
         _input_options(p)
         p.add_argument("--models", default=None, metavar="A,B,...",
                        help=f"comma-separated candidate models, of: {', '.join(models)} (default: "
-                            f"{', '.join(BUILTIN_MODELS)})")
-        p.add_argument("--selector", default=DEFAULT_SELECTOR, choices=SELECTORS,
+                            f"{', '.join(default_candidates())})")
+        p.add_argument("--selector", default=_INFER.selector, choices=SELECTORS,
                        help="bic (robust BIC on kinematic + wrench residuals, default; bic_kinematic for a "
                             "pose-only recording), bic_kinematic (poses only), combined (the paper's kinematic + "
                             "wrench tallies), kinematic or penalized")
@@ -670,9 +619,9 @@ def build_parser() -> argparse.ArgumentParser:
                             f"otherwise the JSON's model is null and the exit status {EXIT_UNEXPLAINED})")
         if name != "select":
             p.add_argument("--figure", default=None, metavar="FIG.png", help="write a figure of the inference here")
-            p.add_argument("--segmentation", default="force", choices=("force", "changepoint"),
-                           help="force (default: cut only where the force drops, the paper's) or changepoint "
-                                "(force runs also cut where the constraint changes)")
+            p.add_argument("--segmentation", default=_INFER.segmentation, choices=SEGMENTATIONS,
+                           help="force (cut only where the force drops, the paper's) or changepoint "
+                                "(force runs also cut where the constraint changes); default %(default)s")
         p.set_defaults(func=func)
 
     p = sub.add_parser("topics", parents=[common], help="list the pose and wrench topics of a bag or MCAP file (JSON)")
@@ -715,7 +664,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, metavar="S", help="random seed (default 0)")
     p.add_argument("--duration", type=_positive_float, default=10.0, metavar="SECONDS",
                    help="length of each recording (default 10)")
-    p.add_argument("--restarts", type=_positive_int, default=8, metavar="N", help="random restarts (default 8)")
+    p.add_argument("--restarts", type=_positive_int, default=_FIT.restarts, metavar="N",
+                   help="random restarts (default %(default)s)")
     p.set_defaults(func=cmd_recovery)
 
     p = sub.add_parser("models", parents=[common], help="list the registered models (JSON)")
@@ -735,8 +685,6 @@ def _prescan_models_from(argv: list[str]) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from cinfer_jax import progress  # noqa: PLC0415
-
     argv = list(sys.argv[1:] if argv is None else argv)
     old_showwarning = warnings.showwarning
     warnings.showwarning = _warn_line

@@ -9,12 +9,15 @@ from pathlib import Path
 
 import numpy as np
 
+from cinfer_jax.models.base import get_model
+from cinfer_jax.data.demonstration import find_gaps
+from cinfer_jax.fitting import uncertainty as unc
+
 
 def draw_constraint(ax, model: str, geometry: dict, points: np.ndarray, color) -> None:
     """Draw one fitted constraint near the samples ``points`` (n, 3) it explains, entry by
     entry as the model types them (planes as patches, lines and axes as segments, circles,
     points as markers; body-frame entries are not drawn)."""
-    from cinfer_jax.models.base import get_model  # noqa: PLC0415
 
     centre = points.mean(axis=0)
     extent = max(float(np.ptp(points, axis=0).max()), 0.05)
@@ -43,7 +46,6 @@ def display_time(time, gap_samples: float = 5.0) -> tuple[np.ndarray, list[tuple
     """Time for a figure's axis with every gap of the recording shown ``gap_samples``
     sample periods wide (a 1000 s pause would otherwise squeeze the data to a sliver),
     and ``(display position, real length in s)`` of each gap, to mark it."""
-    from cinfer_jax.data import find_gaps  # noqa: PLC0415
 
     time = np.asarray(time, dtype=float)
     gaps = find_gaps(time)
@@ -61,7 +63,6 @@ def plot_inference(demo, inference, path, title: str = "") -> Path:
 
     Gaps in the recording are drawn collapsed on the time axis and marked with their
     length; the trajectory is not joined across them."""
-    from cinfer_jax.data import find_gaps  # noqa: PLC0415
 
     plt = _pyplot()
 
@@ -114,7 +115,7 @@ METHOD_STYLE = {"wrench": ("tab:green", "kinematic + wrench"), "kinematic": ("ta
 def plot_fit_vs_samples(summary, models, path, title: str = "", rate: float = 120.0) -> Path:
     """Paper Figs. 6/8: mean fit error (mm) versus contiguous samples, +-1 std shaded.
 
-    ``summary``: rows of :func:`cinfer_jax.sweep.summarize`.  One panel per model; a log
+    ``summary``: rows of :func:`cinfer_jax.studies.sweep.summarize`.  One panel per model; a log
     error axis, because errors span from the noise floor (~0.3 mm) to decimetres (the
     lower edge of the band is clipped at the axis floor).
     """
@@ -177,32 +178,12 @@ def plot_confusions(panels, path, title: str = "") -> Path:
     return path
 
 
-def _cone(ax, apex, direction, half_angle_rad, length, color):
-    """A wireframe cone about ``direction`` (both ways: a line's direction has no sign)."""
-    from cinfer_jax.models.geometry_types import _basis  # noqa: PLC0415
-
-    d = np.asarray(direction, float) / max(np.linalg.norm(direction), 1e-300)
-    a, b = _basis(d)
-    th = np.linspace(0, 2 * np.pi, 40)
-    radius = length * np.tan(min(half_angle_rad, np.radians(80.0)))
-    for sign in (1.0, -1.0):
-        tip = apex + sign * length * d
-        rim = tip + radius * (np.cos(th)[:, None] * a + np.sin(th)[:, None] * b)
-        ax.plot(*rim.T, color=color, lw=1.0)
-        for j in range(0, 40, 5):
-            ax.plot(*np.stack([apex, rim[j]]).T, color=color, lw=0.6, alpha=0.7)
-        ax.plot(*np.stack([apex, tip]).T, color=color, lw=2.0)
-
-
 def plot_fit(demo, result, path, title: str = "", min_cone_deg: float = 3.0) -> Path:
-    """Save a figure of one :class:`~cinfer_jax.fitting.FitResult`: the trajectory, the
+    """Save a figure of one :class:`~cinfer_jax.fitting.api.FitResult`: the trajectory, the
     fitted constraint, and for each world direction (normal, axis, direction) its 95 %
     error cone (half-angle ``sqrt(chi2_2(0.95)) sigma``, ``sigma`` the per-axis standard
     error ``sqrt(trace / 2)`` of the tangent covariance), with the standard errors
     listed.  Cones narrower than ``min_cone_deg`` are drawn widened to it, and say so."""
-    from cinfer_jax import uncertainty as unc  # noqa: PLC0415
-    from cinfer_jax.models.base import get_model  # noqa: PLC0415
-    from cinfer_jax.models.geometry_types import Direction  # noqa: PLC0415
 
     plt = _pyplot()
     model = get_model(result.model)
@@ -220,12 +201,9 @@ def plot_fit(demo, result, path, title: str = "", min_cone_deg: float = 3.0) -> 
         name = unc.key_name(key, kind)
         flag = "  (unidentified)" if key in result.uncertainty.get("unidentified", []) else ""
         lines.append(f"{name}: {se:.3g}{flag}")
-        if isinstance(kind, Direction) and kind.frame == "world":
-            half = float(np.sqrt(unc.CHI2_95[2]) * se / np.sqrt(2.0))
-            shown = max(half, min_cone_deg)
-            apex = np.asarray(result.geometry[kind.through], float) if kind.through else centre
-            _cone(ax, apex, result.geometry[key], np.radians(shown), 0.5 * extent, "tab:red")
-            lines.append(f"   95% cone {half:.3g} deg" + (f" (drawn at {shown:g} deg)" if shown > half else ""))
+        caption = kind.draw_uncertainty(ax, key, result.geometry, se, centre, extent, "tab:red", min_cone_deg)
+        if caption:
+            lines.append(caption)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_zlabel("z (m)")
@@ -284,7 +262,7 @@ def _as_float(x) -> float:
 
 def plot_uncertainty_vs_samples(summary, models, path, title: str = "", method: str = "wrench") -> Path:
     """Predicted vs actual error against the sample count (the sweep's
-    :func:`cinfer_jax.sweep.summarize` rows with ``pred_*`` / ``actual_*``): per model a
+    :func:`cinfer_jax.studies.sweep.summarize` rows with ``pred_*`` / ``actual_*``): per model a
     panel, per item the RMS predicted standard error (dashed) and the RMS actual error
     (solid, where the truth is known); for a calibrated fit the pairs coincide."""
     plt = _pyplot()

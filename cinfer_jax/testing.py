@@ -8,7 +8,7 @@ own model, in one line::
 :func:`check_model` checks, in order:
 
 1. the record: ``phi`` returns a vector, ``dof`` is ``6 - k`` (or declared within
-   ``0..6``), a :class:`~cinfer_jax.friction.Friction` that synthesises;
+   ``0..6``), a :class:`~cinfer_jax.core.friction.Friction` that synthesises;
 2. angular rows: scaling the world by 2 about the origin doubles every length row and
    leaves every angular row (:func:`cinfer_jax.models.base.row_scaling`); no row mixes the
    two, and the model's ``angular_rows`` are exactly the rows that stay;
@@ -39,10 +39,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cinfer_jax import geometry as g
-from cinfer_jax.friction import Friction
+from cinfer_jax.core import geometry as g
+from cinfer_jax.core.friction import Friction
 from cinfer_jax.models.base import ConstraintModel, get_model, row_scaling
-from cinfer_jax.wrench import constraint_jacobians, multiplier_lsq
+from cinfer_jax.core.jacobians import constraint_jacobians, multiplier_lsq
+from cinfer_jax.synthetic import generator as synthetic
+from cinfer_jax.fitting.api import fit
+from cinfer_jax.inference import evaluation
 
 TOLERANCE_KEYS = {"deg": "angle_deg", "m": "distance_m", "ratio": "relative"}
 
@@ -75,7 +78,6 @@ def check_angular_rows(model: ConstraintModel) -> None:
 
 def _clean(model, seed, friction, duration=1.5):
     """A noise-free synthetic demonstration (with or without friction)."""
-    from cinfer_jax import synthetic  # noqa: PLC0415
 
     noise = synthetic.NoiseConfig(0.0, 0.0, 0.0, 0.0)
     extra = {} if friction else {"friction": 0.0, "spin_friction": 0.0}
@@ -171,15 +173,13 @@ def check_recovery(model: ConstraintModel, seed: int = 0, methods=("wrench", "ki
                    relative: float = 0.05, duration: float = 10.0) -> dict:
     """Fit a noisy synthetic demonstration by each method; every geometry entry within
     its type's tolerance.  Returns ``{method: {key: error}}``."""
-    import cinfer_jax as cj  # noqa: PLC0415
-    from cinfer_jax import evaluation, synthetic  # noqa: PLC0415
 
     limits = {"angle_deg": angle_deg, "distance_m": distance_m, "relative": relative}
     demo, truth = synthetic.generate(model, seed=seed, config=synthetic.SyntheticConfig(duration=duration))
     units = evaluation.error_units(model)
     out = {}
     for method in methods:
-        result = cj.fit(demo, model, method, restarts=restarts, irls_iterations=irls_iterations)
+        result = fit(demo, model, method, restarts=restarts, irls_iterations=irls_iterations)
         errors = evaluation.geometry_errors(truth.geometry, result.geometry, model)
         for key, err in errors.items():
             limit = limits.get(TOLERANCE_KEYS.get(units[key], ""), distance_m)

@@ -1,4 +1,4 @@
-"""Calibration of the fit uncertainty (:mod:`cinfer_jax.uncertainty`): over many synthetic
+"""Calibration of the fit uncertainty (:mod:`cinfer_jax.fitting.uncertainty`): over many synthetic
 fits across models and sample counts, how often the nominal 95 % confidence region of
 each geometry item covers the truth (target 95 %; accepted 85-99 %).
 
@@ -19,7 +19,10 @@ from collections import defaultdict
 
 import numpy as np
 
-from cinfer_jax import evaluation, fitting, synthetic, uncertainty
+from cinfer_jax.inference import evaluation
+from cinfer_jax.fitting import api as fitting
+from cinfer_jax.synthetic import generator as synthetic
+from cinfer_jax.fitting import uncertainty
 from cinfer_jax.models.base import get_model
 
 DEFAULT_MODELS = ("planar", "point_on_plane", "prismatic", "point_on_line", "axial_relaxed", "ball_joint",
@@ -48,7 +51,7 @@ def run(models, durations, seeds, method="wrench", noise_scale=1.0, pad_to=None,
             cov_s = uncertainty.covers(model, truth.geometry, res.geometry, res.covariance["geometry"])
             cov_c = uncertainty.covers(model, truth.geometry, res.geometry, res.covariance["classical"])
             for key, kind in model.geometry_types.items():
-                unit = uncertainty._unit_of(kind)
+                unit = kind.report_unit
                 actual = errors[key] * (1e3 if unit == "mm" else 1.0)
                 if kind.unit == "ratio":  # pitch: the evaluation error is relative; use the absolute one
                     actual = abs(float(res.geometry[key]) - float(truth.geometry[key]))

@@ -15,10 +15,11 @@ from omegaconf import DictConfig
 
 import cinfer_jax as cj
 import schema
-from cinfer_jax import studies, synthetic
+from cinfer_jax.studies import paper as studies
+from cinfer_jax.synthetic import generator as synthetic
 from cinfer_jax.cli import setup_compilation_cache
-from cinfer_jax.selection import SelectionConfig
-from cinfer_jax.sweep import Recording, independent_reference
+from cinfer_jax.inference.selection import SelectionConfig
+from cinfer_jax.studies.sweep import Recording, independent_reference
 
 log = logging.getLogger("cinfer_jax.experiments")
 

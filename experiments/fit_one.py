@@ -19,7 +19,8 @@ import cinfer_jax as cj
 import common
 from launch import launch
 import schema
-from cinfer_jax import evaluation, synthetic
+from cinfer_jax.inference import evaluation
+from cinfer_jax.synthetic import generator as synthetic
 
 
 def run(cfg: DictConfig, out_dir: Path) -> dict:

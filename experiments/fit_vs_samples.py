@@ -25,8 +25,8 @@ import common
 from launch import launch
 import schema
 from cinfer_jax import plotting
-from cinfer_jax import programs
-from cinfer_jax.sweep import SweepConfig, fit_vs_samples, summarize
+from cinfer_jax.jit import programs
+from cinfer_jax.studies.sweep import SweepConfig, fit_vs_samples, summarize
 
 def dof_groups(models) -> tuple[tuple[str, ...], tuple[str, ...]]:
     """(high-DOF, low-DOF) models, by the models' own DOF (3 or more: high; cf. paper Figs. 6, 8)."""
@@ -69,7 +69,7 @@ def run(cfg: DictConfig, out_dir: Path) -> dict:
         recordings = common.sweep_recordings(cfg, model)
         common.progress(f"{model}: {len(recordings)} recordings, N in {list(counts)}, methods {list(methods)}")
         rows += fit_vs_samples(model, recordings, sweep, common.progress)
-        programs.clear()  # bounded memory across models (see cinfer_jax.programs)
+        programs.clear()  # bounded memory across models (see cinfer_jax.jit.programs)
     summary = summarize(rows)
     common.write_csv(rows, out_dir / "fit_vs_samples.csv")
     common.write_csv(summary, out_dir / "summary.csv")

@@ -8,7 +8,7 @@ Segments of 3.33 s from demonstrations of every model, every candidate fitted
 kinematically (as in the paper), then selected by kinematic tallies, by the penalised
 kinematic likelihood (beta, gamma grid-searched on a training split of 10 segments per
 model), by combined kinematic + wrench tallies and by the robust BIC on kinematic + wrench
-and on kinematic residuals (:mod:`cinfer_jax.selection`).  Writes ``results.json`` (accuracies,
+and on kinematic residuals (:mod:`cinfer_jax.inference.selection`).  Writes ``results.json`` (accuracies,
 beta, gamma, confusion matrices on the test split), ``choices.csv`` and
 ``model_selection.png`` in the Hydra output directory.
 """
@@ -24,7 +24,8 @@ from omegaconf import DictConfig
 import common
 from launch import launch
 import schema
-from cinfer_jax import plotting, studies
+from cinfer_jax import plotting
+from cinfer_jax.studies import paper as studies
 
 TITLES = {"kinematic": "kinematic", "penalized": "penalised kinematic", "combined": "kinematic + wrench",
           "bic": "BIC (kinematic + wrench)", "bic_kinematic": "BIC (kinematic only)"}

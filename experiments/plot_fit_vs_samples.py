@@ -11,7 +11,7 @@ import argparse
 from pathlib import Path
 
 import common
-from cinfer_jax.sweep import summarize
+from cinfer_jax.studies.sweep import summarize
 from fit_vs_samples import figures
 
 

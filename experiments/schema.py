@@ -38,11 +38,12 @@ from hydra.core.config_store import ConfigStore
 from hydra.utils import get_class
 from omegaconf import MISSING, DictConfig, ListConfig, OmegaConf
 
-from cinfer_jax import io, solvers
-from cinfer_jax.fitting import FitConfig
-from cinfer_jax.studies import Population, SelectionStudyConfig, SituatedStudyConfig
-from cinfer_jax.sweep import SweepConfig
-from cinfer_jax.synthetic import SyntheticConfig
+from cinfer_jax.data import io
+from cinfer_jax.fitting import solvers
+from cinfer_jax.fitting.api import FitConfig
+from cinfer_jax.studies.paper import Population, SelectionStudyConfig, SituatedStudyConfig
+from cinfer_jax.studies.sweep import SweepConfig
+from cinfer_jax.synthetic.generator import SyntheticConfig
 
 BOTH = "both"  # fit_vs_samples: fit.method=both compares the kinematic and the wrench fit
 BOTH_METHODS = ("kinematic", "wrench")

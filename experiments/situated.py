@@ -22,7 +22,8 @@ from omegaconf import DictConfig
 import common
 from launch import launch
 import schema
-from cinfer_jax import plotting, studies
+from cinfer_jax import plotting
+from cinfer_jax.studies import paper as studies
 
 
 def study_config(cfg: DictConfig) -> studies.SituatedStudyConfig:

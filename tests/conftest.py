@@ -1,7 +1,7 @@
 """Shared fixtures.  Synthetic demonstrations are cached per session so each compiled
 fitting program (one per model, method and padded size) is built once.
 
-One program cache (``cinfer_jax.programs``: XLA executables and traced programs) per
+One program cache (``cinfer_jax.jit.programs``: XLA executables and traced programs) per
 state of the sources, in ``.pytest_cache/cinfer-programs/<key>`` of the checkout, shared
 by the xdist workers, by the ``cinfer`` subprocesses the CLI tests start (through
 ``CINFER_CACHE_DIR``) and by the next run of the same sources: CI's ``-m slow`` run
@@ -27,7 +27,12 @@ from dataclasses import replace
 import pytest
 
 import cinfer_jax  # noqa: F401  (enables float64 before any test builds arrays)
-from cinfer_jax import composite, programs, segmentation, selection, solvers, synthetic
+from cinfer_jax.synthetic import composite
+from cinfer_jax.jit import programs
+from cinfer_jax.inference import segmentation
+from cinfer_jax.inference import selection
+from cinfer_jax.fitting import solvers
+from cinfer_jax.synthetic import generator as synthetic
 
 # Set by the first process of the run (the xdist controller, loaded before it starts
 # the workers, which inherit it).
@@ -180,7 +185,7 @@ def demo_cache():
 @pytest.fixture
 def steady_programs(monkeypatch):
     """Tests that count traces or compiled executables: the map budget of
-    :mod:`cinfer_jax.programs` must not clear compiled programs in the middle of the
+    :mod:`cinfer_jax.jit.programs` must not clear compiled programs in the middle of the
     count (it can, in a worker that has already compiled many programs).  The budget is
     raised for the test; a test adds a few thousand maps, far from the kernel's limit."""
     monkeypatch.setattr(programs, "MAP_BUDGET", 0.9)

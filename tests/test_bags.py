@@ -16,10 +16,14 @@ import numpy as np
 import pytest
 
 import cinfer_jax as cj
-from cinfer_jax import bags, io, noise, streams, synthetic
-from cinfer_jax.data import RecordingWarning, find_gaps
-from cinfer_jax.evaluation import summarize_errors
-from cinfer_jax.geometry import rotation_matrix
+from cinfer_jax.data import bags
+from cinfer_jax.data import io
+from cinfer_jax.data import noise
+from cinfer_jax.data import streams
+from cinfer_jax.synthetic import generator as synthetic
+from cinfer_jax.data.demonstration import RecordingWarning, find_gaps
+from cinfer_jax.inference.evaluation import summarize_errors
+from cinfer_jax.core.geometry import rotation_matrix
 
 FIT = dict(restarts=4, irls_iterations=5)
 GAP = (3.0, 3.5)  # seconds without pose or wrench samples

@@ -7,7 +7,12 @@ import numpy as np
 import pytest
 
 import cinfer_jax as cj
-from cinfer_jax import changepoint, cli, composite, segmentation, studies, synthetic
+from cinfer_jax import cli
+from cinfer_jax.inference import changepoint
+from cinfer_jax.synthetic import composite
+from cinfer_jax.inference import segmentation
+from cinfer_jax.studies import paper as studies
+from cinfer_jax.synthetic import generator as synthetic
 from conftest import FAST_ESPRESSO
 
 
@@ -98,7 +103,7 @@ def test_kept_pieces_earn_their_boundary_and_their_constraint():
     prior width, beats the two apart less a changepoint's cost); a slide and a drawer
     that follow each other keep their boundary; a piece too short to say where its
     constraint is is not kept.  Seed 83 (no method developed on it)."""
-    from cinfer_jax.selection import SelectionConfig, select_many
+    from cinfer_jax.inference.selection import SelectionConfig, select_many
 
     demo, spans = composite.contiguous_composite((("planar_relaxed", 3.0), ("prismatic_relaxed", 3.0)), seed=83)
     slide, drawer = [(s.start_index, s.end_index) for s in spans if s.kind != "free"][:2]

@@ -3,25 +3,36 @@ recovered by both methods, selected among all eleven, swept, drawn and listed; a
 check_model catching a mis-declared model."""
 
 import json
+import pathlib
 
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import cinfer_jax as cj
-from cinfer_jax import cli, friction, synthetic, testing
-from cinfer_jax.geometry import rotation_matrix
-from cinfer_jax.models import BUILTIN_MODELS, Param, Point
+import cinfer_jax.models
+from cinfer_jax import cli, testing
+from cinfer_jax.core import friction
+from cinfer_jax.synthetic import generator as synthetic
+from cinfer_jax.core.geometry import rotation_matrix
+from cinfer_jax.models import PAPER_MODELS, Param, Point
 from cinfer_jax.testing import check_model
 from conftest import demo_and_truth
 
-NEW_MODELS = [m for m in cj.list_models() if m not in BUILTIN_MODELS]
+NEW_MODELS = [m for m in cj.list_models() if m not in PAPER_MODELS]
 
 
 def test_new_models_are_registered_and_opt_in():
-    assert NEW_MODELS == ["ball_joint", "screw", "cylindrical"]
-    assert [cj.get_model(m).dof for m in NEW_MODELS] == [3, 1, 2]
-    assert len(BUILTIN_MODELS) == 8 and cj.SelectionConfig().candidates() == BUILTIN_MODELS
+    # every model file of the package registers its model, found by discovery, not a list
+    files = {p.stem for p in pathlib.Path(cinfer_jax.models.__file__).parent.glob("*.py")}
+    built_in = [m for m in cj.list_models() if cj.get_model(m).phi.__module__ == f"cinfer_jax.models.{m}"]
+    assert set(built_in) == files - {"__init__", "_common", "base", "geometry_types", "sampling"}
+    assert NEW_MODELS and set(NEW_MODELS) <= set(built_in)
+    assert not any(cj.get_model(m).default_candidate for m in NEW_MODELS)
+    # the joints' freedoms: a ball 3 (rotations), a cylinder 2 (slide and turn), a screw 1
+    assert {m: cj.get_model(m).dof for m in NEW_MODELS} == {"ball_joint": 3, "cylindrical": 2, "screw": 1}
+    assert len(PAPER_MODELS) == 8 and cj.SelectionConfig().candidates() == PAPER_MODELS
+    assert [cj.get_model(m).paper_row for m in PAPER_MODELS] == list(range(1, 9))
 
 
 @pytest.mark.parametrize("name", cj.list_models())
@@ -49,7 +60,7 @@ def test_selection_among_all_models_picks_new_model(name):
 
 def test_new_model_is_swept_drawn_and_listed(tmp_path, capsys):
     from cinfer_jax import plotting
-    from cinfer_jax.sweep import Recording, SweepConfig, fit_vs_samples
+    from cinfer_jax.studies.sweep import Recording, SweepConfig, fit_vs_samples
 
     demo, truth = demo_and_truth("cylindrical", seed=2, duration=3.33)
     rows = fit_vs_samples("cylindrical", [Recording(demo, demo)],

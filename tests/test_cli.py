@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import cinfer_jax as cj
-from cinfer_jax import evaluation
+from cinfer_jax.inference import evaluation
 from cinfer_jax import cli, save_csv
 from conftest import demo_and_truth
 

@@ -18,7 +18,9 @@ import schema  # noqa: E402
 
 schema.register()
 
-from cinfer_jax.models import BUILTIN_MODELS, list_models  # noqa: E402
+from cinfer_jax.models import PAPER_MODELS, list_models  # noqa: E402
+from cinfer_jax.inference.metrics import MetricConfig  # noqa: E402
+from cinfer_jax.inference.selection import Thresholds  # noqa: E402
 
 MODELS = list_models()  # every registered model, built-in and new
 PRIMARY = {"fit_one": None, "fit_vs_samples": "paper_fit_vs_samples", "model_selection": "paper_model_selection",
@@ -81,7 +83,7 @@ def test_primary_and_experiment_configs_compose(primary):
 
 def test_paper_sweep_covers_all_models():
     cfg = composed("fit_vs_samples", ["experiment=paper_fit_vs_samples"])
-    assert sorted(cfg.models) == sorted(BUILTIN_MODELS) and cfg.fit.method == "both" and max(cfg.sample_counts) == 600
+    assert sorted(cfg.models) == sorted(PAPER_MODELS) and cfg.fit.method == "both" and max(cfg.sample_counts) == 600
 
 
 @pytest.mark.parametrize("launcher", LAUNCHERS)
@@ -125,7 +127,9 @@ def _library_defaults(primary):
     from dataclasses import replace
 
     import cinfer_jax as cj
-    from cinfer_jax import studies, sweep, synthetic
+    from cinfer_jax.studies import paper as studies
+    from cinfer_jax.studies import sweep
+    from cinfer_jax.synthetic import generator as synthetic
 
     if primary == "fit_one":
         return {"fit": cj.FitConfig(), "synthetic": synthetic.SyntheticConfig()}
@@ -160,7 +164,13 @@ def _patch_default(m, cls, name, value):
 
 def test_a_library_default_changed_changes_the_configs(monkeypatch):
     """No copies: defaults patched in the library show up in every composed config."""
-    from cinfer_jax import metrics, objectives, selection, solvers, studies, sweep, synthetic
+    from cinfer_jax.inference import metrics
+    from cinfer_jax.fitting import objectives
+    from cinfer_jax.inference import selection
+    from cinfer_jax.fitting import solvers
+    from cinfer_jax.studies import paper as studies
+    from cinfer_jax.studies import sweep
+    from cinfer_jax.synthetic import generator as synthetic
 
     patches = [(objectives.ObjectiveScales, "force", 0.7), (selection.Thresholds, "position", 4e-3),
                (selection.SelectionConfig, "beta", 1.1), (metrics.MetricConfig, "force_floor", 0.25),
@@ -253,7 +263,7 @@ def test_wrong_library_options_fail_at_compose(override, key):
 def test_a_wrong_method_is_one_clear_error():
     import common
 
-    from cinfer_jax.fitting import FitError
+    from cinfer_jax.fitting.api import FitError
 
     with pytest.raises(FitError, match="unknown method 'kinematc'; expected one of wrench, kinematic"):
         common.fit_config(composed("fit_one", ["fit.method=kinematc"]).fit)
@@ -263,12 +273,10 @@ def test_hydra_instantiate_builds_the_same_objects():
     """The ``_target_`` nodes are plain Hydra: ``hydra.utils.instantiate`` gives the same objects."""
     from hydra.utils import instantiate
 
-    import cinfer_jax as cj
-
     cfg = composed("model_selection", ["fit/solver=bfgs", "selection.thresholds.position=0.003"])
     assert instantiate(cfg.fit) == _script_objects("model_selection", ["fit/solver=bfgs"])["study"].selection.fit
-    assert instantiate(cfg.selection.thresholds) == cj.selection.Thresholds(position=0.003)
-    assert instantiate(cfg.metrics) == cj.metrics.MetricConfig()
+    assert instantiate(cfg.selection.thresholds) == Thresholds(position=0.003)
+    assert instantiate(cfg.metrics) == MetricConfig()
 
 
 def test_fit_one_runs_tiny(tmp_path):

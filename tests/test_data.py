@@ -4,8 +4,10 @@ import numpy as np
 import pytest
 
 import cinfer_jax as cj
-from cinfer_jax import DemonstrationError, io, synthetic
-from cinfer_jax.velocity import continuous_quaternions, estimate_velocities
+from cinfer_jax import DemonstrationError
+from cinfer_jax.data import io
+from cinfer_jax.synthetic import generator as synthetic
+from cinfer_jax.data.velocity import continuous_quaternions, estimate_velocities
 from conftest import demo_and_truth
 
 

@@ -10,15 +10,20 @@ import numpy as np
 import pytest
 
 import cinfer_jax as cj
-from cinfer_jax import evaluation, fitting, friction, programs, solvers, synthetic
-from cinfer_jax.geometry import rotation_matrix
-from cinfer_jax.models import BUILTIN_MODELS, Param
+from cinfer_jax.inference import evaluation
+from cinfer_jax.fitting import api as fitting
+from cinfer_jax.core import friction
+from cinfer_jax.jit import programs
+from cinfer_jax.fitting import solvers
+from cinfer_jax.synthetic import generator as synthetic
+from cinfer_jax.core.geometry import rotation_matrix
+from cinfer_jax.models import PAPER_MODELS, Param
 from conftest import demo_and_truth
 
 
 
 @pytest.mark.parametrize("method", ["wrench", "kinematic"])
-@pytest.mark.parametrize("name", BUILTIN_MODELS)
+@pytest.mark.parametrize("name", PAPER_MODELS)
 def test_recovers_every_model(name, method):
     """Clean 10 s at 120 Hz, noise 0.3 mm / 0.3 deg / 0.05 N: directions within 1 deg,
     offsets and points within 2 mm."""
@@ -128,7 +133,7 @@ def test_exploring_on_a_subsample_finds_the_same_fit():
     errors = evaluation.geometry_errors(full.geometry, explored.geometry)
     assert max(errors.values()) < 1e-3, errors
     # Selection's candidates polish only the best explored restart: the same fit.
-    from cinfer_jax.selection import selection_fit
+    from cinfer_jax.inference.selection import selection_fit
 
     single = cj.fit(demo, "point_on_plane", config=selection_fit())
     assert selection_fit().polish == 1 and len(single.restart_objectives) == 1

@@ -5,8 +5,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from cinfer_jax import friction
-from cinfer_jax.geometry import rotation_matrix
+from cinfer_jax.core import friction
+from cinfer_jax.core.geometry import rotation_matrix
 
 Q = jnp.array([0.9, 0.1, -0.3, 0.2]) / jnp.linalg.norm(jnp.array([0.9, 0.1, -0.3, 0.2]))
 R = jnp.array([0.1, 0.2, 0.3])

@@ -6,8 +6,13 @@ import numpy as np
 import pytest
 
 import cinfer_jax as cj
-from cinfer_jax import cli, composite, metrics, segmentation, selection, synthetic
-from cinfer_jax.models import BUILTIN_MODELS
+from cinfer_jax import cli
+from cinfer_jax.synthetic import composite
+from cinfer_jax.inference import metrics
+from cinfer_jax.inference import segmentation
+from cinfer_jax.inference import selection
+from cinfer_jax.synthetic import generator as synthetic
+from cinfer_jax.models import PAPER_MODELS
 from conftest import FAST_ESPRESSO, FAST_FIT, demo_and_truth
 
 FAST = selection.SelectionConfig(fit=FAST_FIT)
@@ -59,7 +64,7 @@ def selections():
     estimator was developed on them: the BIC's development seeds were 200-202), the middle
     one with contact forces that change from sample to sample (``contact_force="white"``)."""
     demos, labels = [], []
-    for name in BUILTIN_MODELS:
+    for name in PAPER_MODELS:
         for seed in range(3):
             config = synthetic.SyntheticConfig(duration=3.33, contact_force="white" if seed == 1 else "smooth")
             demo, _ = synthetic.generate(name, seed=300 + seed, config=config)

@@ -7,8 +7,10 @@ import numpy as np
 import pytest
 
 import cinfer_jax as cj
-from cinfer_jax import DemonstrationError, io, segmentation
-from cinfer_jax.data import RecordingWarning, find_gaps
+from cinfer_jax import DemonstrationError
+from cinfer_jax.data import io
+from cinfer_jax.inference import segmentation
+from cinfer_jax.data.demonstration import RecordingWarning, find_gaps
 from conftest import demo_and_truth
 
 

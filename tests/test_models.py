@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 import cinfer_jax as cj
-from cinfer_jax import geometry as g
-from cinfer_jax.models import BUILTIN_MODELS, get_model
-from cinfer_jax.wrench import constraint_jacobians
+from cinfer_jax.core import geometry as g
+from cinfer_jax.models import PAPER_MODELS, get_model
+from cinfer_jax.core.jacobians import constraint_jacobians
 from conftest import clean_demo_and_truth
 
 # The paper's Appendix table (DOF, number of model parameters).
@@ -20,7 +20,7 @@ EQUATIONS = {"point_on_plane": 1, "point_on_line": 2, "planar": 3, "planar_relax
 
 
 def test_all_eight_models_registered_with_paper_table():
-    assert set(BUILTIN_MODELS) == set(PAPER_TABLE)
+    assert set(PAPER_MODELS) == set(PAPER_TABLE)
     for name, (dof, count) in PAPER_TABLE.items():
         m = get_model(name)
         assert (m.dof, m.paper_param_count) == (dof, count)

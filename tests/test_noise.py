@@ -11,9 +11,11 @@ import numpy as np
 import pytest
 
 import cinfer_jax as cj
-from cinfer_jax import evaluation, noise, synthetic
-from cinfer_jax.data import root_of
-from cinfer_jax.noise import estimate_noise, residual_noise, set_noise, wrench_bound
+from cinfer_jax.inference import evaluation
+from cinfer_jax.data import noise
+from cinfer_jax.synthetic import generator as synthetic
+from cinfer_jax.data.demonstration import root_of
+from cinfer_jax.data.noise import estimate_noise, residual_noise, set_noise, wrench_bound
 
 WHITE = synthetic.SyntheticConfig(duration=4.0, contact_force="white")
 SENSOR = synthetic.NoiseConfig()  # the generator's per-axis figures: 0.05 N, 0.005 N m

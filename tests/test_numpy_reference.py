@@ -1,5 +1,5 @@
 """The plain-NumPy objective in benchmarks/numpy_objective.py (the scipy baseline) equals
-cinfer_jax.objectives.objective for the models it covers."""
+cinfer_jax.fitting.objectives.objective for the models it covers."""
 
 import ast
 import functools
@@ -13,8 +13,9 @@ import pytest
 from jax.flatten_util import ravel_pytree
 
 import cinfer_jax as cj
-from cinfer_jax import fitting, synthetic
-from cinfer_jax.objectives import ObjectiveScales, objective
+from cinfer_jax.fitting import api as fitting
+from cinfer_jax.synthetic import generator as synthetic
+from cinfer_jax.fitting.objectives import ObjectiveScales, objective
 
 _PATH = Path(__file__).resolve().parents[1] / "benchmarks" / "numpy_objective.py"
 

@@ -4,7 +4,7 @@ the data, and the gap is marked with its length."""
 import numpy as np
 
 from cinfer_jax import plotting
-from cinfer_jax.segmentation import Inference
+from cinfer_jax.inference.segmentation import Inference
 from conftest import demo_and_truth
 
 

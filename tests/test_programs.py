@@ -10,13 +10,16 @@ import numpy as np
 import pytest
 
 import cinfer_jax as cj
-from cinfer_jax import fitting, programs
+from cinfer_jax.fitting import api as fitting
+from cinfer_jax.jit import programs
 from conftest import demo_and_truth
 
 SCRIPT = """
 import json, sys
 import cinfer_jax as cj
-from cinfer_jax import fitting, programs, synthetic
+from cinfer_jax.fitting import api as fitting
+from cinfer_jax.jit import programs
+from cinfer_jax.synthetic import generator as synthetic
 programs.enable_persistent_cache(sys.argv[1])
 demo, _ = synthetic.generate("planar_relaxed", seed=3, config=synthetic.SyntheticConfig(duration=0.5))
 fit = cj.fit(demo, "planar_relaxed", config=fitting.FitConfig(method="kinematic", restarts=1, irls_iterations=1))
@@ -102,7 +105,8 @@ def test_per_sample_objective_and_metrics_trace_without_nested_jit():
     traced inlined (``programs.inline_calls``): no nested ``jit`` call from it."""
     import jax
 
-    from cinfer_jax import metrics, objectives
+    from cinfer_jax.inference import metrics
+    from cinfer_jax.fitting import objectives
 
     demo, truth = demo_and_truth("prismatic", duration=0.5)
     model = cj.get_model("prismatic")

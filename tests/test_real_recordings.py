@@ -8,9 +8,16 @@ import numpy as np
 import pytest
 
 import cinfer_jax as cj
-from cinfer_jax import evaluation, fitting, metrics, noise, programs, selection, sensor, synthetic
-from cinfer_jax.models import BUILTIN_MODELS
-from cinfer_jax.objectives import ObjectiveScales
+from cinfer_jax.inference import evaluation
+from cinfer_jax.fitting import api as fitting
+from cinfer_jax.inference import metrics
+from cinfer_jax.data import noise
+from cinfer_jax.jit import programs
+from cinfer_jax.inference import selection
+from cinfer_jax.data import sensor
+from cinfer_jax.synthetic import generator as synthetic
+from cinfer_jax.models import PAPER_MODELS
+from cinfer_jax.fitting.objectives import ObjectiveScales
 
 FAST = dict(restarts=4, irls_iterations=5)
 BASE = synthetic.SyntheticConfig(duration=5.0)
@@ -64,7 +71,7 @@ def test_friction_gate_is_finite_at_rest():
     import jax
     import jax.numpy as jnp
 
-    from cinfer_jax.friction import rest_gate
+    from cinfer_jax.core.friction import rest_gate
 
     g = jax.jacfwd(lambda v: rest_gate(v, 2e-3))(jnp.zeros(3))
     assert np.all(np.isfinite(g)) and np.all(np.asarray(rest_gate(jnp.zeros(3), 2e-3)) == 0.0)
@@ -103,7 +110,7 @@ def test_bias_and_weight_estimated_from_free_space():
         sensor.estimate_bias_weight(setup.gravity_sensor(np.tile(quat[:1], (50, 1))), f[:50], n[:50])
 
 
-@pytest.mark.parametrize("name", BUILTIN_MODELS)
+@pytest.mark.parametrize("name", PAPER_MODELS)
 def test_recovery_with_pauses_and_compensated_sensor_effects(name):
     """Pauses + bias + tool weight + sensor offset (compensated with the known setup):
     directions within 1 deg, offsets and points within 2 mm."""
@@ -198,7 +205,7 @@ TEN_X = replace(synthetic.SyntheticConfig(duration=30.0), noise_scale=10.0)
 
 
 @pytest.mark.slow(expected_s=35)
-@pytest.mark.parametrize("name", BUILTIN_MODELS)
+@pytest.mark.parametrize("name", PAPER_MODELS)
 def test_recovery_at_ten_times_the_noise(name):
     """10x the synthetic noise (3 mm, 3 deg, 0.5 N, 0.05 N m per axis, camera-tracking
     level): directions within 1 deg, offsets and points within 2 mm, by both methods.
@@ -226,7 +233,7 @@ def test_pose_noise_does_not_shrink_the_contact_point():
     cfg = replace(synthetic.SyntheticConfig(duration=30.0), noise=replace(base, orientation_deg=10 * base.orientation_deg))
     demo, truth = synthetic.generate("point_on_plane", seed=11, config=cfg)
     plain = cj.fit(demo, "point_on_plane", config=fitting.FitConfig(
-        method="kinematic", scales=ObjectiveScales.paper(), restarts=4, irls_iterations=5))
+        method="kinematic", scales=ObjectiveScales.constant(), restarts=4, irls_iterations=5))
     sampson = cj.fit(demo, "point_on_plane", method="kinematic", **FAST)
     err = {k: evaluation.geometry_errors(truth.geometry, r.geometry, "point_on_plane")["contact_point_body"]
            for k, r in (("plain", plain), ("sampson", sampson))}
@@ -238,8 +245,8 @@ def test_pose_noise_does_not_shrink_the_contact_point():
 def test_admissible_twist_projects_onto_the_constraint():
     import jax.numpy as jnp
 
-    from cinfer_jax.objectives import admissible_twist, effective_scales
-    from cinfer_jax.wrench import constraint_jacobians
+    from cinfer_jax.fitting.objectives import admissible_twist, effective_scales
+    from cinfer_jax.core.jacobians import constraint_jacobians
 
     demo, truth = synthetic.generate("point_on_plane", seed=2, config=replace(BASE, duration=1.0))
     model = cj.get_model("point_on_plane")
@@ -258,7 +265,7 @@ def test_admissible_twist_projects_onto_the_constraint():
 
 
 def test_smoothed_poses_are_the_local_fits():
-    from cinfer_jax.velocity import smooth_poses
+    from cinfer_jax.data.velocity import smooth_poses
 
     t = np.arange(240) / 120.0
     clean = np.column_stack([0.1 * t**2, 0.05 * t, np.ones_like(t)])  # quadratic: reproduced exactly

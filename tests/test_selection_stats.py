@@ -4,8 +4,8 @@ fitting, nothing compiled."""
 import numpy as np
 import pytest
 
-from cinfer_jax import selection
-from cinfer_jax.metrics import SampleMetrics
+from cinfer_jax.inference import selection
+from cinfer_jax.inference.metrics import SampleMetrics
 
 
 def test_ties_are_reported_and_go_to_the_more_constrained_model():
@@ -128,9 +128,9 @@ def test_bic_wrench_of_samples_at_rest_does_not_decide_against_the_relaxed_model
 
 
 def test_moving_samples_uses_the_rest_gate_thresholds():
-    from cinfer_jax.data import Demonstration
-    from cinfer_jax.noise import NoiseModel
-    from cinfer_jax.objectives import ObjectiveScales
+    from cinfer_jax.data.demonstration import Demonstration
+    from cinfer_jax.data.noise import NoiseModel
+    from cinfer_jax.fitting.objectives import ObjectiveScales
 
     n = 6
     t = np.arange(n) / 120.0

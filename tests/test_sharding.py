@@ -10,13 +10,15 @@ import sys
 import jax
 import numpy as np
 
-from cinfer_jax import fitting, synthetic
+from cinfer_jax.fitting import api as fitting
+from cinfer_jax.synthetic import generator as synthetic
 
 SCRIPT = r"""
 import json, sys
 import jax
 import numpy as np
-from cinfer_jax import fitting, synthetic
+from cinfer_jax.fitting import api as fitting
+from cinfer_jax.synthetic import generator as synthetic
 assert jax.device_count() == 2, jax.devices()
 demo, _ = synthetic.generate("planar_relaxed", seed=4, config=synthetic.SyntheticConfig(duration=2.0))
 batch = fitting.stack_batches([demo[s:s + 20] for s in (0, 50, 100)])  # 3: not a multiple of 2

@@ -3,7 +3,9 @@
 import numpy as np
 import pytest
 
-from cinfer_jax import fitting, studies, sweep
+from cinfer_jax.fitting import api as fitting
+from cinfer_jax.studies import paper as studies
+from cinfer_jax.studies import sweep
 
 
 def test_wrench_beats_kinematic_for_point_on_plane_at_small_n():

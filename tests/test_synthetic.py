@@ -5,9 +5,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from cinfer_jax import Demonstration, fitting, objectives, synthetic
-from cinfer_jax.models import BUILTIN_MODELS, get_model
-from cinfer_jax.wrench import constraint_jacobians, multiplier_lsq
+from cinfer_jax import Demonstration
+from cinfer_jax.fitting import api as fitting
+from cinfer_jax.fitting import objectives
+from cinfer_jax.synthetic import generator as synthetic
+from cinfer_jax.models import PAPER_MODELS, get_model
+from cinfer_jax.core.jacobians import constraint_jacobians, multiplier_lsq
 from conftest import clean_demo_and_truth
 
 
@@ -22,7 +25,7 @@ def _wrench_error_at_truth(name, demo, truth):
     return np.asarray(kin)[: len(demo)], np.asarray(wre)[: len(demo)]
 
 
-@pytest.mark.parametrize("name", BUILTIN_MODELS)
+@pytest.mark.parametrize("name", PAPER_MODELS)
 def test_reaction_wrench_lies_in_the_virtual_work_span(name):
     demo, truth = clean_demo_and_truth(name)  # no noise, no friction: measured = reaction
     m = get_model(name)

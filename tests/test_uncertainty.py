@@ -1,4 +1,4 @@
-"""Uncertainty of every fit (:mod:`cinfer_jax.uncertainty`): keys and units, JSON,
+"""Uncertainty of every fit (:mod:`cinfer_jax.fitting.uncertainty`): keys and units, JSON,
 degenerate data stay finite, unidentifiable geometry is flagged, and calibration (the
 nominal 95 % regions cover the truth 85-99 % of the time; the full check is slow).
 
@@ -12,7 +12,11 @@ import numpy as np
 import pytest
 
 import cinfer_jax as cj
-from cinfer_jax import evaluation, fitting, programs, synthetic, uncertainty
+from cinfer_jax.inference import evaluation
+from cinfer_jax.fitting import api as fitting
+from cinfer_jax.jit import programs
+from cinfer_jax.synthetic import generator as synthetic
+from cinfer_jax.fitting import uncertainty
 from conftest import demo_and_truth
 
 CONFIG = {"restarts": 4, "irls_iterations": 5}
@@ -98,8 +102,8 @@ def test_overflowed_lane_is_flagged_and_never_reaches_lapack():
     from the identity instead and reports every item unidentified, all values finite."""
     import jax  # noqa: PLC0415
 
-    from cinfer_jax.batch import batch_from_demo  # noqa: PLC0415
-    from cinfer_jax.linalg import finite_or_identity  # noqa: PLC0415
+    from cinfer_jax.data.batch import batch_from_demo  # noqa: PLC0415
+    from cinfer_jax.core.linalg import finite_or_identity  # noqa: PLC0415
 
     bad = np.array([[np.inf, 1.0, 1.0], [1.0, 1.0, 1.0], [1.0, 1.0, 1.0]])
     fixed, ok = finite_or_identity(bad)
@@ -128,7 +132,7 @@ def test_jacobi_eigh_matches_lapack_and_leaves_no_lapack_call_in_the_fit():
     import jax  # noqa: PLC0415
     import jax.numpy as jnp  # noqa: PLC0415
 
-    from cinfer_jax.linalg import symmetric_eigh  # noqa: PLC0415
+    from cinfer_jax.core.linalg import symmetric_eigh  # noqa: PLC0415
 
     rng = np.random.default_rng(0)
     eig = jax.jit(jax.vmap(symmetric_eigh))
@@ -208,7 +212,7 @@ def test_calibration_over_200_fits(tmp_path):
 @pytest.mark.parametrize("lag", [0, 3, 24])
 def test_hac_meat_is_the_bartlett_sum_of_autocovariances(lag):
     """The windowed-sum form equals Newey-West's ``sum_{|l|<=L} (1 - |l|/(L+1)) Gamma_l``."""
-    from cinfer_jax.uncertainty import hac_meat
+    from cinfer_jax.fitting.uncertainty import hac_meat
 
     rng = np.random.default_rng(3)
     s = rng.normal(size=(60, 4))

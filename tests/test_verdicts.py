@@ -14,9 +14,11 @@ import subprocess
 import numpy as np
 import pytest
 
-from cinfer_jax import evaluation, save_csv, synthetic
-from cinfer_jax.geometry import rotation_matrix
-from cinfer_jax.selection import UNEXPLAINED_CAUSES
+from cinfer_jax import save_csv
+from cinfer_jax.inference import evaluation
+from cinfer_jax.synthetic import generator as synthetic
+from cinfer_jax.core.geometry import rotation_matrix
+from cinfer_jax.inference.selection import UNEXPLAINED_CAUSES
 
 DURATION = 3.0
 
@@ -136,7 +138,7 @@ def test_a_screw_turned_three_times_is_fitted_through_every_turn():
     developing the turn count): the helix angle must not wrap at +-pi (a pose gives the
     angle only modulo a turn; ``SampleBatch.turned`` gives the count)."""
     from cinfer_jax import fit
-    from cinfer_jax.batch import accumulated_rotation
+    from cinfer_jax.data.batch import accumulated_rotation
     from cinfer_jax.models import sampling as S
     from cinfer_jax.models._common import true_line
 

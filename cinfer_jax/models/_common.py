@@ -2,19 +2,19 @@
 parameters, typed geometry, and the same from true geometry for samplers), initial guesses.
 
 Planes and lines follow the paper: a rotation ``e^{skew([wx, wy, 0])}`` of the world x-y
-plane / z axis (:func:`~cinfer_jax.geometry.plane_frame`), plus an offset along the normal
+plane / z axis (:func:`~cinfer_jax.core.geometry.plane_frame`), plus an offset along the normal
 (plane, ``d``) or within the rotated x-y plane (line, ``(dx, dy)``).
 """
 
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 
-from cinfer_jax.geometry import plane_frame, rotation_matrix, rotvec_xy_from_direction, safe_normalize
+from cinfer_jax.core.geometry import plane_frame, rotation_matrix, rotvec_xy_from_direction
 import numpy as np
 
 from cinfer_jax.models.base import DataStats, Param, random_direction  # noqa: F401  (re-exported)
+from cinfer_jax.models import sampling as S
 from cinfer_jax.models.geometry_types import Direction, PlaneOffset, Point
 
 NORMAL_ROTVEC = Param((2,), init="rotvec_xy", doc="exponential coordinates (wx, wy) of the plane normal")
@@ -89,3 +89,11 @@ def guess_normal(stats: DataStats) -> jnp.ndarray:
 def body_vector(stats: DataStats, world_vector: jnp.ndarray) -> jnp.ndarray:
     """A world vector expressed in the body frame of the reference sample."""
     return rotation_matrix(stats.quat_ref).T @ world_vector
+
+
+def slide_from(rng, t, cfg, start) -> tuple[dict, np.ndarray, np.ndarray]:
+    """``(line params, frame, position (N, 3))``: a slide along a random line through
+    ``start``, beginning there (a contiguous composite's drawer or slide)."""
+    line, frame = true_line(S.random_unit(rng), start)
+    s = S.smooth_signal(rng, t, 1, 1.2 * cfg.motion_scale)
+    return line, frame, start + (s - s[:1]) * frame[:, 2]

@@ -16,7 +16,7 @@ axis (``s_bar != 0``); on the axis ``Phi_3`` vanishes and a second rotation goes
 
 Parameters ``alpha = (t_bar, s_bar, dx, dy, dz, wx, wy)`` (paper count 11).  Friction:
 no friction force, friction moment about the axis from the friction work
-(:func:`cinfer_jax.friction.axial_work`).
+(:func:`cinfer_jax.core.friction.axial_work`).
 Geometry: ``center`` (the axis point ``s*`` maps to), ``axis``, ``body_offset`` (``s_bar``).
 """
 
@@ -24,8 +24,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cinfer_jax import friction
-from cinfer_jax.geometry import plane_frame, rotation_matrix, rotvec_xy_from_direction, safe_normalize
+from cinfer_jax.core import friction
+from cinfer_jax.core.geometry import plane_frame, rotation_matrix, rotvec_xy_from_direction, safe_normalize
 from cinfer_jax.models import sampling as S
 from cinfer_jax.models._common import body_vector, random_direction
 from cinfer_jax.models.base import Param, register_model
@@ -69,6 +69,22 @@ def _sample(rng, t, cfg):
     return position, quat, {"body_offset": body_offset, "body_perp": body_perp, "center": center, "axis_rotvec": w}
 
 
+def _continue(previous, rng, t, cfg):
+    """A lid turns about an axis through where the previous piece stopped."""
+    _, p_end, q_end, _ = previous
+    w = np.asarray(rotvec_xy_from_direction(jnp.asarray(S.random_unit(rng))))
+    axis = np.asarray(plane_frame(jnp.asarray(w)))[:, 2]
+    u, _ = S.orthonormal_pair(axis)
+    radius = rng.uniform(0.08, 0.2)
+    center = p_end - radius * u  # the body origin sits at center + radius u when the turn starts
+    angle = S.turn_angle(rng, t)
+    quat = S.rotate_about(axis, angle - angle[0], q_end)
+    rot_end = S.rotation(q_end)
+    body_offset, body_perp = rot_end.T @ (-radius * u), rot_end.T @ np.cross(axis, u)
+    position = S.body_origin(center, quat, body_offset)
+    return position, quat, {"body_offset": body_offset, "body_perp": body_perp, "center": center, "axis_rotvec": w}
+
+
 @register_model(
     "axial",
     params={
@@ -80,12 +96,14 @@ def _sample(rng, t, cfg):
     },
     angular_rows=(3,),  # unit-vector components: scaled as angles in the objective
     paper_param_count=11,
+    paper_row=7,
     friction=friction.axial_work,
     geometry={"center": Point(), "axis": Direction(_axis, through="center"),
               "body_offset": Point(frame="body")},
     init=_init,
     guess=_guess,
     sampler=_sample,
+    continuation=_continue,
     default_candidate=True,
 )
 def axial(r, q, alpha):

@@ -23,8 +23,8 @@ import jax.numpy as jnp
 
 import numpy as np
 
-from cinfer_jax import friction
-from cinfer_jax.geometry import plane_frame, rotvec_xy_from_direction, safe_norm
+from cinfer_jax.core import friction
+from cinfer_jax.core.geometry import plane_frame, rotvec_xy_from_direction, safe_norm
 from cinfer_jax.models import sampling as S
 from cinfer_jax.models._common import random_direction
 from cinfer_jax.models.base import Param, register_model
@@ -64,6 +64,7 @@ def _sample(rng, t, cfg):
         "radius": Param((), init="length", doc="l: radius of the circle (m)"),
     },
     paper_param_count=8,
+    paper_row=8,
     friction=friction.sliding_and_spinning,
     geometry={"center": Point(), "axis": Direction(_axis), "radius": Radius()},
     init=_init,

@@ -6,11 +6,11 @@ freely about it (a joystick, a trailer hitch).  3 DOF.
 ``s_bar``: the pivot in the body frame; ``c``: the pivot in the world.  The reaction is a
 force through the pivot: ``F_r = -lam``, ``N_r = A(q) s_bar x F_r``.  Friction: the socket
 resists turning with a couple about ``omega``, removed by its work
-(:data:`cinfer_jax.friction.rotation_work`).  Geometry: ``center``, ``contact_point_body``.
+(:data:`cinfer_jax.core.friction.rotation_work`).  Geometry: ``center``, ``contact_point_body``.
 """
 
-from cinfer_jax import friction
-from cinfer_jax.geometry import rotation_matrix
+from cinfer_jax.core import friction
+from cinfer_jax.core.geometry import rotation_matrix
 from cinfer_jax.models import CONTACT_BODY, CONTACT_GEOMETRY, Param, Point, body_vector, random_direction, register_model
 from cinfer_jax.models import sampling as S
 

@@ -6,16 +6,18 @@ A model is one file.  Its author writes
    function of the body position ``r`` (3,), the world-from-body scalar-first quaternion
    ``q`` (4,) and a dict of parameters ``alpha``.  ``phi == 0`` on the constraint.
    Best loop-free, like the friction law: the programs trace both with jit dispatch
-   off (:func:`cinfer_jax.programs.inline_calls`), where a ``lax.scan`` or a static
+   off (:func:`cinfer_jax.jit.programs.inline_calls`), where a ``lax.scan`` or a static
    ``fori_loop`` is unrolled (the same values, a bigger program).
 2. The parameters, as a dict of :class:`Param` that says each one's shape, how its
    parameter constraint is kept (unit length, orthogonal to another parameter), whether
    it is a length, and how random initial guesses are drawn.
-3. A friction law, a :class:`cinfer_jax.friction.Friction` that both removes friction
+3. A friction law, a :class:`cinfer_jax.core.friction.Friction` that both removes friction
    for fitting and synthesises it for the generator.
 4. The geometry, typed (:mod:`cinfer_jax.models.geometry_types`: ``Direction``,
    ``Point``, ``Length``, ...), so evaluation and plotting know what each entry is.
-5. A synthetic trajectory sampler (helpers in :mod:`cinfer_jax.models.sampling`).
+5. A synthetic trajectory sampler (helpers in :mod:`cinfer_jax.models.sampling`), and
+   optionally a ``continuation``: how the constraint starts where another ended, for the
+   generator's contiguous composites (:mod:`cinfer_jax.synthetic.composite`).
 
 and registers them with :func:`register_model`.  ``dof`` is ``6 - k`` unless given;
 which rows of ``phi`` are angles rather than lengths is found by scaling the world
@@ -33,18 +35,23 @@ unconstrained, the paper's ``Phi_p`` equations hold exactly, and (as they do not
 
 from __future__ import annotations
 
+import hashlib
+import importlib
+import importlib.util
 import inspect
 import math
+import sys
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Callable, Mapping
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cinfer_jax.batch import DataStats
-from cinfer_jax.friction import Friction, as_friction
-from cinfer_jax.geometry import rotvec_xy_from_direction, safe_normalize
+from cinfer_jax.data.batch import DataStats
+from cinfer_jax.core.friction import Friction, as_friction
+from cinfer_jax.core.geometry import rotvec_xy_from_direction, safe_normalize
 from cinfer_jax.models.geometry_types import Quantity
 
 Alpha = dict  # str -> jnp.ndarray; a pytree the optimisers work on directly
@@ -96,6 +103,9 @@ GeometryFn = Callable[[Alpha], Mapping[str, jnp.ndarray]]
 InitFn = Callable[[jax.Array, DataStats], Alpha]
 GuessFn = Callable[[DataStats], Alpha]
 SamplerFn = Callable  # (rng, t, cfg) -> (position (N, 3), quat (N, 4), params)
+# (previous, rng, t, cfg) -> (position, quat, params) like a sampler, starting at the pose
+# where ``previous = (model name, position (3,), quat (4,), params)`` ended
+ContinuationFn = Callable
 
 
 @dataclass(frozen=True, eq=False)
@@ -118,21 +128,38 @@ class ConstraintModel:
     geometry_spec: Mapping[str, Quantity] | None = None
     declared_dof: int | None = None
     paper_param_count: int | None = None
+    paper_row: int | None = None
     init: InitFn | None = None
     guess: GuessFn | None = None
     sampler: SamplerFn | None = None
+    continuation: ContinuationFn | None = None
     description: str = ""
     declared_angular_rows: tuple[int, ...] | None = None
     default_candidate: bool = False
     independent_reference: bool = False
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
 
+    @property
+    def program_key(self) -> str | None:
+        """The model's name and the hash of the file that defines ``phi``: compiled
+        programs persisted across processes are keyed by it (:mod:`cinfer_jax.jit.programs`),
+        so editing a model's file recompiles it.  ``None`` (the program stays in memory)
+        when the source cannot be read, e.g. a model defined in a notebook."""
+        if "program_key" not in self._cache:
+            try:
+                path = inspect.getsourcefile(self.phi)
+                source = hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16] if path else None
+            except (TypeError, OSError):
+                source = None
+            self._cache["program_key"] = None if source is None else f"model:{self.name}:{source}"
+        return self._cache["program_key"]
+
     # -- the constraint ---------------------------------------------------------------
     @property
     def uses_turned(self) -> bool:
         """Whether ``phi`` takes a fourth argument ``turned`` (3,): the world-frame
         rotation accumulated since the recording's first sample (``integral omega dt``,
-        :attr:`cinfer_jax.batch.SampleBatch.turned`).  A pose tells an angle only modulo
+        :attr:`cinfer_jax.data.batch.SampleBatch.turned`).  A pose tells an angle only modulo
         a turn; a model whose equation needs the whole angle (a screw's helix) reads the
         turn count from it."""
         if "turned" not in self._cache:
@@ -263,7 +290,7 @@ def row_scaling(model: ConstraintModel, draws: int = 6, seed: int = 0) -> list[s
     # One small program, compiled ahead of time and run on these concrete inputs, so
     # it evaluates now even when asked for inside a trace (eager per-operation dispatch
     # compiled ~50 tiny programs per model), also inside a function traced with jit
-    # dispatch off (cinfer_jax.programs.inline_calls).
+    # dispatch off (cinfer_jax.jit.programs.inline_calls).
     with jax.disable_jit(False):
         compiled = jax.jit(jax.vmap(both)).lower(r, q, raw).compile()
         phi1, phi2 = (np.asarray(x) for x in compiled(r, q, raw))
@@ -315,7 +342,9 @@ def register_model(
     geometry: Mapping[str, Quantity] | GeometryFn,
     dof: int | None = None,
     sampler: SamplerFn | None = None,
+    continuation: ContinuationFn | None = None,
     paper_param_count: int | None = None,
+    paper_row: int | None = None,
     init: InitFn | None = None,
     guess: GuessFn | None = None,
     description: str = "",
@@ -326,14 +355,17 @@ def register_model(
 ):
     """Decorator: register ``phi(r, q, alpha)`` as constraint model ``name``.
 
-    ``friction``: a :class:`~cinfer_jax.friction.Friction` (or a plain rule function,
+    ``friction``: a :class:`~cinfer_jax.core.friction.Friction` (or a plain rule function,
     whose synthetic data are then frictionless).  ``geometry``: ``{key: type}`` with the
     types of :mod:`cinfer_jax.models.geometry_types` (or a function ``alpha -> dict``,
     untyped: every entry scored as a point).  ``sampler(rng, t, cfg) -> (position, quat,
-    params)``: smooth motions on the constraint for :mod:`cinfer_jax.synthetic`.
+    params)``: smooth motions on the constraint for :mod:`cinfer_jax.synthetic.generator`.
+    ``continuation(previous, rng, t, cfg)``: the same, starting where ``previous`` ``(model,
+    position, quat, params)`` ended, its geometry continuing that piece's (a contiguous
+    composite; ``None``: the model can only come first).
     ``dof``: default ``6 - k``.  ``angular_rows``: indices of the dimensionless rows of
     ``phi`` (default: found by scaling the world, :func:`row_scaling`); the objective
-    scales them by an angle, not a length (see :mod:`cinfer_jax.objectives`).
+    scales them by an angle, not a length (see :mod:`cinfer_jax.fitting.objectives`).
 
     Returns the :class:`ConstraintModel`, so the decorated name is the model object::
 
@@ -373,9 +405,11 @@ def register_model(
             geometry_spec=spec,
             declared_dof=dof,
             paper_param_count=paper_param_count,
+            paper_row=paper_row,
             init=init,
             guess=guess,
             sampler=sampler,
+            continuation=continuation,
             description=description or (phi.__doc__ or "").strip().split("\n")[0],
             declared_angular_rows=None if angular_rows is None else tuple(int(i) for i in angular_rows),
             default_candidate=default_candidate,
@@ -405,38 +439,43 @@ def get_model(model: str | ConstraintModel) -> ConstraintModel:
 
 
 def list_models() -> list[str]:
-    """Names of all registered models, built-in first, in registration order."""
-    return list(_REGISTRY)
+    """Names of all registered models: the paper's in its table's order (``paper_row``),
+    then the others in registration order (the built-ins are registered alphabetically,
+    as :mod:`cinfer_jax.models` discovers their files, before any of a user's)."""
+    order = {name: i for i, name in enumerate(_REGISTRY)}
+    return sorted(_REGISTRY, key=lambda n: (_REGISTRY[n].paper_row is None, _REGISTRY[n].paper_row or 0, order[n]))
 
 
 def default_candidates() -> tuple[str, ...]:
     """Models selected among when no list is given (``default_candidate=True``: the
     paper's eight); others are opt-in through ``models=``."""
-    return tuple(n for n, m in _REGISTRY.items() if m.default_candidate)
+    return tuple(n for n in list_models() if _REGISTRY[n].default_candidate)
 
 
 def import_models(modules) -> list[str]:
     """Import modules that register models: dotted module names or paths to ``.py``
-    files (e.g. a Hydra config's ``models_from``).  Returns the names registered by them."""
-    import importlib  # noqa: PLC0415
-    import importlib.util  # noqa: PLC0415
-    import sys  # noqa: PLC0415
-    from pathlib import Path  # noqa: PLC0415
-
+    files (e.g. a Hydra config's ``models_from``, the CLI's ``--models-from``).  A file
+    imported already in this process is not run again.  Returns the names registered.
+    Raises ``FileNotFoundError`` for a missing file and whatever the module raises (it
+    is then forgotten, so a corrected file can be imported again)."""
     before = set(_REGISTRY)
     for spec in modules or ():
         spec = str(spec)
-        if spec.endswith(".py") or "/" in spec:
+        if spec.endswith(".py") or "/" in spec or Path(spec).is_file():
             path = Path(spec).expanduser().resolve()
             if not path.is_file():
                 raise FileNotFoundError(f"no model module at {path}")
-            mod_name = f"cinfer_user_models_{path.stem}_{abs(hash(str(path))) % 10**8}"
+            mod_name = f"cinfer_user_models_{path.stem}_{hashlib.sha256(str(path).encode()).hexdigest()[:10]}"
             if mod_name in sys.modules:
                 continue
             module_spec = importlib.util.spec_from_file_location(mod_name, path)
             module = importlib.util.module_from_spec(module_spec)
             sys.modules[mod_name] = module
-            module_spec.loader.exec_module(module)
+            try:
+                module_spec.loader.exec_module(module)
+            except BaseException:
+                sys.modules.pop(mod_name, None)
+                raise
         else:
             importlib.import_module(spec)
     return [n for n in _REGISTRY if n not in before]

@@ -7,7 +7,7 @@ With the axis frame ``e^w = [e1 e2 a]`` (``a`` the axis) through ``p = e^w [dx d
     Phi_3,4 = (A(q) s_bar)^T [e1 e2] = 0             (angles: s_bar stays along the axis)
 
 ``s_bar``: unit body vector along the axis; ``t_bar``: body vector from the origin to the
-axis, kept perpendicular to ``s_bar``.  Friction (:class:`cinfer_jax.friction.SlideAndTurn`):
+axis, kept perpendicular to ``s_bar``.  Friction (:class:`cinfer_jax.core.friction.SlideAndTurn`):
 a force along the axis, through it, while sliding, and a couple about the axis while
 turning; the reaction has no force along ``a`` and no moment about the axis.
 Geometry: ``axis``, ``point`` (the axis' point closest to the world origin).
@@ -15,8 +15,8 @@ Geometry: ``axis``, ``point`` (the axis' point closest to the world origin).
 
 import jax.numpy as jnp
 
-from cinfer_jax import friction
-from cinfer_jax.geometry import plane_frame, rotation_matrix
+from cinfer_jax.core import friction
+from cinfer_jax.core.geometry import plane_frame, rotation_matrix
 from cinfer_jax.models import (
     LINE_OFFSET, LINE_ROTVEC, Direction, Param, Point, body_vector, direction_starts, line_params, register_model,
     true_line)

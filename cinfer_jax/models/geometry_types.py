@@ -61,6 +61,25 @@ class Quantity:
     def draw(self, ax, key: str, geometry: dict, centre: np.ndarray, extent: float, color) -> None:
         """Draw this entry near ``centre`` (world); the base draws nothing."""
 
+    # -- how its uncertainty is read (cinfer_jax.fitting.uncertainty) ----------------------
+    report_unit = "mm"  # the unit of its standard error: "deg", "mm" or "" (none)
+    report_factor = 1e3  # SI -> report_unit
+
+    def tangent_projector(self, key: str, geometry: dict) -> np.ndarray | None:
+        """The projector its covariance is read through; ``None``: all of it."""
+        return None
+
+    def truth_delta(self, key: str, truth: dict, fitted: dict) -> np.ndarray:
+        """``truth - fitted`` in :attr:`report_unit` (before :meth:`tangent_projector`)."""
+        return self.report_factor * (np.atleast_1d(np.asarray(truth[key], float)) -
+                                     np.atleast_1d(np.asarray(fitted[key], float)))
+
+    def draw_uncertainty(self, ax, key: str, geometry: dict, se: float, centre, extent: float, color,
+                         min_cone_deg: float = 3.0) -> str | None:
+        """Draw its 95 % region (a direction: a cone) and return a caption line; the
+        base draws nothing."""
+        return None
+
 
 @dataclass(frozen=True)
 class Direction(Quantity):
@@ -69,9 +88,30 @@ class Direction(Quantity):
 
     through: str | None = None
     unit = "deg"
+    report_unit = "deg"
+    report_factor = float(np.degrees(1.0))
 
     def error(self, key, truth, fitted):
         return line_angle_deg(fitted[key], truth[key])
+
+    def tangent_projector(self, key, geometry):
+        d = _unit(geometry[key])
+        return np.eye(3) - np.outer(d, d)
+
+    def truth_delta(self, key, truth, fitted):
+        # sign-aligned: a direction and its negative are one line
+        fit_u, true_u = _unit(fitted[key]), _unit(truth[key])
+        return np.degrees(true_u * (np.sign(true_u @ fit_u) or 1.0) - fit_u)
+
+    def draw_uncertainty(self, ax, key, geometry, se, centre, extent, color, min_cone_deg=3.0):
+        if self.frame != "world":
+            return None
+        # the 95 % cone of a 2-D tangent error whose sqrt(trace) is se
+        half = float(np.sqrt(CHI2_95_2D) * se / np.sqrt(2.0))
+        shown = max(half, min_cone_deg)
+        apex = np.asarray(geometry[self.through], float) if self.through else centre
+        _cone(ax, apex, geometry[key], np.radians(shown), 0.5 * extent, color)
+        return f"   95% cone {half:.3g} deg" + (f" (drawn at {shown:g} deg)" if shown > half else "")
 
     def draw(self, ax, key, geometry, centre, extent, color):
         if self.through is None or self.frame != "world":
@@ -87,6 +127,12 @@ class Point(Quantity):
     (any point of it: scored by its distance from the true line, drawn as the line)."""
 
     along: str | None = None
+
+    def tangent_projector(self, key, geometry):
+        if self.along is None:
+            return None
+        d = _unit(geometry[self.along])  # any point of the line: only the error across it counts
+        return np.eye(3) - np.outer(d, d)
 
     def error(self, key, truth, fitted):
         rel = np.asarray(fitted[key], float) - np.asarray(truth[key], float)
@@ -138,6 +184,10 @@ class PlaneOffset(Quantity):
 
     normal: str = "normal"
 
+    def truth_delta(self, key, truth, fitted):
+        sign = np.sign(np.asarray(fitted[self.normal], float) @ np.asarray(truth[self.normal], float)) or 1.0
+        return self.report_factor * (sign * np.atleast_1d(float(truth[key])) - np.atleast_1d(float(fitted[key])))
+
     def error(self, key, truth, fitted):
         sign = np.sign(_unit(fitted[self.normal]) @ _unit(truth[self.normal])) or 1.0
         return abs(sign * float(fitted[key]) - float(truth[key]))
@@ -157,6 +207,8 @@ class Pitch(Quantity):
     the axis' sign.  Scored as a relative error."""
 
     unit = "ratio"
+    report_unit = ""
+    report_factor = 1.0
 
     def error(self, key, truth, fitted):
         true = float(truth[key])
@@ -168,9 +220,29 @@ class Scalar(Quantity):
     """A dimensionless number: absolute difference."""
 
     unit = ""
+    report_unit = ""
+    report_factor = 1.0
 
     def error(self, key, truth, fitted):
         return abs(float(fitted[key]) - float(truth[key]))
+
+
+CHI2_95_2D = 5.991464547107979  # chi-square 95 % quantile, 2 degrees of freedom
+
+
+def _cone(ax, apex, direction, half_angle_rad, length, color):
+    """A wireframe cone about ``direction`` (both ways: a line's direction has no sign)."""
+    d = _unit(direction)
+    a, b = _basis(d)
+    th = np.linspace(0, 2 * np.pi, 40)
+    radius = length * np.tan(min(half_angle_rad, np.radians(80.0)))
+    for sign in (1.0, -1.0):
+        tip = apex + sign * length * d
+        rim = tip + radius * (np.cos(th)[:, None] * a + np.sin(th)[:, None] * b)
+        ax.plot(*rim.T, color=color, lw=1.0)
+        for j in range(0, 40, 5):
+            ax.plot(*np.stack([apex, rim[j]]).T, color=color, lw=0.6, alpha=0.7)
+        ax.plot(*np.stack([apex, tip]).T, color=color, lw=2.0)
 
 
 def _basis(normal):

@@ -10,14 +10,14 @@ Paper Appendix A::
 
 ``t_bar`` is the body-frame vector that stays along the plane normal.  Parameters
 ``alpha = (t_bar, d, wx, wy)`` (paper count 6).  Friction: force along ``v^``, moment
-along ``omega^`` (:func:`cinfer_jax.friction.sliding_and_spinning`).
+along ``omega^`` (:func:`cinfer_jax.core.friction.sliding_and_spinning`).
 Geometry: ``normal``, ``offset``, ``body_normal`` (``t_bar``).
 """
 
 import jax
 
-from cinfer_jax import friction
-from cinfer_jax.geometry import plane_frame, rotation_matrix
+from cinfer_jax.core import friction
+from cinfer_jax.core.geometry import plane_frame, rotation_matrix
 from cinfer_jax.models import sampling as S
 from cinfer_jax.models._common import (
     NORMAL_ROTVEC, PLANE_GEOMETRY, PLANE_OFFSET, body_vector, guess_normal, plane_params, true_plane)
@@ -48,6 +48,7 @@ def _sample(rng, t, cfg):
     },
     angular_rows=(1, 2),  # unit-vector components: scaled as angles in the objective
     paper_param_count=6,
+    paper_row=3,
     friction=friction.sliding_and_spinning,
     geometry={**PLANE_GEOMETRY, "body_normal": Direction("body_normal", frame="body")},
     sampler=_sample,

@@ -5,15 +5,14 @@ Paper Appendix A, Eq. (planarrelaxed)::
     Phi_1 = (e^w [0 0 d]^T - r)^T e^w [0 0 1]^T = d - n . r = 0
 
 Parameters ``alpha = (d, wx, wy)`` (paper count 3).  Friction: force along ``v^`` and
-moment along ``omega^`` (:func:`cinfer_jax.friction.sliding_and_spinning`).  As ``Phi``
+moment along ``omega^`` (:func:`cinfer_jax.core.friction.sliding_and_spinning`).  As ``Phi``
 does not involve ``q``, ``Phi_pi = 0`` and no reaction moment is admissible.
 Geometry: ``normal``, ``offset``.
 """
 
-import jax
 
-from cinfer_jax import friction
-from cinfer_jax.geometry import plane_frame
+from cinfer_jax.core import friction
+from cinfer_jax.core.geometry import plane_frame
 from cinfer_jax.models import sampling as S
 from cinfer_jax.models._common import NORMAL_ROTVEC, PLANE_GEOMETRY, PLANE_OFFSET, guess_normal, plane_params, true_plane
 from cinfer_jax.models.base import direction_starts, register_model
@@ -31,6 +30,7 @@ def _sample(rng, t, cfg):
     "planar_relaxed",
     params={"normal_rotvec": NORMAL_ROTVEC, "offset": PLANE_OFFSET},
     paper_param_count=3,
+    paper_row=4,
     friction=friction.sliding_and_spinning,
     geometry=PLANE_GEOMETRY,
     sampler=_sample,

@@ -14,9 +14,11 @@ Geometry: ``point`` (the line's point closest to the world origin), ``direction`
 """
 
 import jax
+import jax.numpy as jnp
+import numpy as np
 
-from cinfer_jax import friction
-from cinfer_jax.geometry import plane_frame, rotation_matrix
+from cinfer_jax.core import friction
+from cinfer_jax.core.geometry import plane_frame, rotation_matrix
 from cinfer_jax.models import sampling as S
 from cinfer_jax.models._common import (
     CONTACT_BODY, CONTACT_GEOMETRY, LINE_GEOMETRY, LINE_OFFSET, LINE_ROTVEC, line_params, random_direction, true_line)
@@ -44,15 +46,34 @@ def _sample(rng, t, cfg):
     return position, quat, {"contact_body": contact_body, **line}
 
 
+def _continue(previous, rng, t, cfg):
+    """A pen leaves the paper along a ruler edge lying *in* the paper's plane (same tip)."""
+    prev_model, p_end, q_end, prev = previous
+    if "contact_body" not in prev or "normal_rotvec" not in prev:
+        raise ValueError(f"point_on_line continues a point_on_plane piece, not {prev_model!r}")
+    contact_body = np.asarray(prev["contact_body"])
+    normal = np.asarray(plane_frame(jnp.asarray(prev["normal_rotvec"])))[:, 2]
+    contact = p_end + S.rotation(q_end) @ contact_body
+    e1, e2 = S.orthonormal_pair(normal)
+    angle = rng.uniform(0, 2 * np.pi)
+    line, frame = true_line(np.cos(angle) * e1 + np.sin(angle) * e2, contact)
+    s = S.smooth_signal(rng, t, 1, 1.2 * cfg.motion_scale)
+    quat = S.rebase(S.free_orientation(rng, t, q_end, cfg.rotation_scale), q_end)
+    position = S.body_origin(contact + (s - s[:1]) * frame[:, 2], quat, contact_body)
+    return position, quat, {"contact_body": contact_body, **line}
+
+
 @register_model(
     "point_on_line",
     params={"contact_body": CONTACT_BODY, "line_rotvec": LINE_ROTVEC, "line_offset": LINE_OFFSET},
     paper_param_count=7,
+    paper_row=2,
     friction=friction.point_contact("contact_body"),
     geometry={**LINE_GEOMETRY, **CONTACT_GEOMETRY},
     init=_init,
     guess=_guess,
     sampler=_sample,
+    continuation=_continue,
     default_candidate=True,
     independent_reference=True,
 )

@@ -9,15 +9,15 @@ with ``w = (wx, wy, 0)``.  ``e^w [0 0 1]`` is the unit normal ``n`` and
 contact point ``s* = r + A(q) s_bar`` from the plane ``n . x = d`` (metres).
 
 Parameters ``alpha = (s_bar, d, wx, wy)`` (paper count 6).  Friction: point contact at
-``s*`` (:func:`cinfer_jax.friction.point_contact`).
+``s*`` (:func:`cinfer_jax.core.friction.point_contact`).
 Geometry: ``normal``, ``offset`` (``normal . x = offset`` on the plane),
 ``contact_point_body`` (``s_bar``).
 """
 
 import jax
 
-from cinfer_jax import friction
-from cinfer_jax.geometry import plane_frame, rotation_matrix
+from cinfer_jax.core import friction
+from cinfer_jax.core.geometry import plane_frame, rotation_matrix
 from cinfer_jax.models import sampling as S
 from cinfer_jax.models._common import (
     CONTACT_BODY, CONTACT_GEOMETRY, NORMAL_ROTVEC, PLANE_GEOMETRY, PLANE_OFFSET, guess_normal, plane_params,
@@ -50,6 +50,7 @@ def _sample(rng, t, cfg):
     "point_on_plane",
     params={"contact_body": CONTACT_BODY, "normal_rotvec": NORMAL_ROTVEC, "offset": PLANE_OFFSET},
     paper_param_count=6,
+    paper_row=1,
     friction=friction.point_contact("contact_body"),
     geometry={**PLANE_GEOMETRY, **CONTACT_GEOMETRY},
     init=_init,

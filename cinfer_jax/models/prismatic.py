@@ -13,17 +13,17 @@ Paper Appendix A, Eqs. (l1)-(l5)::
 the roll about the line.  The parameter constraints are kept by retraction (``s_bar``
 normalised, ``t_bar`` Gram-Schmidted against ``s_bar`` and normalised).  Parameters
 ``alpha = (t_bar, s_bar, dx, dy, wx, wy)`` (paper count 10).  Friction: force along
-``v^``, no friction moment (:func:`cinfer_jax.friction.sliding`).
+``v^``, no friction moment (:func:`cinfer_jax.core.friction.sliding`).
 Geometry: ``point`` (closest to the world origin), ``direction``.
 """
 
 import jax.numpy as jnp
 import numpy as np
 
-from cinfer_jax import friction
-from cinfer_jax.geometry import plane_frame, rotation_matrix
+from cinfer_jax.core import friction
+from cinfer_jax.core.geometry import plane_frame, rotation_matrix
 from cinfer_jax.models import sampling as S
-from cinfer_jax.models._common import LINE_GEOMETRY, LINE_OFFSET, LINE_ROTVEC, body_vector, line_params, true_line
+from cinfer_jax.models._common import LINE_GEOMETRY, LINE_OFFSET, LINE_ROTVEC, body_vector, line_params, slide_from, true_line
 from cinfer_jax.models.base import Param, direction_starts, register_model
 
 
@@ -44,6 +44,15 @@ def _sample(rng, t, cfg):
     return S.line_motion(rng, t, cfg, frame[:, 2], point), quat, params
 
 
+def _continue(previous, rng, t, cfg):
+    """A drawer or slide starts where the hand is, the tool's orientation held."""
+    _, p_end, q_end, _ = previous
+    line, frame, position = slide_from(rng, t, cfg, p_end)
+    rot_end = S.rotation(q_end)
+    quat = np.broadcast_to(q_end, (len(t), 4)).copy()
+    return position, quat, {"body_axis": rot_end.T @ frame[:, 2], "body_perp": rot_end.T @ frame[:, 1], **line}
+
+
 @register_model(
     "prismatic",
     params={
@@ -55,9 +64,11 @@ def _sample(rng, t, cfg):
     },
     angular_rows=(2, 3, 4),  # unit-vector components: scaled as angles in the objective
     paper_param_count=10,
+    paper_row=5,
     friction=friction.sliding,
     geometry=LINE_GEOMETRY,
     sampler=_sample,
+    continuation=_continue,
     default_candidate=True,
     **direction_starts(_start, lambda stats: stats.axes[:, 2]),
 )

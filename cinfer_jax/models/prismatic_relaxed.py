@@ -10,10 +10,10 @@ moment along ``omega^`` (paper: Eqs. frictionforceprismatic and frictionmomentep
 Geometry: ``point`` (closest to the world origin), ``direction``.
 """
 
-from cinfer_jax import friction
-from cinfer_jax.geometry import plane_frame
+from cinfer_jax.core import friction
+from cinfer_jax.core.geometry import plane_frame
 from cinfer_jax.models import sampling as S
-from cinfer_jax.models._common import LINE_GEOMETRY, LINE_OFFSET, LINE_ROTVEC, line_params, true_line
+from cinfer_jax.models._common import LINE_GEOMETRY, LINE_OFFSET, LINE_ROTVEC, line_params, slide_from, true_line
 from cinfer_jax.models.base import direction_starts, register_model
 
 
@@ -25,13 +25,22 @@ def _sample(rng, t, cfg):
     return S.line_motion(rng, t, cfg, frame[:, 2], point), quat, line
 
 
+def _continue(previous, rng, t, cfg):
+    """A slide starts where the hand is; the tool turns freely."""
+    _, p_end, q_end, _ = previous
+    line, _, position = slide_from(rng, t, cfg, p_end)
+    return position, S.rebase(S.free_orientation(rng, t, q_end, cfg.rotation_scale), q_end), line
+
+
 @register_model(
     "prismatic_relaxed",
     params={"line_rotvec": LINE_ROTVEC, "line_offset": LINE_OFFSET},
     paper_param_count=4,
+    paper_row=6,
     friction=friction.sliding_and_spinning,
     geometry=LINE_GEOMETRY,
     sampler=_sample,
+    continuation=_continue,
     default_candidate=True,
     **direction_starts(lambda stats, direction: line_params(direction, stats.centroid), lambda stats: stats.axes[:, 2]),
 )

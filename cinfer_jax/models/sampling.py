@@ -4,7 +4,7 @@ turning about an axis).
 
 A model's sampler is ``sampler(rng, t, cfg) -> (position (N, 3), quat (N, 4), params)``:
 a smooth motion *on* the constraint with the true parameters (``cfg``: a
-:class:`cinfer_jax.synthetic.SyntheticConfig`, ``motion_scale`` metres and
+:class:`cinfer_jax.synthetic.generator.SyntheticConfig`, ``motion_scale`` metres and
 ``rotation_scale`` radians of typical excursion).  The generator adds the reaction,
 the model's own friction and noise.
 """
@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cinfer_jax.geometry import plane_frame, quat_exp, quat_multiply, rotation_matrix, rotvec_xy_from_direction
+from cinfer_jax.core.geometry import plane_frame, quat_conjugate, quat_exp, quat_multiply, rotation_matrix, rotvec_xy_from_direction
 
 _qmul = jax.jit(jax.vmap(quat_multiply))
 _qexp = jax.jit(jax.vmap(quat_exp))
@@ -123,3 +123,9 @@ def hinge(rng, t, cfg, radius_range=(0.08, 0.2)):
     angle = turn_angle(rng, t)
     radius = rng.uniform(*radius_range)
     return axis, center, w, angle, radius
+
+
+def rebase(quat: np.ndarray, q0: np.ndarray) -> np.ndarray:
+    """``quat`` (N, 4) turned so that its first sample is ``q0`` (continuous orientation)."""
+    rel = np.asarray(quat_multiply(jnp.asarray(q0), quat_conjugate(jnp.asarray(quat[0]))))
+    return np.asarray(jax.vmap(lambda q: quat_multiply(jnp.asarray(rel), q))(jnp.asarray(quat)))

@@ -27,20 +27,20 @@ method, 27 fits at 1.5-8 s, 26 of 27 instead of 1 (``experiments/calibration.py`
 guess puts it (``stop_gradient``: at ``e1`` for the first sample, ``theta ~ 0`` there) and
 the whole angle is ``theta + 2 pi m`` with the turn count
 ``m = round((a . turned - theta) / 2 pi)`` from the rotation the recording has turned
-since its first sample (``turned``, :attr:`cinfer_jax.batch.SampleBatch.turned`): a lead
+since its first sample (``turned``, :attr:`cinfer_jax.data.batch.SampleBatch.turned`): a lead
 screw turned three times advances ``6 pi h``, not a sawtooth of ``2 pi h``.  ``m`` is
 piecewise constant (no gradient), right while the first sample's angle and the turned
 angle's error stay within half a turn.  Without ``turned`` (a single pose) the angle is
 taken within half a turn.  Friction: the thread's, removed by its work
-(:class:`cinfer_jax.friction.Thread`).  Geometry: ``axis``, ``point`` (closest to the world
+(:class:`cinfer_jax.core.friction.Thread`).  Geometry: ``axis``, ``point`` (closest to the world
 origin), ``pitch`` (independent of the axis' sign; right-handed positive).
 """
 
 import jax
 import jax.numpy as jnp
 
-from cinfer_jax import friction
-from cinfer_jax.geometry import plane_frame, rotation_matrix
+from cinfer_jax.core import friction
+from cinfer_jax.core.geometry import plane_frame, rotation_matrix
 from cinfer_jax.models import (
     LINE_OFFSET, LINE_ROTVEC, Direction, Param, Pitch, Point, body_vector, direction_starts, line_params,
     register_model, true_line)

@@ -1,3 +1,3 @@
 # Synthetic demonstration from the project's generator (no files needed).  Options and
-# defaults: cinfer_jax.synthetic.SyntheticConfig, e.g. data.duration=5 data.noise.force=0.1.
+# defaults: cinfer_jax.synthetic.generator.SyntheticConfig, e.g. data.duration=5 data.noise.force=0.1.
 kind: synthetic

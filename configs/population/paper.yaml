@@ -1,3 +1,3 @@
-# The paper's study: the library's cinfer_jax.studies.Population defaults (nine
+# The paper's study: the library's cinfer_jax.studies.paper.Population defaults (nine
 # demonstrators, two trials per constraint each).
 {}

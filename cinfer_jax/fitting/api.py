@@ -24,7 +24,7 @@ converged.
   restart chosen by the common robust loss (:func:`best_restarts`); what a result
   reports of it (errors, geometry, covariance) comes from a second, loop-free program
   of the chosen fits only (:func:`chosen_summaries`), compiled for compile speed
-  (:func:`cinfer_jax.programs.one_shot`).  Programs come from :mod:`cinfer_jax.programs`
+  (:func:`cinfer_jax.jit.programs.one_shot`).  Programs come from :mod:`cinfer_jax.jit.programs`
   (one per model and config; ``jax.jit`` keeps one executable per padded size).
 """
 
@@ -39,15 +39,18 @@ import jax.numpy as jnp
 import numpy as np
 from jax.flatten_util import ravel_pytree
 
-from cinfer_jax import programs, solvers
-from cinfer_jax.batch import (  # noqa: F401  (re-exported: the fitting API takes batches)
+from cinfer_jax.jit import programs
+from cinfer_jax.fitting import solvers
+from cinfer_jax.data.batch import (  # noqa: F401  (re-exported: the fitting API takes batches)
     DataStats, SampleBatch, batch_from_demo, bucket_size, data_stats, stack_batches, subsample, take)
-from cinfer_jax.data import Demonstration
+from cinfer_jax.data.demonstration import Demonstration
 from cinfer_jax.models.base import ConstraintModel, get_model
-from cinfer_jax.uncertainty import laplace, param_names, standard_errors
-from cinfer_jax.objectives import (
+from cinfer_jax.fitting.uncertainty import laplace, param_names, standard_errors
+from cinfer_jax.fitting.objectives import (
     Method, ObjectiveScales, combined_errors, objective, residuals, sample_terms, residual_stats)
-from cinfer_jax.noise import residual_noise, update_wrench_noise
+from cinfer_jax.data.noise import residual_noise, update_wrench_noise
+from cinfer_jax.data import noise as noise_mod
+from cinfer_jax.data.noise import has_wrench
 
 
 class FitError(ValueError):
@@ -58,7 +61,7 @@ class FitError(ValueError):
 class FitConfig:
     """Everything that shapes the compiled fitting program (hashable; one program each).
 
-    method: :class:`~cinfer_jax.objectives.Method` (or its name): ``"wrench"``
+    method: :class:`~cinfer_jax.fitting.objectives.Method` (or its name): ``"wrench"``
         (kinematic + wrench, the paper's method) or ``"kinematic"``.
     restarts: initial guesses fitted in parallel (restart 0 is data-driven).
     irls_iterations: Algorithm 1's N (1 = plain weighted least squares).
@@ -68,15 +71,15 @@ class FitConfig:
         chess-style test (30 % free-space samples in a planar-relaxed segment): with
         ``a = 0.1`` ten iterations left the plane 34 mm off (no better than one), with
         ``a = 1`` 0.3 mm and 0.02 deg.  ``a = 0.1`` remains available.
-    solver: a minimiser from :mod:`cinfer_jax.solvers` (default Levenberg-Marquardt;
+    solver: a minimiser from :mod:`cinfer_jax.fitting.solvers` (default Levenberg-Marquardt;
         ``solvers.BFGS()`` is the paper's BFGS).
-    scales: objective noise scales, see :mod:`cinfer_jax.objectives`.
+    scales: objective noise scales, see :mod:`cinfer_jax.fitting.objectives`.
     explore_samples: recordings padded to more samples than this explore their restarts
         on this many evenly spread samples first (0: never); also the length of the
         pieces the polish fits' samples are cut into (:class:`PieceLayout`).
     polish: how many of the explored restarts are then refitted on all samples.
     uncertainty: compute each fit's covariance and standard errors in the fitting program
-        (:mod:`cinfer_jax.uncertainty`).  Costs ~30 % more compile time per program
+        (:mod:`cinfer_jax.fitting.uncertainty`).  Costs ~30 % more compile time per program
         (planar, measured: 15 s -> 19-20 s of CPU time) and ~6 % per fit; ``False`` leaves
         ``FitResult.uncertainty`` and ``covariance`` empty.
     """
@@ -397,11 +400,11 @@ def initial_guesses(model: ConstraintModel, key: jax.Array, stats: DataStats, re
 @programs.one_shot
 def starts_lanes(model: ConstraintModel, restarts: int, use_wrench: bool, keys: jax.Array, batch: SampleBatch) -> dict:
     """``keys (D,)``, ``batch (D, N, ...)`` -> raw initial guesses ``(D, restarts, ...)``
-    (:func:`initial_guesses` from each recording's :func:`~cinfer_jax.batch.data_stats`).
+    (:func:`initial_guesses` from each recording's :func:`~cinfer_jax.data.batch.data_stats`).
 
     A program of its own, run once before the fitting program (:func:`fit_many_program`):
     it holds no loop, so it compiles at optimisation level 0
-    (:func:`cinfer_jax.programs.one_shot`), and the random draws (threefry: ~0.6 s of XLA
+    (:func:`cinfer_jax.jit.programs.one_shot`), and the random draws (threefry: ~0.6 s of XLA
     compile wherever they appear) and statistics are compiled once per model, restart
     count and shape, not once per fitting config.  Measured (planar, 10 s recording):
     statistics and guesses compiled in 1.0 s inside the fitting program, 0.4 s here."""
@@ -552,7 +555,7 @@ class FitResult:
     model, method: what was fitted and how.
     params: the constrained parameters (unit vectors unit, ``s . t = 0``), numpy arrays.
     geometry: interpretable world-frame geometry (see each model's docstring).
-    objective: final ``J = sum_i w_i E_i`` (dimensionless, see :mod:`cinfer_jax.objectives`).
+    objective: final ``J = sum_i w_i E_i`` (dimensionless, see :mod:`cinfer_jax.fitting.objectives`).
     kinematic_error, wrench_error: the paper's ``K_error`` (m^2) and ``W_error`` (N^2)
         with the final weights (``wrench_error`` is also reported for kinematic fits).
     weights: (n,) final normalised IRLS weights of the samples.
@@ -561,8 +564,8 @@ class FitResult:
         each with its *own* weights, so not comparable across restarts.
     restart_losses: the common yardstick the restart is chosen by: the mean Cauchy loss
         ``log(1 + E_i)`` over all samples (what IRLS with ``a = 1`` minimises), per restart.
-    status: solver status of the chosen restart (see :mod:`cinfer_jax.solvers`).
-    noise: the recording's noise estimate and the scales used (:func:`cinfer_jax.noise.report`).
+    status: solver status of the chosen restart (see :mod:`cinfer_jax.fitting.solvers`).
+    noise: the recording's noise estimate and the scales used (:func:`cinfer_jax.data.noise.report`).
     quality: fit-quality signal, RMS residuals over the samples in units of the noise
         scales used (``kinematic_rms``: of the effective-variance rows, 1 is a residual at
         the noise the pose noise predicts there plus the paper's scale;
@@ -570,7 +573,7 @@ class FitResult:
         estimated per-axis noise) and ``poor_fraction``, the share of samples with a total
         error above 5x the scales.
     uncertainty: standard errors of the geometry from the Laplace / Gauss-Newton
-        covariance at the optimum (:mod:`cinfer_jax.uncertainty`), keyed by item and unit:
+        covariance at the optimum (:mod:`cinfer_jax.fitting.uncertainty`), keyed by item and unit:
         ``"normal_deg"`` (directions: sqrt(trace) of the 2x2 tangent covariance, degrees),
         ``"offset_mm"``, ``"radius_mm"``, ``"center_mm"``, ``"contact_point_body_mm"``
         (lengths and points, mm; points sqrt(trace) of the 3x3 covariance), ``"pitch"``
@@ -578,9 +581,9 @@ class FitResult:
         standard errors are then large and not to be trusted as numbers).
     residual_noise: the per-axis sensor noise this fit's wrench residual implies,
         ``{"force", "moment"}`` (NaN where the residual leaves too little rank to tell)
-        and their information (:func:`cinfer_jax.noise.residual_noise`).
+        and their information (:func:`cinfer_jax.data.noise.residual_noise`).
     residual_stats: (n, 11) per-sample residual statistics
-        (:func:`cinfer_jax.objectives.residual_stats`), the BIC's input.
+        (:func:`cinfer_jax.fitting.objectives.residual_stats`), the BIC's input.
     covariance: ``{"param_names", "params" (p, p)`` covariance of the flattened
         constrained parameters, ``"geometry": {key: (d, d)}`` (SI units), ``"classical"``
         (the ``s^2 (J^T J)^+`` alternative, for comparison), ``"s2"}``.
@@ -641,7 +644,7 @@ def summaries(model: ConstraintModel, scales: ObjectiveScales, method: Method, e
     the host would compile one tiny program per operation).
 
     A program of its own, not a part of the fitting program: it runs once per call (no
-    loop), so XLA compiles it at optimisation level 0 (:func:`cinfer_jax.programs.one_shot`),
+    loop), so XLA compiles it at optimisation level 0 (:func:`cinfer_jax.jit.programs.one_shot`),
     and it holds only the chosen fit of each recording.  Inside the fitting program the
     summary with its covariance was a third of XLA's compile time.  Measured (10 s
     recording, default config, cold, in process), with :func:`starts_lanes` split off
@@ -652,11 +655,11 @@ def summaries(model: ConstraintModel, scales: ObjectiveScales, method: Method, e
 
 def _summary(model: ConstraintModel, scales: ObjectiveScales, method: Method, exponent, uncertain, a, b, w):
     """``(K_error, W_error, geometry, quality (4,), covariances, residual stats (N, 6))`` of
-    one fit (traceable); the covariances are :func:`cinfer_jax.uncertainty.laplace` of the
+    one fit (traceable); the covariances are :func:`cinfer_jax.fitting.uncertainty.laplace` of the
     M-estimator with IRLS exponent ``exponent`` at the fit (``None`` when not
-    ``uncertain``); the stats, :func:`cinfer_jax.objectives.residual_stats`, give
-    the sensor noise the fit leaves unexplained (:func:`cinfer_jax.noise.residual_noise`) and the BIC's
-    terms (:func:`cinfer_jax.objectives.residual_stats`)."""
+    ``uncertain``); the stats, :func:`cinfer_jax.fitting.objectives.residual_stats`, give
+    the sensor noise the fit leaves unexplained (:func:`cinfer_jax.data.noise.residual_noise`) and the BIC's
+    terms (:func:`cinfer_jax.fitting.objectives.residual_stats`)."""
 
     # One pass of the wrench terms serves both: the paper's errors (W_error is reported
     # for kinematic fits too) and the quality, whose wrench part a kinematic fit leaves out.
@@ -753,7 +756,6 @@ def make_results(model: ConstraintModel, config: FitConfig, batch: SampleBatch, 
 
 def noise_report(row, scales: ObjectiveScales) -> dict:
     """The JSON ``"noise"`` entry of a fit from its batch's noise row (7,)."""
-    from cinfer_jax import noise as noise_mod  # noqa: PLC0415
 
     row = [float(x) for x in row[:len(noise_mod.COLUMNS)]]  # the batch's last column is no noise figure
     estimate = noise_mod.NoiseModel(*row, wrench=bool(row[2] > 0.0 or row[3] > 0.0))
@@ -775,23 +777,42 @@ def check_fittable(demo: Demonstration, model: ConstraintModel) -> None:
 
 def _pose_only(config: FitConfig, demos) -> FitConfig:
     """Kinematic fits for recordings that carry no wrench (all-zero force and moment)."""
-    from cinfer_jax.noise import has_wrench  # noqa: PLC0415
 
     if config.method.uses_wrench and demos and not any(has_wrench(d) for d in demos):
         return replace(config, method=Method.KINEMATIC)
     return config
 
 
-def fit(demo: Demonstration, model: str | ConstraintModel = "planar", method: str = "wrench", *,
-        restarts: int = 8, irls_iterations: int = 10, seed: int = 0, config: FitConfig | None = None) -> FitResult:
+def configured(config: FitConfig | None = None, **overrides) -> FitConfig:
+    """``config`` (default :class:`FitConfig`) with the given fields replaced; ``None``
+    values leave a field as it is.  An unknown field is a :class:`FitError` naming the
+    known ones."""
+    config = config or FitConfig()
+    overrides = {k: v for k, v in overrides.items() if v is not None}
+    unknown = sorted(set(overrides) - set(FitConfig.__dataclass_fields__))
+    if unknown:
+        raise FitError(f"unknown fit option(s) {', '.join(unknown)}; known: "
+                       f"{', '.join(f for f in FitConfig.__dataclass_fields__)}")
+    return replace(config, **overrides) if overrides else config
+
+
+def fit(demo: Demonstration, model: str | ConstraintModel = "planar", method: str | None = None, *,
+        seed: int = 0, config: FitConfig | None = None, **overrides) -> FitResult:
     """Fit one constraint model to a demonstration.
 
-    ``config`` overrides ``method``, ``restarts`` and ``irls_iterations`` when given.
-    Raises :class:`FitError` (too few samples, bad options) or
-    :class:`~cinfer_jax.models.UnknownModelError`.
+    Arguments:
+        demo: the recording.
+        model: a registered model's name (or the model).
+        method: ``"wrench"`` or ``"kinematic"``; ``None``: the config's (default wrench).
+        seed: the random restarts' seed.
+        config: a :class:`FitConfig` (``None``: the defaults, which live there only).
+        overrides: fields of the config to change, e.g. ``restarts=4, irls_iterations=5``.
+
+    Returns a :class:`FitResult`.  Raises :class:`FitError` (too few samples, bad or
+    unknown options) or :class:`~cinfer_jax.models.UnknownModelError`.
     """
+    config = configured(config, method=method, **overrides)
     model = get_model(model)
-    config = config or FitConfig(method=method, restarts=restarts, irls_iterations=irls_iterations)
     check_fittable(demo, model)
     config = _pose_only(config, [demo])
     program = fit_many_program(model, config)
@@ -855,7 +876,7 @@ def fit_many(demos, model: str | ConstraintModel, config: FitConfig | None = Non
         model, config, batch, keys = prepare_many(demos, model, config, seed=seed, pad_to=pad_to)
         results = run_many(model, config, keys, batch, max_lane_samples=max_lane_samples)
         out = make_results(model, config, batch, results, [len(d) for d in demos])
-        # The wrench noise is what the fit leaves unexplained (cinfer_jax.noise): a
+        # The wrench noise is what the fit leaves unexplained (cinfer_jax.data.noise): a
         # recording whose fits change the scales the objective uses is fitted again under
         # them (the same program: the noise is an array in the batch).
         if attempt or not (config.scales.adaptive and update_wrench_noise(demos, [[f.residual_noise] for f in out])):
@@ -865,9 +886,8 @@ def fit_many(demos, model: str | ConstraintModel, config: FitConfig | None = Non
 
 def with_noise(fits: list[FitResult], demos, scales: ObjectiveScales) -> list[FitResult]:
     """The fits with their ``noise`` entry from the recordings' noise models (each
-    figure with its source, :mod:`cinfer_jax.noise`); the scales in it are those the fits
+    figure with its source, :mod:`cinfer_jax.data.noise`); the scales in it are those the fits
     used (a refit follows any change of them)."""
-    from cinfer_jax import noise as noise_mod  # noqa: PLC0415
 
     return [replace(f, noise=noise_mod.report(noise_mod.estimate_noise(d), adaptive=scales.adaptive, scales=scales))
             for f, d in zip(fits, demos)]

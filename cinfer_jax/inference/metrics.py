@@ -34,15 +34,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cinfer_jax import programs
-from cinfer_jax.data import Demonstration
-from cinfer_jax.batch import stack_batches
-from cinfer_jax.fitting import FitResult
-from cinfer_jax.geometry import quat_angle, quat_conjugate, quat_log, quat_multiply, safe_norm, safe_normalize
+from cinfer_jax.jit import programs
+from cinfer_jax.data.demonstration import Demonstration
+from cinfer_jax.data.batch import stack_batches
+from cinfer_jax.fitting.api import FitResult
+from cinfer_jax.core.geometry import quat_angle, quat_conjugate, quat_log, quat_multiply, safe_norm, safe_normalize
 from cinfer_jax.models.base import ConstraintModel, get_model
-from cinfer_jax.noise import MULTIPLES
-from cinfer_jax.objectives import ObjectiveScales, effective_scales, sample_wrench_fit
-from cinfer_jax.solvers import LevenbergMarquardt, run_lanes
+from cinfer_jax.data.noise import floored
+from cinfer_jax.fitting.objectives import ObjectiveScales, effective_scales, sample_wrench_fit
+from cinfer_jax.fitting.solvers import LevenbergMarquardt, run_lanes
 
 
 @dataclass(frozen=True)
@@ -51,7 +51,7 @@ class MetricConfig:
     force_floor (N), moment_floor (N m): residuals below these score zero (see above).
     scales: the objective scales whose friction rest gate and moment weighting the wrench
     metrics share with the fit.  adaptive: floors become ``max(floor, 2 x`` the
-    recording's estimated force / moment noise ``)`` (:mod:`cinfer_jax.noise`; the
+    recording's estimated force / moment noise ``)`` (:mod:`cinfer_jax.data.noise`; the
     estimate is an array in the batch, not part of the program)."""
 
     penalty_weight: float = 1000.0
@@ -63,14 +63,14 @@ class MetricConfig:
 
     @classmethod
     def paper(cls) -> "MetricConfig":
-        return cls(scales=ObjectiveScales.paper(), adaptive=False)
+        return cls(scales=ObjectiveScales.constant(), adaptive=False)
 
 
 class SampleMetrics(NamedTuple):
     """Per-sample metrics (n,) each: D_r (m), D_q (rad), E_F, E_N (dimensionless), and
     the norms of the friction-resolved force and moment residuals ``|Phi_r^T lam + F_r|``
     (N) and ``|Phi_pi^T lam + N_r|`` (N m) that E_F and E_N are ratios of (the BIC
-    selector's wrench likelihood, :func:`cinfer_jax.selection.log_likelihoods`)."""
+    selector's wrench likelihood, :func:`cinfer_jax.inference.selection.log_likelihoods`)."""
 
     d_r: np.ndarray
     d_q: np.ndarray
@@ -95,7 +95,7 @@ def _closest_pose_residual(model: ConstraintModel, penalty_weight: float, x, r, 
 def closest_poses(model: ConstraintModel, config: MetricConfig, alpha, position, quat, lanes=None, turned=None):
     """``(r*, q*)`` of many samples: Levenberg-Marquardt from the measured poses, the loop
     outside and the per-sample step vmapped inside (traceable).  ``turned``: the samples'
-    accumulated rotations (:attr:`cinfer_jax.batch.SampleBatch.turned`; zeros if not given).
+    accumulated rotations (:attr:`cinfer_jax.data.batch.SampleBatch.turned`; zeros if not given).
 
     ``lanes(f)`` maps a per-sample ``f(x, r, q, alpha)`` over the samples' axes; by default
     ``position (N, 3)``, ``quat (N, 4)`` share one ``alpha``.
@@ -115,10 +115,9 @@ def _wrench_metrics(model, config, alpha, r, q, v, omega, force, moment, noise, 
     fit = sample_wrench_fit(model, alpha, r, q, v, omega, force, moment,
                             effective=effective_scales(config.scales, noise), turned=turned)
     res_f, res_n = safe_norm(fit.force_residual), safe_norm(fit.moment_residual)
-    k = MULTIPLES
     use = noise if config.adaptive else jnp.zeros_like(noise)
-    force_floor = jnp.maximum(config.force_floor, k["force_floor"] * use[2])
-    moment_floor = jnp.maximum(config.moment_floor, k["moment_floor"] * use[3])
+    force_floor = floored(config.force_floor, "force_floor", use[2])
+    moment_floor = floored(config.moment_floor, "moment_floor", use[3])
     e_f = jnp.where(res_f > force_floor, res_f / jnp.maximum(safe_norm(force), force_floor), 0.0)
     e_n = jnp.where(res_n > moment_floor, res_n / jnp.maximum(safe_norm(moment), moment_floor), 0.0)
     return e_f, e_n, res_f, res_n

@@ -13,10 +13,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cinfer_jax.data import Demonstration
-from cinfer_jax.linalg import finite_or_identity, spd_solve, symmetric_eigh
-from cinfer_jax.noise import estimate_noise
-from cinfer_jax.velocity import DEFAULT_WINDOW_S
+from cinfer_jax.data.demonstration import Demonstration
+from cinfer_jax.core.linalg import finite_or_identity, spd_solve, symmetric_eigh
+from cinfer_jax.data.noise import estimate_noise
+from cinfer_jax.data.velocity import DEFAULT_WINDOW_S
 
 
 class SampleBatch(NamedTuple):
@@ -29,10 +29,10 @@ class SampleBatch(NamedTuple):
     force: jnp.ndarray  # (N, 3)
     moment: jnp.ndarray  # (N, 3) about the body origin
     mask: jnp.ndarray  # (N,) 1 for real samples, 0 for padding
-    noise: jnp.ndarray  # (N, 7) the recording's noise estimate (cinfer_jax.noise.COLUMNS) and its errors'
+    noise: jnp.ndarray  # (N, 7) the recording's noise estimate (cinfer_jax.data.noise.COLUMNS) and its errors'
     #                      correlation length in samples (correlation_samples), every row alike
-    smooth_position: jnp.ndarray  # (N, 3) local-quadratic fits of the poses (cinfer_jax.velocity.smooth_poses):
-    smooth_quat: jnp.ndarray  # (N, 4) the wrench term's regressors (cinfer_jax.objectives.kinematic_rows)
+    smooth_position: jnp.ndarray  # (N, 3) local-quadratic fits of the poses (cinfer_jax.data.velocity.smooth_poses):
+    smooth_quat: jnp.ndarray  # (N, 4) the wrench term's regressors (cinfer_jax.fitting.objectives.kinematic_rows)
     turned: jnp.ndarray  # (N, 3) world-frame rotation since the first sample (accumulated_rotation)
 
 
@@ -53,9 +53,9 @@ def accumulated_rotation(time: np.ndarray, angular_velocity: np.ndarray) -> np.n
 
 def correlation_samples(demo: Demonstration) -> float:
     """Over how many samples a fit's per-sample errors are correlated: the wrench rows use
-    poses and velocities smoothed over :data:`cinfer_jax.velocity.DEFAULT_WINDOW_S`, so
+    poses and velocities smoothed over :data:`cinfer_jax.data.velocity.DEFAULT_WINDOW_S`, so
     samples closer than that share their errors (the uncertainty's HAC bandwidth,
-    :func:`cinfer_jax.uncertainty.laplace`)."""
+    :func:`cinfer_jax.fitting.uncertainty.laplace`)."""
     rate = demo.sample_rate if len(demo) > 1 else 1.0
     return float(max(1.0, np.ceil(DEFAULT_WINDOW_S * rate)))
 

@@ -43,7 +43,6 @@ from __future__ import annotations
 import functools
 import gc
 import hashlib
-import inspect
 import os
 import tempfile
 import threading
@@ -54,6 +53,8 @@ from typing import Callable
 
 import jax
 import numpy as np
+
+from cinfer_jax._version import __version__
 
 MAX_PROGRAMS = 48
 MAP_BUDGET = 0.5  # fraction of vm.max_map_count the process may map before a clear()
@@ -463,8 +464,6 @@ def _environment_key() -> str:
     """Versions and the hash of cinfer_jax's own sources."""
     import jaxlib  # noqa: PLC0415
 
-    from cinfer_jax import __version__  # noqa: PLC0415
-
     package = Path(__file__).resolve().parent
     digest = hashlib.sha256()
     for path in sorted(package.rglob("*.py")):
@@ -487,23 +486,14 @@ def _static_key(fn: Callable, static: tuple) -> str | None:
 
 
 def _value_key(value) -> str | None:
-    from cinfer_jax.models.base import ConstraintModel  # noqa: PLC0415
-
-    if isinstance(value, ConstraintModel):
-        source = _source_hash(value.phi)
-        return None if source is None else f"model:{value.name}:{source}"
-    if isinstance(value, tuple) and any(isinstance(v, ConstraintModel) for v in value):
+    # A value that names itself across processes (a constraint model: its name and the
+    # hash of its equation's source, ``ConstraintModel.program_key``) is keyed by that.
+    if hasattr(value, "program_key"):
+        return value.program_key
+    if isinstance(value, tuple) and any(hasattr(v, "program_key") for v in value):
         parts = [_value_key(v) for v in value]
         return None if None in parts else "(" + ",".join(parts) + ")"
     if isinstance(value, (int, float, str, bool, type(None), tuple)) or hasattr(value, "__dataclass_fields__"):
         text = repr(value)
         return None if " at 0x" in text else text  # an object without a stable repr
     return None
-
-
-def _source_hash(fn: Callable) -> str | None:
-    try:
-        path = inspect.getsourcefile(fn)
-        return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16] if path else None
-    except (TypeError, OSError):
-        return None

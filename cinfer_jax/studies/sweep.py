@@ -2,8 +2,8 @@
 
 For one model and method: random contiguous windows of ``N`` samples are cut from a set
 of recordings, each window is fitted (all windows x restarts in batched jitted calls,
-:func:`cinfer_jax.fitting.run_many`), and the fit is scored by the paper's position
-metric ``D_r`` (closest pose on the fitted constraint, :mod:`cinfer_jax.metrics`)
+:func:`cinfer_jax.fitting.api.run_many`), and the fit is scored by the paper's position
+metric ``D_r`` (closest pose on the fitted constraint, :mod:`cinfer_jax.inference.metrics`)
 averaged over a *reference* recording: the whole recording the window came from, or, for
 models whose fit needs much of a 10 s demonstration (point-on-plane, point-on-line), an
 independent recording of the same constraint, as in the paper.
@@ -23,15 +23,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cinfer_jax import programs
-from cinfer_jax import progress as progress_lines
-from cinfer_jax.data import Demonstration
-from cinfer_jax.fitting import (FitConfig, best_restarts, bucket_size, chosen_restarts, chosen_summaries, run_many,
+from cinfer_jax.jit import programs
+from cinfer_jax.core import progress as progress_lines
+from cinfer_jax.data.demonstration import Demonstration
+from cinfer_jax.fitting.api import (FitConfig, best_restarts, bucket_size, chosen_restarts, chosen_summaries, run_many,
                                 stack_batches)
-from cinfer_jax.geometry import safe_norm
-from cinfer_jax.metrics import MetricConfig, closest_poses
+from cinfer_jax.core.geometry import safe_norm
+from cinfer_jax.inference.metrics import MetricConfig, closest_poses
 from cinfer_jax.models.base import ConstraintModel, get_model
-from cinfer_jax.objectives import check_method
+from cinfer_jax.fitting.objectives import check_method
+from cinfer_jax.inference import evaluation
+from cinfer_jax.fitting import uncertainty
 
 
 def independent_reference(model: str | ConstraintModel) -> bool:
@@ -78,7 +80,7 @@ class SweepConfig:
 def sweep_padding(n: int) -> int:
     """Padded length of an N-sample window in a sweep: the next power of two (at least 16).
 
-    Coarser than :func:`cinfer_jax.fitting.bucket_size` on purpose: a paper-size sweep
+    Coarser than :func:`cinfer_jax.fitting.api.bucket_size` on purpose: a paper-size sweep
     compiles one program per (model, method, padding), and compilation (~5 s each on a
     2-core CPU) outweighs the extra padded arithmetic.
     """
@@ -115,7 +117,7 @@ def fit_vs_samples(model: str | ConstraintModel, recordings: Sequence[Recording]
 
     ``error_m`` is the mean ``D_r`` of the window's best-restart fit over its reference.
     Each row also has the fit's predicted standard errors ``se_<item>_<unit>`` (the keys
-    of ``FitResult.uncertainty``, :mod:`cinfer_jax.uncertainty`), ``unidentified`` (the
+    of ``FitResult.uncertainty``, :mod:`cinfer_jax.fitting.uncertainty`), ``unidentified`` (the
     flagged items, comma-separated), and where the recording's ``truth`` is known the
     actual errors ``err_<item>_<unit>`` in the same units (a pitch: absolute, m/rad).
     Sample counts below the model's minimum are skipped (reported through ``progress``).
@@ -158,9 +160,8 @@ def fit_vs_samples(model: str | ConstraintModel, recordings: Sequence[Recording]
 
 def _uncertainty_columns(model: ConstraintModel, summary, w: int, truth: dict | None) -> dict:
     """``se_*`` (predicted standard errors), ``unidentified`` and, with a truth, ``err_*``
-    of window ``w``'s chosen fit (``summary``: :func:`cinfer_jax.fitting.chosen_summaries`
+    of window ``w``'s chosen fit (``summary``: :func:`cinfer_jax.fitting.api.chosen_summaries`
     of the windows, or ``None`` without uncertainty)."""
-    from cinfer_jax import evaluation, uncertainty  # noqa: PLC0415
 
     if summary is None or summary[4] is None:
         return {}
@@ -173,7 +174,7 @@ def _uncertainty_columns(model: ConstraintModel, summary, w: int, truth: dict | 
     if truth is not None:
         errors = evaluation.geometry_errors(truth, geometry, model)
         for key, kind in model.geometry_types.items():
-            name, unit = uncertainty.key_name(key, kind), uncertainty._unit_of(kind)
+            name, unit = uncertainty.key_name(key, kind), kind.report_unit
             err = errors[key] * (1e3 if unit == "mm" else 1.0)
             if kind.unit == "ratio":
                 err = abs(float(geometry[key]) - float(truth[key]))

@@ -3,10 +3,10 @@
 No recording of the paper's user study is public, so its three experiments run on the
 project's generator, set up like the study: 120 Hz, 10 s demonstrations, two trials per
 constraint for each of nine demonstrators (a demonstrator is a seed), noise and friction
-from :class:`~cinfer_jax.synthetic.SyntheticConfig`.  Any directory of CSV recordings can
+from :class:`~cinfer_jax.synthetic.generator.SyntheticConfig`.  Any directory of CSV recordings can
 stand in (see ``experiments/``).  Hydra-free: the experiment scripts are thin wrappers.
 
-* :func:`sweep_recordings` feeds :func:`cinfer_jax.sweep.fit_vs_samples` (experiment 1).
+* :func:`sweep_recordings` feeds :func:`cinfer_jax.studies.sweep.fit_vs_samples` (experiment 1).
 * :func:`selection_study` is experiment 2 (model selection, Fig. 9).
 * :func:`situated_study` is experiment 3 (the espresso task, Fig. 10).
 """
@@ -19,14 +19,16 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
-from cinfer_jax.composite import ESPRESSO_METHODS, ESPRESSO_MODELS, espresso_task
-from cinfer_jax.data import Demonstration
-from cinfer_jax.models import BUILTIN_MODELS
-from cinfer_jax.segmentation import InferenceConfig, Rejected, infer, span_iou
-from cinfer_jax.selection import (
+from cinfer_jax.synthetic.composite import ESPRESSO_METHODS, ESPRESSO_MODELS, espresso_task
+from cinfer_jax.data.demonstration import Demonstration
+from cinfer_jax.models import PAPER_MODELS
+from cinfer_jax.inference.segmentation import InferenceConfig, Rejected, infer, span_iou
+from cinfer_jax.inference.selection import (
     SelectionConfig, confusion_matrix, fit_penalty, likelihoods, penalized_choice, select_many, selection_fit)
-from cinfer_jax.sweep import Recording, independent_reference
-from cinfer_jax.synthetic import SyntheticConfig, generate
+from cinfer_jax.studies.sweep import Recording, independent_reference
+from cinfer_jax.synthetic.generator import SyntheticConfig, generate
+from cinfer_jax.inference.segmentation import infer_selectors
+from cinfer_jax.synthetic.composite import CONTIGUOUS_TASKS, contiguous_composite
 
 Progress = Callable[[str], None] | None
 
@@ -83,7 +85,7 @@ class SelectionStudyConfig:
     every candidate kinematically)."""
 
     population: Population = field(default_factory=Population)
-    models: tuple[str, ...] = BUILTIN_MODELS
+    models: tuple[str, ...] = PAPER_MODELS
     segment_seconds: float = 3.33
     training_per_model: int = 10
     selection: SelectionConfig = field(default_factory=lambda: SelectionConfig(default_method="kinematic"))
@@ -177,11 +179,21 @@ class SituatedStudyConfig:
     lift_cup_probability: float = 1.0 / 3.0
     piece_seconds: float = 3.0
     min_iou: float = 0.5
-    inference: InferenceConfig = field(default_factory=lambda: InferenceConfig(selector="combined", selection=SelectionConfig(
-        models=ESPRESSO_MODELS, methods=ESPRESSO_METHODS, fit=selection_fit())))  # the paper's selector
+    inference: InferenceConfig = field(default_factory=lambda: espresso_inference(
+        selector="combined", fit=selection_fit()))  # the paper's selector
 
 
 MISSED, REJECTED, EXTRANEOUS = "missed", "rejected", "extraneous"
+
+
+def espresso_inference(selector: str | None = None, segmentation: str | None = None, **selection) -> InferenceConfig:
+    """The espresso task's inference, the one place it is spelled: the paper's three
+    relaxed candidates, the 1-DOF ones fitted kinematically (the cup's plane by the
+    wrench).  ``selection``: further :class:`SelectionConfig` fields (e.g. ``fit``);
+    ``None`` arguments keep :class:`InferenceConfig`'s defaults."""
+    base = InferenceConfig()
+    return replace(base, selector=selector or base.selector, segmentation=segmentation or base.segmentation,
+                   selection=SelectionConfig(models=ESPRESSO_MODELS, methods=ESPRESSO_METHODS, **selection))
 
 
 STUDY_SELECTORS = ("combined", "penalized", "bic", "bic_kinematic")
@@ -199,13 +211,12 @@ def situated_study(config: SituatedStudyConfig | None = None, progress: Progress
     wrongly kept for them (false positives).
 
     ``selectors``: also score these selectors on the same fits (one fit per segment,
-    :func:`cinfer_jax.segmentation.infer_selectors`); their results are under
+    :func:`cinfer_jax.inference.segmentation.infer_selectors`); their results are under
     ``"by_selector"``.  ``pose_only``: also select, with the pose-only selectors
     (penalized kinematic and kinematic-only BIC), on each true constraint span stripped
     of its wrench (segmentation needs the wrench, so the spans are given), under
     ``"pose_only"``.
     """
-    from cinfer_jax.segmentation import infer_selectors  # noqa: PLC0415
 
     config = config or SituatedStudyConfig()
     main = config.inference.selector
@@ -282,8 +293,8 @@ def situated_study(config: SituatedStudyConfig | None = None, progress: Progress
 @dataclass(frozen=True)
 class ContiguousStudyConfig:
     """Changepoint evaluation on composites whose constraints follow each other without
-    free space (:func:`cinfer_jax.composite.contiguous_composite`).  tasks: names of
-    :data:`cinfer_jax.composite.CONTIGUOUS_TASKS`; seeds: one recording per task and
+    free space (:func:`cinfer_jax.synthetic.composite.contiguous_composite`).  tasks: names of
+    :data:`cinfer_jax.synthetic.composite.CONTIGUOUS_TASKS`; seeds: one recording per task and
     seed.  models: candidates per task (None: the inference config's).  match_s: a
     found boundary farther than this from every true one is spurious, a true one with no
     found one this close is missed.  min_iou: overlap for a piece to count as found."""
@@ -310,7 +321,6 @@ def contiguous_study(config: ContiguousStudyConfig | None = None, progress: Prog
     inference time per recording."""
     import time as _time  # noqa: PLC0415
 
-    from cinfer_jax.composite import CONTIGUOUS_TASKS, contiguous_composite  # noqa: PLC0415
 
     config = config or ContiguousStudyConfig()
     errors, rows = [], []

@@ -13,7 +13,7 @@ replaced for that count, not compared at equal settings.)
 * **cost** ``C(a, b) = min_m n_ab * L_m(a, b)``: over the candidate models ``m``, the
   robust fit error of a wrench-aware fit (the selection's fitting method) of the window
   ``[a, b)``: ``L_m`` is the mean Cauchy loss ``log(1 + E_i)`` of the fit's per-sample
-  errors ``E_i`` (:attr:`cinfer_jax.fitting.IRLSResult.robust_loss`, the yardstick the
+  errors ``E_i`` (:attr:`cinfer_jax.fitting.api.IRLSResult.robust_loss`, the yardstick the
   fitter itself ranks restarts by).  ``E_i`` is the squared residual in units of the
   *recording's* noise scales (every window inherits the whole recording's noise
   estimate), so costs of different windows and models are in one unit.  The Cauchy loss
@@ -22,7 +22,7 @@ replaced for that count, not compared at equal settings.)
   not force a boundary.  Each window is fitted on ``window_samples`` evenly spread
   samples and its mean loss scaled by its true length, so every window of every run is
   one padded size: **one compiled program per model**, all windows of a recording in
-  one batched call per model (:func:`cinfer_jax.fitting.run_many`).
+  one batched call per model (:func:`cinfer_jax.fitting.api.run_many`).
 * **penalty** ``beta = penalty * log(n)`` per segment: the BIC form (a segment costs its
   boundary plus the parameters of its model, each ``~ log n / 2`` in log-likelihood
   units).  ``log(1 + E)`` is not a Gaussian log-likelihood (``E`` is in units of noise
@@ -52,13 +52,14 @@ from dataclasses import dataclass
 import jax
 import numpy as np
 
-from cinfer_jax import programs, progress
-from cinfer_jax.batch import bucket_size
-from cinfer_jax.data import Demonstration
-from cinfer_jax.fitting import FitConfig, _pose_only, run_many, stack_batches
-from cinfer_jax.objectives import ObjectiveScales, combined_errors
+from cinfer_jax.jit import programs
+from cinfer_jax.core import progress
+from cinfer_jax.data.batch import bucket_size
+from cinfer_jax.data.demonstration import Demonstration
+from cinfer_jax.fitting.api import FitConfig, _pose_only, run_many, stack_batches
+from cinfer_jax.fitting.objectives import ObjectiveScales, combined_errors
 from cinfer_jax.models.base import get_model
-from cinfer_jax.noise import NoiseModel, inherit_noise
+from cinfer_jax.data.noise import NoiseModel, inherit_noise
 
 
 @dataclass(frozen=True)

@@ -33,7 +33,7 @@ literal ``K + W`` (all four scales 1 in SI units, no noise model: note that
 ``ObjectiveScales(1.0, 1.0)`` alone kept the 1 deg angle scale, so angular rows weighed
 ~3300x more than the paper's).  By default (``adaptive``) the force and moment scales are
 ``max(constant, multiple x`` the recording's estimated noise ``)``
-(:mod:`cinfer_jax.noise`), and each kinematic row is divided by the standard deviation
+(:mod:`cinfer_jax.data.noise`), and each kinematic row is divided by the standard deviation
 the pose noise induces in it plus the constants (:func:`kinematic_rows`, the
 effective-variance form that keeps lever arms unbiased under pose noise), so at the
 synthetic noise little changes.  Where a pose is a regressor of the wrench (the
@@ -58,13 +58,13 @@ import jax.numpy as jnp
 
 from typing import NamedTuple
 
-from cinfer_jax import programs
-from cinfer_jax.batch import SampleBatch
-from cinfer_jax.friction import ANGULAR_SPEED_FLOOR, LINEAR_SPEED_FLOOR, rest_gate
+from cinfer_jax.jit import programs
+from cinfer_jax.data.batch import SampleBatch
+from cinfer_jax.core.friction import ANGULAR_SPEED_FLOOR, LINEAR_SPEED_FLOOR, rest_gate
 from cinfer_jax.models.base import ConstraintModel
-from cinfer_jax.noise import MULTIPLES
-from cinfer_jax.linalg import spd_solve
-from cinfer_jax.wrench import MultiplierFit, constraint_jacobians, multiplier_lsq, phi_and_jacobians
+from cinfer_jax.data.noise import MULTIPLES, SCALES, floored
+from cinfer_jax.core.linalg import spd_solve
+from cinfer_jax.core.jacobians import MultiplierFit, constraint_jacobians, multiplier_lsq, phi_and_jacobians
 
 
 class Method(str, enum.Enum):
@@ -101,16 +101,16 @@ class ObjectiveScales:
     ``moment`` (N m) divides the moment rows, separately from ``force``: moments in their
     own units (0.03 N m = the 0.3 N force scale times a 0.1 m lever, as the synthetic
     sensor noise 0.05 N / 0.005 N m).  ``adaptive``: each scale becomes
-    ``max(scale, multiple x`` the recording's estimated noise ``)`` (:mod:`cinfer_jax.noise`);
+    ``max(scale, multiple x`` the recording's estimated noise ``)`` (:mod:`cinfer_jax.data.noise`);
     the estimate is an array in the batch, so other noise does not re-trace.  ``twist``:
     the wrench method's twist rows (:func:`twist_rows`; off for the changepoint search's
     window fits, where a twist smoothed across a boundary charges both sides of it).
     """
 
-    length: float = 1e-3  # m
-    force: float = 0.3  # N
-    angle: float = 0.017453292519943295  # rad (1 deg), for a model's angular_rows
-    moment: float = 0.03  # N m
+    length: float = SCALES["length"]  # m
+    force: float = SCALES["force"]  # N
+    angle: float = SCALES["angle"]  # rad (1 deg), for a model's angular_rows
+    moment: float = SCALES["moment"]  # N m
     adaptive: bool = True
     twist: bool = True  # the wrench method's twist rows (twist_rows)
 
@@ -121,7 +121,7 @@ class ObjectiveScales:
         return cls(length=1.0, force=1.0, angle=1.0, moment=1.0, adaptive=False)
 
     @classmethod
-    def paper(cls) -> "ObjectiveScales":
+    def constant(cls) -> "ObjectiveScales":
         """Today's constants (1 mm, 1 deg, 0.3 N, 0.03 N m) without the noise model."""
         return cls(adaptive=False)
 
@@ -149,15 +149,14 @@ class Effective(NamedTuple):
 
 def effective_scales(scales: ObjectiveScales, noise_row) -> Effective:
     """``max(constant, multiple x estimate)`` for one sample's noise row (6,)
-    (:data:`cinfer_jax.noise.COLUMNS`); the constants alone when not ``adaptive``."""
-    k = MULTIPLES
+    (:data:`cinfer_jax.data.noise.COLUMNS`); the constants alone when not ``adaptive``."""
     noise = jnp.asarray(noise_row) if scales.adaptive else jnp.zeros(6)
-    return Effective(jnp.maximum(scales.length, k["length_scale"] * noise[0]),
-                     jnp.maximum(scales.angle, k["angle_scale"] * noise[1]),
-                     jnp.maximum(scales.force, k["force_scale"] * noise[2]),
-                     jnp.maximum(scales.moment, k["moment_scale"] * noise[3]),
-                     jnp.maximum(LINEAR_SPEED_FLOOR, k["rest_speed"] * noise[4]),
-                     jnp.maximum(ANGULAR_SPEED_FLOOR, k["rest_speed"] * noise[5]))
+    return Effective(floored(scales.length, "length_scale", noise[0]),
+                     floored(scales.angle, "angle_scale", noise[1]),
+                     floored(scales.force, "force_scale", noise[2]),
+                     floored(scales.moment, "moment_scale", noise[3]),
+                     floored(LINEAR_SPEED_FLOOR, "rest_speed", noise[4]),
+                     floored(ANGULAR_SPEED_FLOOR, "rest_speed", noise[5]))
 
 
 def check_method(method) -> Method:
@@ -200,7 +199,7 @@ def sample_wrench_fit(model: ConstraintModel, alpha, r, q, v, omega, force, mome
     """Friction removal and multiplier least squares for one sample (``alpha`` constrained).
 
     With ``effective`` (the sample's :class:`Effective`), velocities within the noise of
-    zero are gated to zero (:func:`cinfer_jax.friction.rest_gate`), the twist is projected
+    zero are gated to zero (:func:`cinfer_jax.core.friction.rest_gate`), the twist is projected
     onto the admissible motions (:func:`admissible_twist`) before the friction rule, and
     the least squares weighs moments by ``force / moment`` scale.
     ``fixed_multipliers`` holds the optimal ``lam`` constant for differentiation
@@ -238,14 +237,14 @@ def kinematic_rows(model: ConstraintModel, scales: ObjectiveScales, alpha, r, q,
                    eff: Effective, turned=None):
     """One sample's kinematic rows: ``(Phi_r, Phi_pi, Phi, e)``; ``Phi`` (k,) at the
     measured pose ``(r, q)``, the Jacobians (k, 3) at the smoothed pose
-    (:func:`cinfer_jax.velocity.smooth_poses`), ``e`` (k,) dimensionless with ``|e|^2``
+    (:func:`cinfer_jax.data.velocity.smooth_poses`), ``e`` (k,) dimensionless with ``|e|^2``
     the sample's kinematic error.
 
     Not ``adaptive`` (the paper's constants): ``e_j = Phi_j / length`` (``/ angle`` for
     angular rows).  ``adaptive``: the **effective-variance (Sampson) form**
     ``e_j = Phi_j / sqrt(S_j)`` with ``S_j = D_j + s_p^2 |Phi_r,j|^2 + s_o^2 |Phi_pi,j|^2``:
     the variance of ``Phi_j`` that the recording's pose noise (``s_p`` m and ``s_o`` rad
-    per axis, :mod:`cinfer_jax.noise`) induces at this pose and these parameters, plus
+    per axis, :mod:`cinfer_jax.data.noise`) induces at this pose and these parameters, plus
     ``D_j = length^2`` (``angle^2`` for angular rows), the paper's scales as a floor.
     Per row: the noise correlation between rows is left out (exact for one-row models;
     for the built-in multi-row ones the rows' Jacobians are orthogonal at the true
@@ -295,9 +294,9 @@ def twist_rows(phi_r, phi_pi, v, omega, noise, eff: Effective, scales: Objective
     violation of the constraint's time derivative, ``Phi_r v + Phi_pi omega``, over its
     standard deviation under the velocity noise, ``sqrt(m S_j)`` with
     ``S_j = s_v^2 |Phi_r,j|^2 + s_w^2 |Phi_pi,j|^2`` (``s_v``, ``s_w`` the recording's
-    velocity noise, :mod:`cinfer_jax.noise`, plus :data:`TWIST_FLOOR` times the rest-gate
+    velocity noise, :mod:`cinfer_jax.data.noise`, plus :data:`TWIST_FLOOR` times the rest-gate
     floors in quadrature, as the kinematic rows' paper scales) and ``m`` the samples over which the smoothed
-    twist's errors are correlated (:func:`cinfer_jax.batch.correlation_samples`: the
+    twist's errors are correlated (:func:`cinfer_jax.data.batch.correlation_samples`: the
     rows of neighbouring samples share their noise, so each counts ``1 / m``).  Zeros
     without the noise model (``adaptive`` off: the paper's objective).
 
@@ -405,7 +404,7 @@ def residual_rows(alpha, batch: SampleBatch, weights: jnp.ndarray, model: Constr
                   scales: ObjectiveScales, fixed_multipliers: bool = True) -> jnp.ndarray:
     """``(N, rows)``: the rows of :func:`residuals` per sample for *constrained*
     ``alpha``; ``fixed_multipliers=False`` differentiates through the multiplier least
-    squares (``lam(alpha)``, for the covariance in :mod:`cinfer_jax.uncertainty`)."""
+    squares (``lam(alpha)``, for the covariance in :mod:`cinfer_jax.fitting.uncertainty`)."""
     root_w = jnp.sqrt(weights)
 
     @programs.inline_calls
@@ -441,7 +440,7 @@ def residual_stats(model: ConstraintModel, scales: ObjectiveScales, alpha, batch
     """``(N, 11)`` per sample (:data:`RESIDUAL_STATS`): ``|F_res|^2``, ``|N_res|^2``, the
     gains ``a, b, c, d`` of the linear map from measured wrench to residual, the pose
     residual's squared Mahalanobis distance ``z``, the friction rest gate's factors
-    of ``v`` and of ``omega`` (:func:`cinfer_jax.friction.rest_gate`; 1 in motion, 0 at
+    of ``v`` and of ``omega`` (:func:`cinfer_jax.core.friction.rest_gate`; 1 in motion, 0 at
     rest), and the expected ``|F_res|^2``, ``|N_res|^2`` that the estimated twist's noise
     puts there (``t_F``, ``t_M``).
 
@@ -453,7 +452,7 @@ def residual_stats(model: ConstraintModel, scales: ObjectiveScales, alpha, batch
     explain.  The residual is the measurement with the reaction ``Phi^T lam`` and friction
     removed, whatever ``lam`` does in time (white, chattering, smooth), so its scale over
     the rank that remains (``6 - k - f`` in all, split between force and moment by these
-    gains) is the sensor noise (:func:`cinfer_jax.noise.residual_noise`), where the raw
+    gains) is the sensor noise (:func:`cinfer_jax.data.noise.residual_noise`), where the raw
     wrench's fourth differences take a chattering contact force for noise.  The gains also
     give the residual's dimension per sample for the BIC.
 
@@ -464,14 +463,14 @@ def residual_stats(model: ConstraintModel, scales: ObjectiveScales, alpha, batch
     recordings with chattering contact forces: samples under 3 cm/s read 4.6x the sensor's
     force variance, over 5 cm/s 1.1-1.3x).  ``t_F = sum_j |dF_res/dxi_j|^2 s_j^2`` over the
     twist's six components ``xi`` with the recording's velocity noise ``s_j``
-    (:mod:`cinfer_jax.noise`, ``linear_speed``, ``angular_speed``), the first-order
+    (:mod:`cinfer_jax.data.noise`, ``linear_speed``, ``angular_speed``), the first-order
     expectation, so that ``E |F_res|^2 = a s_F^2 + b s_M^2 + t_F``.
 
     **Pose.**  ``z = Phi^T S^-1 Phi`` with ``S = s_p^2 Phi_r Phi_r^T + s_o^2 Phi_pi Phi_pi^T``
     (k x k, the Jacobians at the smoothed pose, ``s_p``, ``s_o`` the recording's pose noise,
-    :mod:`cinfer_jax.noise`): the first-order Mahalanobis distance of the measured pose
+    :mod:`cinfer_jax.data.noise`): the first-order Mahalanobis distance of the measured pose
     from the constraint (Sampson's), with every row's correlation kept, in which a lever
-    arm costs what its noise predicts (the BIC's pose term, :mod:`cinfer_jax.selection`)."""
+    arm costs what its noise predicts (the BIC's pose term, :mod:`cinfer_jax.inference.selection`)."""
 
     @programs.inline_calls
     def one(r, q, rs, qs, v, omega, force, moment, noise, turned):

@@ -8,13 +8,13 @@ builds the wrench the paper's physics allows:
   ``lam(t)`` (a steady press plus variation), so it lies exactly in the span virtual
   work admits;
 * friction: the model's own friction law synthesises it
-  (:meth:`cinfer_jax.friction.Friction.synthesize`: opposing the motion with magnitude
+  (:meth:`cinfer_jax.core.friction.Friction.synthesize`: opposing the motion with magnitude
   ``mu |F_r|`` for sliding, ``spin |F_r|`` for turning), so the data follow the law the
   fit removes;
 * noise: Gaussian on position, orientation (a random rotation vector), force and moment.
 
 Velocities for friction come from the noise-free trajectory; the returned
-:class:`~cinfer_jax.data.Demonstration` re-estimates them from the noisy poses, as with
+:class:`~cinfer_jax.data.demonstration.Demonstration` re-estimates them from the noisy poses, as with
 real data.
 Everything here is NumPy plus the library's own Jacobians; seeds make it reproducible.
 """
@@ -28,12 +28,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cinfer_jax.data import Demonstration, rotate_wrench
-from cinfer_jax.friction import Motion
+from cinfer_jax.data.demonstration import Demonstration, rotate_wrench
+from cinfer_jax.core.friction import Motion
 from cinfer_jax.models.base import get_model
 from cinfer_jax.models.sampling import _qexp, _qmul, rotations
-from cinfer_jax.velocity import angular_velocity_from_rates
-from cinfer_jax.wrench import constraint_jacobians
+from cinfer_jax.data.velocity import angular_velocity_from_rates
+from cinfer_jax.core.jacobians import constraint_jacobians
 
 
 @dataclass(frozen=True)
@@ -99,6 +99,7 @@ class SyntheticTruth:
 
 # The samplers' building blocks live with the models (cinfer_jax.models.sampling); the
 # names stay importable from here.
+from cinfer_jax.data.sensor import SensorSetup  # noqa: E402
 from cinfer_jax.models.sampling import (  # noqa: E402,F401
     free_orientation, orthonormal_pair, random_quat, random_unit, rotate_about, smooth_signal, tilted_normal)
 
@@ -136,8 +137,7 @@ def generate(model: str, seed: int = 0, config: SyntheticConfig | None = None, *
         *(cfg.noise_scale * getattr(cfg.noise, f) for f in ("position", "orientation_deg", "force", "moment")))
     if cfg.sensor_effects:
         # Returned as a sensor reports it: sensor axes, about the sensor origin, biased and
-        # with the tool's weight; compensate with the same SensorSetup (cinfer_jax.sensor).
-        from cinfer_jax.sensor import SensorSetup  # noqa: PLC0415
+        # with the tool's weight; compensate with the same SensorSetup (cinfer_jax.data.sensor).
 
         setup = SensorSetup(sensor_pose=cfg.sensor_pose, bias=cfg.bias, tool_mass=cfg.tool_mass,
                             tool_com=cfg.tool_com)

@@ -14,7 +14,7 @@ sample to sample, and the fourth differences of such a wrench measured 2.7 N of 
 on a 0.05 N sensor (outside recordings, white contact forces), which made every wrench
 fit a kinematic one.  The wrench noise is what the constraint *cannot* explain: after a
 fit, the residual of the virtual-work least squares with friction removed
-(:func:`cinfer_jax.objectives.residual_stats`), whose expected square is a known
+(:func:`cinfer_jax.fitting.objectives.residual_stats`), whose expected square is a known
 linear function of the sensor's per-axis variances (the residual map's gains), gives them
 by a trimmed method of moments (:func:`residual_noise`).  A selection takes the estimate of
 the model it chose (a wrong model's residual also holds the reaction it does not model),
@@ -33,7 +33,7 @@ between windows of one recording).
 * position (m) and orientation (rad, a rotation-vector component) per axis;
 * force (N) and moment (N m) per axis;
 * linear and angular **velocity** noise per axis: the position/orientation noise through
-  the velocity estimator's own filter (:mod:`cinfer_jax.velocity`, the local-quadratic
+  the velocity estimator's own filter (:mod:`cinfer_jax.data.velocity`, the local-quadratic
   slope kernel at the recording's median sampling step), i.e. what the estimated
   velocity of a body at rest scatters by.
 
@@ -51,10 +51,12 @@ from __future__ import annotations
 import weakref
 from dataclasses import asdict, dataclass
 
+import jax.numpy as jnp
 import numpy as np
 
-from cinfer_jax.data import root_of
-from cinfer_jax.velocity import DEFAULT_WINDOW_S, _savgol_at, continuous_quaternions, window_samples
+from cinfer_jax.core.friction import ANGULAR_SPEED_FLOOR, LINEAR_SPEED_FLOOR
+from cinfer_jax.data.demonstration import root_of
+from cinfer_jax.data.velocity import DEFAULT_WINDOW_S, _savgol_at, continuous_quaternions, window_samples
 
 _D4 = np.array([1.0, -4.0, 6.0, -4.0, 1.0])
 _D4_NORM = float(np.sqrt(np.sum(_D4**2)))  # sqrt(70)
@@ -64,7 +66,7 @@ MAD_TO_SIGMA = 1.4826
 MULTIPLES = {
     # length/angle: the kinematic rows' scales without the effective-variance form; with it
     # (ObjectiveScales.adaptive) the rows are whitened by the pose noise itself
-    # (cinfer_jax.objectives.kinematic_rows) and these only convert angular rows to metres
+    # (cinfer_jax.fitting.objectives.kinematic_rows) and these only convert angular rows to metres
     # in the reported K_error.
     "length_scale": 2.5,  # objective: 1 mm is ~3.3 x the synthetic 0.3 mm
     "angle_scale": 2.5,  # objective: 1 deg
@@ -76,6 +78,21 @@ MULTIPLES = {
     "orientation_threshold": 5.0,  # tally: 2 deg
     "rest_speed": 6.0,  # friction rest gate: 2 mm/s, 0.03 rad/s (|v| of 3-D noise stays below ~3.4 sigma)
 }
+# The objective's constant scales (cinfer_jax.fitting.objectives.ObjectiveScales's
+# defaults read them): what each row's divisor is where the noise is below them.
+SCALES = {"length": 1e-3, "angle": float(np.deg2rad(1.0)), "force": 0.3, "moment": 0.03}  # m, rad, N, N m
+
+
+def floored(constant, key: str, sigma):
+    """``max(constant, MULTIPLES[key] x sigma)``: a constant of the method, raised where the
+    recording's noise ``sigma`` is larger.  The one spelling of the rule for the objective's
+    scales, the metrics' floors, the tallies' thresholds and the rest gate; floats stay
+    floats (JSON reports), arrays and tracers go through ``jnp.maximum``."""
+    if isinstance(sigma, (int, float, np.floating, np.integer)):
+        return max(constant, MULTIPLES[key] * float(sigma))
+    return jnp.maximum(constant, MULTIPLES[key] * sigma)
+
+
 # Column order of SampleBatch.noise.
 COLUMNS = ("position", "orientation", "force", "moment", "linear_speed", "angular_speed")
 
@@ -173,7 +190,7 @@ def wrench_bound(demo) -> tuple[float, float]:
 
 def estimate_noise(demo) -> NoiseModel:
     """The :class:`NoiseModel` of a demonstration: that of the recording it was sliced
-    from (:func:`cinfer_jax.data.root_of`), with the wrench noise the fits have found so
+    from (:func:`cinfer_jax.data.demonstration.root_of`), with the wrench noise the fits have found so
     far (:func:`update_wrench_noise`) or was given (:func:`set_noise`)."""
     try:
         return _PINNED[demo]
@@ -246,7 +263,7 @@ def _gamma_weights(expected: np.ndarray, live: np.ndarray) -> np.ndarray:
 
 def residual_noise(stats: np.ndarray, cutoff: float = 16.0, min_info: float = 50.0) -> tuple[float, float, float, float]:
     """``(s_F, s_M, info_F, info_M)``: per-axis sensor noise from a fit's wrench residuals
-    ``stats (n, 6 or more)`` (:func:`cinfer_jax.objectives.residual_stats`: ``|F_res|^2,
+    ``stats (n, 6 or more)`` (:func:`cinfer_jax.fitting.objectives.residual_stats`: ``|F_res|^2,
     |N_res|^2`` and the gains ``a, b, c, d`` with ``E |F_res|^2 = a s_F^2 + b s_M^2``,
     ``E |N_res|^2 = c s_F^2 + d s_M^2``; the 8th and 9th columns, where given, the rest
     gate's factors of ``v`` and ``omega``), NaN for a figure whose information (the summed gain ``a`` or ``d``: residual
@@ -304,7 +321,7 @@ def _rows_only(stats: np.ndarray, force_rows: np.ndarray, moment_rows: np.ndarra
 def _residual_noise(stats: np.ndarray, cutoff: float = 16.0, min_info: float = 50.0) -> tuple[float, float, float, float]:
     """``(s_F, s_M, info_F, info_M)``: per-axis sensor noise from a fit's wrench residuals
     ``stats (n, 6)``, or ``(n, 8)`` with the twist noise's expected shares ``t_F, t_M``
-    (:func:`cinfer_jax.objectives.residual_stats`), see :func:`residual_noise`.
+    (:func:`cinfer_jax.fitting.objectives.residual_stats`), see :func:`residual_noise`.
 
     The method of moments on the samples, trimmed: a sample whose residual is over
     ``cutoff`` times its expectation (static friction at rest, a slip, a glitch; for
@@ -500,24 +517,21 @@ def forget_wrench_noise(demo) -> None:
 
 
 def derived(noise: NoiseModel, scales=None, metric_floors=(0.15, 0.015), thresholds=(2e-3, 2.0)) -> dict:
-    """What follows from a noise model: the objective scales, metric floors, tally
-    thresholds and rest-gate speeds actually used (each ``max(paper, multiple x sigma)``)."""
-    from cinfer_jax.friction import ANGULAR_SPEED_FLOOR, LINEAR_SPEED_FLOOR  # noqa: PLC0415
-    from cinfer_jax.objectives import ObjectiveScales  # noqa: PLC0415
-
-    s = scales or ObjectiveScales()
-    k = MULTIPLES
+    """What follows from a noise model: the objective scales (``scales``, an
+    ``ObjectiveScales``; :data:`SCALES` when ``None``), metric floors, tally thresholds and
+    rest-gate speeds actually used (each :func:`floored`)."""
+    s = {k: getattr(scales, k) for k in SCALES} if scales is not None else SCALES
     return {
-        "length_scale": max(s.length, k["length_scale"] * noise.position),
-        "angle_scale": max(s.angle, k["angle_scale"] * noise.orientation),
-        "force_scale": max(s.force, k["force_scale"] * noise.force),
-        "moment_scale": max(s.moment, k["moment_scale"] * noise.moment),
-        "force_floor": max(metric_floors[0], k["force_floor"] * noise.force),
-        "moment_floor": max(metric_floors[1], k["moment_floor"] * noise.moment),
-        "position_threshold": max(thresholds[0], k["position_threshold"] * noise.position),
-        "orientation_threshold_deg": max(thresholds[1], np.rad2deg(k["orientation_threshold"] * noise.orientation)),
-        "rest_linear_speed": max(LINEAR_SPEED_FLOOR, k["rest_speed"] * noise.linear_speed),
-        "rest_angular_speed": max(ANGULAR_SPEED_FLOOR, k["rest_speed"] * noise.angular_speed),
+        "length_scale": floored(s["length"], "length_scale", noise.position),
+        "angle_scale": floored(s["angle"], "angle_scale", noise.orientation),
+        "force_scale": floored(s["force"], "force_scale", noise.force),
+        "moment_scale": floored(s["moment"], "moment_scale", noise.moment),
+        "force_floor": floored(metric_floors[0], "force_floor", noise.force),
+        "moment_floor": floored(metric_floors[1], "moment_floor", noise.moment),
+        "position_threshold": floored(thresholds[0], "position_threshold", noise.position),
+        "orientation_threshold_deg": max(thresholds[1], np.rad2deg(MULTIPLES["orientation_threshold"] * noise.orientation)),
+        "rest_linear_speed": floored(LINEAR_SPEED_FLOOR, "rest_speed", noise.linear_speed),
+        "rest_angular_speed": floored(ANGULAR_SPEED_FLOOR, "rest_speed", noise.angular_speed),
     }
 
 

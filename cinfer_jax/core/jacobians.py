@@ -17,8 +17,8 @@ from typing import Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from cinfer_jax.geometry import g_matrix, rotation_matrix
-from cinfer_jax.linalg import spd_solve
+from cinfer_jax.core.geometry import g_matrix, rotation_matrix
+from cinfer_jax.core.linalg import spd_solve
 
 # Relative ridge on the k x k normal equations: keeps rank-deficient Jacobians (a
 # degenerate parameter guess, a constraint equation that vanishes) finite without
@@ -74,7 +74,7 @@ def multiplier_lsq(phi_r: jnp.ndarray, phi_pi: jnp.ndarray, force: jnp.ndarray, 
     the paper's unweighted least squares).  The residuals returned are unweighted.
 
     Closed form through the k x k normal equations (k <= 5 for the built-in models),
-    solved by an unrolled Cholesky (:func:`cinfer_jax.linalg.spd_solve`): under ``vmap``
+    solved by an unrolled Cholesky (:func:`cinfer_jax.core.linalg.spd_solve`): under ``vmap``
     far cheaper than a batched SVD or LU (measured: planar-relaxed wrench fits 6x faster
     than with ``jnp.linalg.solve``).
     """

@@ -24,7 +24,7 @@ and turn the CEs into likelihoods ``L_m = CE_m^-1 / sum_m CE_m^-1``.  Five selec
 The default is ``"bic"`` (:data:`DEFAULT_SELECTOR`); the paper's experiments name
 ``"combined"``.  Every candidate is scored under one noise model per recording: the
 candidates are fitted, the wrench noise is taken from what the chosen one leaves
-unexplained (:func:`cinfer_jax.noise.update_wrench_noise`), and if that changes the
+unexplained (:func:`cinfer_jax.data.noise.update_wrench_noise`), and if that changes the
 scales the fits used, all of them are fitted again under it.
 
 **Ties** (equal likelihoods, e.g. equal tallies) are reported (``Selection.ties``, and
@@ -34,7 +34,7 @@ extra constraints the data did not refute), then fewer effective parameters, the
 candidate listed first; ``tie_break="order"`` takes the first listed (the paper's
 arbitrary order).  All candidates are fitted in one go: one jitted,
 vmapped program per model type over every segment and restart
-(:func:`cinfer_jax.fitting.fit_many`).
+(:func:`cinfer_jax.fitting.api.fit_many`).
 """
 
 from __future__ import annotations
@@ -46,17 +46,18 @@ from typing import Mapping, Sequence
 import jax
 import numpy as np
 
-from cinfer_jax import programs, progress
-from cinfer_jax.data import Demonstration
-from cinfer_jax.fitting import (FitConfig, FitResult, best_restarts, chosen_restarts, make_results, prepare_many,
+from cinfer_jax.jit import programs
+from cinfer_jax.core import progress
+from cinfer_jax.data.demonstration import Demonstration
+from cinfer_jax.fitting.api import (FitConfig, FitResult, best_restarts, chosen_restarts, make_results, prepare_many,
                                 run_many, starts_many_lanes, summaries, summary_static, with_noise)
-from cinfer_jax.metrics import MetricConfig, SampleMetrics, batch_metrics
-from cinfer_jax.models import BUILTIN_MODELS
-from cinfer_jax.models.base import get_model
-from cinfer_jax.noise import (MULTIPLES, PAPER, WRENCH_SOURCES, NoiseModel, derived, estimate_noise, has_wrench,
+from cinfer_jax.inference.metrics import MetricConfig, SampleMetrics, batch_metrics
+from cinfer_jax.models.base import default_candidates, get_model
+from cinfer_jax.data.noise import (PAPER, WRENCH_SOURCES, NoiseModel, derived, estimate_noise, has_wrench,
                               update_wrench_noise)
-from cinfer_jax.noise import report as noise_report
-from cinfer_jax.objectives import ObjectiveScales, check_method
+from cinfer_jax.data.noise import report as noise_report
+from cinfer_jax.fitting.objectives import ObjectiveScales, check_method
+from cinfer_jax.fitting.objectives import pose_sigmas
 
 SELECTORS = ("combined", "kinematic", "penalized", "bic", "bic_kinematic")
 # The default selector of select, infer, the CLI and the Hydra configs (the paper's
@@ -139,11 +140,11 @@ class SelectionConfig:
         """The paper's constants everywhere (no noise model, the paper's parameter counts,
         ties to the first listed): for reproduction studies."""
         kwargs = {"tie_break": "order", "param_counts": "paper"} | kwargs
-        return cls(fit=replace(selection_fit(), scales=ObjectiveScales.paper()),
+        return cls(fit=replace(selection_fit(), scales=ObjectiveScales.constant()),
                    metrics=MetricConfig.paper(), thresholds=Thresholds(adaptive=False), **kwargs)
 
     def candidates(self) -> tuple[str, ...]:
-        names = tuple(self.models) if self.models else BUILTIN_MODELS
+        names = tuple(self.models) if self.models else default_candidates()
         for name in names:
             get_model(name)  # unknown names: a clear error now, not after fitting
         return names
@@ -220,7 +221,7 @@ def _argmax(lik: Mapping[str, float], tie_break: str = "parsimony") -> str:
 
 def residual_scales(scales: ObjectiveScales, noise: NoiseModel | None) -> tuple[float, float, float, float]:
     """``(length m, angle rad, force N, moment N m)``: the fit's effective noise scales on
-    a recording with this noise estimate (:func:`cinfer_jax.objectives.effective_scales`
+    a recording with this noise estimate (:func:`cinfer_jax.fitting.objectives.effective_scales`
     on the host), the units the BIC residuals are measured in."""
     used = derived(noise if (scales.adaptive and noise is not None) else PAPER, scales)
     return used["length_scale"], used["angle_scale"], used["force_scale"], used["moment_scale"]
@@ -230,15 +231,14 @@ def bic_units(scales: ObjectiveScales, noise: NoiseModel | None) -> tuple[float,
     """``(length m, angle rad, force N, moment N m)``: the per-axis standard deviations
     the BIC's Gaussian assumes.
 
-    Pose: the recording's estimated per-axis noise (:func:`cinfer_jax.noise.estimate_noise`;
-    :func:`cinfer_jax.objectives.pose_sigmas`, the same figures the pose residual's
+    Pose: the recording's estimated per-axis noise (:func:`cinfer_jax.data.noise.estimate_noise`;
+    :func:`cinfer_jax.fitting.objectives.pose_sigmas`, the same figures the pose residual's
     Mahalanobis distance is computed with).  Wrench: the sensor noise as the fits' residuals
-    found it (:func:`cinfer_jax.noise.update_wrench_noise`: what the best-explaining
+    found it (:func:`cinfer_jax.data.noise.update_wrench_noise`: what the best-explaining
     candidate leaves, friction-direction error included) or as given; where no fit could
     tell (``"not estimated"``), the fit's effective scales (:func:`residual_scales`,
     0.3 N and 0.03 N m: the sensor noise plus the error of removing friction along an
-    estimated direction of motion, see :mod:`cinfer_jax.objectives`)."""
-    from cinfer_jax.objectives import pose_sigmas  # noqa: PLC0415
+    estimated direction of motion, see :mod:`cinfer_jax.fitting.objectives`)."""
 
     n = noise if noise is not None else NoiseModel()
     length, angle = (float(x) for x in pose_sigmas(scales, np.array([n.position, n.orientation])))
@@ -297,7 +297,7 @@ OUTLIER_FRACTION = 0.05
 def moving_samples(demo: Demonstration, scales: ObjectiveScales, noise: NoiseModel | None) -> np.ndarray:
     """(n,) booleans: the samples whose wrench enters the BIC, those whose linear *or*
     angular speed is above the friction rest gate's threshold (``|v| > c_v`` or
-    ``|omega| > c_w``, :func:`cinfer_jax.friction.rest_gate`: ``max(floor, 6 x`` the
+    ``|omega| > c_w``, :func:`cinfer_jax.core.friction.rest_gate`: ``max(floor, 6 x`` the
     estimated velocity noise ``)``), where the gate passes more than half the velocity.
     (Both, as the first version asked, left a drawer or any pure translation without
     wrench evidence, exactly where the paper says the wrench tells rigid from relaxed.)
@@ -324,7 +324,7 @@ def moving_samples(demo: Demonstration, scales: ObjectiveScales, noise: NoiseMod
 
 def _stats_terms(stats: np.ndarray, units) -> tuple[np.ndarray, np.ndarray]:
     """``(z_pose, z_wrench)`` per sample from a fit's residual statistics
-    (:func:`cinfer_jax.objectives.residual_stats`) in the BIC's units: the pose's squared
+    (:func:`cinfer_jax.fitting.objectives.residual_stats`) in the BIC's units: the pose's squared
     Mahalanobis distance from the constraint (every row's correlation and lever arm
     kept) and the wrench residual's squared norm in per-axis standard deviations."""
     _, _, force, moment = units
@@ -338,14 +338,14 @@ def bic_scores(metrics: Mapping[str, SampleMetrics], units, widths: tuple[float,
 
     **Data and residuals.**  Per sample ``i`` the data are a pose (6-D) and, with a
     sensor, a wrench (6-D).  Model ``m`` explains the pose by its closest pose on the
-    constraint (``D_r, D_q``, :mod:`cinfer_jax.metrics`) and the wrench by the best
+    constraint (``D_r, D_q``, :mod:`cinfer_jax.inference.metrics`) and the wrench by the best
     constraint force ``Phi^T lam`` plus friction (residual norms ``|F_res|, |N_res|``),
     all at the fitted geometry.  Residuals are measured in per-axis standard deviations
     ``s`` (:func:`bic_units`: the recording's estimated noise for the pose, the residual
     noise of the chosen fit for the wrench), giving ``z = |r|^2 / s^2``.  With the fits'
     residual statistics (``stats``: ``{model: (n, 7)}``, ``FitResult.residual_stats``) the
     pose term is the Mahalanobis distance from the constraint in the pose noise's metric
-    (:func:`cinfer_jax.objectives.residual_stats`: position and orientation noise each in
+    (:func:`cinfer_jax.fitting.objectives.residual_stats`: position and orientation noise each in
     its own units, the k x k covariance of the equations kept, so a contact point's lever
     arm costs what its noise predicts), not the closest pose's distance with metres and
     radians taken 1:1 (:func:`standardized_errors`, used without ``stats``).
@@ -580,7 +580,7 @@ POSE_ONLY_BIC_NOTE = ("pose-only recording (no wrench, or an all-zero wrench): f
 @programs.one_shot
 def _summaries_and_metrics(model, scales, method, exponent, uncertain, metric_config: MetricConfig, alpha, batch,
                            weights):
-    """The summaries (:func:`cinfer_jax.fitting.chosen_summaries`) and per-sample metrics of
+    """The summaries (:func:`cinfer_jax.fitting.api.chosen_summaries`) and per-sample metrics of
     each recording's chosen fit ``alpha (D, ...)``, in one loop-free program."""
     return (summaries(model, scales, method, exponent, uncertain, alpha, batch, weights),
             batch_metrics(model, metric_config, alpha, batch))
@@ -588,11 +588,11 @@ def _summaries_and_metrics(model, scales, method, exponent, uncertain, metric_co
 
 def fit_and_score(demos: Sequence[Demonstration], model: str, fit_config: FitConfig, metric_config: MetricConfig,
                   seed: int = 0, guesses: dict | None = None) -> tuple[list[FitResult], list[SampleMetrics]]:
-    """:func:`cinfer_jax.fitting.fit_many` of one candidate and its per-sample metrics
-    (:mod:`cinfer_jax.metrics`) for every recording: the fit and
+    """:func:`cinfer_jax.fitting.api.fit_many` of one candidate and its per-sample metrics
+    (:mod:`cinfer_jax.inference.metrics`) for every recording: the fit and
     (:func:`_summaries_and_metrics`) what is reported of it, two programs per candidate
     after the guesses (``guesses``: computed already for every candidate at once, see
-    :func:`cinfer_jax.fitting.starts_many_lanes`; else a program of this candidate's)."""
+    :func:`cinfer_jax.fitting.api.starts_many_lanes`; else a program of this candidate's)."""
     model, fit_config, batch, keys = prepare_many(demos, model, fit_config, seed=seed)
     results = run_many(model, fit_config, keys, batch, guesses=guesses)
     chosen = chosen_restarts(results, best_restarts(results))
@@ -605,7 +605,7 @@ def fit_and_score(demos: Sequence[Demonstration], model: str, fit_config: FitCon
 
 def _all_guesses(demos, fit_configs: Mapping[str, FitConfig], seed: int) -> dict:
     """``{candidate: raw initial guesses (D, restarts, ...)}`` of every candidate in one
-    program (:func:`cinfer_jax.fitting.starts_many_lanes`): one program to build and
+    program (:func:`cinfer_jax.fitting.api.starts_many_lanes`): one program to build and
     load for a ``select``, not one per candidate; the guesses are those each candidate's
     own fit would draw.  The configs differ only in their method (``select_many``), so
     they share one restart count."""
@@ -650,7 +650,7 @@ def select_many(demos: Sequence[Demonstration], models: Sequence[str] | None = N
     selections = score(outcomes)
     if config.fit.scales.adaptive and wrench:
         # One noise model per recording for every candidate: the wrench noise is what the
-        # chosen constraint leaves unexplained (cinfer_jax.noise; a wrong candidate's
+        # chosen constraint leaves unexplained (cinfer_jax.data.noise; a wrong candidate's
         # residual holds reaction it does not model).  If that changes the scales the fits
         # used, every candidate is fitted again under it (the same programs: the noise is
         # an array in the batch); either way the scores are taken under it.

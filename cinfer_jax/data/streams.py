@@ -15,9 +15,9 @@ by slerp):
 3. It is interpolated linearly onto the output clock, in the frame it was recorded in
    (a sensor-frame wrench is rotated to world axes with the pose *at that instant*).
 4. Output samples outside the wrench's time span or inside a wrench gap are dropped; gaps
-   (steps longer than :data:`~cinfer_jax.data.GAP_FACTOR` sample periods) split the
+   (steps longer than :data:`~cinfer_jax.data.demonstration.GAP_FACTOR` sample periods) split the
    recording: velocities are estimated per piece and segmentation never bridges a gap.
-   Each gap and each trimmed stretch is reported (a :class:`~cinfer_jax.data.RecordingWarning`
+   Each gap and each trimmed stretch is reported (a :class:`~cinfer_jax.data.demonstration.RecordingWarning`
    and the returned :class:`AlignReport`).
 
 Quaternions are scalar-first ``(w, x, y, z)``, world-from-body; their signs are made
@@ -31,9 +31,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cinfer_jax.data import (GAP_FACTOR, Demonstration, DemonstrationError, RecordingWarning, find_gaps,
+from cinfer_jax.data.demonstration import (GAP_FACTOR, Demonstration, DemonstrationError, RecordingWarning, find_gaps,
                              from_arrays_split, gap_spans, split_runs)
-from cinfer_jax.velocity import continuous_quaternions
+from cinfer_jax.data.velocity import continuous_quaternions
+from cinfer_jax.data.demonstration import rotate_wrench
 
 
 @dataclass
@@ -227,7 +228,6 @@ def upsample_wrench(demo: Demonstration, rate: float, frame: str = "body", start
     linearly, in sensor axes (``frame="body"``, rotated with the slerped pose) or world axes;
     its clock starts ``start_offset`` s after the recording's first sample.  For writing
     two-rate test recordings (``cinfer generate --out demo.bag``)."""
-    from cinfer_jax.data import rotate_wrench  # noqa: PLC0415
 
     t = np.arange(demo.time[0] + start_offset, demo.time[-1] + 1.0 / rate, 1.0 / rate)  # covers the last pose
     force = np.column_stack([np.interp(t, demo.time, demo.force[:, k]) for k in range(3)])

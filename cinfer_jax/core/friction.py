@@ -18,11 +18,11 @@ Each rule is a :class:`Friction` object that does both directions: called (or
 ``synthesize`` makes the friction wrench the synthetic generator adds (NumPy, a whole
 trajectory), so generated data follow the same law the fit removes.
 
-Directions of motion use :func:`~cinfer_jax.geometry.soft_unit`: ``v / sqrt(|v|^2 + v0^2)``
+Directions of motion use :func:`~cinfer_jax.core.geometry.soft_unit`: ``v / sqrt(|v|^2 + v0^2)``
 with a speed floor ``v0``.  Well above the floor this is the paper's unit vector; at rest
 it fades to zero, so a still body has nothing removed and nothing is NaN.  The floors
 are about twice the velocity noise of 120 Hz motion capture after our smoothing
-(see :mod:`cinfer_jax.velocity`).
+(see :mod:`cinfer_jax.data.velocity`).
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ from typing import Callable, NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from cinfer_jax.geometry import rotation_matrix, soft_unit
+from cinfer_jax.core.geometry import rotation_matrix, soft_unit
 
 LINEAR_SPEED_FLOOR = 2e-3  # m/s
 ANGULAR_SPEED_FLOOR = 3e-2  # rad/s
@@ -46,8 +46,8 @@ def rest_gate(x: jnp.ndarray, threshold) -> jnp.ndarray:
 
     Applied by the objective and the metrics to ``v`` and ``omega`` before *every*
     friction rule (built-in or user), with ``c = max(floor, 6 x`` the estimated velocity
-    noise per axis) (:mod:`cinfer_jax.noise`); the gated twist is then projected onto the
-    model's admissible motions (:func:`cinfer_jax.objectives.admissible_twist`), so a
+    noise per axis) (:mod:`cinfer_jax.data.noise`); the gated twist is then projected onto the
+    model's admissible motions (:func:`cinfer_jax.fitting.objectives.admissible_twist`), so a
     rule sees a sliding velocity tangent to the constraint."""
     s2 = jnp.sum(x * x, axis=-1, keepdims=True) / (threshold * threshold)
     s8 = (s2 * s2) * (s2 * s2)

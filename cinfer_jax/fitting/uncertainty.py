@@ -4,7 +4,7 @@ r"""Uncertainty of a fit: the Laplace / Gauss-Newton covariance at the optimum.
 default) converges to a stationary point of the robust objective
 ``sum_i rho(E_i)`` with ``rho'(E) = 1 / (1 + E^a)`` (for ``a = 1`` the Cauchy loss
 ``log(1 + E)``), where ``E_i = |e_i|^2`` and ``e_i`` are sample ``i``'s rows of
-:func:`cinfer_jax.objectives.residuals` *without* the weights (kinematic rows over the
+:func:`cinfer_jax.fitting.objectives.residuals` *without* the weights (kinematic rows over the
 length / angle scale and, for the wrench method, the friction-resolved force and moment
 residuals over their scales).  The fit is therefore an M-estimator and its covariance is
 the **M-estimator sandwich** of that objective (with one IRLS iteration, plain least
@@ -52,24 +52,22 @@ Everything is traceable and computed inside the fitting program, vmapped over it
 (no extra compiled program); values stay finite for degenerate data (zero residuals,
 zero Jacobian columns, rank-deficient or indefinite ``H``), and a lane whose Jacobian or
 information matrix overflowed reports every item unidentified instead of decomposing a
-non-finite matrix (:func:`cinfer_jax.linalg.finite_or_identity`).  The
-eigen-decompositions are :func:`cinfer_jax.linalg.symmetric_eigh` (Jacobi rotations), not
+non-finite matrix (:func:`cinfer_jax.core.linalg.finite_or_identity`).  The
+eigen-decompositions are :func:`cinfer_jax.core.linalg.symmetric_eigh` (Jacobi rotations), not
 LAPACK: batched LAPACK calls deadlocked XLA's thread pool (see there).
 """
 
 from __future__ import annotations
 
-import math
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.flatten_util import ravel_pytree
 
-from cinfer_jax.linalg import finite_or_identity, symmetric_eigh
+from cinfer_jax.core.linalg import finite_or_identity, symmetric_eigh
 from cinfer_jax.models.base import ConstraintModel
-from cinfer_jax.models.geometry_types import Direction, Pitch, PlaneOffset, Point, Scalar
-from cinfer_jax.objectives import Method, ObjectiveScales, residual_rows
+from cinfer_jax.fitting.objectives import Method, ObjectiveScales, residual_rows
 
 RTOL = 1e-10  # identified eigen-directions of the equilibrated information: lam > RTOL lam_max
 Z95 = 1.959963984540054
@@ -80,7 +78,7 @@ MAX_VARIANCE = 1e12  # caps a variance (in the item's unit squared) so JSON stay
 
 
 def full_residuals(model: ConstraintModel, method, scales: ObjectiveScales, alpha, batch, weights):
-    """``(N, rows)``: :func:`cinfer_jax.objectives.residuals` per sample for constrained
+    """``(N, rows)``: :func:`cinfer_jax.fitting.objectives.residuals` per sample for constrained
     ``alpha``, differentiable through the multiplier least squares (``lam(alpha)``)."""
     return residual_rows(alpha, batch, weights, model, method, scales, fixed_multipliers=False)
 
@@ -98,13 +96,13 @@ HAC_MAX_SHARE = 0.0
 def _meat_gradient(model: ConstraintModel, method, batch, js, rows, grad):
     """(N, m) ``dE_i / dtheta`` for the meat: ``grad`` with the twist rows' part times
     ``sqrt(m_c)`` (``m_c`` the samples a smoothed twist shares its noise with,
-    :func:`cinfer_jax.batch.correlation_samples`).  Why: the objective counts each twist
-    row ``1 / m_c`` (:func:`cinfer_jax.objectives.twist_rows`), right for the bread, but
+    :func:`cinfer_jax.data.batch.correlation_samples`).  Why: the objective counts each twist
+    row ``1 / m_c`` (:func:`cinfer_jax.fitting.objectives.twist_rows`), right for the bread, but
     the rows of neighbouring samples carry nearly the same noise, so the variance of their
     summed scores is ``m_c`` times what independent samples would give; without the factor
     a 12-sample hinge window reported its axis to 1.8 deg where it was 20 deg off
     (8.5 deg before the twist rows).  The twist rows are the last ``k`` of each sample's
-    rows for the wrench method (:func:`cinfer_jax.objectives.residual_rows`)."""
+    rows for the wrench method (:func:`cinfer_jax.fitting.objectives.residual_rows`)."""
     k = model.num_equations
     if not Method.parse(method).uses_wrench or rows.shape[1] < 6 + 2 * k:
         return grad
@@ -114,7 +112,7 @@ def _meat_gradient(model: ConstraintModel, method, batch, js, rows, grad):
 
 def _bandwidth(batch, n):
     """The HAC bandwidth in samples: the errors' correlation length (the batch's last noise
-    column, :func:`cinfer_jax.batch.correlation_samples`), at most :data:`HAC_MAX_SHARE` of
+    column, :func:`cinfer_jax.data.batch.correlation_samples`), at most :data:`HAC_MAX_SHARE` of
     the samples (a window shorter than a few correlation lengths cannot estimate its
     long-run variance: at a bandwidth near its length the scores, which sum to zero at the
     optimum, cancel)."""
@@ -243,43 +241,19 @@ def param_names(model: ConstraintModel) -> list[str]:
     return out
 
 
-def _unit_of(kind) -> str:
-    if isinstance(kind, Direction):
-        return "deg"
-    if isinstance(kind, (Pitch, Scalar)):
-        return ""
-    return "mm"
-
-
 def key_name(key: str, kind) -> str:
     """The JSON key of an item's standard error: ``normal_deg``, ``offset_mm``, ``pitch``."""
-    unit = _unit_of(kind)
-    return f"{key}_{unit}" if unit else key
-
-
-def tangent_projector(key: str, kind, geometry: dict) -> np.ndarray | None:
-    """The projector an item's covariance is read through: normal to a direction,
-    across a line for a line's point, ``None`` (all of it) otherwise."""
-    if isinstance(kind, Direction):
-        d = np.asarray(geometry[key], float)
-        d = d / max(np.linalg.norm(d), 1e-300)
-        return np.eye(3) - np.outer(d, d)
-    if isinstance(kind, Point) and kind.along is not None:
-        d = np.asarray(geometry[kind.along], float)
-        d = d / max(np.linalg.norm(d), 1e-300)
-        return np.eye(3) - np.outer(d, d)
-    return None
+    return f"{key}_{kind.report_unit}" if kind.report_unit else key
 
 
 def item_covariance(key: str, kind, cov, geometry: dict) -> np.ndarray:
-    """An item's covariance in its reported unit (rad -> deg, m -> mm), projected."""
+    """An item's covariance in its reported unit (rad -> deg, m -> mm), read through its
+    type's projector (:meth:`~cinfer_jax.models.geometry_types.Quantity.tangent_projector`)."""
     cov = np.atleast_2d(np.asarray(cov, float))
-    proj = tangent_projector(key, kind, geometry)
+    proj = kind.tangent_projector(key, geometry)
     if proj is not None:
         cov = proj @ cov @ proj
-    unit = _unit_of(kind)
-    factor = {"deg": math.degrees(1.0), "mm": 1e3, "": 1.0}[unit]
-    return np.clip(cov * factor**2, -MAX_VARIANCE, MAX_VARIANCE)
+    return np.clip(cov * kind.report_factor**2, -MAX_VARIANCE, MAX_VARIANCE)
 
 
 def standard_errors(model: ConstraintModel, geometry: dict, cov: dict, weak: dict | None = None) -> dict:
@@ -297,7 +271,7 @@ def standard_errors(model: ConstraintModel, geometry: dict, cov: dict, weak: dic
         if weak is not None:
             total = float(np.trace(np.atleast_2d(np.asarray(cov[key], float))))
             weak_fraction = float(weak[key]) / total if total > 0 else 0.0
-        if se > UNIDENTIFIED_LIMITS[_unit_of(kind)] or weak_fraction > 0.5 or not np.isfinite(se):
+        if se > UNIDENTIFIED_LIMITS[kind.report_unit] or weak_fraction > 0.5 or not np.isfinite(se):
             flagged.append(key)
     out["unidentified"] = flagged
     return out
@@ -310,21 +284,9 @@ def covers(model: ConstraintModel, truth: dict, geometry: dict, cov: dict, level
     plane offset after aligning the normals)."""
     out = {}
     for key, kind in model.geometry_types.items():
-        fit = np.atleast_1d(np.asarray(geometry[key], float))
-        true = np.atleast_1d(np.asarray(truth[key], float))
-        if isinstance(kind, Direction):
-            fit_u, true_u = fit / np.linalg.norm(fit), true / np.linalg.norm(true)
-            true_u = true_u * (np.sign(true_u @ fit_u) or 1.0)
-            delta = np.degrees(true_u - fit_u)
-        elif isinstance(kind, PlaneOffset):
-            sign = np.sign(np.asarray(geometry[kind.normal], float) @ np.asarray(truth[kind.normal], float)) or 1.0
-            delta = 1e3 * (sign * true - fit)
-        elif isinstance(kind, (Pitch, Scalar)):
-            delta = true - fit
-        else:
-            delta = 1e3 * (true - fit)
+        delta = kind.truth_delta(key, truth, geometry)
         c = item_covariance(key, kind, cov[key], geometry)
-        proj = tangent_projector(key, kind, geometry)
+        proj = kind.tangent_projector(key, geometry)
         if proj is not None:
             delta = proj @ delta
         w, v = np.linalg.eigh(c)

@@ -11,11 +11,11 @@ Wrench topics: ``geometry_msgs/WrenchStamped``, in the sensor frame by default
 stream) or in world axes.  The clock is the header stamps (``clock="header"``; stamps that
 are all zero fall back to the bag's receive times, with a warning) or the receive times
 (``clock="receive"``).  Pose and wrench are put on the pose clock by
-:func:`cinfer_jax.streams.align` (anti-aliasing filter, interpolation, gaps split the
+:func:`cinfer_jax.data.streams.align` (anti-aliasing filter, interpolation, gaps split the
 recording).  Times are seconds since the first pose stamp.
 
 A single candidate topic of each kind is picked automatically; none or several is a
-one-line :class:`~cinfer_jax.data.DemonstrationError` that lists the candidates
+one-line :class:`~cinfer_jax.data.demonstration.DemonstrationError` that lists the candidates
 (:func:`list_topics`, ``cinfer topics FILE``).
 """
 
@@ -26,7 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from cinfer_jax.data import GAP_FACTOR, Demonstration, DemonstrationError, RecordingWarning, from_arrays_split
+from cinfer_jax.data.demonstration import GAP_FACTOR, DemonstrationError, RecordingWarning, from_arrays_split
+from cinfer_jax.data.streams import align
 
 POSE_TYPES = {
     "geometry_msgs/msg/PoseStamped": lambda m: m.pose,
@@ -299,8 +300,7 @@ def load_bag(path, pose_topic: str | None = None, wrench_topic: str | None = Non
     file; see the module docstring.  ``time_offset`` (s) is added to the wrench stamps;
     ``rate`` (Hz) resamples onto a uniform clock instead of the pose stamps.  With
     ``return_report=True``: ``(demo, info)`` where ``info`` has the chosen topics and
-    frames, the time origin (ns) and the :class:`~cinfer_jax.streams.AlignReport`."""
-    from cinfer_jax.streams import align  # noqa: PLC0415
+    frames, the time origin (ns) and the :class:`~cinfer_jax.data.streams.AlignReport`."""
 
     streams = read_streams(path, pose_topic, wrench_topic, parent_frame=parent_frame, child_frame=child_frame,
                            clock=clock)

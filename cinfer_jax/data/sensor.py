@@ -29,6 +29,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from cinfer_jax.data.demonstration import rotate_wrench
+
 GRAVITY = np.array([0.0, 0.0, -9.81])
 
 
@@ -202,7 +204,6 @@ def compensate(demo, setup: SensorSetup):
     """``(Demonstration, report)``: ``demo``'s wrench read as the sensor's raw output (the
     demo loaded with ``wrench_frame="body"``: sensor axes about the sensor origin) and
     compensated by ``setup``; velocities kept."""
-    from cinfer_jax.data import rotate_wrench  # noqa: PLC0415
 
     f_s, n_s = rotate_wrench(demo.quat, demo.force, demo.moment, to="body")
     force, moment, report = setup.compensate(demo.quat, f_s, n_s)

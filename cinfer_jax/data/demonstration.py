@@ -26,7 +26,8 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from cinfer_jax.velocity import DEFAULT_WINDOW_S, continuous_quaternions, estimate_velocities, smooth_poses
+from cinfer_jax.data.velocity import DEFAULT_WINDOW_S, continuous_quaternions, estimate_velocities, smooth_poses
+from cinfer_jax.core.geometry import rotation_matrix
 
 QUAT_NORM_TOLERANCE = 1e-3  # |q| within this of 1 is renormalised; beyond, refused
 
@@ -68,7 +69,6 @@ def rotate_wrench(quat, force, moment, to: str) -> tuple[np.ndarray, np.ndarray]
     body axes (``to="body"``, from world axes) with world-from-body quaternions (N, 4)."""
     import jax  # noqa: PLC0415  (jax import kept lazy)
 
-    from cinfer_jax.geometry import rotation_matrix  # noqa: PLC0415
 
     rot = np.asarray(jax.vmap(rotation_matrix)(np.asarray(quat)))
     spec = "nij,nj->ni" if to == "world" else "nji,nj->ni"
@@ -94,7 +94,7 @@ class Demonstration:
     moment: np.ndarray
     velocity: np.ndarray
     angular_velocity: np.ndarray
-    smooth_position: np.ndarray  # (N, 3) local-quadratic pose fits (cinfer_jax.velocity.smooth_poses)
+    smooth_position: np.ndarray  # (N, 3) local-quadratic pose fits (cinfer_jax.data.velocity.smooth_poses)
     smooth_quat: np.ndarray  # (N, 4)
 
     @classmethod
@@ -161,7 +161,7 @@ _ROOTS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()  # slice -> th
 
 def root_of(demo: "Demonstration") -> "Demonstration":
     """The recording ``demo`` was sliced from (``demo`` itself if it was not): what a
-    slice shares with its recording, such as the noise model (:mod:`cinfer_jax.noise`)."""
+    slice shares with its recording, such as the noise model (:mod:`cinfer_jax.data.noise`)."""
     try:
         return _ROOTS.get(demo, demo)
     except TypeError:

@@ -14,10 +14,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cinfer_jax.data import Demonstration
-from cinfer_jax.geometry import quat_conjugate, quat_exp, quat_log, quat_multiply, rotation_matrix
-from cinfer_jax.models.base import get_model  # noqa: F401
-from cinfer_jax.synthetic import SyntheticConfig, constrained_piece, free_orientation, noisy_demonstration
+from cinfer_jax.data.demonstration import Demonstration
+from cinfer_jax.core.geometry import quat_conjugate, quat_exp, quat_log, quat_multiply, rotation_matrix
+from cinfer_jax.models.base import get_model, list_models
+from cinfer_jax.synthetic.generator import SyntheticConfig, constrained_piece, free_orientation, noisy_demonstration
 
 GRAVITY = 9.81
 
@@ -152,72 +152,17 @@ def espresso_task(seed: int = 0, lift_cup_probability: float = 0.0, config: Synt
 
 def _continuation(kind: str, previous: tuple | None, rng, t, cfg: SyntheticConfig):
     """``(position, quat, params)`` of constraint ``kind`` starting at the pose where
-    ``previous`` ``(model, position, quat, params)`` ended, continuing its geometry where
-    a task would: a pen leaves the paper's plane along a ruler edge lying *in* that
-    plane (same pen tip), a drawer or slide starts from where the hand is, a lid turns
-    about an axis through where the slide stopped.  None: the model's own sampler."""
-    from cinfer_jax.models import sampling as S  # noqa: PLC0415
-    from cinfer_jax.models._common import true_line  # noqa: PLC0415
-
+    ``previous`` ``(model, position, quat, params)`` ended, by the model's own
+    ``continuation`` (its file says how: a pen leaves the paper along a ruler edge in its
+    plane, a drawer starts from where the hand is).  None: the model's own sampler."""
     if previous is None:
         return None
-    prev_model, p_end, q_end, prev_params = previous
-    rot_end = S.rotation(q_end)
-    if kind == "point_on_line":
-        if "contact_body" not in prev_params or "normal_rotvec" not in prev_params:
-            raise ValueError(f"point_on_line continues a point_on_plane piece, not {prev_model!r}")
-        contact_body = np.asarray(prev_params["contact_body"])
-        normal = np.asarray(get_plane_normal(prev_params))
-        contact = p_end + rot_end @ contact_body
-        e1, e2 = S.orthonormal_pair(normal)
-        angle = rng.uniform(0, 2 * np.pi)
-        direction = np.cos(angle) * e1 + np.sin(angle) * e2  # a ruler edge lying in the paper's plane
-        line, frame = true_line(direction, contact)
-        s = S.smooth_signal(rng, t, 1, 1.2 * cfg.motion_scale)
-        quat = _rebase(S.free_orientation(rng, t, q_end, cfg.rotation_scale), q_end)
-        position = S.body_origin(contact + (s - s[:1]) * frame[:, 2], quat, contact_body)
-        return position, quat, {"contact_body": contact_body, **line}
-    if kind in ("prismatic", "prismatic_relaxed"):
-        direction = S.random_unit(rng)
-        line, frame = true_line(direction, p_end)
-        s = S.smooth_signal(rng, t, 1, 1.2 * cfg.motion_scale)
-        position = p_end + (s - s[:1]) * frame[:, 2]
-        if kind == "prismatic":
-            quat = np.broadcast_to(q_end, (len(t), 4)).copy()
-            return position, quat, {"body_axis": rot_end.T @ frame[:, 2], "body_perp": rot_end.T @ frame[:, 1], **line}
-        quat = _rebase(S.free_orientation(rng, t, q_end, cfg.rotation_scale), q_end)
-        return position, quat, line
-    if kind in ("planar", "planar_relaxed"):
-        raise ValueError(f"no contiguous continuation for {kind!r}: put it first")
-    if kind == "axial":
-        axis = S.random_unit(rng)
-        from cinfer_jax.geometry import plane_frame, rotvec_xy_from_direction  # noqa: PLC0415
-
-        w = np.asarray(rotvec_xy_from_direction(jnp.asarray(axis)))
-        axis = np.asarray(plane_frame(jnp.asarray(w)))[:, 2]
-        u, _ = S.orthonormal_pair(axis)
-        radius = rng.uniform(0.08, 0.2)
-        center = p_end - radius * u  # the body origin sits at center + radius u when the turn starts
-        angle = S.turn_angle(rng, t)
-        quat = S.rotate_about(axis, angle - angle[0], q_end)
-        body_offset = rot_end.T @ (-radius * u)
-        body_perp = rot_end.T @ np.cross(axis, u)
-        position = S.body_origin(center, quat, body_offset)
-        return position, quat, {"body_offset": body_offset, "body_perp": body_perp, "center": center, "axis_rotvec": w}
-    raise ValueError(f"no contiguous continuation for {kind!r} (supported: point_on_line, prismatic, "
-                     "prismatic_relaxed, axial, carry)")
-
-
-def get_plane_normal(params) -> np.ndarray:
-    from cinfer_jax.geometry import plane_frame  # noqa: PLC0415
-
-    return np.asarray(plane_frame(jnp.asarray(params["normal_rotvec"])))[:, 2]
-
-
-def _rebase(quat, q0):
-    """``quat`` (N, 4) turned so that its first sample is ``q0`` (continuous orientation)."""
-    rel = np.asarray(quat_multiply(jnp.asarray(q0), quat_conjugate(jnp.asarray(quat[0]))))
-    return np.asarray(jax.vmap(lambda q: quat_multiply(jnp.asarray(rel), q))(jnp.asarray(quat)))
+    model = get_model(kind)
+    if model.continuation is None:
+        able = ", ".join(n for n in list_models() if get_model(n).continuation is not None)
+        raise ValueError(f"no contiguous continuation for {kind!r}: put it first (models with one: {able}; "
+                         "or a carry)")
+    return model.continuation(previous, rng, t, cfg)
 
 
 def contiguous_composite(pieces, seed: int = 0, config: SyntheticConfig | None = None,

@@ -7,14 +7,14 @@ the constraint null hypothesis, and end-to-end inference (paper Section VII).
    a smooth contact force barely changes in 1/60 s, white noise does).  Contiguous runs
    above it are candidate segments; runs of five samples or fewer are discarded.
    With ``segmentation="changepoint"`` each run is further cut where the
-   constraint changes while the force stays on (:mod:`cinfer_jax.changepoint`: binary
+   constraint changes while the force stays on (:mod:`cinfer_jax.inference.changepoint`: binary
    segmentation by the best candidate model's robust fit cost plus a BIC-like penalty
    per piece); ``"force"`` (the default) keeps the paper's runs as they are.  Not the
    default because on the espresso study (18 recordings, this stop) it kept 7 extraneous
    pieces (0.6 s fragments of a lifted cup's carry accepted as axial-relaxed) where
    ``"force"`` kept none; on contiguous constraints, and on the outside composites and
    long recording, it is the only one that works (README, "changepoints").
-2. **Selection** of every candidate model for every segment (:mod:`cinfer_jax.selection`).
+2. **Selection** of every candidate model for every segment (:mod:`cinfer_jax.inference.selection`).
 3. **Null hypothesis.**  For the selected model, each metric's per-sample tallies
    ``V_r, V_q, V_f, V_n`` (the selection thresholds, which sit above the noise); if any
    metric's share of tallied samples exceeds 75 %, the segment is rejected as a false
@@ -22,7 +22,7 @@ the constraint null hypothesis, and end-to-end inference (paper Section VII).
    of one run are reported as one rejected span (a carry is no constraint at all, so
    the changepoint search may cut it where different models fit its parts least badly).
 4. **A kept piece earns its constraint**: explained by its best model
-   (:attr:`cinfer_jax.selection.Selection.explained`, else ``"unexplained"``), every
+   (:attr:`cinfer_jax.inference.selection.Selection.explained`, else ``"unexplained"``), every
    item identified within :data:`PIECE_LIMITS` (else ``"unidentified"``), and, with
    changepoints, its boundaries supported by the BIC evidence
    (:func:`merge_unearned_boundaries`).
@@ -34,15 +34,16 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from cinfer_jax import progress
-from cinfer_jax.changepoint import Boundary, ChangepointConfig, run_changepoints, split_runs_at
-from cinfer_jax.data import Demonstration, find_gaps, split_runs
-from cinfer_jax.metrics import SampleMetrics
-from cinfer_jax.noise import estimate_noise
-from cinfer_jax.noise import report as noise_report
-from cinfer_jax.selection import (
+from cinfer_jax.core import progress
+from cinfer_jax.inference.changepoint import Boundary, ChangepointConfig, run_changepoints, split_runs_at
+from cinfer_jax.data.demonstration import Demonstration, find_gaps, split_runs
+from cinfer_jax.inference.metrics import SampleMetrics
+from cinfer_jax.data.noise import estimate_noise
+from cinfer_jax.data.noise import report as noise_report
+from cinfer_jax.inference.selection import (
     DEFAULT_SELECTOR, LIKELIHOOD_KINDS, SELECTORS, Selection, SelectionConfig, evidence, select_many, tallies,
     unexplained_message, widths_of)
+from cinfer_jax.fitting.api import fit_many
 
 METRIC_NAMES = ("position", "orientation", "force", "moment")
 SEGMENTATIONS = ("force", "changepoint")
@@ -80,7 +81,7 @@ class InferenceConfig:
     null_share: reject when any metric's tallied share exceeds this (paper: 75 %).
     segmentation: ``"force"`` (the force runs only, the paper's; default) or
     ``"changepoint"`` (force runs also cut where the constraint changes, see
-    :mod:`cinfer_jax.changepoint`).
+    :mod:`cinfer_jax.inference.changepoint`).
     changepoint: its grid, penalty and window fits."""
 
     force_threshold: float | None = None
@@ -182,7 +183,7 @@ def null_hypothesis(selection: Selection, config: InferenceConfig) -> str | None
 
 
 # What a kept piece's fit must determine to count as a constraint, per unit of its items'
-# standard errors (:mod:`cinfer_jax.uncertainty`): a direction to 5 deg, a point, offset or
+# standard errors (:mod:`cinfer_jax.fitting.uncertainty`): a direction to 5 deg, a point, offset or
 # length to 10 mm, a pitch to 1 mm/rad.  Chosen as the level at which "where" is answered
 # at all for a hand-held tool, before any evaluation; the structural test (an item the
 # data do not determine) is the fit's own ``unidentified`` list.
@@ -200,7 +201,6 @@ def piece_identification(demo: Demonstration, pieces, selections, config: Infere
     its constraint: an item the data do not determine (the fit's ``unidentified``), or a
     standard error over :data:`PIECE_LIMITS`.  Each chosen model is refitted once, with
     its uncertainty, to all pieces that chose it (the selection's fits skip it)."""
-    from cinfer_jax.fitting import fit_many  # noqa: PLC0415
 
     groups: dict = {}
     for (a, b), sel in zip(pieces, selections):
@@ -245,7 +245,7 @@ def merge_unearned_boundaries(demo: Demonstration, pieces, selections, config: I
     """Join neighbouring pieces whose boundary the selection's own likelihood does not
     support: where the best model of the two joined has at least the BIC evidence of the
     two apart, less a changepoint's own cost (half a log sample count: one parameter),
-    all three scored with the joined samples' prior widths (:func:`cinfer_jax.selection.evidence`),
+    all three scored with the joined samples' prior widths (:func:`cinfer_jax.inference.selection.evidence`),
     or where one of the two pieces' models, fitted to the joined span, passes the paper's
     null hypothesis on each piece alone (:func:`_one_explains_both`): the boundary then has
     no evidence in the paper's own test.  Why the second: over a short piece a smooth path
@@ -340,7 +340,7 @@ def infer_selectors(demo: Demonstration, models=None, config: InferenceConfig | 
     if config.segmentation == "changepoint":
         pieces, selections = merge_unearned_boundaries(demo, pieces, selections, config, seed)
     identified = piece_identification(demo, pieces, selections, config, selectors)
-    # The wrench noise as the segments' fits found it (cinfer_jax.noise).
+    # The wrench noise as the segments' fits found it (cinfer_jax.data.noise).
     noise = noise_report(estimate_noise(demo), adaptive=config.selection.thresholds.adaptive)
     out = {}
     for name in selectors:

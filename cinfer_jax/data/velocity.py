@@ -109,7 +109,7 @@ def smooth_poses(time: np.ndarray, position: np.ndarray, quat: np.ndarray,
     input quaternion at its sample (fitted on sign-continuous quaternions).
 
     Used where a pose is a *regressor* of the wrench (the constraint Jacobians, the
-    friction rule; :mod:`cinfer_jax.objectives`): there, measurement noise in the pose
+    friction rule; :mod:`cinfer_jax.fitting.objectives`): there, measurement noise in the pose
     biases the fit (errors in variables), and the fit's value has ~0.3x the noise of one
     sample (0.2 s window at 120 Hz) while following hand motion of a few hertz."""
     quat = np.asarray(quat, dtype=float)

@@ -4,7 +4,7 @@ One file, one header row, columns ``t,px,py,pz,qw,qx,qy,qz,fx,fy,fz,mx,my,mz`` (
 ``t,px,py,pz,qw,qx,qy,qz`` alone is a pose-only recording: its wrench is zero, and every
 fit of it is kinematic and says so),
 or two files on their own clocks: a pose file ``t,px,py,pz,qw,qx,qy,qz`` and a wrench
-file ``t,fx,fy,fz,mx,my,mz`` (``wrench_csv=``; see :mod:`cinfer_jax.streams`).
+file ``t,fx,fy,fz,mx,my,mz`` (``wrench_csv=``; see :mod:`cinfer_jax.data.streams`).
 
 Units: seconds, metres (``units="mm"``: millimetres), a unit quaternion world-from-body,
 N, N m.  The wrench is about the measurement-frame (body) origin, in world axes by default
@@ -17,14 +17,14 @@ in the file*, as ``(x, y, z, w)``, whatever their names.  Without an explicit
 ``quat_order``, a header listing ``qx,qy,qz,qw`` is refused (say which you mean), and a
 quaternion whose ``qw`` column is mostly near 0 while ``qz`` is mostly near +-1 (what a
 near-identity scalar-last orientation looks like under scalar-first names) is read as
-named with a :class:`~cinfer_jax.data.RecordingWarning` naming the other option: a
+named with a :class:`~cinfer_jax.data.demonstration.RecordingWarning` naming the other option: a
 scalar-first recording turned half a turn about z looks the same, and refusing it
 refused legal data.
 
 A UTF-8 byte-order mark is accepted; missing, duplicated or unknown columns, text, NaN/inf,
 rows of the wrong length are one-line :class:`DemonstrationError`\\ s.  Gaps in time (steps
-longer than :data:`~cinfer_jax.data.GAP_FACTOR` sample periods) split the recording and are
-warned about (:class:`~cinfer_jax.data.RecordingWarning`).  Parsing is vectorised
+longer than :data:`~cinfer_jax.data.demonstration.GAP_FACTOR` sample periods) split the recording and are
+warned about (:class:`~cinfer_jax.data.demonstration.RecordingWarning`).  Parsing is vectorised
 (``np.loadtxt``); the slow per-cell scan runs only to locate an error.
 """
 
@@ -37,8 +37,9 @@ from pathlib import Path
 
 import numpy as np
 
-from cinfer_jax.data import (GAP_FACTOR, Demonstration, DemonstrationError, RecordingWarning, from_arrays_split,
+from cinfer_jax.data.demonstration import (GAP_FACTOR, Demonstration, DemonstrationError, RecordingWarning, from_arrays_split,
                              rotate_wrench)
+from cinfer_jax.data.streams import align
 
 COLUMNS = ("t", "px", "py", "pz", "qw", "qx", "qy", "qz", "fx", "fy", "fz", "mx", "my", "mz")
 POSE_COLUMNS = COLUMNS[:8]
@@ -169,7 +170,7 @@ def load_csv(path, wrench_frame: str = "world", *, wrench_csv=None, quat_order: 
 
     ``wrench_csv``: a separate wrench file (``t,fx,fy,fz,mx,my,mz``) on its own clock; then
     ``path`` is the pose file (``t,px,py,pz,qw,qx,qy,qz``) and the two are aligned on the
-    pose clock by :func:`cinfer_jax.streams.align` (``time_offset`` added to the wrench
+    pose clock by :func:`cinfer_jax.data.streams.align` (``time_offset`` added to the wrench
     stamps, ``rate`` for a uniform clock instead).  ``units``: ``"m"`` or ``"mm"`` for
     positions.  Extra keyword arguments go to :meth:`Demonstration.from_arrays`.
     """
@@ -188,7 +189,6 @@ def load_csv(path, wrench_frame: str = "world", *, wrench_csv=None, quat_order: 
                                      wrench_frame=wrench_frame, gap_factor=gap_factor, source=str(path), **kwargs)
         except DemonstrationError as exc:
             raise DemonstrationError(f"{path}: {exc}") from None
-    from cinfer_jax.streams import align  # noqa: PLC0415
 
     wrench_path = Path(wrench_csv)
     header, pose = read_table(path, POSE_COLUMNS, "pose CSV")

@@ -1,0 +1,14 @@
+"""Layer 7, which constraint and when (paper Section VII and beyond).
+
+* :mod:`~cinfer_jax.inference.metrics`: the per-sample errors ``D_r``, ``D_q``, ``E_F``,
+  ``E_N`` and the tallies.
+* :mod:`~cinfer_jax.inference.selection`: the selectors (the paper's and the BIC's).
+* :mod:`~cinfer_jax.inference.changepoint`, :mod:`~cinfer_jax.inference.segmentation`:
+  pieces of a recording, the null hypothesis per piece, :func:`infer`.
+* :mod:`~cinfer_jax.inference.evaluation`: fitted geometry against ground truth.
+"""
+
+from cinfer_jax.inference.segmentation import Inference, InferenceConfig, infer
+from cinfer_jax.inference.selection import Selection, SelectionConfig, select
+
+__all__ = ["Inference", "InferenceConfig", "infer", "Selection", "SelectionConfig", "select"]
