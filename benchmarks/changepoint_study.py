@@ -31,7 +31,7 @@ from cinfer_jax.synthetic import composite  # noqa: E402
 from cinfer_jax.inference import segmentation  # noqa: E402
 from cinfer_jax.inference import selection  # noqa: E402
 from cinfer_jax.studies import paper as studies  # noqa: E402
-from cinfer_jax.fitting.api import FitConfig  # noqa: E402
+from cinfer_jax.fitting.config import FitConfig  # noqa: E402
 from cinfer_jax.fitting.solvers import LevenbergMarquardt  # noqa: E402
 
 MODELS = {"pen_ruler": ["point_on_plane", "point_on_line", "planar_relaxed"],

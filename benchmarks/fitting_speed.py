@@ -12,7 +12,7 @@ data-driven, the rest random), the wrench method, IRLS with the default FitConfi
     benchmarks/numpy_objective.py, finite-difference gradients, a Python loop over fits
     (a subset of the fits is timed: see ``scipy_subset``);
 (b) the same with exact gradients from a jitted JAX ``value_and_grad``;
-(c) our jitted single fit (``fitting.single_program``) in a Python loop over all fits;
+(c) our jitted single fit (``single_program``) in a Python loop over all fits;
 (d) our batched path (``fitting.run_many``): windows x restarts in one jitted call per
     (model, N).
 All four start from the same initial guesses and run the same IRLS (reweighting
@@ -42,7 +42,10 @@ import scipy.optimize
 from jax.flatten_util import ravel_pytree
 
 import cinfer_jax as cj
-from cinfer_jax.fitting import api as fitting
+from cinfer_jax import fitting
+from cinfer_jax.fitting.assembly import fit_many_program, single_program
+from cinfer_jax.fitting.starts import initial_guesses, starts_lanes
+from cinfer_jax.data.batch import data_stats, stack_batches
 from cinfer_jax.fitting import objectives
 from cinfer_jax.jit import programs
 from cinfer_jax.synthetic import generator as synthetic
@@ -166,15 +169,15 @@ def main():
         demo, truth = synthetic.generate(name, seed=5)
         for n in sample_counts:
             wins = windows(demo, n, n_windows, rng)
-            batch = fitting.stack_batches(wins)
+            batch = stack_batches(wins)
             keys = jax.random.split(jax.random.PRNGKey(n), n_windows)
             lanes = n_windows * restarts
 
             # (d) batched: compile (its two programs: the guesses, then the fit), then time
             # one call of all windows x restarts.
-            program = fitting.fit_many_program(model, config)
+            program = fit_many_program(model, config)
             t0 = time.perf_counter()
-            program.starts.lower(keys, batch).compile(compiler_options=programs.compiler_options(fitting.starts_lanes))
+            program.starts.lower(keys, batch).compile(compiler_options=programs.compiler_options(starts_lanes))
             compiled = program.lower(keys, batch).compile()
             compile_d = time.perf_counter() - t0
             memory = compiled.memory_analysis()
@@ -184,9 +187,9 @@ def main():
             t_d = (time.perf_counter() - t0) / lanes
 
             # The same initial guesses, lane by lane, for (a)-(c).
-            draw = jax.jit(lambda key, b: fitting.initial_guesses(model, key, fitting.data_stats(b, True), restarts))
+            draw = jax.jit(lambda key, b: initial_guesses(model, key, data_stats(b, True), restarts))
             guesses = [draw(keys[i], lane(batch, i)) for i in range(n_windows)]
-            single = fitting.single_program(model, config)
+            single = single_program(model, config)
             one = lane(batch, 0)
             t0 = time.perf_counter()
             jax.block_until_ready(single(lane(guesses[0], 0), one))
@@ -297,12 +300,12 @@ def memory_growth():
     demo, _ = synthetic.generate("planar_relaxed", seed=5)
     rows = []
     for count in (16, 64, 256):
-        batch = fitting.stack_batches(windows(demo, 240, count, np.random.default_rng(1)))
+        batch = stack_batches(windows(demo, 240, count, np.random.default_rng(1)))
         keys = jax.random.split(jax.random.PRNGKey(0), count)
-        full = fitting.fit_many_program(model, config).lower(keys, batch).compile().memory_analysis()
+        full = fit_many_program(model, config).lower(keys, batch).compile().memory_analysis()
         chunk = max(1, fitting.DEFAULT_MAX_LANE_SAMPLES // (256 * config.restarts))
         chunk = min(chunk, count)
-        part = fitting.fit_many_program(model, config).lower(keys[:chunk], lane(batch, slice(0, chunk))) \
+        part = fit_many_program(model, config).lower(keys[:chunk], lane(batch, slice(0, chunk))) \
             .compile().memory_analysis()
         rows.append({"windows": count, "lanes": count * config.restarts, "unchunked_temp_mb": full.temp_size_in_bytes / 2**20,
                      "chunked_temp_mb": part.temp_size_in_bytes / 2**20, "chunk_windows": chunk})

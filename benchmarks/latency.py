@@ -37,7 +37,12 @@ import numpy as np
 
 import cinfer_jax as cj
 from cinfer_jax.synthetic import composite
-from cinfer_jax.fitting import api as fitting
+from cinfer_jax import fitting
+from cinfer_jax.fitting.api import seed_key
+from cinfer_jax.fitting.assembly import fit_lanes
+from cinfer_jax.fitting.results import chosen_restarts, summaries, summary_static
+from cinfer_jax.fitting.starts import starts_lanes
+from cinfer_jax.data.batch import batch_from_demo
 from cinfer_jax.inference import metrics
 from cinfer_jax.fitting import objectives
 from cinfer_jax.jit import programs
@@ -70,7 +75,7 @@ def split_program(fn, *args, one_shot=None):
 def lm_step_arithmetic(model, demo, method="wrench"):
     """Flops of one LM step of one lane over all samples (XLA cost analysis), its time,
     and the achieved rate."""
-    batch = fitting.batch_from_demo(demo)
+    batch = batch_from_demo(demo)
     flat, unravel = ravel_pytree(model.constrain(model.zeros()))
     scales = objectives.ObjectiveScales()
 
@@ -104,16 +109,16 @@ def in_process(models):
         demo, _ = synthetic.generate(name, seed=0)
         config = fitting.FitConfig()
         batch = stack_batches([demo])
-        keys = fitting.seed_key(0)[None]
+        keys = seed_key(0)[None]
         # The three programs of a fit (guesses, the IRLS loop, the chosen fit's summary),
         # then the metrics program that scores it.
-        starts_fn = functools.partial(fitting.starts_lanes, model, config.restarts, config.method.uses_wrench)
-        starts = split_program(starts_fn, keys, batch, one_shot=fitting.starts_lanes)
+        starts_fn = functools.partial(starts_lanes, model, config.restarts, config.method.uses_wrench)
+        starts = split_program(starts_fn, keys, batch, one_shot=starts_lanes)
         guesses = jax.jit(starts_fn)(keys, batch)
-        fit = split_program(functools.partial(fitting.fit_lanes, model, config), guesses, batch)
-        chosen = fitting.chosen_restarts(fitting.run_many(model, config, keys, batch), np.zeros(1, int))
-        summary = split_program(functools.partial(fitting.summaries, model, *fitting.summary_static(config)),
-                                chosen.params, batch, chosen.weights, one_shot=fitting.summaries)
+        fit = split_program(functools.partial(fit_lanes, model, config), guesses, batch)
+        chosen = chosen_restarts(fitting.run_many(model, config, keys, batch), np.zeros(1, int))
+        summary = split_program(functools.partial(summaries, model, *summary_static(config)),
+                                chosen.params, batch, chosen.weights, one_shot=summaries)
         alpha = chosen.params
         met = split_program(functools.partial(metrics._constrained_metrics, model, metrics.MetricConfig()), alpha, batch,
                             one_shot=metrics._constrained_metrics)

@@ -16,7 +16,10 @@ from pathlib import Path
 import jax
 
 import cinfer_jax as cj
-from cinfer_jax.fitting import api as fitting
+from cinfer_jax import fitting
+from cinfer_jax.fitting.assembly import restarts_program, single_program
+from cinfer_jax.fitting.starts import initial_guesses
+from cinfer_jax.data.batch import batch_from_demo, data_stats
 from cinfer_jax.jit import programs
 from cinfer_jax.fitting import solvers
 from cinfer_jax.synthetic import generator as synthetic
@@ -40,15 +43,15 @@ def main():
     restarts = 8
     demo, truth = synthetic.generate("planar_relaxed", seed=1)
     model = cj.get_model("planar_relaxed")
-    batch = fitting.batch_from_demo(demo)
+    batch = batch_from_demo(demo)
     results = {"machine": platform.processor() or platform.machine(), "devices": str(jax.devices()),
                "samples": len(demo), "restarts": restarts, "irls_iterations": 1}
     for name, solver in [("lm", solvers.LevenbergMarquardt()), ("bfgs", solvers.BFGS(maxiter=50, maxls=10))]:
         config = fitting.FitConfig(restarts=restarts, irls_iterations=1, solver=solver)
-        stats = fitting.data_stats(batch, use_wrench=True)
-        guesses = fitting.initial_guesses(model, jax.random.PRNGKey(0), stats, restarts)
-        batched = fitting.restarts_program(model, config)
-        single = fitting.single_program(model, config)
+        stats = data_stats(batch, use_wrench=True)
+        guesses = initial_guesses(model, jax.random.PRNGKey(0), stats, restarts)
+        batched = restarts_program(model, config)
+        single = single_program(model, config)
         c_b, t_b, out = timed(lambda: batched(guesses, batch), 1 if args.quick else 3)
         one = [jax.tree_util.tree_map(lambda x: x[i], guesses) for i in range(restarts)]
         c_s, t_s, _ = timed(lambda: [single(g, batch) for g in one], 1 if args.quick else 3)

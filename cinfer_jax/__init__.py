@@ -41,19 +41,20 @@ import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
+from cinfer_jax._version import __version__  # noqa: E402
 from cinfer_jax.core import friction  # noqa: E402  (model files name their friction law: cj.friction.point_contact)
-from cinfer_jax.data.demonstration import Demonstration, DemonstrationError  # noqa: E402
-from cinfer_jax.fitting.api import FitConfig, FitError, FitResult, fit  # noqa: E402
-from cinfer_jax.data.io import load_csv, save_csv  # noqa: E402
 from cinfer_jax.data.bags import list_topics, load_bag  # noqa: E402
-from cinfer_jax.models import (  # noqa: E402
-    ConstraintModel, Param, UnknownModelError, get_model, list_models, register_model)
+from cinfer_jax.data.demonstration import Demonstration, DemonstrationError  # noqa: E402
+from cinfer_jax.data.io import load_csv, save_csv  # noqa: E402
+from cinfer_jax.data.load import load  # noqa: E402
+from cinfer_jax.fitting.api import fit  # noqa: E402
+from cinfer_jax.fitting.config import FitConfig, FitError  # noqa: E402
+from cinfer_jax.fitting.results import FitResult  # noqa: E402
 from cinfer_jax.inference.segmentation import Inference, InferenceConfig, infer  # noqa: E402
 from cinfer_jax.inference.selection import Selection, SelectionConfig, select  # noqa: E402
+from cinfer_jax.models import ConstraintModel, Param, UnknownModelError, get_model, list_models, register_model  # noqa: E402
 
-from cinfer_jax._version import __version__  # noqa: E402
-
-__all__ = ["friction", "Demonstration", "DemonstrationError", "FitConfig", "FitError", "FitResult", "fit", "load_csv", "load_bag", "list_topics",
+__all__ = ["friction", "Demonstration", "DemonstrationError", "FitConfig", "FitError", "FitResult", "fit", "load", "load_csv", "load_bag", "list_topics",
            "save_csv", "ConstraintModel", "Param", "UnknownModelError", "get_model", "list_models",
            "register_model", "Inference", "InferenceConfig", "infer", "Selection", "SelectionConfig", "select",
            "__version__"]

@@ -40,11 +40,12 @@ import cinfer_jax as cj
 from cinfer_jax import __version__, save_csv
 from cinfer_jax.core import progress
 from cinfer_jax.data import bags, noise, sensor, streams
-from cinfer_jax.data.demonstration import GAP_FACTOR, gap_spans
+from cinfer_jax.data.demonstration import GAP_FACTOR
 from cinfer_jax.data.io import save_streams_csv
+from cinfer_jax.data.load import BAG_ONLY, LoadOptionError, load
+from cinfer_jax.fitting.config import FitConfig
 from cinfer_jax.fitting.objectives import METHODS  # the names of objectives.Method, checked once there
 from cinfer_jax.inference.evaluation import summarize_errors
-from cinfer_jax.fitting.api import FitConfig
 from cinfer_jax.inference.segmentation import SEGMENTATIONS, InferenceConfig
 from cinfer_jax.inference.selection import SELECTORS, UNEXPLAINED_CAUSES
 from cinfer_jax.jit import programs
@@ -125,18 +126,13 @@ def _models_arg(text):
 
 # --- reading a recording -------------------------------------------------------------------
 
-_BAG_ONLY = ("pose_topic", "wrench_topic", "parent_frame", "child_frame")
-_CSV_ONLY = ("quat_order", "wrench_csv")
-
-
-def _compensate(args, demo, info):
-    """Apply --sensor-pose / --bias / --tool-mass / --tool-com (the wrench as loaded is
-    read back in body axes: the sensor's own with --wrench-frame body)."""
-
+def _sensor_setup(args):
+    """The :class:`~cinfer_jax.data.sensor.SensorSetup` of --sensor-pose / --bias /
+    --tool-mass / --tool-com (``None`` when none is given)."""
     pose, bias = getattr(args, "sensor_pose", None), getattr(args, "bias", "none")
     mass, com = getattr(args, "tool_mass", None), getattr(args, "tool_com", None)
     if pose is None and bias == "none" and mass is None and com is None:
-        return demo, info
+        return None
     try:
         setup = sensor.SensorSetup(sensor_pose=sensor.parse_pose(pose) if pose else None, bias=bias,
                                    tool_mass=mass if (mass is not None or bias != "auto") else None,
@@ -146,54 +142,32 @@ def _compensate(args, demo, info):
             setup = sensor.SensorSetup(setup.sensor_pose, setup.bias, None, setup.tool_com)
     except ValueError as exc:
         raise CliError(str(exc)) from None
-    import warnings  # noqa: PLC0415
-
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", sensor.CompensationWarning)
-        demo, report = sensor.compensate(demo, setup)
-    for w in caught:
-        print(f"warning: {w.message}", file=sys.stderr)
-    return demo, info | {"compensation": report}
+    return setup
 
 
 def load_recording(args):
-    """``(demo, info)`` from the input options; ``info`` goes into the JSON output."""
-
-    path = Path(args.demo)
-    if not path.exists():
-        raise CliError(f"{path}: no such file or directory")
-    flags = lambda names: [f"--{n.replace('_', '-')}" for n in names if getattr(args, n, None) not in (None, "m")]  # noqa: E731
-    if bags.is_bag(path) and not args.wrench_csv:
-        if flags(_CSV_ONLY + ("units",)):
-            raise CliError(f"{', '.join(flags(_CSV_ONLY + ('units',)))}: only for CSV input; {path} is a bag")
-        demo, info = bags.load_bag(path, args.pose_topic, args.wrench_topic, wrench_frame=_stated(args.wrench_frame) or "body",
-                                   parent_frame=args.parent_frame, child_frame=args.child_frame,
-                                   time_offset=args.time_offset, rate=args.rate, clock=args.clock,
-                                   gap_factor=args.gap_factor, return_report=True)
-        info = {"path": str(path), "format": "bag", **{k: info[k] for k in ("pose_topic", "wrench_topic", "frames",
-                                                                             "time_origin_ns", "pose_rate_hz",
-                                                                             "wrench_rate_hz", "filter_samples")}}
-    else:
-        if flags(_BAG_ONLY):
-            raise CliError(f"{', '.join(flags(_BAG_ONLY))}: only for bag / MCAP input; {path} is read as CSV")
-        if args.clock != "header":
-            raise CliError("--clock: only for bag / MCAP input")
-        if not args.wrench_csv and (args.time_offset or args.rate is not None):
-            raise CliError("--time-offset and --rate need two clocks: a bag, or a pose CSV with --wrench-csv")
-        demo = cj.load_csv(path, wrench_frame=_stated(args.wrench_frame) or "world", wrench_csv=args.wrench_csv,
-                           quat_order=_stated(args.quat_order), units=args.units, time_offset=args.time_offset,
-                           rate=args.rate, gap_factor=args.gap_factor)
-        info = {"path": str(path), "format": "csv"} | ({"wrench_csv": str(args.wrench_csv)} if args.wrench_csv else {})
-    demo, info = _compensate(args, demo, info)
-    if getattr(args, "noise", None):
+    """``(demo, info)`` from the input options, by :func:`cinfer_jax.data.load.load`;
+    ``info`` goes into the JSON output."""
+    setup = _sensor_setup(args)
+    try:
+        given = noise.check_figures(noise.parse_noise(args.noise)) if getattr(args, "noise", None) else None
+    except ValueError as exc:
+        raise CliError(f"--noise: {exc}") from None
+    options = {"wrench_frame": _stated(args.wrench_frame), "quat_order": _stated(getattr(args, "quat_order", None))}
+    options |= {name: getattr(args, name, None) for name in (*BAG_ONLY, "wrench_csv")}
+    options |= {name: getattr(args, name, default) for name, default in
+                (("units", "m"), ("clock", "header"), ("time_offset", 0.0), ("rate", None), ("gap_factor", GAP_FACTOR))}
+    with warnings.catch_warnings():
+        warnings.simplefilter("always", sensor.CompensationWarning)
         try:
-            noise.set_noise(demo, **noise.parse_noise(args.noise))
-        except ValueError as exc:
-            raise CliError(f"--noise: {exc}") from None
-        info |= {"noise_given": noise.parse_noise(args.noise)}
-    gaps = gap_spans(demo.time, args.gap_factor)
-    info |= {"samples": len(demo), "duration_s": demo.duration, "gaps": [list(g) for g in gaps]}
-    _log(f"read {path}: {len(demo)} samples, {demo.duration:.2f} s"
+            demo, info = load(args.demo, sensor=setup, noise=given, **options)
+        except FileNotFoundError as exc:
+            raise CliError(str(exc)) from None
+        except LoadOptionError as exc:
+            flags = [f"--{name.replace('_', '-')}" for name in exc.options]
+            raise CliError(f"{' and '.join(flags) if len(flags) == 2 else ', '.join(flags)}: {exc.reason}") from None
+    gaps = info["gaps"]
+    _log(f"read {args.demo}: {len(demo)} samples, {demo.duration:.2f} s"
          + (f", {len(gaps)} gap{'s' * (len(gaps) != 1)} (split there)" if gaps else ""))
     return demo, info
 

@@ -9,9 +9,9 @@ from pathlib import Path
 
 import numpy as np
 
-from cinfer_jax.models.base import get_model
 from cinfer_jax.data.demonstration import find_gaps
 from cinfer_jax.fitting import uncertainty as unc
+from cinfer_jax.models.base import get_model
 
 
 def draw_constraint(ax, model: str, geometry: dict, points: np.ndarray, color) -> None:

@@ -41,11 +41,11 @@ import numpy as np
 
 from cinfer_jax.core import geometry as g
 from cinfer_jax.core.friction import Friction
-from cinfer_jax.models.base import ConstraintModel, get_model, row_scaling
 from cinfer_jax.core.jacobians import constraint_jacobians, multiplier_lsq
-from cinfer_jax.synthetic import generator as synthetic
 from cinfer_jax.fitting.api import fit
 from cinfer_jax.inference import evaluation
+from cinfer_jax.models.base import ConstraintModel, get_model, row_scaling
+from cinfer_jax.synthetic import generator as synthetic
 
 TOLERANCE_KEYS = {"deg": "angle_deg", "m": "distance_m", "ratio": "relative"}
 

@@ -20,7 +20,8 @@ from collections import defaultdict
 import numpy as np
 
 from cinfer_jax.inference import evaluation
-from cinfer_jax.fitting import api as fitting
+from cinfer_jax import fitting
+from cinfer_jax.data.batch import bucket_size
 from cinfer_jax.synthetic import generator as synthetic
 from cinfer_jax.fitting import uncertainty
 from cinfer_jax.models.base import get_model
@@ -42,7 +43,7 @@ def run(models, durations, seeds, method="wrench", noise_scale=1.0, pad_to=None,
                 demos.append(demo)
                 truths.append(truth)
                 meta.append((duration, seed))
-        pad = pad_to or fitting.bucket_size(max(len(d) for d in demos))
+        pad = pad_to or bucket_size(max(len(d) for d in demos))
         t0 = time.perf_counter()
         results = fitting.fit_many(demos, model, fitting.FitConfig(method=method), pad_to=pad)
         timings[name] = time.perf_counter() - t0

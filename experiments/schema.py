@@ -40,7 +40,7 @@ from omegaconf import MISSING, DictConfig, ListConfig, OmegaConf
 
 from cinfer_jax.data import io
 from cinfer_jax.fitting import solvers
-from cinfer_jax.fitting.api import FitConfig
+from cinfer_jax.fitting.config import FitConfig
 from cinfer_jax.studies.paper import Population, SelectionStudyConfig, SituatedStudyConfig
 from cinfer_jax.studies.sweep import SweepConfig
 from cinfer_jax.synthetic.generator import SyntheticConfig

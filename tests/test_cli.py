@@ -21,10 +21,12 @@ def demo_csv(tmp_path_factory):
     return path, truth
 
 
-def test_fit_prints_json(demo_csv, capsys, monkeypatch):
+def test_fit_prints_json(demo_csv, capsys, monkeypatch, tmp_path):
     monkeypatch.setenv("CINFER_CACHE_DIR", "off")
     path, truth = demo_csv
-    assert cli.main(["fit", str(path), "--model", "planar_relaxed"]) == 0
+    figure = tmp_path / "fit.png"
+    assert cli.main(["fit", str(path), "--model", "planar_relaxed", "--figure", str(figure)]) == 0
+    assert figure.stat().st_size > 10_000  # the figure of the reading that was fitted
     out = json.loads(capsys.readouterr().out)
     assert set(out) >= {"model", "method", "objective", "params", "geometry"}
     assert out["method"] == "wrench" and out["model"] == "planar_relaxed"
@@ -55,7 +57,7 @@ def test_fit_with_data_sheet_noise(demo_csv, capsys, monkeypatch):
     (["fit", "/no/such.csv", "--model", "planar"], "no such file"),
     (["fit", "{dir}", "--model", "planar"], "is a directory"),
     (["fit", "{csv}", "--model", "planar", "--pose-topic", "/pose"], "--pose-topic: only for bag / MCAP input"),
-    (["fit", "{csv}", "--model", "planar", "--time-offset", "0.1"], "--time-offset and --rate need two clocks"),
+    (["fit", "{csv}", "--model", "planar", "--time-offset", "0.1"], "--time-offset and --rate: need two clocks"),
     (["fit", "{csv}", "--model", "planar", "--models-from", "/no/such_models.py"], "--models-from /no/such_models.py: no such file"),
     (["fit", "{csv}", "--model", "planar", "--models-from", "no_such_module_xyz"], "cannot import (ModuleNotFoundError"),
     (["topics", "{csv}"], "not a ROS bag"),

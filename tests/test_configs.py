@@ -263,7 +263,7 @@ def test_wrong_library_options_fail_at_compose(override, key):
 def test_a_wrong_method_is_one_clear_error():
     import common
 
-    from cinfer_jax.fitting.api import FitError
+    from cinfer_jax.fitting.config import FitError
 
     with pytest.raises(FitError, match="unknown method 'kinematc'; expected one of wrench, kinematic"):
         common.fit_config(composed("fit_one", ["fit.method=kinematc"]).fit)

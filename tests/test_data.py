@@ -6,7 +6,6 @@ import pytest
 import cinfer_jax as cj
 from cinfer_jax import DemonstrationError
 from cinfer_jax.data import io
-from cinfer_jax.synthetic import generator as synthetic
 from cinfer_jax.data.velocity import continuous_quaternions, estimate_velocities
 from conftest import demo_and_truth
 

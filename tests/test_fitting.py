@@ -11,7 +11,13 @@ import pytest
 
 import cinfer_jax as cj
 from cinfer_jax.inference import evaluation
-from cinfer_jax.fitting import api as fitting
+from cinfer_jax import fitting
+from cinfer_jax.fitting.api import prepare_many, seed_key
+from cinfer_jax.fitting.assembly import fit_lanes, fit_many_program, restarts_program, single_program
+from cinfer_jax.fitting.irls import PieceLayout, explore_and_polish_lanes, irls_lanes, lanes_recordings_restarts
+from cinfer_jax.fitting.results import best_restarts, chosen_restarts, chosen_summaries, summaries, summary_static
+from cinfer_jax.fitting.starts import initial_guesses, starts_lanes, starts_many_lanes
+from cinfer_jax.data.batch import batch_from_demo, bucket_size, data_stats, stack_batches, subsample
 from cinfer_jax.core import friction
 from cinfer_jax.jit import programs
 from cinfer_jax.fitting import solvers
@@ -76,11 +82,11 @@ def test_batched_restarts_equal_individual_fits():
     demo, _ = demo_and_truth("point_on_plane", seed=11)
     model = cj.get_model("point_on_plane")
     config = fitting.FitConfig(restarts=4, irls_iterations=2)
-    batch = fitting.batch_from_demo(demo)
-    stats = fitting.data_stats(batch, use_wrench=True)
-    guesses = fitting.initial_guesses(model, jax.random.PRNGKey(3), stats, 4)
-    batched = fitting.restarts_program(model, config)(guesses, batch)
-    single = fitting.single_program(model, config)
+    batch = batch_from_demo(demo)
+    stats = data_stats(batch, use_wrench=True)
+    guesses = initial_guesses(model, jax.random.PRNGKey(3), stats, 4)
+    batched = restarts_program(model, config)(guesses, batch)
+    single = single_program(model, config)
     for i in range(4):
         one = single(jax.tree_util.tree_map(lambda x: x[i], guesses), batch)
         np.testing.assert_allclose(batched.objective[i], one.objective, rtol=1e-9)
@@ -93,7 +99,7 @@ def test_best_restart_is_returned():
     all samples; a short one fits all 8 on all samples."""
     demo, _ = demo_and_truth("axial_relaxed", seed=11)
     config = fitting.FitConfig()
-    assert config.explores(fitting.bucket_size(len(demo))) and not config.explores(fitting.bucket_size(200))
+    assert config.explores(bucket_size(len(demo))) and not config.explores(bucket_size(200))
     result = cj.fit(demo, "axial_relaxed", "wrench")
     best = int(np.nanargmin(result.restart_losses))
     assert result.objective == pytest.approx(result.restart_objectives[best])
@@ -119,7 +125,7 @@ def test_restart_choice_by_common_robust_loss_not_own_weighted_objective():
     results = fitting.IRLSResult(params={}, objective=objective, weights=weights, status=np.zeros((1, 2)),
                                  num_steps=np.zeros((1, 2)), robust_loss=np.log1p(errors).mean(-1))
     assert int(np.argmin(objective, axis=-1)[0]) == 1
-    assert fitting.best_restarts(results).tolist() == [0]
+    assert best_restarts(results).tolist() == [0]
 
 
 def test_exploring_on_a_subsample_finds_the_same_fit():
@@ -150,24 +156,24 @@ def test_explore_and_polish_in_one_loop_equals_two_loops():
     demo, _ = demo_and_truth("point_on_plane", seed=11)
     model = cj.get_model("point_on_plane")
     config = fitting.FitConfig(restarts=4, irls_iterations=3)
-    batch, keys = fitting.stack_batches([demo]), fitting.seed_key(0)[None]
-    layout = fitting.PieceLayout.of(config, int(batch.mask.shape[-1]))
+    batch, keys = stack_batches([demo]), seed_key(0)[None]
+    layout = PieceLayout.of(config, int(batch.mask.shape[-1]))
     assert (layout.samples, layout.pieces, layout.lanes) == (256, 6, 12)
 
     def guesses(keys, batch):
-        stats = jax.vmap(lambda b: fitting.data_stats(b, True))(batch)
-        return jax.vmap(lambda k, st: fitting.initial_guesses(model, k, st, config.restarts))(keys, stats)
+        stats = jax.vmap(lambda b: data_stats(b, True))(batch)
+        return jax.vmap(lambda k, st: initial_guesses(model, k, st, config.restarts))(keys, stats)
 
     def one_loop(keys, batch):
-        return fitting.explore_and_polish_lanes(model, config, guesses(keys, batch), batch)
+        return explore_and_polish_lanes(model, config, guesses(keys, batch), batch)
 
     def two_loops(keys, batch):
-        sub = jax.vmap(lambda b: fitting.subsample(b, config.explore_samples))(batch)
-        explored = fitting.irls_lanes(model, config, guesses(keys, batch), sub, fitting.lanes_recordings_restarts)
+        sub = jax.vmap(lambda b: subsample(b, config.explore_samples))(batch)
+        explored = irls_lanes(model, config, guesses(keys, batch), sub, lanes_recordings_restarts)
         best = jnp.argsort(explored.robust_loss, axis=1)[:, : config.polish]
         starts = jax.tree_util.tree_map(lambda p: jnp.take_along_axis(
             p, best.reshape(best.shape + (1,) * (p.ndim - 2)), axis=1), explored.params)
-        return fitting.irls_lanes(model, config, starts, batch, fitting.lanes_recordings_restarts)
+        return irls_lanes(model, config, starts, batch, lanes_recordings_restarts)
 
     one, two = jax.jit(one_loop)(keys, batch), jax.jit(two_loops)(keys, batch)
     np.testing.assert_allclose(one.objective, two.objective, rtol=1e-9)
@@ -262,13 +268,13 @@ def test_no_recompilation_within_a_size_bucket(steady_programs):
     """Sample counts in one padding bucket share one compiled program; a new bucket adds one."""
     demo, _ = demo_and_truth("planar_relaxed", seed=11)
     config = fitting.FitConfig(restarts=2, irls_iterations=1)
-    program = fitting.fit_many_program(cj.get_model("planar_relaxed"), config)
+    program = fit_many_program(cj.get_model("planar_relaxed"), config)
     for n in (100, 110, 128):  # bucket 128
         cj.fit(demo[:n], "planar_relaxed", config=config)
     assert program._cache_size() == 1
     cj.fit(demo[:150], "planar_relaxed", config=config)  # bucket 192
     assert program._cache_size() == 2
-    assert [fitting.bucket_size(n) for n in (1, 16, 17, 24, 25, 33, 100, 1200)] == [16, 16, 24, 24, 32, 48, 128, 1536]
+    assert [bucket_size(n) for n in (1, 16, 17, 24, 25, 33, 100, 1200)] == [16, 16, 24, 24, 32, 48, 128, 1536]
 
 
 def test_one_shot_programs_agree_with_default_compilation():
@@ -279,21 +285,21 @@ def test_one_shot_programs_agree_with_default_compilation():
     differ in anything but the model, restart count and method's use of the wrench."""
     demo, _ = demo_and_truth("planar_relaxed", seed=11)
     config = fitting.FitConfig(restarts=2, irls_iterations=1)  # as test_no_recompilation_within_a_size_bucket
-    model, config, batch, keys = fitting.prepare_many([demo[:100]], "planar_relaxed", config)
-    assert programs.compiler_options(fitting.starts_lanes) == programs.ONE_SHOT_OPTIONS
-    assert programs.compiler_options(fitting.summaries) == programs.ONE_SHOT_OPTIONS
-    assert programs.compiler_options(fitting.fit_lanes) is None
+    model, config, batch, keys = prepare_many([demo[:100]], "planar_relaxed", config)
+    assert programs.compiler_options(starts_lanes) == programs.ONE_SHOT_OPTIONS
+    assert programs.compiler_options(summaries) == programs.ONE_SHOT_OPTIONS
+    assert programs.compiler_options(fit_lanes) is None
     results = fitting.run_many(model, config, keys, batch)
-    chosen = fitting.chosen_restarts(results, fitting.best_restarts(results))
-    level0 = fitting.chosen_summaries(model, config, batch, chosen)
-    default = jax.jit(functools.partial(fitting.summaries, model, *fitting.summary_static(config)))(
+    chosen = chosen_restarts(results, best_restarts(results))
+    level0 = chosen_summaries(model, config, batch, chosen)
+    default = jax.jit(functools.partial(summaries, model, *summary_static(config)))(
         chosen.params, batch, chosen.weights)
     flat0, flat = jax.tree_util.tree_leaves(level0), jax.tree_util.tree_leaves(default)
     assert len(flat0) == len(flat) > 5  # errors, geometry, quality and the covariance's parts
     for a, b in zip(flat0, flat):
         np.testing.assert_allclose(a, np.asarray(b), rtol=1e-7, atol=1e-12)
-    other = fitting.fit_many_program(model, replace(config, irls_iterations=3, polish=1, uncertainty=False))
-    assert other.starts is fitting.fit_many_program(model, config).starts
+    other = fit_many_program(model, replace(config, irls_iterations=3, polish=1, uncertainty=False))
+    assert other.starts is fit_many_program(model, config).starts
 
 
 def test_one_guesses_program_for_many_models_draws_their_own_guesses():
@@ -301,23 +307,23 @@ def test_one_guesses_program_for_many_models_draws_their_own_guesses():
     draws what each model's own ``starts_lanes`` draws, with each model's wrench use,
     and its key persists across processes (models in a tuple)."""
     demo, _ = demo_and_truth("planar_relaxed", seed=11)
-    model, config, batch, keys = fitting.prepare_many([demo[:100]], "planar_relaxed",
+    model, config, batch, keys = prepare_many([demo[:100]], "planar_relaxed",
                                                       fitting.FitConfig(restarts=2, irls_iterations=1))
     models = (model, cj.get_model("point_on_line"))
-    both = programs.get(fitting.starts_many_lanes, models, 2, (True, False))(keys, batch)
+    both = programs.get(starts_many_lanes, models, 2, (True, False))(keys, batch)
     for m, wrench, drawn in zip(models, (True, False), both):
-        own = programs.get(fitting.starts_lanes, m, 2, wrench)(keys, batch)
+        own = programs.get(starts_lanes, m, 2, wrench)(keys, batch)
         assert set(own) == set(drawn)
         for name in own:
             np.testing.assert_allclose(np.asarray(drawn[name]), np.asarray(own[name]), rtol=1e-12, atol=1e-15)
-    key = programs._static_key(fitting.starts_many_lanes, (models, 2, (True, False)))
+    key = programs._static_key(starts_many_lanes, (models, 2, (True, False)))
     assert key is not None and "planar_relaxed" in key and "point_on_line" in key
 
 
 def test_chunked_many_equals_one_call():
     """run_many in chunks (bounded memory) gives the lanes of one big call."""
     demo, _ = demo_and_truth("planar_relaxed", seed=2)
-    batch = fitting.stack_batches([demo[s:s + 16] for s in (0, 40, 80, 120, 160)])
+    batch = stack_batches([demo[s:s + 16] for s in (0, 40, 80, 120, 160)])
     keys = jax.random.split(jax.random.PRNGKey(1), 5)
     config = fitting.FitConfig(restarts=2, irls_iterations=2)
     model = cj.get_model("planar_relaxed")
@@ -374,7 +380,7 @@ def test_iteration_limits_share_one_program(steady_programs):
     finally:
         programs.use_program_dir(previous)
     model, keys, batch = cj.get_model("planar_relaxed"), jax.random.split(jax.random.PRNGKey(0), 1), \
-        fitting.stack_batches([demo[:60]])
+        stack_batches([demo[:60]])
     steps_short = int(np.max(fitting.run_many(model, short, keys, batch).num_steps))
     steps_long = int(np.max(fitting.run_many(model, long, keys, batch).num_steps))
     assert steps_short <= 2 * 3 < steps_long  # summed over the IRLS iterations

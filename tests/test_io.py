@@ -138,3 +138,26 @@ def test_large_file_loads_fast(tmp_path):
         big = cj.load_csv(path)
     elapsed = time.perf_counter() - t0
     assert len(big) == n and elapsed < 6.0, elapsed
+
+
+def test_load_is_the_one_reader_of_the_api_and_the_cli(tmp_path):
+    """cj.load: CSV or bag by the file, compensation and given noise applied and
+    reported, options that do not apply named (the CLI prints them as flags)."""
+    from cinfer_jax.data import LoadOptionError, SensorSetup
+
+    demo, _ = demo_and_truth("planar", seed=5, duration=2.0)
+    path = cj.save_csv(demo, tmp_path / "p.csv")
+    loaded, info = cj.load(path, noise={"force": 0.1})
+    assert (info["format"], info["samples"], info["noise_given"]) == ("csv", len(demo), {"force": 0.1})
+    np.testing.assert_allclose(loaded.position, demo.position, atol=1e-9)
+    # a tool of 0.3 kg hanging at the sensor: its weight is taken off the force
+    heavy, info = cj.load(path, sensor=SensorSetup(tool_mass=0.3))
+    assert "compensation" in info
+    assert np.abs(np.asarray(heavy.force) - np.asarray(loaded.force)).max() > 1.0  # ~2.9 N of weight removed
+    with pytest.raises(LoadOptionError) as bad:
+        cj.load(path, pose_topic="/pose", child_frame="tool")
+    assert bad.value.options == ("pose_topic", "child_frame") and "only for bag" in str(bad.value)
+    with pytest.raises(LoadOptionError, match="need two clocks"):
+        cj.load(path, time_offset=0.1)
+    with pytest.raises(FileNotFoundError):
+        cj.load(tmp_path / "missing.csv")

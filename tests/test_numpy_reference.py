@@ -13,7 +13,8 @@ import pytest
 from jax.flatten_util import ravel_pytree
 
 import cinfer_jax as cj
-from cinfer_jax.fitting import api as fitting
+from cinfer_jax.fitting.starts import initial_guesses
+from cinfer_jax.data.batch import batch_from_demo, data_stats
 from cinfer_jax.synthetic import generator as synthetic
 from cinfer_jax.fitting.objectives import ObjectiveScales, objective
 
@@ -31,14 +32,14 @@ def _reference():
 @functools.lru_cache(maxsize=None)
 def _demo(name):
     demo, truth = synthetic.generate(name, seed=3)
-    return fitting.batch_from_demo(demo), truth
+    return batch_from_demo(demo), truth
 
 
 def _raw_vectors(name, batch, truth):
     """Flat raw parameter vectors: data-driven guess, random restarts, the truth, and
     perturbed (off the unit sphere / not orthogonal) versions of them."""
     model = cj.get_model(name)
-    guesses = fitting.initial_guesses(model, jax.random.PRNGKey(7), fitting.data_stats(batch, use_wrench=True), 3)
+    guesses = initial_guesses(model, jax.random.PRNGKey(7), data_stats(batch, use_wrench=True), 3)
     template = model.zeros()
     flat = [ravel_pytree(jax.tree_util.tree_map(lambda g: g[i], guesses))[0] for i in range(3)]
     flat.append(ravel_pytree({k: jnp.asarray(truth.params[k]) for k in template})[0])

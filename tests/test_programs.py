@@ -10,14 +10,15 @@ import numpy as np
 import pytest
 
 import cinfer_jax as cj
-from cinfer_jax.fitting import api as fitting
+from cinfer_jax import fitting
+from cinfer_jax.data.batch import batch_from_demo
 from cinfer_jax.jit import programs
 from conftest import demo_and_truth
 
 SCRIPT = """
 import json, sys
 import cinfer_jax as cj
-from cinfer_jax.fitting import api as fitting
+from cinfer_jax import fitting
 from cinfer_jax.jit import programs
 from cinfer_jax.synthetic import generator as synthetic
 programs.enable_persistent_cache(sys.argv[1])
@@ -110,7 +111,7 @@ def test_per_sample_objective_and_metrics_trace_without_nested_jit():
 
     demo, truth = demo_and_truth("prismatic", duration=0.5)
     model = cj.get_model("prismatic")
-    batch = fitting.batch_from_demo(demo)
+    batch = batch_from_demo(demo)
     alpha = model.constrain({k: np.asarray(v, dtype=float) for k, v in truth.params.items()})
     scales = objectives.ObjectiveScales()
     rows = jax.make_jaxpr(lambda a: objectives.residual_rows(a, batch, batch.mask, model, "wrench", scales))(alpha)

@@ -9,7 +9,7 @@ import pytest
 
 import cinfer_jax as cj
 from cinfer_jax.inference import evaluation
-from cinfer_jax.fitting import api as fitting
+from cinfer_jax import fitting
 from cinfer_jax.inference import metrics
 from cinfer_jax.data import noise
 from cinfer_jax.jit import programs

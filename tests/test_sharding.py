@@ -10,21 +10,25 @@ import sys
 import jax
 import numpy as np
 
-from cinfer_jax.fitting import api as fitting
+from cinfer_jax import fitting
+from cinfer_jax.data.batch import stack_batches
+from cinfer_jax.models.base import get_model
 from cinfer_jax.synthetic import generator as synthetic
 
 SCRIPT = r"""
 import json, sys
 import jax
 import numpy as np
-from cinfer_jax.fitting import api as fitting
+from cinfer_jax import fitting
+from cinfer_jax.data.batch import stack_batches
+from cinfer_jax.models.base import get_model
 from cinfer_jax.synthetic import generator as synthetic
 assert jax.device_count() == 2, jax.devices()
 demo, _ = synthetic.generate("planar_relaxed", seed=4, config=synthetic.SyntheticConfig(duration=2.0))
-batch = fitting.stack_batches([demo[s:s + 20] for s in (0, 50, 100)])  # 3: not a multiple of 2
+batch = stack_batches([demo[s:s + 20] for s in (0, 50, 100)])  # 3: not a multiple of 2
 keys = jax.random.split(jax.random.PRNGKey(0), 3)
 config = fitting.FitConfig(restarts=2, irls_iterations=2)
-out = fitting.run_many(fitting.get_model("planar_relaxed"), config, keys, batch)
+out = fitting.run_many(get_model("planar_relaxed"), config, keys, batch)
 print(json.dumps({"objective": np.asarray(out.objective).tolist(),
                   "normal_rotvec": np.asarray(out.params["normal_rotvec"]).tolist()}))
 """
@@ -37,10 +41,10 @@ def test_two_devices_equal_one():
     sharded = json.loads(proc.stdout.strip().splitlines()[-1])
 
     demo, _ = synthetic.generate("planar_relaxed", seed=4, config=synthetic.SyntheticConfig(duration=2.0))
-    batch = fitting.stack_batches([demo[s:s + 20] for s in (0, 50, 100)])
+    batch = stack_batches([demo[s:s + 20] for s in (0, 50, 100)])
     keys = jax.random.split(jax.random.PRNGKey(0), 3)
     config = fitting.FitConfig(restarts=2, irls_iterations=2)
-    single = fitting.run_many(fitting.get_model("planar_relaxed"), config, keys, batch, devices=jax.devices()[:1])
+    single = fitting.run_many(get_model("planar_relaxed"), config, keys, batch, devices=jax.devices()[:1])
     assert np.asarray(sharded["objective"]).shape == (3, 2)
     np.testing.assert_allclose(sharded["objective"], single.objective, rtol=1e-8)
     np.testing.assert_allclose(sharded["normal_rotvec"], single.params["normal_rotvec"], rtol=1e-7, atol=1e-10)

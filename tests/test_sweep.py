@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from cinfer_jax.fitting import api as fitting
+from cinfer_jax import fitting
 from cinfer_jax.studies import paper as studies
 from cinfer_jax.studies import sweep
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from cinfer_jax import Demonstration
-from cinfer_jax.fitting import api as fitting
+from cinfer_jax.data.batch import batch_from_demo
 from cinfer_jax.fitting import objectives
 from cinfer_jax.synthetic import generator as synthetic
 from cinfer_jax.models import PAPER_MODELS, get_model
@@ -19,7 +19,7 @@ def _wrench_error_at_truth(name, demo, truth):
     demo = Demonstration.from_arrays(demo.time, demo.position, demo.quat, demo.force, demo.moment,
                                      velocity=truth.velocity, angular_velocity=truth.angular_velocity)
     m = get_model(name)
-    batch = fitting.batch_from_demo(demo)
+    batch = batch_from_demo(demo)
     alpha = m.constrain(jax.tree_util.tree_map(jnp.asarray, truth.params))
     kin, wre = objectives.sample_errors(m, "wrench", alpha, batch, objectives.ObjectiveScales())
     return np.asarray(kin)[: len(demo)], np.asarray(wre)[: len(demo)]

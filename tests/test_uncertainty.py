@@ -13,7 +13,11 @@ import pytest
 
 import cinfer_jax as cj
 from cinfer_jax.inference import evaluation
-from cinfer_jax.fitting import api as fitting
+from cinfer_jax import fitting
+from cinfer_jax.fitting.api import prepare_many
+from cinfer_jax.fitting.assembly import fit_many_program
+from cinfer_jax.fitting.results import chosen_restarts, summaries
+from cinfer_jax.fitting.results import _robust_exponent
 from cinfer_jax.jit import programs
 from cinfer_jax.synthetic import generator as synthetic
 from cinfer_jax.fitting import uncertainty
@@ -148,12 +152,12 @@ def test_jacobi_eigh_matches_lapack_and_leaves_no_lapack_call_in_the_fit():
             assert np.max(np.abs(vec @ (lam[..., None] * np.swapaxes(vec, 1, 2)) - m)) < 1e-13 * scale
             assert np.max(np.abs(np.swapaxes(vec, 1, 2) @ vec - np.eye(n))) < 1e-13
     demo, _ = synthetic.generate("planar", seed=3, config=synthetic.SyntheticConfig(duration=1.0))
-    model, config, batch, keys = fitting.prepare_many([demo], "planar", cj.FitConfig(**CONFIG))
-    text = fitting.fit_many_program(model, config).lower(keys, batch).as_text()
+    model, config, batch, keys = prepare_many([demo], "planar", cj.FitConfig(**CONFIG))
+    text = fit_many_program(model, config).lower(keys, batch).as_text()
     assert "custom_call" not in text
-    chosen = fitting.chosen_restarts(fitting.run_many(model, config, keys, batch), np.zeros(1, int))
-    summary = programs.get(fitting.summaries, model, config.scales, config.method,
-                           fitting._robust_exponent(config), config.uncertainty)
+    chosen = chosen_restarts(fitting.run_many(model, config, keys, batch), np.zeros(1, int))
+    summary = programs.get(summaries, model, config.scales, config.method,
+                           _robust_exponent(config), config.uncertainty)
     assert summary(chosen.params, batch, chosen.weights)[4] is not None  # the covariance is in it
     assert "custom_call" not in summary.lower(chosen.params, batch, chosen.weights).as_text()
 

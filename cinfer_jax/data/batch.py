@@ -13,8 +13,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cinfer_jax.data.demonstration import Demonstration
 from cinfer_jax.core.linalg import finite_or_identity, spd_solve, symmetric_eigh
+from cinfer_jax.data.demonstration import Demonstration
 from cinfer_jax.data.noise import estimate_noise
 from cinfer_jax.data.velocity import DEFAULT_WINDOW_S
 

@@ -26,8 +26,8 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from cinfer_jax.data.velocity import DEFAULT_WINDOW_S, continuous_quaternions, estimate_velocities, smooth_poses
 from cinfer_jax.core.geometry import rotation_matrix
+from cinfer_jax.data.velocity import DEFAULT_WINDOW_S, continuous_quaternions, estimate_velocities, smooth_poses
 
 QUAT_NORM_TOLERANCE = 1e-3  # |q| within this of 1 is renormalised; beyond, refused
 

@@ -31,14 +31,14 @@ warned about (:class:`~cinfer_jax.data.demonstration.RecordingWarning`).  Parsin
 from __future__ import annotations
 
 import csv
-import warnings
 import io as _io
+import warnings
 from pathlib import Path
 
 import numpy as np
 
-from cinfer_jax.data.demonstration import (GAP_FACTOR, Demonstration, DemonstrationError, RecordingWarning, from_arrays_split,
-                             rotate_wrench)
+from cinfer_jax.data.demonstration import (
+    GAP_FACTOR, Demonstration, DemonstrationError, RecordingWarning, from_arrays_split, rotate_wrench)
 from cinfer_jax.data.streams import align
 
 COLUMNS = ("t", "px", "py", "pz", "qw", "qx", "qy", "qz", "fx", "fy", "fz", "mx", "my", "mz")

@@ -217,6 +217,14 @@ def set_noise(demo, **figures: float):
     ``set_noise(demo, force=0.05, moment=0.003)`` (per-axis standard deviations, N and
     N m; ``position`` m and ``orientation`` rad too).  Given figures are used as they are
     (slices of ``demo`` included) and never re-estimated; returns ``demo``."""
+    check_figures(figures)
+    _GIVEN[root_of(demo)] = {k: float(v) for k, v in figures.items()}
+    return demo
+
+
+def check_figures(figures: dict) -> dict:
+    """``figures`` if they are noise figures :func:`set_noise` takes; a one-line
+    ``ValueError`` naming the wrong one otherwise."""
     allowed = ("position", "orientation", "force", "moment")
     bad = [k for k in figures if k not in allowed]
     if bad:
@@ -224,8 +232,7 @@ def set_noise(demo, **figures: float):
     for k, v in figures.items():
         if not (np.isfinite(v) and v >= 0.0):
             raise ValueError(f"noise figure {k} must be finite and >= 0, got {v}")
-    _GIVEN[root_of(demo)] = {k: float(v) for k, v in figures.items()}
-    return demo
+    return figures
 
 
 def parse_noise(text: str) -> dict:

@@ -31,10 +31,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cinfer_jax.data.demonstration import (GAP_FACTOR, Demonstration, DemonstrationError, RecordingWarning, find_gaps,
-                             from_arrays_split, gap_spans, split_runs)
+from cinfer_jax.data.demonstration import (
+    GAP_FACTOR, Demonstration, DemonstrationError, RecordingWarning, find_gaps, from_arrays_split, gap_spans,
+    rotate_wrench, split_runs)
 from cinfer_jax.data.velocity import continuous_quaternions
-from cinfer_jax.data.demonstration import rotate_wrench
 
 
 @dataclass

@@ -52,19 +52,18 @@ from __future__ import annotations
 import enum
 import functools
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
-from typing import NamedTuple
-
-from cinfer_jax.jit import programs
-from cinfer_jax.data.batch import SampleBatch
 from cinfer_jax.core.friction import ANGULAR_SPEED_FLOOR, LINEAR_SPEED_FLOOR, rest_gate
-from cinfer_jax.models.base import ConstraintModel
-from cinfer_jax.data.noise import MULTIPLES, SCALES, floored
-from cinfer_jax.core.linalg import spd_solve
 from cinfer_jax.core.jacobians import MultiplierFit, constraint_jacobians, multiplier_lsq, phi_and_jacobians
+from cinfer_jax.core.linalg import spd_solve
+from cinfer_jax.data.batch import SampleBatch
+from cinfer_jax.data.noise import MULTIPLES, SCALES, floored
+from cinfer_jax.jit import programs
+from cinfer_jax.models.base import ConstraintModel
 
 
 class Method(str, enum.Enum):

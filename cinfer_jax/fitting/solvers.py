@@ -30,8 +30,8 @@ from typing import Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from cinfer_jax.jit import programs
 from cinfer_jax.core.linalg import spd_solve
+from cinfer_jax.jit import programs
 
 # Status codes (int32 arrays under vmap).
 SUCCESS = 0  # converged: gradient (or the last step's relative drop) below tolerance

@@ -59,15 +59,14 @@ LAPACK: batched LAPACK calls deadlocked XLA's thread pool (see there).
 
 from __future__ import annotations
 
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.flatten_util import ravel_pytree
 
 from cinfer_jax.core.linalg import finite_or_identity, symmetric_eigh
-from cinfer_jax.models.base import ConstraintModel
 from cinfer_jax.fitting.objectives import Method, ObjectiveScales, residual_rows
+from cinfer_jax.models.base import ConstraintModel
 
 RTOL = 1e-10  # identified eigen-directions of the equilibrated information: lam > RTOL lam_max
 Z95 = 1.959963984540054

@@ -52,14 +52,15 @@ from dataclasses import dataclass
 import jax
 import numpy as np
 
-from cinfer_jax.jit import programs
 from cinfer_jax.core import progress
-from cinfer_jax.data.batch import bucket_size
+from cinfer_jax.data.batch import bucket_size, stack_batches
 from cinfer_jax.data.demonstration import Demonstration
-from cinfer_jax.fitting.api import FitConfig, _pose_only, run_many, stack_batches
-from cinfer_jax.fitting.objectives import ObjectiveScales, combined_errors
-from cinfer_jax.models.base import get_model
 from cinfer_jax.data.noise import NoiseModel, inherit_noise
+from cinfer_jax.fitting.api import _pose_only, run_many
+from cinfer_jax.fitting.config import FitConfig
+from cinfer_jax.fitting.objectives import ObjectiveScales, combined_errors
+from cinfer_jax.jit import programs
+from cinfer_jax.models.base import get_model
 
 
 @dataclass(frozen=True)

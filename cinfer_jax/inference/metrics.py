@@ -34,15 +34,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cinfer_jax.jit import programs
-from cinfer_jax.data.demonstration import Demonstration
-from cinfer_jax.data.batch import stack_batches
-from cinfer_jax.fitting.api import FitResult
 from cinfer_jax.core.geometry import quat_angle, quat_conjugate, quat_log, quat_multiply, safe_norm, safe_normalize
-from cinfer_jax.models.base import ConstraintModel, get_model
+from cinfer_jax.data.batch import stack_batches
+from cinfer_jax.data.demonstration import Demonstration
 from cinfer_jax.data.noise import floored
 from cinfer_jax.fitting.objectives import ObjectiveScales, effective_scales, sample_wrench_fit
+from cinfer_jax.fitting.results import FitResult
 from cinfer_jax.fitting.solvers import LevenbergMarquardt, run_lanes
+from cinfer_jax.jit import programs
+from cinfer_jax.models.base import ConstraintModel, get_model
 
 
 @dataclass(frozen=True)

@@ -35,15 +35,15 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from cinfer_jax.core import progress
-from cinfer_jax.inference.changepoint import Boundary, ChangepointConfig, run_changepoints, split_runs_at
 from cinfer_jax.data.demonstration import Demonstration, find_gaps, split_runs
-from cinfer_jax.inference.metrics import SampleMetrics
 from cinfer_jax.data.noise import estimate_noise
 from cinfer_jax.data.noise import report as noise_report
+from cinfer_jax.fitting.api import fit_many
+from cinfer_jax.inference.changepoint import Boundary, ChangepointConfig, run_changepoints, split_runs_at
+from cinfer_jax.inference.metrics import SampleMetrics
 from cinfer_jax.inference.selection import (
     DEFAULT_SELECTOR, LIKELIHOOD_KINDS, SELECTORS, Selection, SelectionConfig, evidence, select_many, tallies,
     unexplained_message, widths_of)
-from cinfer_jax.fitting.api import fit_many
 
 METRIC_NAMES = ("position", "orientation", "force", "moment")
 SEGMENTATIONS = ("force", "changepoint")

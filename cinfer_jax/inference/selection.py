@@ -46,18 +46,20 @@ from typing import Mapping, Sequence
 import jax
 import numpy as np
 
-from cinfer_jax.jit import programs
 from cinfer_jax.core import progress
 from cinfer_jax.data.demonstration import Demonstration
-from cinfer_jax.fitting.api import (FitConfig, FitResult, best_restarts, chosen_restarts, make_results, prepare_many,
-                                run_many, starts_many_lanes, summaries, summary_static, with_noise)
-from cinfer_jax.inference.metrics import MetricConfig, SampleMetrics, batch_metrics
-from cinfer_jax.models.base import default_candidates, get_model
-from cinfer_jax.data.noise import (PAPER, WRENCH_SOURCES, NoiseModel, derived, estimate_noise, has_wrench,
-                              update_wrench_noise)
+from cinfer_jax.data.noise import (
+    PAPER, WRENCH_SOURCES, NoiseModel, derived, estimate_noise, has_wrench, update_wrench_noise)
 from cinfer_jax.data.noise import report as noise_report
-from cinfer_jax.fitting.objectives import ObjectiveScales, check_method
-from cinfer_jax.fitting.objectives import pose_sigmas
+from cinfer_jax.fitting.api import prepare_many, run_many, with_noise
+from cinfer_jax.fitting.config import FitConfig
+from cinfer_jax.fitting.objectives import ObjectiveScales, check_method, pose_sigmas
+from cinfer_jax.fitting.results import (
+    FitResult, best_restarts, chosen_restarts, make_results, summaries, summary_static)
+from cinfer_jax.fitting.starts import starts_many_lanes
+from cinfer_jax.inference.metrics import MetricConfig, SampleMetrics, batch_metrics
+from cinfer_jax.jit import programs
+from cinfer_jax.models.base import default_candidates, get_model
 
 SELECTORS = ("combined", "kinematic", "penalized", "bic", "bic_kinematic")
 # The default selector of select, infer, the CLI and the Hydra configs (the paper's

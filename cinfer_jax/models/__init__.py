@@ -10,15 +10,16 @@ checks a model.
 import importlib
 import pkgutil
 
-from cinfer_jax.models.base import (
-    ConstraintModel, DataStats, Param, UnknownModelError, default_candidates, direction_starts, get_model,
-    import_models, list_models, random_direction, register_model, row_scaling, unregister_model)
-from cinfer_jax.models.geometry_types import Direction, Length, PlaneOffset, Pitch, Point, Quantity, Radius, Scalar
 from cinfer_jax.models import sampling  # noqa: F401
+
 # Parameterisations shared by models (planes, lines and axes as the paper writes them).
 from cinfer_jax.models._common import (  # noqa: F401
     CONTACT_BODY, CONTACT_GEOMETRY, LINE_GEOMETRY, LINE_OFFSET, LINE_ROTVEC, NORMAL_ROTVEC, PLANE_GEOMETRY,
     PLANE_OFFSET, body_vector, line_params, plane_params, true_line, true_plane)
+from cinfer_jax.models.base import (
+    ConstraintModel, DataStats, Param, UnknownModelError, default_candidates, direction_starts, get_model,
+    import_models, list_models, random_direction, register_model, row_scaling, unregister_model)
+from cinfer_jax.models.geometry_types import Direction, Length, Pitch, PlaneOffset, Point, Quantity, Radius, Scalar
 
 # Every module of this package is imported, and each model file registers its model: a
 # new built-in is a new file, listed nowhere (the support modules import as no-ops).

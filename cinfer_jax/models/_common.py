@@ -9,12 +9,11 @@ plane / z axis (:func:`~cinfer_jax.core.geometry.plane_frame`), plus an offset a
 from __future__ import annotations
 
 import jax.numpy as jnp
-
-from cinfer_jax.core.geometry import plane_frame, rotation_matrix, rotvec_xy_from_direction
 import numpy as np
 
-from cinfer_jax.models.base import DataStats, Param, random_direction  # noqa: F401  (re-exported)
+from cinfer_jax.core.geometry import plane_frame, rotation_matrix, rotvec_xy_from_direction
 from cinfer_jax.models import sampling as S
+from cinfer_jax.models.base import DataStats, Param, random_direction  # noqa: F401  (re-exported)
 from cinfer_jax.models.geometry_types import Direction, PlaneOffset, Point
 
 NORMAL_ROTVEC = Param((2,), init="rotvec_xy", doc="exponential coordinates (wx, wy) of the plane normal")

@@ -20,7 +20,6 @@ Geometry: ``center``, ``axis``, ``radius``.
 
 import jax
 import jax.numpy as jnp
-
 import numpy as np
 
 from cinfer_jax.core import friction

@@ -11,7 +11,8 @@ resists turning with a couple about ``omega``, removed by its work
 
 from cinfer_jax.core import friction
 from cinfer_jax.core.geometry import rotation_matrix
-from cinfer_jax.models import CONTACT_BODY, CONTACT_GEOMETRY, Param, Point, body_vector, random_direction, register_model
+from cinfer_jax.models import (
+    CONTACT_BODY, CONTACT_GEOMETRY, Param, Point, body_vector, random_direction, register_model)
 from cinfer_jax.models import sampling as S
 
 

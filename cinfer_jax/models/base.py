@@ -49,9 +49,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cinfer_jax.data.batch import DataStats
 from cinfer_jax.core.friction import Friction, as_friction
 from cinfer_jax.core.geometry import rotvec_xy_from_direction, safe_normalize
+from cinfer_jax.data.batch import DataStats
 from cinfer_jax.models.geometry_types import Quantity
 
 Alpha = dict  # str -> jnp.ndarray; a pytree the optimisers work on directly
@@ -410,7 +410,7 @@ def register_model(
             guess=guess,
             sampler=sampler,
             continuation=continuation,
-            description=description or (phi.__doc__ or "").strip().split("\n")[0],
+            description=description or " ".join((phi.__doc__ or "").strip().split("\n\n")[0].split()),
             declared_angular_rows=None if angular_rows is None else tuple(int(i) for i in angular_rows),
             default_candidate=default_candidate,
             independent_reference=independent_reference,

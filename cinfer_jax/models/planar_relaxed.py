@@ -14,7 +14,8 @@ Geometry: ``normal``, ``offset``.
 from cinfer_jax.core import friction
 from cinfer_jax.core.geometry import plane_frame
 from cinfer_jax.models import sampling as S
-from cinfer_jax.models._common import NORMAL_ROTVEC, PLANE_GEOMETRY, PLANE_OFFSET, guess_normal, plane_params, true_plane
+from cinfer_jax.models._common import (
+    NORMAL_ROTVEC, PLANE_GEOMETRY, PLANE_OFFSET, guess_normal, plane_params, true_plane)
 from cinfer_jax.models.base import direction_starts, register_model
 
 

@@ -23,7 +23,8 @@ import numpy as np
 from cinfer_jax.core import friction
 from cinfer_jax.core.geometry import plane_frame, rotation_matrix
 from cinfer_jax.models import sampling as S
-from cinfer_jax.models._common import LINE_GEOMETRY, LINE_OFFSET, LINE_ROTVEC, body_vector, line_params, slide_from, true_line
+from cinfer_jax.models._common import (
+    LINE_GEOMETRY, LINE_OFFSET, LINE_ROTVEC, body_vector, line_params, slide_from, true_line)
 from cinfer_jax.models.base import Param, direction_starts, register_model
 
 

@@ -15,7 +15,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cinfer_jax.core.geometry import plane_frame, quat_conjugate, quat_exp, quat_multiply, rotation_matrix, rotvec_xy_from_direction
+from cinfer_jax.core.geometry import (
+    plane_frame, quat_conjugate, quat_exp, quat_multiply, rotation_matrix, rotvec_xy_from_direction)
 
 _qmul = jax.jit(jax.vmap(quat_multiply))
 _qexp = jax.jit(jax.vmap(quat_exp))

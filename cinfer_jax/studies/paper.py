@@ -19,16 +19,15 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
-from cinfer_jax.synthetic.composite import ESPRESSO_METHODS, ESPRESSO_MODELS, espresso_task
 from cinfer_jax.data.demonstration import Demonstration
-from cinfer_jax.models import PAPER_MODELS
-from cinfer_jax.inference.segmentation import InferenceConfig, Rejected, infer, span_iou
+from cinfer_jax.inference.segmentation import InferenceConfig, Rejected, infer, infer_selectors, span_iou
 from cinfer_jax.inference.selection import (
     SelectionConfig, confusion_matrix, fit_penalty, likelihoods, penalized_choice, select_many, selection_fit)
+from cinfer_jax.models import PAPER_MODELS
 from cinfer_jax.studies.sweep import Recording, independent_reference
+from cinfer_jax.synthetic.composite import (
+    CONTIGUOUS_TASKS, ESPRESSO_METHODS, ESPRESSO_MODELS, contiguous_composite, espresso_task)
 from cinfer_jax.synthetic.generator import SyntheticConfig, generate
-from cinfer_jax.inference.segmentation import infer_selectors
-from cinfer_jax.synthetic.composite import CONTIGUOUS_TASKS, contiguous_composite
 
 Progress = Callable[[str], None] | None
 

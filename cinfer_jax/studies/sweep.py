@@ -23,17 +23,19 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cinfer_jax.jit import programs
 from cinfer_jax.core import progress as progress_lines
-from cinfer_jax.data.demonstration import Demonstration
-from cinfer_jax.fitting.api import (FitConfig, best_restarts, bucket_size, chosen_restarts, chosen_summaries, run_many,
-                                stack_batches)
 from cinfer_jax.core.geometry import safe_norm
-from cinfer_jax.inference.metrics import MetricConfig, closest_poses
-from cinfer_jax.models.base import ConstraintModel, get_model
-from cinfer_jax.fitting.objectives import check_method
-from cinfer_jax.inference import evaluation
+from cinfer_jax.data.batch import bucket_size, stack_batches
+from cinfer_jax.data.demonstration import Demonstration
 from cinfer_jax.fitting import uncertainty
+from cinfer_jax.fitting.api import run_many
+from cinfer_jax.fitting.config import FitConfig
+from cinfer_jax.fitting.objectives import check_method
+from cinfer_jax.fitting.results import best_restarts, chosen_restarts, chosen_summaries
+from cinfer_jax.inference import evaluation
+from cinfer_jax.inference.metrics import MetricConfig, closest_poses
+from cinfer_jax.jit import programs
+from cinfer_jax.models.base import ConstraintModel, get_model
 
 
 def independent_reference(model: str | ConstraintModel) -> bool:

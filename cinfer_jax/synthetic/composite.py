@@ -14,8 +14,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cinfer_jax.data.demonstration import Demonstration
 from cinfer_jax.core.geometry import quat_conjugate, quat_exp, quat_log, quat_multiply, rotation_matrix
+from cinfer_jax.data.demonstration import Demonstration
 from cinfer_jax.models.base import get_model, list_models
 from cinfer_jax.synthetic.generator import SyntheticConfig, constrained_piece, free_orientation, noisy_demonstration
 

@@ -28,12 +28,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cinfer_jax.data.demonstration import Demonstration, rotate_wrench
 from cinfer_jax.core.friction import Motion
+from cinfer_jax.core.jacobians import constraint_jacobians
+from cinfer_jax.data.demonstration import Demonstration, rotate_wrench
+from cinfer_jax.data.velocity import angular_velocity_from_rates
 from cinfer_jax.models.base import get_model
 from cinfer_jax.models.sampling import _qexp, _qmul, rotations
-from cinfer_jax.data.velocity import angular_velocity_from_rates
-from cinfer_jax.core.jacobians import constraint_jacobians
 
 
 @dataclass(frozen=True)
@@ -102,7 +102,6 @@ class SyntheticTruth:
 from cinfer_jax.data.sensor import SensorSetup  # noqa: E402
 from cinfer_jax.models.sampling import (  # noqa: E402,F401
     free_orientation, orthonormal_pair, random_quat, random_unit, rotate_about, smooth_signal, tilted_normal)
-
 
 # -- wrench --------------------------------------------------------------------------------
 
