@@ -10,11 +10,11 @@ with a line search on such objectives is unreliable in float32.
 
 **XLA:CPU without the new fusion emitters.**  Unless ``XLA_FLAGS`` already names it,
 importing cinfer_jax adds ``--xla_cpu_use_fusion_emitters=false`` (before JAX starts its
-CPU backend).  Measured on the fitting programs: compilation ~35 % faster (a cold
-``select`` of eight models 107 s -> 72 s on 2 cores), a third of the memory maps per
-executable (each XLA:CPU kernel maps its own pages; ~16,700 maps -> ~5,000 for those
-eight programs, against the kernel's limit of 65,530 per process), run times within
-10 %, results equal within solver tolerance.  Set the flag yourself to choose otherwise.
+CPU backend).  Why: the fitting programs then compile faster and map far fewer memory
+pages per executable (each XLA:CPU kernel maps its own pages, against the kernel's limit
+of 65,530 maps per process), at about the same run time and with results equal within
+solver tolerance (figures: benchmarks/README.md, cinfer_jax).  Set the flag yourself to
+choose otherwise.
 
 Quaternions are scalar-first ``(w, x, y, z)``, world-from-body, everywhere.
 

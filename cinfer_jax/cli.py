@@ -696,8 +696,8 @@ def main(argv: list[str] | None = None) -> int:
 
 def run() -> None:
     """The ``cinfer`` command: :func:`main`, then exit without tearing the interpreter
-    down.  Freeing the compiled programs' executables at exit took 0.5-0.9 s of a warm
-    ``select`` (measured: ``programs.clear()`` and a collection 0.55 s), and nothing is
+    down.  Freeing the compiled programs' executables at exit took a noticeable share of
+    a warm ``select`` (figures: benchmarks/README.md, cinfer_jax.cli), and nothing is
     left to write by then (program caches and output files are written and closed
     before :func:`main` returns)."""
     code = main()

@@ -27,11 +27,10 @@ from dataclasses import replace
 import pytest
 
 import cinfer_jax  # noqa: F401  (enables float64 before any test builds arrays)
-from cinfer_jax.synthetic import composite
-from cinfer_jax.jit import programs
-from cinfer_jax.inference import segmentation
-from cinfer_jax.inference import selection
 from cinfer_jax.fitting import solvers
+from cinfer_jax.inference import selection
+from cinfer_jax.jit import programs
+from cinfer_jax.studies.paper import espresso_inference
 from cinfer_jax.synthetic import generator as synthetic
 
 # Set by the first process of the run (the xdist controller, loaded before it starts
@@ -151,9 +150,46 @@ def _report_hang(nodeid: str, config) -> None:
     os.write(fd, text.encode(errors="replace"))
 
 
+# The default suite may use at most this many programs (built or loaded from the cache,
+# summed over the worker processes; the CLI's subprocesses not counted), so the count of
+# compiled programs cannot creep back up unnoticed (issue 27).  Measured: see the run's
+# last lines ("cinfer programs: ..."); a change that needs more says so and raises it.
+PROGRAM_BUDGET = int(os.environ.get("CINFER_TEST_PROGRAM_BUDGET", 0)) or None
+_WORKER_PROGRAMS: list = []
+
+
+@pytest.hookimpl(optionalhook=True)  # xdist's hook: a run without xdist has no workers
+def pytest_testnodedown(node, error):  # the xdist controller: what each worker used
+    info = getattr(node, "workeroutput", {}).get("cinfer_programs")
+    if info:
+        _WORKER_PROGRAMS.append(info)
+
+
+def _whole_default_suite(config) -> bool:
+    return (config.getoption("markexpr") == "not slow" and not config.getoption("keyword")
+            and all(os.path.basename(os.path.normpath(a)) == "tests" for a in config.args))
+
+
 def pytest_sessionfinish(session, exitstatus):
+    worker_output = getattr(session.config, "workeroutput", None)
+    if worker_output is not None:  # an xdist worker: report to the controller
+        worker_output["cinfer_programs"] = programs.info()
+        return
+    used = _WORKER_PROGRAMS or [programs.info()]
+    total = sum(i["built"] + i["loaded"] for i in used)
+    reporter = session.config.pluginmanager.get_plugin("terminalreporter")
+    if reporter is not None:
+        reporter.ensure_newline()
+        reporter.write_line(f"cinfer programs: {total} used by {len(used)} process(es) "
+                            f"({sum(i['built'] for i in used)} built, {sum(i['loaded'] for i in used)} loaded from "
+                            f"the cache, {sum(i['evicted'] for i in used)} evicted)")
+    if PROGRAM_BUDGET and _whole_default_suite(session.config) and total > PROGRAM_BUDGET:
+        if reporter is not None:
+            reporter.write_line(f"FAILED: the default suite used {total} programs, over its budget of "
+                                f"{PROGRAM_BUDGET} (tests/conftest.py PROGRAM_BUDGET)", red=True)
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED
     # The controller (or a run without xdist) deletes a run's own cache; the shared one stays.
-    if _CACHE_MODE == "fresh" and not os.environ.get("PYTEST_XDIST_WORKER"):
+    if _CACHE_MODE == "fresh":
         shutil.rmtree(_CACHE_ROOT, ignore_errors=True)
 
 
@@ -162,8 +198,7 @@ def pytest_sessionfinish(session, exitstatus):
 # test_configs' tiny situated run fits with the same programs as the espresso tests.
 FAST_FIT = replace(selection.selection_fit(), restarts=2, irls_iterations=3,
                    solver=solvers.LevenbergMarquardt(maxiter=15))
-FAST_ESPRESSO = segmentation.InferenceConfig(selection=selection.SelectionConfig(
-    models=composite.ESPRESSO_MODELS, methods=composite.ESPRESSO_METHODS, fit=FAST_FIT))
+FAST_ESPRESSO = espresso_inference(fit=FAST_FIT)
 
 
 @functools.lru_cache(maxsize=None)

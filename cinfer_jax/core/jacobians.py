@@ -33,7 +33,8 @@ def phi_and_jacobians(phi: Callable, r: jnp.ndarray, q: jnp.ndarray, alpha) -> t
     twice rather than three times (tracing dominated a fit program's build time on
     CPU).  The ``r`` and ``q`` Jacobians stay separate passes: one ``jacfwd`` over the
     stacked ``[r, q]`` pushes 7 tangents through every operation, r-independent ones
-    included, and ran the residual Jacobian 2x slower (measured).
+    included, and ran the residual Jacobian slower (figures: benchmarks/README.md,
+    cinfer_jax.core.jacobians).
     """
     def with_value(position):
         value = phi(position, q, alpha)
@@ -75,8 +76,8 @@ def multiplier_lsq(phi_r: jnp.ndarray, phi_pi: jnp.ndarray, force: jnp.ndarray, 
 
     Closed form through the k x k normal equations (k <= 5 for the built-in models),
     solved by an unrolled Cholesky (:func:`cinfer_jax.core.linalg.spd_solve`): under ``vmap``
-    far cheaper than a batched SVD or LU (measured: planar-relaxed wrench fits 6x faster
-    than with ``jnp.linalg.solve``).
+    far cheaper than a batched SVD or LU such as ``jnp.linalg.solve`` (figures:
+    benchmarks/README.md, cinfer_jax.core.jacobians).
     """
     a = jnp.concatenate([phi_r.T, moment_weight * phi_pi.T], axis=0)  # (6, k)
     b = -jnp.concatenate([force, moment_weight * moment])

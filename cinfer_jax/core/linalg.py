@@ -90,7 +90,8 @@ def symmetric_eigh(a: jnp.ndarray, sweeps: int = 10) -> tuple[jnp.ndarray, jnp.n
     Why round-robin: disjoint rotations commute, so a round is one rotation matrix
     ``J`` and ``A <- J^T A J`` (exact: ``J`` has two entries per column), and the loop body
     is one round whatever ``n``.  Unrolling a cyclic sweep's ``n (n - 1) / 2`` rotations
-    instead made the fitting programs compile ~2x slower.
+    instead made the fitting programs compile slower (figures: benchmarks/README.md,
+    cinfer_jax.core.linalg).
     Needs a finite ``a`` (see :func:`finite_or_identity`).
     """
     n = a.shape[-1]

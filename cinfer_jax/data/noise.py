@@ -10,10 +10,10 @@ is smooth is physics (a hand-held body has mass; its pose is twice differentiabl
 
 **Wrench noise is not estimated that way.**  Nothing makes a contact force smooth: the
 multipliers ``lambda`` of a chattering, trembling or stick-slipping contact change from
-sample to sample, and the fourth differences of such a wrench measured 2.7 N of "noise"
-on a 0.05 N sensor (outside recordings, white contact forces), which made every wrench
-fit a kinematic one.  The wrench noise is what the constraint *cannot* explain: after a
-fit, the residual of the virtual-work least squares with friction removed
+sample to sample, and the fourth differences of such a wrench showed "noise" many times
+the sensor's, which made every wrench fit a kinematic one (figures: benchmarks/README.md,
+cinfer_jax.data.noise).  The wrench noise is what the constraint *cannot* explain: after
+a fit, the residual of the virtual-work least squares with friction removed
 (:func:`cinfer_jax.fitting.objectives.residual_stats`), whose expected square is a known
 linear function of the sensor's per-axis variances (the residual map's gains), gives them
 by a trimmed method of moments (:func:`residual_noise`).  A selection takes the estimate of
@@ -27,8 +27,8 @@ the paper's scales (0.3 N, 0.03 N m).  A data sheet's figures can be given inste
 (``NoiseModel.pose_source``, ``wrench_source``).
 
 **Slices** (``demo[a:b]``) keep their recording's noise model: a 12-sample window holds
-too few samples to estimate any noise (its fourth differences scattered 0.03-0.09 N
-between windows of one recording).
+too few samples to estimate any noise (its fourth differences scatter widely between
+windows of one recording; figures: benchmarks/README.md, cinfer_jax.data.noise).
 
 * position (m) and orientation (rad, a rotation-vector component) per axis;
 * force (N) and moment (N m) per axis;
@@ -279,8 +279,9 @@ def residual_noise(stats: np.ndarray, cutoff: float = 16.0, min_info: float = 50
     The samples in motion (gate factors over 0.99): below the rest gate a friction
     rule removes nothing, so the residual gains the friction's directions and holds the
     static (or unremoved spin) friction itself, up to ``mu`` times the reaction (on
-    outside recordings with pauses an axial hinge's "noise" came out 12x the sensor's, a
-    planar slide's moment 14x where it barely spun).  A figure they do not identify
+    outside recordings with pauses an axial hinge's "noise", and a planar slide's moment
+    where it barely spun, came out many times the sensor's; figures:
+    benchmarks/README.md, cinfer_jax.data.noise).  A figure they do not identify
     because too few samples move (noisy poses put the gate high: at 10x the synthetic
     noise most samples are under it) is taken from all samples.  Each estimate: :func:`_residual_noise`."""
     stats = np.asarray(stats, dtype=float)
@@ -296,7 +297,8 @@ def residual_noise(stats: np.ndarray, cutoff: float = 16.0, min_info: float = 50
         # rank only at rest (that rank is the unremoved friction's, not noise's).  With no
         # sample in motion nothing tells: all samples, whose unremoved friction can only
         # make the figure too large (the wrench weighed too little), where "not estimated"
-        # would put it at the paper's scale (at 30x the synthetic noise, 25x too small).
+        # would put it at the paper's scale, far too small on very noisy data (figures:
+        # benchmarks/README.md, cinfer_jax.data.noise).
         out = [0.0, 0.0, 0.0, 0.0]
         for j, rows in enumerate((force_rows, moment_rows)):
             gain = np.abs(stats[:, 2 + 3 * j])
@@ -355,8 +357,8 @@ def _residual_noise(stats: np.ndarray, cutoff: float = 16.0, min_info: float = 5
     cols = np.flatnonzero(known)
     # Weighted least squares, each row weighted by its expected variance (a squared
     # Gaussian's is 2 E^2), as a gamma GLM: where the force and moment parts share a
-    # residual direction, summed moments separate them poorly (20-30 % off on a rank-1
-    # residual), the weighted fit not.
+    # residual direction, summed moments separate them poorly (on a rank-1 residual;
+    # figures: benchmarks/README.md, cinfer_jax.data.noise), the weighted fit not.
     # Start (robust to any share of outliers under a half): each figure alone from the
     # median ratio of its own block, cross terms left out; a squared Gaussian's median is
     # 0.45-0.79 of its mean for 1-3 dimensions, 0.6 is within a factor 1.5 of either.
@@ -403,10 +405,11 @@ def _residual_noise(stats: np.ndarray, cutoff: float = 16.0, min_info: float = 5
         # a little too little, never too much.
         # (A trigger on "a part explained more by the cross term than by its own" read
         # the moment part alone on every point contact, whose moment residual is mostly
-        # the force noise through the lever: 1.4-1.75x too high on outside recordings.
-        # Its reason, a moment underestimated by half at 30x the synthetic noise, was the
-        # weights' inversion (fixed in :func:`_gamma_weights`): the joint fit's moment
-        # figures are now 0.85-1.03x there, measured at 10x and 30x on five models.)
+        # the force noise through the lever, and so read it too high on outside
+        # recordings.  Its reason, a moment underestimated on very noisy data, was the
+        # weights' inversion (fixed in :func:`_gamma_weights`), after which the joint
+        # fit's moment figures are close to the truth there.  Figures:
+        # benchmarks/README.md, cinfer_jax.data.noise.)
         alone = np.array([_one_part(f2[sel[0]], a[sel[0]], t_f[sel[0]], x[0]),
                           _one_part(m2[sel[1]], d[sel[1]], t_m[sel[1]], x[1])])
         x = alone.copy()
@@ -473,8 +476,8 @@ def update_wrench_noise(demos, estimates) -> bool:
 
     ``estimates``: per demonstration, the ``FitResult.residual_noise`` of the fits whose
     model is taken to hold (a selection's chosen model; a fit's own: a wrong model's
-    residual holds the reaction it does not model, measured 1.4 N on a 0.05 N sensor for
-    a point-on-plane fit of a sliding prismatic-relaxed grip), the smallest identified
+    residual holds the reaction it does not model, many times the sensor's noise; figures:
+    benchmarks/README.md, cinfer_jax.data.noise), the smallest identified
     figure where there are several.  Per recording (slices pool into the one they were
     cut from) the information-weighted mean over its demonstrations, capped by
     :func:`wrench_bound`, and never above what an earlier fit of the recording found.

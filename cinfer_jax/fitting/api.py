@@ -5,9 +5,9 @@ Structure: **loops outside, vmap inside.**  All the fits of a call are *lanes* o
 flat layout ``(recordings D, restarts R)``; each loop (IRLS iterations, solver steps)
 runs once over all lanes and its body is a ``vmap`` of a loop-free step written for one
 lane.  So each body is traced once (a loop traced under ``vmap`` is re-traced by the
-loop batching rule at every ``vmap`` level, which was ~85 % of a select's time), the
-carries are batched from the start, and the solver loop ends as soon as every lane has
-converged.
+loop batching rule at every ``vmap`` level, which was most of a select's time; figures:
+benchmarks/README.md, cinfer_jax.fitting.api), the carries are batched from the start,
+and the solver loop ends as soon as every lane has converged.
 
 * :func:`irls_lanes` is Algorithm 1 over lanes: ``w <- w / sum(w)``; minimise
   ``J = sum w_i E_i`` (Levenberg-Marquardt by default) warm-started from the previous
@@ -97,10 +97,9 @@ def fit(demo: Demonstration, model: str | ConstraintModel = "planar", method: st
 
 
 # Lanes (recordings x restarts) times padded samples per compiled call.  Bounds the
-# working memory of one call: XLA's temporary buffers measured (benchmarks/
-# fitting_speed.py, planar-relaxed wrench fits at N = 240) at about 0.33 kB per
-# lane-sample, so one chunk of 2**17 is ~42 MB, while an unchunked call grows linearly
-# (169 MB for 256 windows x 8 restarts).
+# working memory of one call: XLA's temporary buffers grow linearly with the
+# lane-samples of an unchunked call, and a chunk of 2**17 keeps them small (figures,
+# from benchmarks/fitting_speed.py: benchmarks/README.md, cinfer_jax.fitting.api).
 DEFAULT_MAX_LANE_SAMPLES = 2**17
 
 

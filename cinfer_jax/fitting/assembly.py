@@ -51,7 +51,8 @@ def fit_lanes(model: ConstraintModel, config: FitConfig, guesses: dict, batch: S
 def _fit_many_sharded(model: ConstraintModel, config: FitConfig, devices: tuple):
     """``fit_lanes`` with the recording axis split across ``devices`` by ``shard_map``:
     each device fits its own recordings and nothing is communicated (letting the
-    partitioner shard the program instead was 2-3x slower on CPU).  ``D`` must be a
+    partitioner shard the program instead was slower on CPU; figures:
+    benchmarks/README.md, cinfer_jax.fitting.assembly).  ``D`` must be a
     multiple of the device count."""
     key = ("fit_lanes_sharded", model, config, devices)
     program = programs.lookup(key)

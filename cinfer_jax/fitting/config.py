@@ -25,10 +25,11 @@ class FitConfig:
     irls_iterations: Algorithm 1's N (1 = plain weighted least squares).
     irls_exponent: ``a`` in the reweighting ``w = 1 / (1 + E^a)``.  The paper uses 0.1 on
         its error in SI units; our ``E`` is the squared, noise-normalised error, for which
-        ``a = 1`` is exactly the IRLS weight of the Cauchy M-estimator.  Measured on the
-        chess-style test (30 % free-space samples in a planar-relaxed segment): with
-        ``a = 0.1`` ten iterations left the plane 34 mm off (no better than one), with
-        ``a = 1`` 0.3 mm and 0.02 deg.  ``a = 0.1`` remains available.
+        ``a = 1`` is exactly the IRLS weight of the Cauchy M-estimator.  Why ``a = 1``:
+        it keeps the plane of a planar-relaxed segment with 30 % free-space samples (the
+        chess-style test), where with ``a = 0.1`` ten iterations do no better than one
+        (figures: benchmarks/README.md, cinfer_jax.fitting.config).  ``a = 0.1`` remains
+        available.
     solver: a minimiser from :mod:`cinfer_jax.fitting.solvers` (default Levenberg-Marquardt;
         ``solvers.BFGS()`` is the paper's BFGS).
     scales: objective noise scales, see :mod:`cinfer_jax.fitting.objectives`.
@@ -37,9 +38,10 @@ class FitConfig:
         pieces the polish fits' samples are cut into (:class:`PieceLayout`).
     polish: how many of the explored restarts are then refitted on all samples.
     uncertainty: compute each fit's covariance and standard errors in the fitting program
-        (:mod:`cinfer_jax.fitting.uncertainty`).  Costs ~30 % more compile time per program
-        (planar, measured: 15 s -> 19-20 s of CPU time) and ~6 % per fit; ``False`` leaves
-        ``FitResult.uncertainty`` and ``covariance`` empty.
+        (:mod:`cinfer_jax.fitting.uncertainty`).  Costs noticeably more compile time
+        per program and a little more time per fit (figures: benchmarks/README.md,
+        cinfer_jax.fitting.config); ``False`` leaves ``FitResult.uncertainty`` and
+        ``covariance`` empty.
     """
 
     method: Method = Method.WRENCH

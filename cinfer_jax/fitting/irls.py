@@ -170,8 +170,9 @@ class PieceLayout(NamedTuple):
     def of(cls, config: FitConfig, padded_samples: int) -> "PieceLayout":
         # Pieces as long as the explore subsample, so exploring is exactly what it was
         # with two loops.  (Longer pieces, filling the restarts' lanes, waste no lanes
-        # but change the subsample: measured, the point_on_plane fit then stalled 0.001
-        # deg away, which the exploration test rightly flags.)  The cost is lanes that
+        # but change the subsample: the point_on_plane fit then stalled short of its
+        # optimum, which the exploration test rightly flags; figures:
+        # benchmarks/README.md, cinfer_jax.fitting.irls.)  The cost is lanes that
         # explore nothing: 10 s at 120 Hz (1536 padded) runs 12 lanes of 256 samples
         # twice, 20 % more than 8 x 256 then 2 x 1536.
         samples = config.explore_samples
@@ -203,8 +204,8 @@ def explore_and_polish_lanes(model: ConstraintModel, config: FitConfig, guesses:
     ``guesses (D, R, ...)`` raw, ``batch (D, N, ...)``; returns :class:`IRLSResult`
     ``(D, polish, ...)``.  Why one loop: two loops (explore, then polish, on differently
     shaped lanes) put two copies of the IRLS and solver bodies in the program, and
-    those were most of its trace and compile time (planar: 7.5 s of XLA compile with
-    two, 4.9 s with one).  So the polish fits' samples are cut into pieces as long as
+    those were most of its trace and compile time (figures: benchmarks/README.md,
+    cinfer_jax.fitting.irls).  So the polish fits' samples are cut into pieces as long as
     an explored restart's subsample (:class:`PieceLayout`), each piece a lane, and the
     solver sums each fit's normal equations and cost over its pieces
     (``run_lanes(total=...)``): the steps are those of one lane holding every sample.

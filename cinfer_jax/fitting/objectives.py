@@ -25,8 +25,9 @@ term.)  Scales: motion-capture noise for ``Phi``, and for the
 friction-resolved wrench the sensor noise (~0.05 N) *plus* the error of removing
 friction along an estimated, noisy direction of motion (a 5 deg direction error on a
 4 N contact force leaves 0.35 N).  With ``force = 0.1 N`` the wrench term was
-over-trusted and biased point-on-line contact points by up to 3 mm on clean 10 s
-synthetic demonstrations; 0.3 N brought them under 0.3 mm.  Moments have their own
+over-trusted and biased point-on-line contact points on clean synthetic demonstrations;
+0.3 N removed that bias (figures: benchmarks/README.md, cinfer_jax.fitting.objectives).
+Moments have their own
 scale (``moment = 0.03 N m``; dividing them by the force scale made moment information
 count ~100x less than forces).  ``ObjectiveScales.paper_literal()`` gives the paper's
 literal ``K + W`` (all four scales 1 in SI units, no noise model: note that
@@ -175,9 +176,9 @@ def admissible_twist(phi_r, phi_pi, v, omega, effective: Effective) -> tuple[jnp
     space, but a measured velocity also has noise across it.  A contact point's measured
     velocity ``v + omega x s`` therefore points partly into the plane, and
     ``(F . v^) v^`` strips that share of the normal force as "friction" -- a bias in the
-    contact point and plane offset that grows with the angular-velocity noise (measured on
-    a 10 s point-on-plane recording at 10x the synthetic noise: plane offset 9.0 mm off,
-    5.2 mm with the projection).  The paper uses the measured
+    contact point and plane offset that grows with the angular-velocity noise, and that
+    the projection reduces (figures: benchmarks/README.md, cinfer_jax.fitting.objectives).
+    The paper uses the measured
     velocity; on noise-free data the two agree, since the true twist is admissible.
     A body at rest stays at rest (the projection is linear)."""
     c = jnp.concatenate([phi_r, phi_pi], axis=1)  # (k, 6)
@@ -217,7 +218,8 @@ def sample_wrench_fit(model: ConstraintModel, alpha, r, q, v, omega, force, mome
     if effective is not None:
         # Held fixed for differentiation (like IRLS weights): the friction direction's
         # dependence on the parameters is second order, and differentiating the k x k
-        # projection made a prismatic wrench program compile ~1.6x longer (measured).
+        # projection made a prismatic wrench program compile longer (figures:
+        # benchmarks/README.md, cinfer_jax.fitting.objectives).
         # Its inputs are held, not just its output, so no tangent is ever traced through it.
         v, omega = admissible_twist(fixed(phi_r), fixed(phi_pi), v, omega, effective)
     force_r, moment_r = model.friction(r, q, v, omega, force, moment, alpha)
@@ -248,14 +250,16 @@ def kinematic_rows(model: ConstraintModel, scales: ObjectiveScales, alpha, r, q,
     Per row: the noise correlation between rows is left out (exact for one-row models;
     for the built-in multi-row ones the rows' Jacobians are orthogonal at the true
     parameters, so it vanishes to first order), and the full k x k whitening made a
-    prismatic program compile ~30 % longer.
+    prismatic program compile longer (figures: benchmarks/README.md,
+    cinfer_jax.fitting.objectives).
 
     Why: the orientation noise enters ``Phi`` through the lever arm (``A(q) s_bar`` of a
     contact point), so the plain squared residual's expectation grows with the lever
     (``E Phi^2 = Phi_true^2 + s_o^2 |s_bar x n|^2 + ...``): least squares shrinks contact
     points and axis offsets toward the body origin and drags the plane offset with them
-    (errors in variables).  At 10x the synthetic noise a 10 s point-on-plane recording
-    was fitted 11-18 mm off, ~5 standard errors.  Dividing by the variance the noise
+    (errors in variables).  On noisy recordings that puts a point-on-plane fit several
+    standard errors off (figures: benchmarks/README.md, cinfer_jax.fitting.objectives).
+    Dividing by the variance the noise
     itself predicts makes the noise's share of the expected error constant in the
     parameters (Deming regression for a line, Sampson's distance in vision), which
     removes that bias to first order (it needs the derivative of ``S`` with respect to
@@ -263,8 +267,9 @@ def kinematic_rows(model: ConstraintModel, scales: ObjectiveScales, alpha, r, q,
     close to ``D`` (the noise adds 10-60 % to it), so clean data behave much as with the
     constant scales.  The Jacobians are the wrench term's too (:func:`sample_wrench_fit`),
     where the pose is a regressor and its noise would bias the fit the same way; at the
-    smoothed pose they carry ~0.3x of it (30 s point-on-plane at 10x noise: plane offset
-    2.4 mm off with the measured pose there, 1.7 mm with the smoothed one).
+    smoothed pose they carry ~0.3x of it, and a point-on-plane fit on noisy data comes
+    out less biased than with the measured pose there (figures: benchmarks/README.md,
+    cinfer_jax.fitting.objectives).
     """
     phi_of = functools.partial(model.phi_at, turned=turned)
     phi = phi_of(r, q, alpha)
@@ -282,9 +287,9 @@ def kinematic_rows(model: ConstraintModel, scales: ObjectiveScales, alpha, r, q,
 # velocity noise): 3 mm/s and 0.045 rad/s, three times the noise, as the kinematic rows'
 # paper scales (1 mm, 1 deg) are about three times the pose noise.  A floor is needed
 # because a smoothed twist is not only noisy: on a curved path the local quadratic's slope
-# is off by O(h^2) times the path's third derivative (measured on an outside axial-relaxed
-# recording: with a floor at the noise level the radius came 3.4 mm off, 0.11 mm without
-# twist rows, 1.0 mm with this floor).
+# is off by O(h^2) times the path's third derivative (on an outside axial-relaxed
+# recording a floor at the noise level biased the radius several times as much as this
+# floor does; figures: benchmarks/README.md, cinfer_jax.fitting.objectives).
 TWIST_FLOOR = 1.5
 
 
@@ -307,9 +312,10 @@ def twist_rows(phi_r, phi_pi, v, omega, noise, eff: Effective, scales: Objective
     motion (every normal in the span of the true normal and the velocity leaves the same
     residual), which only the direction of motion tells.  On a few-sample window that
     direction is known from the velocity (smoothed over neighbouring samples), hardly
-    from the window's own positions (measured on outside 12-sample windows, median normal
-    error: planar-relaxed 1.0 deg without twist rows, 4 deg from the wrench alone, 0.53 deg
-    with them; point-on-plane 1.12 and 1.07 deg).  Used by the wrench method only: the kinematic method uses no twist."""
+    from the window's own positions (on outside 12-sample windows the twist rows lower
+    planar-relaxed's median normal error and leave point-on-plane's about as it was;
+    figures: benchmarks/README.md, cinfer_jax.fitting.objectives).  Used by the wrench
+    method only: the kinematic method uses no twist."""
     if not (scales.adaptive and scales.twist):
         return jnp.zeros(phi_r.shape[0], dtype=phi_r.dtype)
     v, omega = rest_gate(v, eff.rest_linear), rest_gate(omega, eff.rest_angular)
@@ -458,9 +464,9 @@ def residual_stats(model: ConstraintModel, scales: ObjectiveScales, alpha, batch
     **Twist noise.**  A friction rule removes a free magnitude along the estimated contact
     velocity; an error ``dv`` in that velocity turns the friction force by ``dv / |v_c|``
     and leaves ``mu lam dv / |v_c|`` in the residual.  Where the contact point nearly stops
-    (a reversal, a pivot) this is many times the sensor noise (measured on outside
-    recordings with chattering contact forces: samples under 3 cm/s read 4.6x the sensor's
-    force variance, over 5 cm/s 1.1-1.3x).  ``t_F = sum_j |dF_res/dxi_j|^2 s_j^2`` over the
+    (a reversal, a pivot) this is many times the sensor noise (seen on outside
+    recordings with chattering contact forces; figures: benchmarks/README.md,
+    cinfer_jax.fitting.objectives).  ``t_F = sum_j |dF_res/dxi_j|^2 s_j^2`` over the
     twist's six components ``xi`` with the recording's velocity noise ``s_j``
     (:mod:`cinfer_jax.data.noise`, ``linear_speed``, ``angular_speed``), the first-order
     expectation, so that ``E |F_res|^2 = a s_F^2 + b s_M^2 + t_F``.

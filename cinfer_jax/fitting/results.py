@@ -130,10 +130,9 @@ def summaries(model: ConstraintModel, scales: ObjectiveScales, method: Method, e
     A program of its own, not a part of the fitting program: it runs once per call (no
     loop), so XLA compiles it at optimisation level 0 (:func:`cinfer_jax.jit.programs.one_shot`),
     and it holds only the chosen fit of each recording.  Inside the fitting program the
-    summary with its covariance was a third of XLA's compile time.  Measured (10 s
-    recording, default config, cold, in process), with :func:`starts_lanes` split off
-    too: ``fit_many`` of planar 11.0 -> 7.6 s (CPU 15.1 -> 9.5 s), prismatic 14.3 ->
-    9.9 s (CPU 19.3 -> 12.6 s); a second call takes as long as before."""
+    summary with its covariance was a large share of XLA's compile time; split off (with
+    :func:`starts_lanes`), a cold ``fit_many`` is faster, and a second call takes as long
+    as before (figures: benchmarks/README.md, cinfer_jax.fitting.results)."""
     return jax.vmap(functools.partial(_summary, model, scales, method, exponent, uncertain))(alpha, batch, weights)
 
 

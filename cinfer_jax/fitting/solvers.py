@@ -14,8 +14,8 @@ Two solvers:
 
 * :class:`BFGS` (``"bfgs"``), the paper's choice, from jaxopt (no longer maintained
   upstream; it is used only here).  Under ``vmap`` its while-loops and zoom line search
-  run every lane until the slowest stops; measured on this project's 2-core CPU, 8
-  restarts of a planar-relaxed wrench fit took 16-50 s (issue notes, ``benchmarks/``).
+  run every lane until the slowest stops, which makes batched restarts slow (figures:
+  benchmarks/README.md, cinfer_jax.fitting.solvers).
 * :class:`LevenbergMarquardt` (``"lm"``, the default): at most ``maxiter`` damped
   Gauss-Newton steps on the residual form, written as a loop-free step for one lane so
   batched fits iterate one vmapped step over all lanes (:func:`run_lanes`): tracing
@@ -43,9 +43,10 @@ STATUS_NAMES = {SUCCESS: "converged", MAX_ITERATIONS: "iteration_limit", NONFINI
                 NEAR_OPTIMUM: "iteration_limit_small_gradient"}
 # "Small": the cost a Gauss-Newton step would still remove, in units of the residual's
 # variance per row (cost / (rows - parameters)), i.e. a chi-square change: 0.01 is the
-# optimum 0.1 standard errors away.  Measured: a point-on-line fit with 5 IRLS iterations
-# stopped 2.2 chi-square units short ("iteration_limit", its geometry within tolerance
-# all the same); "iteration_limit" alone did not say how far.
+# optimum 0.1 standard errors away.  Why: a fit can stop at the iteration limit short of
+# its optimum with its geometry within tolerance all the same (a point-on-line fit with 5
+# IRLS iterations; figures: benchmarks/README.md, cinfer_jax.fitting.solvers), and
+# "iteration_limit" alone did not say how far.
 NEAR_OPTIMUM_CHI2 = 0.01
 
 
@@ -155,13 +156,14 @@ class LevenbergMarquardt:
     :meth:`init` evaluates nothing: the state starts ``fresh`` and the first step
     evaluates the start point instead of a trial (so ``maxiter`` steps take
     ``maxiter + 1`` loop iterations, as many evaluations as before).  The residual
-    Jacobian is then traced and compiled once per loop, not twice (init and step): a
-    planar fitting program had ~25 % fewer operations (measured).
+    Jacobian is then traced and compiled once per loop, not twice (init and step),
+    which leaves a fitting program with fewer operations (figures: benchmarks/README.md,
+    cinfer_jax.fitting.solvers).
 
     ``maxiter = 10`` is per call, i.e. per IRLS iteration, each warm-started from the
-    last, so a default fit takes at most 100 steps.  Measured on the recovery set (8
-    models x 2 methods x 2 seeds, 10 s recordings): 10 gives the same worst-case errors
-    as 30 (all <= 0.07 deg, <= 0.8 mm) at a third of the run time.
+    last, so a default fit takes at most 100 steps.  Why 10: on the recovery set it
+    gives the same worst-case errors as 30 in a fraction of the run time (figures:
+    benchmarks/README.md, cinfer_jax.fitting.solvers).
     """
 
     maxiter: int = 10

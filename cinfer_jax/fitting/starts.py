@@ -27,10 +27,10 @@ def starts_lanes(model: ConstraintModel, restarts: int, use_wrench: bool, keys: 
 
     A program of its own, run once before the fitting program (:func:`fit_many_program`):
     it holds no loop, so it compiles at optimisation level 0
-    (:func:`cinfer_jax.jit.programs.one_shot`), and the random draws (threefry: ~0.6 s of XLA
+    (:func:`cinfer_jax.jit.programs.one_shot`), and the random draws (threefry: costly to
     compile wherever they appear) and statistics are compiled once per model, restart
-    count and shape, not once per fitting config.  Measured (planar, 10 s recording):
-    statistics and guesses compiled in 1.0 s inside the fitting program, 0.4 s here."""
+    count and shape, not once per fitting config; they also compile faster here than
+    inside the fitting program (figures: benchmarks/README.md, cinfer_jax.fitting.starts)."""
     stats = jax.vmap(lambda b: data_stats(b, use_wrench))(batch)
     return _guesses_lanes(model, restarts, keys, stats)
 

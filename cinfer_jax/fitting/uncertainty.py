@@ -18,11 +18,13 @@ squares: ``rho' = 1``, ``rho'' = 0``)::
 squares (the full variable-projection Jacobian, ``lam(alpha)`` re-optimised rather than
 held fixed as in the solver's residual).  ``H`` is the Gauss-Newton Hessian of the robust
 objective at the final errors (the weights recomputed there, which is where IRLS
-converges).  Measured: the fixed-weight sandwich (``rho'' = 0``) covered the truth only
-69 % of the time for ``ball_joint`` (its ``rho''`` term is negative: down-weighting
-flattens the objective, so the fixed-weight bread overstates the information); with it,
-94 %.  The sandwich needs no noise level: the scales are 2.5-4x the estimated noise and
-differ between kinematic and wrench rows, so no single ``s^2`` would fit all rows.  The
+converges).  Why the ``rho''`` term: without it (the fixed-weight sandwich) the regions
+under-cover the truth for ``ball_joint``, whose ``rho''`` term is negative (down-weighting
+flattens the objective, so the fixed-weight bread overstates the information); with it
+they cover it far more often (figures: benchmarks/README.md,
+cinfer_jax.fitting.uncertainty).  The sandwich needs no noise level: the scales are
+2.5-4x the estimated noise and differ between kinematic and wrench rows, so no single
+``s^2`` would fit all rows.  The
 classical ``s^2 (J^T W J)^+``, ``s^2 = sum_i w_i E_i / (n k - m)``, is also returned
 (``classical``) for comparison: it under-covers badly (see ``experiments/calibration.py``).
 
@@ -83,12 +85,11 @@ def full_residuals(model: ConstraintModel, method, scales: ObjectiveScales, alph
 
 
 # The HAC bandwidth's cap as a share of the samples; 0 turns the HAC meat off (the plain
-# sum of outer products).  Off by default, measured: on the outside validation windows
-# (fit_10s/, every model, 40 / 120 / 360 samples and whole recordings, 1,400 items) the
-# nominal 95 % regions covered the truth in 0.45 / 0.69 / 0.78 / 0.73 without it and in
-# 0.35 / 0.57 / 0.72 / 0.77 with the bandwidth at the 0.2 s smoothing window (capped at a
-# quarter of the samples).  The under-coverage is not the serial correlation the HAC
-# corrects (README, "How sure is the fit?").
+# sum of outer products).  Off by default: on the outside validation windows it lowered
+# the nominal 95 % regions' coverage of the truth on windows and raised it only a little
+# on whole recordings (figures: benchmarks/README.md, cinfer_jax.fitting.uncertainty).
+# The under-coverage is not the serial correlation the HAC corrects (README, "How sure
+# is the fit?").
 HAC_MAX_SHARE = 0.0
 
 
@@ -99,9 +100,10 @@ def _meat_gradient(model: ConstraintModel, method, batch, js, rows, grad):
     row ``1 / m_c`` (:func:`cinfer_jax.fitting.objectives.twist_rows`), right for the bread, but
     the rows of neighbouring samples carry nearly the same noise, so the variance of their
     summed scores is ``m_c`` times what independent samples would give; without the factor
-    a 12-sample hinge window reported its axis to 1.8 deg where it was 20 deg off
-    (8.5 deg before the twist rows).  The twist rows are the last ``k`` of each sample's
-    rows for the wrench method (:func:`cinfer_jax.fitting.objectives.residual_rows`)."""
+    a 12-sample hinge window reported its axis as far more precise than it was (figures:
+    benchmarks/README.md, cinfer_jax.fitting.uncertainty).  The twist rows are the last
+    ``k`` of each sample's rows for the wrench method
+    (:func:`cinfer_jax.fitting.objectives.residual_rows`)."""
     k = model.num_equations
     if not Method.parse(method).uses_wrench or rows.shape[1] < 6 + 2 * k:
         return grad
@@ -128,8 +130,9 @@ def hac_meat(score: jnp.ndarray, lag) -> jnp.ndarray:
 
     Why: the wrench rows use poses and velocities smoothed over 0.2 s (24 samples at
     120 Hz), and two-clock data are low-passed, so neighbouring samples' scores are
-    correlated and the independent-sample meat is too small (outside recordings: 95 %
-    regions covered the truth in 0.74 of the cases)."""
+    correlated and the independent-sample meat is too small (on outside recordings the
+    95 % regions under-covered the truth; figures: benchmarks/README.md,
+    cinfer_jax.fitting.uncertainty)."""
     n = score.shape[0]
     lag = jnp.round(jnp.asarray(lag, score.dtype))
     csum = jnp.concatenate([jnp.zeros((1, score.shape[1]), score.dtype), jnp.cumsum(score, axis=0)])

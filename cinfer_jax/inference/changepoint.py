@@ -7,8 +7,9 @@ over candidate boundaries on a grid: a piece ``[x, y)`` is split at the grid poi
 minimising ``C(x, t) + C(t, y)`` if that is below ``C(x, y) - beta``, and the halves are
 searched again, level by level, every piece of every run of a level in one batched call
 per model.  (The first version was optimal partitioning over all ``O(G^2)`` grid
-windows: 400-750 windows per model for a 6-8 s run, against about 100-150 here; it was
-replaced for that count, not compared at equal settings.)
+windows, several times as many windows per model as here; it was replaced for that
+count, not compared at equal settings; figures: benchmarks/README.md,
+cinfer_jax.inference.changepoint.)
 
 * **cost** ``C(a, b) = min_m n_ab * L_m(a, b)``: over the candidate models ``m``, the
   robust fit error of a wrench-aware fit (the selection's fitting method) of the window
@@ -30,10 +31,11 @@ replaced for that count, not compared at equal settings.)
   ``-log p`` by a factor of about 3-8), so the constant is not the textbook ``k / 2``:
   the default 3 (about 20 for an 8 s run at 120 Hz) was set before evaluation and
   checked on pilot recordings (seeds 101 and 102, which the tests and study do not use):
-  true changes dropped the cost by 380-5000, spurious splits inside a constraint by at
-  most 35 (merged away after refinement), inside a loaded carry by 75-770 (a carry is no
-  constraint, so its parts fit different models least badly; those pieces are rejected
-  by the null hypothesis and reported as one rejected span).
+  true changes dropped the cost by over ten times as much as spurious splits inside a
+  constraint (merged away after refinement), and splits inside a loaded carry by more
+  than those (a carry is no constraint, so its parts fit different models least badly;
+  those pieces are rejected by the null hypothesis and reported as one rejected span;
+  figures: benchmarks/README.md, cinfer_jax.inference.changepoint).
 * **grid**: boundaries every ``grid_s`` seconds (coarser on long runs, at most
   ``max_grid`` points per run), pieces at least ``min_piece_s`` long; then each boundary
   is **refined** to one sample from the per-sample losses under the two neighbouring
@@ -136,8 +138,9 @@ class WindowCosts:
         best = np.full(len(windows), np.inf)
         self.last = [None] * len(windows)  # (model, method, params) of each window's best fit
         # Without the twist rows: a window's twist is smoothed over 0.2 s, so near a
-        # boundary it mixes both constraints and charges windows on both sides (measured:
-        # a slide's end found 0.12 s late inside the carry that followed, 0.02 s without).
+        # boundary it mixes both constraints and charges windows on both sides (with them
+        # a slide's end was found late, inside the carry that followed; figures:
+        # benchmarks/README.md, cinfer_jax.inference.changepoint).
         candidates = [(model, _pose_only(FitConfig(method=self.methods(model.name), restarts=self.config.restarts,
                                                    irls_iterations=self.config.irls_iterations, uncertainty=False,
                                                    scales=ObjectiveScales(twist=False)),

@@ -10,10 +10,11 @@ the constraint null hypothesis, and end-to-end inference (paper Section VII).
    constraint changes while the force stays on (:mod:`cinfer_jax.inference.changepoint`: binary
    segmentation by the best candidate model's robust fit cost plus a BIC-like penalty
    per piece); ``"force"`` (the default) keeps the paper's runs as they are.  Not the
-   default because on the espresso study (18 recordings, this stop) it kept 7 extraneous
-   pieces (0.6 s fragments of a lifted cup's carry accepted as axial-relaxed) where
-   ``"force"`` kept none; on contiguous constraints, and on the outside composites and
-   long recording, it is the only one that works (README, "changepoints").
+   default because on the espresso study it kept extraneous pieces (fragments of a
+   lifted cup's carry accepted as axial-relaxed) where ``"force"`` kept none (figures:
+   benchmarks/README.md, cinfer_jax.inference.segmentation); on contiguous constraints,
+   and on the outside composites and long recording, it is the only one that works
+   (README, "changepoints").
 2. **Selection** of every candidate model for every segment (:mod:`cinfer_jax.inference.selection`).
 3. **Null hypothesis.**  For the selected model, each metric's per-sample tallies
    ``V_r, V_q, V_f, V_n`` (the selection thresholds, which sit above the noise); if any
@@ -251,15 +252,16 @@ def merge_unearned_boundaries(demo: Demonstration, pieces, selections, config: I
     no evidence in the paper's own test.  Why the second: over a short piece a smooth path
     satisfies a *nested* constraint within the noise (any smooth curve is locally a
     circle), and the BIC scores that coincidence as a constraint, since it takes samples
-    as independent (measured on the espresso study: a planar-relaxed slide's last 0.7 s
-    kept as axial-relaxed, the circle's axis along the plane's normal).  A true change
+    as independent (on the espresso study the end of a planar-relaxed slide was kept as
+    axial-relaxed, the circle's axis along the plane's normal; figures:
+    benchmarks/README.md, cinfer_jax.inference.segmentation).  A true change
     fails it: a ruler's side force is no point-on-plane reaction, a drawer's turn no
     prismatic motion.
     Only pieces that would each be kept (past the null hypothesis, explained) are joined:
     a carry joined to a constraint would stretch it.  Why: the changepoint search scores
     windows on subsamples with its own penalty, and pieces it cut at a constraint's end
-    were kept as constraints of their own (measured on an outside 5-minute recording:
-    seven such pieces of 0.5-0.6 s).  Repeated until no
+    were kept as constraints of their own (on an outside long recording; figures:
+    benchmarks/README.md, cinfer_jax.inference.segmentation).  Repeated until no
     neighbours join; every pair of a round in one :func:`select_many`."""
     pieces, selections = list(pieces), list(selections)
 

@@ -108,12 +108,13 @@ class SelectionConfig:
     per model (default ``"wrench"`` for all; the paper fits 1-DOF models kinematically in
     the situated task).  fit: the candidates' fitting settings (:func:`selection_fit`):
     without the fit uncertainty (``uncertainty=False``), which selection does not use and
-    which costs ~30 % more compile time per candidate (refit the chosen model with
+    which costs compile time per candidate (figures: benchmarks/README.md,
+    cinfer_jax.fitting.config; refit the chosen model with
     :func:`cinfer_jax.fit` for its standard errors), and polishing only the best
     explored restart (``polish=1``), which halves a candidate's lanes on a recording
-    longer than 256 samples.  Measured on 16 synthetic 10 s recordings (2 per model):
-    the same choice by all five selectors as with ``polish=2``, and the same objective
-    for every true model; only some wrong models' fits differ (either way).  beta,
+    longer than 256 samples; it leaves every selector's choice and every true model's
+    objective as with ``polish=2``, only some wrong models' fits differ, either way
+    (figures: benchmarks/README.md, cinfer_jax.inference.selection).  beta,
     gamma: the penalised selector's weights.
     tie_break: ``"parsimony"`` (fewer DOF, then fewer effective parameters, then order)
     or ``"order"`` (the first listed, as the paper).  param_counts: the penalised
@@ -312,11 +313,11 @@ def moving_samples(demo: Demonstration, scales: ObjectiveScales, noise: NoiseMod
     along.  A model with *fewer* free directions has that force in its reaction span
     instead and explains it with a multiplier, so at rest the wrench likelihood is not
     a comparison of like with like: it rewards the rigid model for the friction that no
-    candidate models (measured: a creeping axial_relaxed segment, 2/3 of its samples
-    below 1 cm/s, chosen as axial by 666 nats: 1,290 of wrench evidence for axial against
-    615 of pose evidence for axial_relaxed).  The subset depends on the measured velocities only, so it is the
-    same data for every candidate and the scores stay comparable; the poses of every
-    sample are always used."""
+    candidate models (a creeping axial_relaxed segment, most of its samples near rest,
+    was chosen as axial, its wrench evidence outweighing the pose evidence; figures:
+    benchmarks/README.md, cinfer_jax.inference.selection).  The subset depends on the
+    measured velocities only, so it is the same data for every candidate and the scores
+    stay comparable; the poses of every sample are always used."""
     used = derived(noise if (scales.adaptive and noise is not None) else PAPER)  # the objective's rest gate
     c_v, c_w = used["rest_linear_speed"], used["rest_angular_speed"]
     v = np.linalg.norm(np.asarray(demo.velocity, dtype=float), axis=-1)
@@ -352,23 +353,23 @@ def bic_scores(metrics: Mapping[str, SampleMetrics], units, widths: tuple[float,
     arm costs what its noise predicts), not the closest pose's distance with metres and
     radians taken 1:1 (:func:`standardized_errors`, used without ``stats``).
 
-    **Not adopted, measured:** counting the friction rule's ``f`` fitted magnitudes per
+    **Not adopted:** counting the friction rule's ``f`` fitted magnitudes per
     moving sample as latent coordinates (``(k + f) ln W``, a residual of ``6 - k - f``
-    dimensions, from the rank of each sample's residual map) took selection on the
-    outside recordings of 3.33 s from 1.00 to 0.75: every relaxed grip lost to the rigid
-    point contact whose rule has no spin term (planar_relaxed -> point_on_plane 2/3,
-    prismatic_relaxed -> point_on_line 3/3), as if the spin friction's magnitude were
-    worth a latent coordinate's ``ln W - ln sqrt(2 pi)`` (~4.7 nats) on every sample
+    dimensions, from the rank of each sample's residual map) lowered selection accuracy
+    on the outside recordings of 3.33 s: relaxed grips lost to the rigid point contact
+    whose rule has no spin term (figures: benchmarks/README.md,
+    cinfer_jax.inference.selection), as if the spin friction's magnitude were
+    worth a latent coordinate's ``ln W - ln sqrt(2 pi)`` on every sample
     whether the body spins or not.  The wrench residual stays ``6 - k_eq`` dimensional.
 
     **Likelihood (robust).**  Each sample is, with probability ``1 - eps``, Gaussian
     about the model (per-axis standard deviation ``s``) and otherwise an outlier, uniform
     over the recording's extent (``eps`` = ``outlier_fraction``, 5 %).  This is the
     robust likelihood used; the fit's Cauchy M-estimator (``rho = ln(1 + z)``) was
-    tried first and measured unusable for selection: its tail is so light a penalty
+    tried first and found unusable for selection: its tail is so light a penalty
     that a 1-DOF model "explained" every pose-only demonstration at the cost of
-    ``ln z`` per sample (24-segment development set, seeds 200-202: kinematic-only BIC
-    accuracy 0.25).  The mixture's per-sample cost of an outlier is bounded, and the
+    ``ln z`` per sample (figures: benchmarks/README.md, cinfer_jax.inference.selection).
+    The mixture's per-sample cost of an outlier is bounded, and the
     same for every model, so a slip or a free-space stretch cannot decide a selection.
 
     **Latent coordinates** (the statistics of geometric fitting: Kanatani's geometric

@@ -10,14 +10,15 @@ A program holds one compiled executable per argument signature (shapes and dtype
 padding bucket), compiled ahead of time on its first call.
 The cache is bounded twice.  Least recently used programs are dropped beyond
 :data:`MAX_PROGRAMS`.  And each XLA:CPU executable keeps every kernel's machine code in
-its own mapped pages (measured: 600 to 1,700 memory maps per fitting program), while a
-process may hold only ``vm.max_map_count`` maps (65,530 by default): a paper-size sweep
-once failed in LLVM with "Cannot allocate memory", and a long slow test aborted inside
-XLA.  Dropping a program does not unmap it (JAX's own caches still hold the
-executable), so before each new executable the process's map count is read and, above
-:data:`MAP_BUDGET` of the limit, everything is cleared first (:func:`clear`: this cache
-and JAX's); programs in use are rebuilt on their next call, from the persistent cache
-when it is on.  :func:`clear` drops everything at any time.
+its own mapped pages (many memory maps per fitting program; figures:
+benchmarks/README.md, cinfer_jax.jit.programs), while a process may hold only
+``vm.max_map_count`` maps (65,530 by default): a paper-size sweep once failed in LLVM
+with "Cannot allocate memory", and a long slow test aborted inside XLA.  Dropping a
+program does not unmap it (JAX's own caches still hold the executable), so before each
+new executable the process's map count is read and, above :data:`MAP_BUDGET` of the
+limit, everything is cleared first (:func:`clear`: this cache and JAX's); programs in
+use are rebuilt on their next call, from the persistent cache when it is on.
+:func:`clear` drops everything at any time.
 
 **Compiled for what they do.**  A program that runs once per call (initial guesses, a
 fit's summary and covariance, metrics: functions marked :func:`one_shot`) compiles at
@@ -65,7 +66,7 @@ _TRACES: dict = {}
 _PERSIST = {"dir": None, "configured": False}  # configured: a caller chose (else the default at first use)
 # XLA compilations (and the compilation-cache writes that follow them) run one at a
 # time: a cache write serialising one executable while another thread compiled aborted
-# the process (measured once in the slow tests, select's two worker threads).  Tracing
+# the process (seen once in the slow tests, select's two worker threads).  Tracing
 # and exporting, the Python half of a new program, stay outside the lock, so one thread
 # still traces while the other compiles.
 _COMPILE_LOCK = threading.RLock()  # re-entrant: a program built while building another
@@ -110,9 +111,10 @@ class Program:
         """Trace and lower (Python, outside the lock: one thread traces while another
         compiles), then compile (or load from the XLA cache) and run once, under the
         lock.  All XLA work of a first call is serial, as it was when CI last passed:
-        with the cache load and the first run outside the lock (a warm select 0.6 s
-        faster) a CI slow-test run stopped making progress, in a worker whose other
-        thread could be compiling, and never finished.  Not reproduced locally, so
+        with the cache load and the first run outside the lock (a warm select somewhat
+        faster; figures: benchmarks/README.md, cinfer_jax.jit.programs) a CI slow-test
+        run stopped making progress, in a worker whose other thread could be compiling,
+        and never finished.  Not reproduced locally, so
         the conservative order stays."""
         directory = _PERSIST["dir"]
         # An exported program runs on one device: with several (sharded fits) the traced
@@ -183,9 +185,8 @@ class Program:
 # Threads of :func:`map_threads`.  With two, each thread traced its next program while
 # the other compiled, and whenever a compilation ended before the other thread's trace
 # the compiler sat idle.  Four keep a traced program waiting.  The gain is small against
-# the machine's noise: a cold ``cinfer select`` of a 10 s recording (eight candidates,
-# fresh processes) took a median 38.8 s over 14 runs with four, 40.5 s over 13 with two;
-# warm 5.3 and 5.4 s (README, "Candidates on four threads").
+# the machine's noise (README, "Candidates on four threads"; figures:
+# benchmarks/README.md, cinfer_jax.jit.programs).
 WORKERS = 4
 
 
@@ -211,12 +212,11 @@ def one_shot(fn: Callable) -> Callable:
     """Mark ``fn`` as a program that runs once per call, never in a loop (guesses, a
     fit's summary, metrics): XLA compiles its programs at backend (LLVM) optimisation
     level 0.  Why: those programs run for milliseconds but were more than half of the
-    fitting programs' compile time.  Measured (planar, 10 s recording, one process):
-    the metrics program compiles in 0.47 s instead of 1.48 s and runs in 53 ms instead
-    of 15 ms; the summary with its covariance 1.19 s instead of 1.98 s (8 -> 15 ms);
-    the IRLS loop, run ~100 times per fit, stays at the default level (at level 0 it ran
-    3.4x slower).  Results agree to ~1e-8 relative or better (same operations, other
-    machine code)."""
+    fitting programs' compile time; at level 0 they compile faster and run a little
+    longer, while the IRLS loop, run ~100 times per fit, stays at the default level (at
+    level 0 it ran several times slower; figures: benchmarks/README.md,
+    cinfer_jax.jit.programs).  Results agree to ~1e-8 relative or better (same
+    operations, other machine code)."""
     fn._cinfer_compiler_options = dict(ONE_SHOT_OPTIONS)
     return fn
 
@@ -230,15 +230,13 @@ def inline_calls(fn: Callable) -> Callable:
     Why: the fitting program traces a model's ``phi`` under ``jacfwd`` (``Phi_r``,
     ``Phi_pi``), ``vmap`` over samples, ``jacfwd`` again (the residual Jacobian) and
     ``vmap`` over lanes, and every transformation re-traces each nested ``jit`` call's
-    body by its rule for ``jit`` (``_pjit_batcher``, the JVP of a jaxpr): ~1,200 nested
-    calls in planar's fitting program.  Inlined, the same primitives are traced once
+    body by its rule for ``jit`` (``_pjit_batcher``, the JVP of a jaxpr), and planar's
+    fitting program makes many nested calls.  Inlined, the same primitives are traced once
     per transformation; XLA inlines the calls anyway, so the compiled program computes
-    the same (``tests/test_programs.py``).  Measured (10 s recordings, default config):
-    a process's first fitting program (planar) traced in 0.8-0.9 s instead of 1.7 s and
-    lowered in 0.2-0.3 s instead of 0.4 s; tracing and lowering the fitting, summary
-    and metrics programs of all eight models in one process took 29.3-29.8 s of CPU
-    instead of 32.4-34.7 s (three alternating runs each): later programs gain less,
-    as JAX reuses the nested calls' traces across programs.
+    the same (``tests/test_programs.py``).  A process's first fitting program then
+    traces and lowers in about half the time; later programs gain less, as JAX reuses
+    the nested calls' traces across programs (figures: benchmarks/README.md,
+    cinfer_jax.jit.programs).
 
     Only for **loop-free** functions: with jit dispatch off, ``lax.scan`` and
     ``fori_loop`` with static bounds run as Python loops, i.e. they would be unrolled
@@ -333,7 +331,8 @@ def map_limit() -> int:
 
 def _guard_maps(keep: "Program") -> None:
     """Before a new executable: :func:`clear` when the process maps over its budget (a
-    new program adds up to ~2,000 maps, so the budget leaves room for many)."""
+    new program adds far fewer maps than the budget, so it leaves room for many; figures:
+    benchmarks/README.md, cinfer_jax.jit.programs)."""
     if map_count() > MAP_BUDGET * map_limit():
         clear()
         _STATS["cleared"] += 1
@@ -360,9 +359,9 @@ def _default_persistence() -> None:
     """On first use, unless a caller chose: the persistent caches at
     :func:`default_cache_root` (off with ``CINFER_CACHE_DIR=off`` or
     :func:`disable_persistent_cache`).  Why on by default: a script's ``cj.select`` traced
-    and compiled every program again in every process (about 60 s where a warm CLI took
-    5 s); the cache's keys hold jax's and cinfer_jax's versions and sources, so a stale
-    entry is never loaded."""
+    and compiled every program again in every process, many times a warm CLI's time
+    (figures: benchmarks/README.md, cinfer_jax.jit.programs); the cache's keys hold
+    jax's and cinfer_jax's versions and sources, so a stale entry is never loaded."""
     with _CACHE_LOCK:
         if _PERSIST["configured"]:
             return

@@ -289,7 +289,8 @@ def row_scaling(model: ConstraintModel, draws: int = 6, seed: int = 0) -> list[s
 
     # One small program, compiled ahead of time and run on these concrete inputs, so
     # it evaluates now even when asked for inside a trace (eager per-operation dispatch
-    # compiled ~50 tiny programs per model), also inside a function traced with jit
+    # compiled many tiny programs per model; figures: benchmarks/README.md,
+    # cinfer_jax.models.base), also inside a function traced with jit
     # dispatch off (cinfer_jax.jit.programs.inline_calls).
     with jax.disable_jit(False):
         compiled = jax.jit(jax.vmap(both)).lower(r, q, raw).compile()

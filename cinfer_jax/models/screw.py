@@ -17,12 +17,11 @@ nearest the body origin; ``d`` (the helix' phase) is where ``c`` is along the ax
 ``t_bar``'s along-axis part: ``c`` moves with orientation noise by ``|t_bar|`` times it,
 and an along-axis part would be an arbitrary lever (the distance to the point nearest
 the world origin, 0.1-0.7 m in the synthetic recordings) the fit could shorten by
-tilting the axis (errors in the variables).  Measured on 10 synthetic fits (4 s and 8 s,
-kinematic): with the phase in ``t_bar`` the axis was off by 1.2-7x its standard error
-(median error 0.16 deg; plain least squares put all noise draws of one recording 5 deg
-off the same way) and its 95 % region covered the truth in 2 of 10 fits; with it
-separate, 0.03 deg, 0.1-1.4x, 10 of 10 (median pitch error 3x smaller); by the wrench
-method, 27 fits at 1.5-8 s, 26 of 27 instead of 1 (``experiments/calibration.py``).
+tilting the axis (errors in the variables): with the phase in ``t_bar`` the fitted axis
+was off by several standard errors and its 95 % region rarely covered the truth; with it
+separate the axis and pitch errors are smaller and the regions cover the truth, by
+either method (figures: benchmarks/README.md, cinfer_jax.models.screw;
+``experiments/calibration.py``).
 ``atan2`` gives ``theta`` only in ``(-pi, pi]``, so ``u_bar`` is held where the initial
 guess puts it (``stop_gradient``: at ``e1`` for the first sample, ``theta ~ 0`` there) and
 the whole angle is ``theta + 2 pi m`` with the turn count

@@ -83,8 +83,8 @@ def sweep_padding(n: int) -> int:
     """Padded length of an N-sample window in a sweep: the next power of two (at least 16).
 
     Coarser than :func:`cinfer_jax.fitting.api.bucket_size` on purpose: a paper-size sweep
-    compiles one program per (model, method, padding), and compilation (~5 s each on a
-    2-core CPU) outweighs the extra padded arithmetic.
+    compiles one program per (model, method, padding), and compilation outweighs the
+    extra padded arithmetic (figures: benchmarks/README.md, cinfer_jax.studies.sweep).
     """
     return max(16, 1 << (int(n) - 1).bit_length())
 
