@@ -27,9 +27,12 @@ with ``--wrench-frame auto`` / ``--quat-order auto``.
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import os
+import shutil
 import sys
+import tempfile
 import time
 import warnings
 from pathlib import Path
@@ -185,7 +188,6 @@ def _other_readings(args) -> list:
     """``[(flags, args)]``: the recording read the other ways its file cannot tell apart by
     values: the wrench in the other axes (not with sensor compensation, whose wrench is
     the sensor's by definition), the other quaternion order (CSV only), and both."""
-    import copy  # noqa: PLC0415
 
     bag = _is_bag(args)
     frame = _stated(args.wrench_frame) or ("body" if bag else "world")
@@ -377,8 +379,6 @@ def cmd_generate(args) -> int:
             save_streams_csv(out, args.wrench_out, pose, wrench)
             written["wrench_path"] = str(args.wrench_out)
         elif fmt == "mcap":  # a bare MCAP file: the storage file of a ROS 2 MCAP bag
-            import shutil  # noqa: PLC0415
-            import tempfile  # noqa: PLC0415
 
             with tempfile.TemporaryDirectory() as tmp:
                 bag = bags.write_bag(Path(tmp) / "bag", pose, wrench, format="ros2-mcap", pose_type=args.pose_type)

@@ -20,7 +20,7 @@ schema.register()
 
 from cinfer_jax.models import PAPER_MODELS, list_models  # noqa: E402
 from cinfer_jax.inference.metrics import MetricConfig  # noqa: E402
-from cinfer_jax.inference.selection import Thresholds  # noqa: E402
+from cinfer_jax.inference.tallying import Thresholds  # noqa: E402
 
 MODELS = list_models()  # every registered model, built-in and new
 PRIMARY = {"fit_one": None, "fit_vs_samples": "paper_fit_vs_samples", "model_selection": "paper_model_selection",
@@ -172,7 +172,7 @@ def test_a_library_default_changed_changes_the_configs(monkeypatch):
     from cinfer_jax.studies import sweep
     from cinfer_jax.synthetic import generator as synthetic
 
-    patches = [(objectives.ObjectiveScales, "force", 0.7), (selection.Thresholds, "position", 4e-3),
+    patches = [(objectives.ObjectiveScales, "force", 0.7), (Thresholds, "position", 4e-3),
                (selection.SelectionConfig, "beta", 1.1), (metrics.MetricConfig, "force_floor", 0.25),
                (sweep.SweepConfig, "windows", 5), (synthetic.SyntheticConfig, "duration", 7.0),
                (synthetic.NoiseConfig, "force", 0.08), (studies.Population, "trials", 3),

@@ -11,6 +11,7 @@ from cinfer_jax.synthetic import composite
 from cinfer_jax.inference import metrics
 from cinfer_jax.inference import segmentation
 from cinfer_jax.inference import selection
+from cinfer_jax.inference.tallying import Thresholds, likelihoods, penalized_choice, pick, tallies
 from cinfer_jax.synthetic import generator as synthetic
 from cinfer_jax.models import PAPER_MODELS
 from conftest import FAST_ESPRESSO, FAST_FIT, demo_and_truth
@@ -47,15 +48,15 @@ def test_metrics_finite_when_force_or_moment_is_zero():
 def test_relaxed_model_on_relaxed_data_collects_no_moment_tallies():
     demo, truth = demo_and_truth("planar_relaxed", seed=11)
     m = _truth_metrics("planar_relaxed", demo, truth)
-    t = selection.tallies(m, selection.Thresholds())
+    t = tallies(m, Thresholds())
     assert t[:, 3].mean() < 0.02 and t.mean(axis=0).max() < 0.05
 
 
 def test_likelihoods_and_penalized_choice():
-    lik = selection.likelihoods({"planar": 1, "planar_relaxed": 3})
+    lik = likelihoods({"planar": 1, "planar_relaxed": 3})
     assert lik == pytest.approx({"planar": 0.75, "planar_relaxed": 0.25})
     # equal kinematic likelihood: the penalty prefers fewer DOF (planar 3 DOF vs point_on_plane 5)
-    assert selection.penalized_choice({"point_on_plane": 0.5, "planar": 0.5}, 1.69, 0.40) == "planar"
+    assert penalized_choice({"point_on_plane": 0.5, "planar": 0.5}, 1.69, 0.40) == "planar"
 
 
 @pytest.fixture(scope="module")
@@ -83,7 +84,7 @@ def test_combined_selection_accuracy(selections):
     # tie-break confuses them
     assert acc["kinematic"] < acc["combined"], acc
     assert sum(1 for s in sels if s.ties.get("kinematic")) >= len(sels) // 3
-    order = [selection.pick(selection.likelihoods(s.kinematic_errors), "order")[0] for s in sels]
+    order = [pick(likelihoods(s.kinematic_errors), "order")[0] for s in sels]
     assert np.mean([p == y for p, y in zip(order, labels)]) < acc["combined"] - 0.3, acc
     confused = {(y, p) for p, y in zip(order, labels) if p != y}
     assert ("planar", "point_on_plane") in confused or ("planar_relaxed", "point_on_plane") in confused
@@ -92,7 +93,7 @@ def test_combined_selection_accuracy(selections):
 def test_fit_penalty_grid_search(selections):
     sels, labels = selections
     beta, gamma, acc = selection.fit_penalty(sels, labels, betas=np.linspace(0, 3, 7), gammas=np.linspace(0, 1, 5))
-    paper = np.mean([selection.penalized_choice(selection.likelihoods(s.kinematic_errors), 1.69, 0.40) == y
+    paper = np.mean([penalized_choice(likelihoods(s.kinematic_errors), 1.69, 0.40) == y
                      for s, y in zip(sels, labels)])
     assert acc >= paper - 1e-12 and 0 <= beta <= 3 and 0 <= gamma <= 1
 

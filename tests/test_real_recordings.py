@@ -14,6 +14,7 @@ from cinfer_jax.inference import metrics
 from cinfer_jax.data import noise
 from cinfer_jax.jit import programs
 from cinfer_jax.inference import selection
+from cinfer_jax.inference.tallying import Thresholds, tallies
 from cinfer_jax.data import sensor
 from cinfer_jax.synthetic import generator as synthetic
 from cinfer_jax.models import PAPER_MODELS
@@ -57,7 +58,7 @@ def test_true_model_tallies_few_paused_samples(name):
     paused = synthetic.paused_mask(demo.time, cfg)
     assert paused.sum() > 150
     m = metrics.sample_metrics(demo, name, truth.params)
-    wrench = selection.tallies(m, selection.Thresholds().for_noise(noise.estimate_noise(demo)))[:, 2:].any(axis=1)
+    wrench = tallies(m, Thresholds().for_noise(noise.estimate_noise(demo)))[:, 2:].any(axis=1)
     # Pause interiors (more than half a velocity window, 0.1 s, from the motion) are at
     # rest in the velocity estimate too: nothing there may be tallied for friction.
     interior = paused.copy()

@@ -5,27 +5,29 @@ import numpy as np
 import pytest
 
 from cinfer_jax.inference import selection
+from cinfer_jax.inference.bic import bic_scores, moving_samples, posterior
+from cinfer_jax.inference.tallying import param_count, penalized_scores, pick
 from cinfer_jax.inference.metrics import SampleMetrics
 
 
 def test_ties_are_reported_and_go_to_the_more_constrained_model():
-    choice, tied = selection.pick({"planar_relaxed": 0.5, "planar": 0.5})
+    choice, tied = pick({"planar_relaxed": 0.5, "planar": 0.5})
     assert choice == "planar" and set(tied) == {"planar", "planar_relaxed"}
     # fewer DOF first (prismatic 1 DOF, 7 effective parameters beats prismatic_relaxed 4 DOF, 4)
-    assert selection.pick({"prismatic_relaxed": 0.5, "prismatic": 0.5})[0] == "prismatic"
+    assert pick({"prismatic_relaxed": 0.5, "prismatic": 0.5})[0] == "prismatic"
     # the paper's arbitrary order: the first listed, still reported as a tie
-    assert selection.pick({"planar_relaxed": 0.5, "planar": 0.5}, "order") == ("planar_relaxed",
+    assert pick({"planar_relaxed": 0.5, "planar": 0.5}, "order") == ("planar_relaxed",
                                                                                ["planar_relaxed", "planar"])
-    assert selection.pick({"planar_relaxed": 0.6, "planar": 0.4}) == ("planar_relaxed", [])
+    assert pick({"planar_relaxed": 0.6, "planar": 0.4}) == ("planar_relaxed", [])
     with pytest.raises(ValueError, match="unknown tie_break"):
-        selection.pick({"planar": 1.0}, "coin")
+        pick({"planar": 1.0}, "coin")
 
 
 def test_penalty_counts_effective_or_paper_and_paper_config():
-    assert selection.param_count("axial_relaxed") == 6 and selection.param_count("axial_relaxed", "paper") == 8
+    assert param_count("axial_relaxed") == 6 and param_count("axial_relaxed", "paper") == 8
     lik = {"axial_relaxed": 0.5, "prismatic_relaxed": 0.5}
-    eff = selection.penalized_scores(lik, 0.0, 1.0)
-    paper = selection.penalized_scores(lik, 0.0, 1.0, "paper")
+    eff = penalized_scores(lik, 0.0, 1.0)
+    paper = penalized_scores(lik, 0.0, 1.0, "paper")
     assert eff["axial_relaxed"] - paper["axial_relaxed"] == pytest.approx(-2.0)
     cfg = selection.SelectionConfig.paper()
     assert (cfg.tie_break, cfg.param_counts) == ("order", "paper")
@@ -54,16 +56,16 @@ def test_bic_prefers_the_constrained_model_when_both_fit_and_the_relaxed_when_it
     zero = np.zeros(n)
     planar_data = {"planar": _metrics(1e-3 * noise(1), np.deg2rad(1.0) * noise(2), 0.3 * noise(3), 0.03 * noise(3)),
                    "planar_relaxed": _metrics(1e-3 * noise(1), zero, 0.3 * noise(3), 0.05 + 0.03 * noise(5))}
-    bic, kin = selection.bic_scores(planar_data, UNITS, widths=(4.0, 4.0))
+    bic, kin = bic_scores(planar_data, UNITS, widths=(4.0, 4.0))
     assert kin["planar"] > kin["planar_relaxed"] and bic["planar"] > bic["planar_relaxed"]
-    probs = selection.posterior(bic)
+    probs = posterior(bic)
     assert probs["planar"] > 0.99 and sum(probs.values()) == pytest.approx(1.0)
     relaxed_data = dict(planar_data, planar=_metrics(1e-3 * noise(1), np.deg2rad(15.0) * np.abs(rng.normal(size=n)),
                                                      0.3 * noise(3), 0.03 * noise(3)))
-    bic, kin = selection.bic_scores(relaxed_data, UNITS, widths=(4.0, 4.0))
+    bic, kin = bic_scores(relaxed_data, UNITS, widths=(4.0, 4.0))
     assert kin["planar_relaxed"] > kin["planar"] and bic["planar_relaxed"] > bic["planar"]
     # pose only: the "with wrench" score is the kinematic one
-    bic, kin = selection.bic_scores(relaxed_data, UNITS, widths=(4.0, 4.0), wrench=False)
+    bic, kin = bic_scores(relaxed_data, UNITS, widths=(4.0, 4.0), wrench=False)
     assert bic == kin
 
 
@@ -72,7 +74,7 @@ def test_bic_penalty_uses_effective_parameters_and_samples():
     wrench, where DOF + k_eq = 6 for both)."""
     n = 100
     m = _metrics(np.full(n, 1e-4), np.zeros(n), np.full(n, 0.01), np.zeros(n))
-    bic, _ = selection.bic_scores({"axial_relaxed": m, "prismatic_relaxed": m}, UNITS, widths=(3.0, 3.0))
+    bic, _ = bic_scores({"axial_relaxed": m, "prismatic_relaxed": m}, UNITS, widths=(3.0, 3.0))
     assert bic["prismatic_relaxed"] - bic["axial_relaxed"] == pytest.approx(0.5 * (6 - 4) * np.log(n))
 
 
@@ -92,12 +94,12 @@ def test_bic_outliers_cost_a_bounded_amount_the_same_for_every_model():
     noise = lambda rows: np.sqrt(np.sum(rng.normal(scale=0.3, size=(n, rows)) ** 2, axis=1))  # noqa: E731
     truth = _metrics(1e-3 * noise(1), np.deg2rad(1.0) * noise(2), 0.3 * noise(3), 0.03 * noise(3))
     other = _metrics(1e-3 * noise(1), np.deg2rad(1.0) * noise(2), 0.3 * noise(3), 0.03 * (1.5 + noise(3)))
-    clean, _ = selection.bic_scores({"planar": truth, "planar_relaxed": other}, UNITS, widths=(4.0, 4.0))
+    clean, _ = bic_scores({"planar": truth, "planar_relaxed": other}, UNITS, widths=(4.0, 4.0))
     far = np.zeros(n, dtype=bool)
     far[:60] = True  # 20 % free space: 5 cm / 40 deg away for planar, 3 cm for the relaxed model
     truth_far = truth._replace(d_r=np.where(far, 0.05, truth.d_r), d_q=np.where(far, np.deg2rad(40), truth.d_q))
     other_far = other._replace(d_r=np.where(far, 0.03, other.d_r))
-    dirty, _ = selection.bic_scores({"planar": truth_far, "planar_relaxed": other_far}, UNITS, widths=(4.0, 4.0))
+    dirty, _ = bic_scores({"planar": truth_far, "planar_relaxed": other_far}, UNITS, widths=(4.0, 4.0))
     assert clean["planar"] > clean["planar_relaxed"] and dirty["planar"] > dirty["planar_relaxed"]
     shift = {m: clean[m] - dirty[m] for m in clean}
     assert 0 < shift["planar"] < 60 * (6 * 4.0 + np.log(20.0)) + 1e-9
@@ -118,13 +120,13 @@ def test_bic_wrench_of_samples_at_rest_does_not_decide_against_the_relaxed_model
     rigid = _metrics(3e-3 + 1e-3 * noise(5), np.deg2rad(3.0) + np.deg2rad(1.0) * noise(5), 0.3 * noise(1),
                      0.03 * noise(1))
     metrics = {"axial": rigid, "axial_relaxed": relaxed}
-    every, kin = selection.bic_scores(metrics, UNITS, widths=(4.8, 1.8))
-    moving, kin_moving = selection.bic_scores(metrics, UNITS, widths=(4.8, 1.8), moving=~rest)
+    every, kin = bic_scores(metrics, UNITS, widths=(4.8, 1.8))
+    moving, kin_moving = bic_scores(metrics, UNITS, widths=(4.8, 1.8), moving=~rest)
     assert kin == kin_moving and kin["axial_relaxed"] > kin["axial"]
     assert every["axial"] > every["axial_relaxed"]  # the failure mode (measured on the selector study)
     assert moving["axial_relaxed"] > moving["axial"]
     # all samples moving: the same as no mask
-    assert selection.bic_scores(metrics, UNITS, widths=(4.8, 1.8), moving=np.ones(n, bool))[0] == every
+    assert bic_scores(metrics, UNITS, widths=(4.8, 1.8), moving=np.ones(n, bool))[0] == every
 
 
 def test_moving_samples_uses_the_rest_gate_thresholds():
@@ -141,11 +143,11 @@ def test_moving_samples_uses_the_rest_gate_thresholds():
                                      angular_velocity=np.column_stack([0 * t, 0 * t, spin]))
     # Moving: translating *or* turning above the gate (a drawer only translates, a hinge only turns).
     quiet = NoiseModel(linear_speed=1e-4, angular_speed=1e-3)  # thresholds: the floors, 2 mm/s and 0.03 rad/s
-    assert selection.moving_samples(demo, ObjectiveScales(), quiet).tolist() == [True, True, True, True, True, True]
+    assert moving_samples(demo, ObjectiveScales(), quiet).tolist() == [True, True, True, True, True, True]
     still = Demonstration.from_arrays(t, np.zeros((n, 3)), np.tile([1.0, 0, 0, 0], (n, 1)), np.zeros((n, 3)),
                                       np.zeros((n, 3)), velocity=np.column_stack([speed, 0 * t, 0 * t]),
                                       angular_velocity=np.zeros((n, 3)))
-    assert selection.moving_samples(still, ObjectiveScales(), quiet).tolist() == [False, False, True, True, True,
+    assert moving_samples(still, ObjectiveScales(), quiet).tolist() == [False, False, True, True, True,
                                                                                    True]
     loud = NoiseModel(linear_speed=2e-3, angular_speed=1e-3)  # 6 x 2 mm/s = 12 mm/s
-    assert selection.moving_samples(still, ObjectiveScales(), loud).tolist() == [False] * 4 + [True, True]
+    assert moving_samples(still, ObjectiveScales(), loud).tolist() == [False] * 4 + [True, True]

@@ -21,6 +21,7 @@ at new edges.
 
 from __future__ import annotations
 
+import warnings
 import weakref
 from dataclasses import dataclass, fields
 
@@ -225,7 +226,6 @@ def from_arrays_split(time, position, quat, force, moment, *, gap_factor: float 
     """:meth:`Demonstration.from_arrays` on each run between gaps (so velocities are never
     estimated across a gap), concatenated; each gap (and each piece too short to keep) is
     reported as a :class:`RecordingWarning`.  Without gaps this is ``from_arrays``."""
-    import warnings  # noqa: PLC0415
 
     time = np.asarray(time, dtype=float)
     ok = time.ndim == 1 and len(time) >= 3 and np.isfinite(time).all() and (np.diff(time) > 0).all()

@@ -42,9 +42,8 @@ from cinfer_jax.data.noise import report as noise_report
 from cinfer_jax.fitting.api import fit_many
 from cinfer_jax.inference.changepoint import Boundary, ChangepointConfig, run_changepoints, split_runs_at
 from cinfer_jax.inference.metrics import SampleMetrics
-from cinfer_jax.inference.selection import (
-    DEFAULT_SELECTOR, LIKELIHOOD_KINDS, SELECTORS, Selection, SelectionConfig, evidence, select_many, tallies,
-    unexplained_message, widths_of)
+from cinfer_jax.inference.selection import DEFAULT_SELECTOR, LIKELIHOOD_KINDS, SELECTORS, Selection, SelectionConfig, evidence, select_many, unexplained_message, widths_of
+from cinfer_jax.inference.tallying import tallies
 
 METRIC_NAMES = ("position", "orientation", "force", "moment")
 SEGMENTATIONS = ("force", "changepoint")

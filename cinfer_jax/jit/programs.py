@@ -44,6 +44,7 @@ from __future__ import annotations
 import functools
 import gc
 import hashlib
+import logging
 import os
 import tempfile
 import threading
@@ -402,7 +403,6 @@ def _recheck_xla_cache() -> None:
     try:
         from jax._src import compilation_cache
         if compilation_cache._cache_checked or compilation_cache.is_initialized():  # else nothing was fixed yet
-            import logging  # noqa: PLC0415
 
             log = logging.getLogger(compilation_cache.__name__)  # its INFO line reached a Hydra job's stdout
             level = log.level

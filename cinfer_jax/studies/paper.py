@@ -14,6 +14,7 @@ stand in (see ``experiments/``).  Hydra-free: the experiment scripts are thin wr
 from __future__ import annotations
 
 import dataclasses
+import time
 from dataclasses import dataclass, field, replace
 from typing import Callable, Mapping, Sequence
 
@@ -21,8 +22,8 @@ import numpy as np
 
 from cinfer_jax.data.demonstration import Demonstration
 from cinfer_jax.inference.segmentation import InferenceConfig, Rejected, infer, infer_selectors, span_iou
-from cinfer_jax.inference.selection import (
-    SelectionConfig, confusion_matrix, fit_penalty, likelihoods, penalized_choice, select_many, selection_fit)
+from cinfer_jax.inference.selection import SelectionConfig, confusion_matrix, fit_penalty, select_many, selection_fit
+from cinfer_jax.inference.tallying import likelihoods, penalized_choice
 from cinfer_jax.models import PAPER_MODELS
 from cinfer_jax.studies.sweep import Recording, independent_reference
 from cinfer_jax.synthetic.composite import (
@@ -318,7 +319,6 @@ def contiguous_study(config: ContiguousStudyConfig | None = None, progress: Prog
     segment does: nothing was claimed).  Reports the median and largest boundary error
     (s, over matched boundaries), missed and spurious boundary counts, accuracy, and the
     inference time per recording."""
-    import time as _time  # noqa: PLC0415
 
 
     config = config or ContiguousStudyConfig()
@@ -331,9 +331,9 @@ def contiguous_study(config: ContiguousStudyConfig | None = None, progress: Prog
                                                                            models=tuple(config.models[task])))
         for seed in config.seeds:
             demo, spans = contiguous_composite(CONTIGUOUS_TASKS[task], seed=seed)
-            start = _time.perf_counter()
+            start = time.perf_counter()
             inference = infer(demo, config=inference_config, seed=seed, segmentation=config.segmentation)
-            seconds = _time.perf_counter() - start
+            seconds = time.perf_counter() - start
             edges = sorted({b.index for b in inference.boundaries}
                            | {i for s in inference.segments + inference.rejected for i in (s.start_index, s.end_index)})
             body = [s for s in spans if s.kind != "free"]
