@@ -190,7 +190,7 @@ def test_screw_axis_error_matches_its_standard_error():
     assert max(ratios) < 3.0 and sum(covered) >= 4, (ratios, covered)
 
 
-@pytest.mark.slow(expected_s=800)  # 216 fits: ~13 min on 2 cores (docs/results/uncertainty_calibration.json: 88.5 %)
+@pytest.mark.slow(expected_s=800)  # 216 fits: ~13 min on 2 cores (the last run: docs/results/uncertainty_calibration.json)
 def test_calibration_over_200_fits(tmp_path):
     """>= 200 synthetic fits across models and sample counts: nominal 95 % regions cover
     the truth 85-99 % of the time (overall; measured per model in the report).
