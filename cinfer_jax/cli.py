@@ -53,7 +53,7 @@ from cinfer_jax.inference.segmentation import SEGMENTATIONS, InferenceConfig
 from cinfer_jax.inference.selection import SELECTORS, UNEXPLAINED_CAUSES
 from cinfer_jax.jit import programs
 from cinfer_jax.models import default_candidates, get_model, list_models
-from cinfer_jax.models import import_models as models_import
+from cinfer_jax.models import import_models as models_import  # the CLI's import_models wraps it
 from cinfer_jax.plotting import plot_fit, plot_inference
 from cinfer_jax.studies.paper import espresso_inference
 from cinfer_jax.synthetic import composite

@@ -69,10 +69,11 @@ from jax.flatten_util import ravel_pytree
 from cinfer_jax.core.linalg import finite_or_identity, symmetric_eigh
 from cinfer_jax.fitting.objectives import Method, ObjectiveScales, residual_rows
 from cinfer_jax.models.base import ConstraintModel
+from cinfer_jax.models.geometry_types import CHI2_95_2D
 
 RTOL = 1e-10  # identified eigen-directions of the equilibrated information: lam > RTOL lam_max
 Z95 = 1.959963984540054
-CHI2_95 = {1: 3.841458820694124, 2: 5.991464547107979, 3: 7.814727903251178}
+CHI2_95 = {1: 3.841458820694124, 2: CHI2_95_2D, 3: 7.814727903251178}
 # A standard error past these bounds means the data do not determine the item (flagged).
 UNIDENTIFIED_LIMITS = {"deg": 30.0, "mm": 100.0, "": 0.1}
 MAX_VARIANCE = 1e12  # caps a variance (in the item's unit squared) so JSON stays finite
