@@ -3,6 +3,7 @@ physics facts (the per-model checks for every model are tests/test_check_model.p
 
 import jax
 import jax.numpy as jnp
+from jax.flatten_util import ravel_pytree
 import numpy as np
 import pytest
 
@@ -58,6 +59,20 @@ def test_constrain_keeps_unit_and_orthogonality_constraints():
     assert abs(float(jnp.linalg.norm(a["body_perp"])) - 1) < 1e-14
     assert abs(float(a["body_axis"] @ a["body_perp"])) < 1e-14
     assert m.num_params == 10 and m.num_effective_params == 7
+
+
+@pytest.mark.parametrize("name", cj.list_models())
+def test_tangent_dim_is_the_rank_of_the_parameter_constraints(name):
+    """The covariance's tangent basis has ``tangent_dim`` directions: the rank of
+    ``d constrain / dx`` at a generic point, gauges included (a basis cut to
+    ``num_effective_params`` dropped an arbitrary valid direction of the screw's)."""
+    m = get_model(name)
+    rng = np.random.default_rng(5)
+    raw = {k: jnp.asarray(rng.normal(size=p.shape)) for k, p in m.params.items()}
+    flat, unravel = ravel_pytree(raw)
+    jac = jax.jacfwd(lambda x: ravel_pytree(m.constrain(unravel(x)))[0])(flat)
+    assert np.linalg.matrix_rank(np.asarray(jac), tol=1e-8) == m.tangent_dim
+    assert m.num_effective_params == m.tangent_dim - sum(p.gauge for p in m.params.values())
 
 
 def test_axial_relaxed_uses_physical_sphere_reading():

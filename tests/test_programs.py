@@ -5,6 +5,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -63,6 +64,16 @@ def test_corrupt_or_stale_entries_are_rebuilt(tmp_path):
     finally:
         programs.use_program_dir(previous)
         programs.clear()
+
+
+def test_the_cache_key_hashes_every_source_file_of_the_package():
+    """An edit anywhere in the package (a model, an objective) must change the persistent
+    cache's key, or a process loads the program the old source built."""
+    package = Path(cj.__file__).resolve().parent
+    hashed = {name for name, _ in programs.source_files()}
+    expected = {p.relative_to(package).as_posix() for p in package.rglob("*.py")}
+    assert hashed == expected
+    assert {"models/screw.py", "fitting/uncertainty.py", "jit/programs.py"} <= hashed
 
 
 def _nested_jit_calls(jaxpr) -> int:

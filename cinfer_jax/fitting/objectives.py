@@ -216,12 +216,12 @@ def sample_wrench_fit(model: ConstraintModel, alpha, r, q, v, omega, force, mome
     phi_r, phi_pi = jacobians
     fixed = jax.lax.stop_gradient
     if effective is not None:
-        # Held fixed for differentiation (like IRLS weights): the friction direction's
-        # dependence on the parameters is second order, and differentiating the k x k
-        # projection made a prismatic wrench program compile longer (figures:
-        # benchmarks/README.md, cinfer_jax.fitting.objectives).
-        # Its inputs are held, not just its output, so no tangent is ever traced through it.
-        v, omega = admissible_twist(fixed(phi_r), fixed(phi_pi), v, omega, effective)
+        # Differentiated, not held fixed: the friction-removed residual turns with the
+        # sliding direction, a first-order dependence on the parameters.  Held fixed, the
+        # solver stopped where the partial gradient vanished: point-on-line fits 5-16
+        # standard errors off (tests/test_objectives.py; figures: benchmarks/README.md,
+        # cinfer_jax.fitting.objectives).
+        v, omega = admissible_twist(phi_r, phi_pi, v, omega, effective)
     force_r, moment_r = model.friction(r, q, v, omega, force, moment, alpha)
     if not fixed_multipliers:
         return multiplier_lsq(phi_r, phi_pi, force_r, moment_r, moment_weight)

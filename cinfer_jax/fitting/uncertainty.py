@@ -31,8 +31,8 @@ classical ``s^2 (J^T W J)^+``, ``s^2 = sum_i w_i E_i / (n k - m)``, is also retu
 **Tangent space.**  Parameters are flattened constrained values ``x`` (unit vectors unit,
 ``t`` orthogonal to ``s``).  ``e`` is evaluated at ``constrain(x)``, so it does not change
 along the directions the retraction removes (a unit vector's length, ``t``'s component
-along ``s``).  The tangent basis ``T`` (``p x m``, ``m = model.num_effective_params``) is
-the ``m`` leading left singular vectors of ``d constrain / dx`` at the optimum (singular
+along ``s``).  The tangent basis ``T`` (``p x t``, ``t = model.tangent_dim``, gauges included) is
+the ``t`` leading left singular vectors of ``d constrain / dx`` at the optimum (singular
 values 1 on the tangent space, 0 across it); ``J_i`` above is ``(de_i/dx) T``, and the
 parameter covariance reported is ``T Cov T^T`` (``p x p``, rank ``m``).
 
@@ -161,7 +161,7 @@ def laplace(model: ConstraintModel, method, scales: ObjectiveScales, alpha, batc
     del weights
     method = Method.parse(method)
     flat, unravel = ravel_pytree(alpha)
-    m = model.num_effective_params
+    m = model.num_effective_params  # the degrees of freedom the fit uses (gauges excluded)
     mask = batch.mask
 
     def constrained(x):
@@ -175,7 +175,7 @@ def laplace(model: ConstraintModel, method, scales: ObjectiveScales, alpha, batc
     n_samples, k = rows.shape
     cjac, finite = finite_or_identity(jax.jacfwd(lambda x: ravel_pytree(constrained(x))[0])(flat))
     _, u = symmetric_eigh(cjac @ cjac.T)  # left singular vectors, ascending singular values
-    basis = u[:, ::-1][:, :m]  # (p, m) tangent space of the parameter constraints
+    basis = u[:, ::-1][:, :model.tangent_dim]  # (p, t) tangent space of the parameter constraints
     jt = jnp.einsum("nkp,pm->nkm", jac, basis)
     jt = jnp.where(jnp.isfinite(jt), jt, 0.0)
     rows = jnp.where(jnp.isfinite(rows), rows, 0.0)

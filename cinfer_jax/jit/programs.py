@@ -458,15 +458,23 @@ def _dtype(x):
     return np.result_type(x) if dtype is None else dtype
 
 
+def source_files() -> list[tuple[str, Path]]:
+    """``(relative name, path)`` of every ``.py`` file of the package, every subpackage
+    included, in a fixed order: what the persistent cache's key hashes.  (When this module
+    moved into ``jit/`` it hashed ``jit/`` alone, and an edited model or objective loaded
+    the stale program.)"""
+    package = Path(__file__).resolve().parents[1]
+    return [(path.relative_to(package).as_posix(), path) for path in sorted(package.rglob("*.py"))]
+
+
 @functools.lru_cache(maxsize=None)
 def _environment_key() -> str:
     """Versions and the hash of cinfer_jax's own sources."""
     import jaxlib  # noqa: PLC0415
 
-    package = Path(__file__).resolve().parent
     digest = hashlib.sha256()
-    for path in sorted(package.rglob("*.py")):
-        digest.update(path.relative_to(package).as_posix().encode())
+    for name, path in source_files():
+        digest.update(name.encode())
         digest.update(path.read_bytes())
     return (f"jax={jax.__version__};jaxlib={jaxlib.__version__};cinfer_jax={__version__};"
             f"src={digest.hexdigest()};x64={jax.config.jax_enable_x64};backend={jax.default_backend()}")

@@ -231,6 +231,17 @@ class ConstraintModel:
         return self.num_params - removed
 
     @property
+    def tangent_dim(self) -> int:
+        """Dimension of the parameter manifold: the free scalars left after the unit and
+        orthogonality conditions, gauges *included*.  The covariance's tangent basis has
+        this many directions (:func:`cinfer_jax.fitting.uncertainty.laplace`); a gauge is one
+        of them that the data leave undetermined, not a direction removed.  Truncating the
+        basis to :attr:`num_effective_params` instead dropped an arbitrary mixture of equally
+        valid tangent directions (their singular values are all 1), so the screw's axis and
+        point got a direction of near-zero variance their errors did not have."""
+        return self.num_params - sum(int(p.unit) + int(p.orthogonal_to is not None) for p in self.params.values())
+
+    @property
     def num_equations(self) -> int:
         """k, the length of ``phi``."""
         if "k" not in self._cache:
