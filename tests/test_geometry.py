@@ -8,6 +8,7 @@ from hypothesis import given, settings, strategies as st
 from scipy.spatial.transform import Rotation
 
 from cinfer_jax.core import geometry as g
+from cinfer_jax.core.linalg import spd_solve
 
 quats = st.lists(st.floats(-1, 1, allow_nan=False), min_size=4, max_size=4).filter(
     lambda v: np.linalg.norm(v) > 1e-3).map(lambda v: np.asarray(v) / np.linalg.norm(v))
@@ -108,3 +109,20 @@ def test_g_matrix_maps_quaternion_rates_to_body_angular_velocity():
     qdot = (q2 - q) / dt
     omega_body = 2 * g.g_matrix(q) @ qdot
     np.testing.assert_allclose(g.rotation_matrix(q) @ omega_body, omega_world, atol=1e-5)
+
+
+@pytest.mark.parametrize("k", [1, 3, 5])
+def test_spd_solve_and_its_implicit_derivatives_match_lapack(k):
+    """``spd_solve`` (unrolled Cholesky, differentiated implicitly) against
+    ``jnp.linalg.solve``: values, forward- and reverse-mode derivatives in ``a`` and ``b``."""
+    rng = np.random.default_rng(k)
+    m = rng.normal(size=(k, k))
+    a, b = jnp.asarray(m @ m.T + k * np.eye(k)), jnp.asarray(rng.normal(size=k))
+    np.testing.assert_allclose(spd_solve(a, b), jnp.linalg.solve(a, b), rtol=1e-12, atol=1e-12)
+    for arg in (0, 1):
+        ours = jax.jacfwd(spd_solve, argnums=arg)(a, b)
+        ref = jax.jacfwd(jnp.linalg.solve, argnums=arg)(a, b)
+        np.testing.assert_allclose(ours, ref, rtol=1e-10, atol=1e-12)
+        back = jax.grad(lambda a, b: jnp.sum(jnp.sin(spd_solve(a, b))), argnums=arg)(a, b)
+        back_ref = jax.grad(lambda a, b: jnp.sum(jnp.sin(jnp.linalg.solve(a, b))), argnums=arg)(a, b)
+        np.testing.assert_allclose(back, back_ref, rtol=1e-10, atol=1e-12)

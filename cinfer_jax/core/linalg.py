@@ -15,13 +15,9 @@ import jax.numpy as jnp
 import numpy as np
 
 
-def spd_solve(a: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
-    """Solve ``a x = b`` for one SPD ``a`` (k, k) and ``b`` (k,) by unrolled Cholesky.
-
-    ``k`` is static (read from the shape), so this traces to straight-line code; ``vmap``
-    it over samples.  Pivots are floored at a tiny positive value, so a singular ``a``
-    gives a large but finite ``x`` rather than NaN.
-    """
+def _cholesky(a: jnp.ndarray) -> list:
+    """The lower Cholesky factor of ``a`` (k, k) as a k x k list of scalars (unrolled;
+    pivots floored at a tiny positive value)."""
     k = a.shape[-1]
     tiny = jnp.finfo(a.dtype).tiny ** 0.5
     chol = [[None] * k for _ in range(k)]
@@ -32,14 +28,45 @@ def spd_solve(a: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
         for i in range(j + 1, k):
             off = a[i, j] - sum((chol[i][m] * chol[j][m] for m in range(j)), jnp.zeros((), a.dtype))
             chol[i][j] = off / ljj
+    return chol
+
+
+def _cholesky_solve(chol: list, b: jnp.ndarray) -> jnp.ndarray:
+    """``x`` with ``L L^T x = b`` for the unrolled factor of :func:`_cholesky`."""
+    k = len(chol)
     y = [None] * k  # forward substitution: L y = b
     for i in range(k):
-        y[i] = (b[i] - sum((chol[i][m] * y[m] for m in range(i)), jnp.zeros((), a.dtype))) / chol[i][i]
+        y[i] = (b[i] - sum((chol[i][m] * y[m] for m in range(i)), jnp.zeros((), b.dtype))) / chol[i][i]
     x = [None] * k  # back substitution: L^T x = y
     for i in reversed(range(k)):
-        x[i] = (y[i] - sum((chol[m][i] * x[m] for m in range(i + 1, k)), jnp.zeros((), a.dtype))) / chol[i][i]
+        x[i] = (y[i] - sum((chol[m][i] * x[m] for m in range(i + 1, k)), jnp.zeros((), b.dtype))) / chol[i][i]
     return jnp.stack(x)
 
+
+@jax.custom_jvp
+def spd_solve(a: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
+    """Solve ``a x = b`` for one SPD ``a`` (k, k) and ``b`` (k,) by unrolled Cholesky.
+
+    ``k`` is static (read from the shape), so this traces to straight-line code; ``vmap``
+    it over samples.  Pivots are floored at a tiny positive value, so a singular ``a``
+    gives a large but finite ``x`` rather than NaN.
+
+    Differentiated implicitly, ``dx = a^{-1} (db - da x)`` with the primal's factor
+    (:func:`_spd_solve_jvp`), not through the factorisation: a tangent then costs two
+    triangular solves, and no tangent passes through the square roots and pivots (the
+    friction rule's differentiated projection and the multiplier least squares use it;
+    figures: benchmarks/README.md, cinfer_jax.core.linalg).
+    """
+    return _cholesky_solve(_cholesky(a), b)
+
+
+@spd_solve.defjvp
+def _spd_solve_jvp(primals, tangents):
+    a, b = primals
+    da, db = tangents
+    chol = _cholesky(a)
+    x = _cholesky_solve(chol, b)
+    return x, _cholesky_solve(chol, db - da @ x)
 
 
 def finite_or_identity(a: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
