@@ -224,3 +224,22 @@ def test_hac_meat_is_the_bartlett_sum_of_autocovariances(lag):
     expected = sum((1 - abs(l) / (lag + 1)) * (s[max(l, 0):n + min(l, 0)].T @ s[max(-l, 0):n - max(l, 0)])
                    for l in range(-lag, lag + 1))
     np.testing.assert_allclose(np.asarray(hac_meat(jnp.asarray(s), lag)), expected, rtol=1e-12, atol=1e-12)
+
+
+def test_leverages_are_the_hat_matrix_diagonal_for_least_squares():
+    """For plain least squares (rho' = 1, rho'' = 0) a sample's leverage is its block of
+    the hat matrix, ``tr(J_i (J^T J)^-1 J_i^T)``, and they sum to the parameter count."""
+    import jax.numpy as jnp  # noqa: PLC0415
+
+    from cinfer_jax.fitting.uncertainty import MAX_LEVERAGE, leverages  # noqa: PLC0415
+
+    rng = np.random.default_rng(5)
+    js = rng.normal(size=(30, 2, 4))
+    js[3] *= 6.0  # one influential sample
+    ones, zeros = jnp.ones(30), jnp.zeros(30)
+    bread = 2.0 * np.einsum("nkm,nkl->ml", js, js)
+    h = np.asarray(leverages(jnp.asarray(js), jnp.zeros((30, 4)), ones, zeros, jnp.asarray(np.linalg.inv(bread))))
+    flat = js.reshape(-1, 4)
+    hat = np.diag(flat @ np.linalg.inv(flat.T @ flat) @ flat.T).reshape(30, 2).sum(axis=1)
+    assert np.allclose(h, np.minimum(hat, MAX_LEVERAGE)) and abs(hat.sum() - 4.0) < 1e-9
+    assert h[3] == h.max() and np.all(np.isfinite(h))

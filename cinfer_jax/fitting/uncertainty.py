@@ -11,7 +11,8 @@ the **M-estimator sandwich** of that objective (with one IRLS iteration, plain l
 squares: ``rho' = 1``, ``rho'' = 0``)::
 
     H = sum_i [ 2 rho'(E_i) J_i^T J_i + rho''(E_i) g_i g_i^T ],   g_i = 2 J_i^T e_i
-    M = n / (n - m) sum_i rho'(E_i)^2 g_i g_i^T     (or its Newey-West form, :func:`hac_meat`)
+    M = n / (n - m) sum_i rho'(E_i)^2 g_i g_i^T / (1 - h_i)^2
+                                 (h_i: leverages, :func:`leverages`; or the Newey-West form, :func:`hac_meat`)
     Cov = H^+ M H^+
 
 ``J_i = de_i / dtheta`` is differentiated *through* the per-sample multiplier least
@@ -88,7 +89,8 @@ def full_residuals(model: ConstraintModel, method, scales: ObjectiveScales, alph
 # The HAC bandwidth's cap as a share of the samples; 0 turns the HAC meat off (the plain
 # sum of outer products).  Off by default: on the outside validation windows it lowered
 # the nominal 95 % regions' coverage of the truth on windows and raised it only a little
-# on whole recordings (figures: benchmarks/README.md, cinfer_jax.fitting.uncertainty).
+# on whole recordings, before and again after the friction projection was differentiated
+# (figures: benchmarks/README.md, cinfer_jax.fitting.uncertainty).
 # The under-coverage is not the serial correlation the HAC corrects (README, "How sure
 # is the fit?").
 HAC_MAX_SHARE = 0.0
@@ -120,6 +122,28 @@ def _bandwidth(batch, n):
     optimum, cancel)."""
     lag = batch.noise[0, 6] if batch.noise.shape[-1] > 6 else jnp.asarray(0.0)
     return jnp.clip(jnp.minimum(lag, HAC_MAX_SHARE * n), 0.0, n)
+
+
+# A sample's leverage is capped here before the jackknife factor 1 / (1 - h): a sample
+# that alone determines a direction would otherwise make the meat unbounded.
+MAX_LEVERAGE = 0.8
+
+
+def leverages(js: jnp.ndarray, grad: jnp.ndarray, rho1: jnp.ndarray, rho2: jnp.ndarray,
+              binv: jnp.ndarray) -> jnp.ndarray:
+    """(N,) each sample's leverage ``h_i = tr(H^+ H_i)`` on the fit, ``H_i = 2 rho'_i
+    J_i^T J_i + rho''_i g_i g_i^T`` its share of the bread (so ``sum_i h_i`` is the rank of
+    ``H``), clipped to ``[0, MAX_LEVERAGE]``.
+
+    Why: the meat divides each score by ``1 - h_i`` (HC3, the jackknife's small-sample
+    form of the sandwich; MacKinnon and White 1985).  A sample's residual is smaller than
+    its noise by about the share of it the fit absorbed, so the plain sum of squared
+    scores understates the variance where ``m / n`` is not small: on the outside
+    40- and 120-sample windows of the four worst-covered models, the nominal 95 % regions
+    covered 0.74 of the items with the plain meat and 0.80 with this one (figures:
+    benchmarks/README.md, cinfer_jax.fitting.uncertainty)."""
+    own = 2.0 * rho1 * jnp.einsum("nkm,ml,nkl->n", js, binv, js) + rho2 * jnp.einsum("nm,ml,nl->n", grad, binv, grad)
+    return jnp.clip(own, 0.0, MAX_LEVERAGE)
 
 
 def hac_meat(score: jnp.ndarray, lag) -> jnp.ndarray:
@@ -205,6 +229,7 @@ def laplace(model: ConstraintModel, method, scales: ObjectiveScales, alpha, batc
 
     n = jnp.maximum(jnp.sum(mask), 1.0)
     score = rho1[:, None] * _meat_gradient(model, method, batch, js, rows, grad)
+    score = score / (1.0 - leverages(js, grad, rho1, rho2, binv))[:, None]
     lag = _bandwidth(batch, n)
     meat = hac_meat(score, lag) * (n / jnp.maximum(n - m, 1.0))
     s2 = jnp.sum(rho1 * err) / jnp.maximum(n * k - m, 1.0)
