@@ -8,7 +8,7 @@ import pytest
 
 import cinfer_jax as cj
 from cinfer_jax import cli
-from cinfer_jax.inference import changepoint
+from cinfer_jax.inference import carry, changepoint
 from cinfer_jax.synthetic import composite
 from cinfer_jax.inference import segmentation
 from cinfer_jax.studies import paper as studies
@@ -31,10 +31,11 @@ def test_slide_carry_drawer_found_inside_one_force_run():
     drawer pull, with the force on throughout.  Force thresholding sees one segment;
     changepoints must split it into the slide, the (rejected) carry and the drawer."""
     demo, spans = composite.contiguous_composite(composite.CONTIGUOUS_TASKS["slide_carry_drawer"], seed=5)
-    force_only = cj.infer(demo, config=FAST_ESPRESSO)  # "force" is the default (see segmentation.py)
+    force_only = cj.infer(demo, config=FAST_ESPRESSO, segmentation="force")
     assert force_only.segmentation == "force"
     assert len(force_only.segments) + len(force_only.rejected) == 1 and force_only.boundaries == []
-    inference = cj.infer(demo, config=FAST_ESPRESSO, segmentation="changepoint")
+    inference = cj.infer(demo, config=FAST_ESPRESSO)  # "changepoint" is the default (see segmentation.py)
+    assert inference.segmentation == "changepoint"
     body = [s for s in spans if s.kind != "free"]
     edges = np.array(sorted({b.index for b in inference.boundaries}))
     for span in body[1:]:
@@ -83,9 +84,10 @@ def test_contiguous_study_meets_the_issue_goals():
 def test_espresso_changepoints_find_what_force_finds():
     """On the espresso composites (free space between constraints), splitting force runs
     at changepoints finds every constraint that force segmentation finds, with the same
-    model.  It keeps more extraneous segments, though (benchmarks/results/changepoint.json,
-    24 constraints: 2 false positives with changepoints, 0 with force), which is why force
-    stays the default (not asserted: that count is a shortcoming to remove, not to keep)."""
+    model.  Extraneous segments are not asserted here: before the carry hypothesis
+    (cinfer_jax.inference.carry) changepoints kept 2 (24 constraints) where force kept 0;
+    with it, on the --quick study of 48 constraints, 0 under both
+    (benchmarks/results/changepoint.json), not yet measured at this test's settings."""
     cfg = studies.SituatedStudyConfig(population=studies.Population(trials=1))
 
     def study(kind):
@@ -120,3 +122,26 @@ def test_kept_pieces_earn_their_boundary_and_their_constraint():
     reasons = segmentation.piece_identification(hinge, short, select_many([hinge[a:b] for a, b in short],
                                                                            config=config.selection), config)
     assert reasons and next(iter(reasons.values())).startswith("not identified"), reasons
+
+
+def test_carry_hypothesis_recovers_a_load_and_does_not_explain_a_slide():
+    """The changepoint search's loaded-carry hypothesis (cinfer_jax.inference.carry): on
+    a noise-free carry (seed 21) the closed-form fit finds the load's mass and hanging
+    point, and explains the wrench to a small fraction of the noise scales; a planar
+    slide with friction is not a carry; a still, unloaded recording stays finite."""
+    rng = np.random.default_rng(21)
+    t = np.arange(240) / 120.0
+    position, quat, force, moment = composite.loaded_carry(rng, t, np.array([0.0, 0.0, 0.5]), np.array([1.0, 0, 0, 0]))
+    demo = cj.Demonstration.from_arrays(t, position, quat, force, moment)
+    data = carry.CarryData.of(demo)
+    fit = carry.fit_carry(data, 0.3, 0.03)
+    assert abs(fit.mass - 0.2) < 0.01 and np.allclose(fit.load_body, [0.0, 0.0, -0.06], atol=2e-3), fit
+    assert np.median(carry.carry_errors(fit, data, 0.3, 0.03)) < 1e-2
+    slide, _ = composite.composite([("planar_relaxed", 3.0)], seed=21)
+    inner = carry.CarryData.of(slide)[60:420]
+    assert np.median(carry.carry_errors(carry.fit_carry(inner, 0.3, 0.03), inner, 0.3, 0.03)) > 1.0
+    still = cj.Demonstration.from_arrays(t, np.zeros((240, 3)), np.tile([1.0, 0, 0, 0], (240, 1)),
+                                         np.zeros((240, 3)), np.zeros((240, 3)))
+    data = carry.CarryData.of(still)
+    errors = carry.carry_errors(carry.fit_carry(data, 0.3, 0.03), data, 0.3, 0.03)
+    assert np.all(np.isfinite(errors)) and np.max(errors) < 1e-12

@@ -113,18 +113,21 @@ def test_select_api_and_unknown_names():
         cj.select(demo, selector="vote")
 
 
-@pytest.mark.parametrize("seed", [0, 1])
-def test_end_to_end_espresso(seed):
-    demo, spans = composite.espresso_task(seed)
+@pytest.mark.parametrize("seed,lift", [(0, 0.0), (1, 0.0), (3, 1.0)])
+def test_end_to_end_espresso(seed, lift):
+    """The default (changepoint) segmentation on espresso tasks; with ``lift`` the cup is
+    carried instead of slid, so two loaded carries are to be rejected whole (seed 3 was
+    not used while developing the carry hypothesis that keeps their fragments out)."""
+    demo, spans = composite.espresso_task(seed, lift_cup_probability=lift)
     inference = cj.infer(demo, config=FAST_ESPRESSO)
     for span in [s for s in spans if s.kind == "constraint"]:
         ious = [segmentation.span_iou((s.start_index, s.end_index), (span.start_index, span.end_index)) for s in inference.segments]
         best = int(np.argmax(ious))
         assert ious[best] >= 0.8 and inference.segments[best].model == span.model, (span, inference.to_dict())
-    carry = next(s for s in spans if s.kind == "carry")
-    assert any(segmentation.span_iou((r.start_index, r.end_index), (carry.start_index, carry.end_index)) > 0.8
-               for r in inference.rejected)
-    assert len(inference.segments) == 3
+    for carry in [s for s in spans if s.kind == "carry"]:
+        assert any(segmentation.span_iou((r.start_index, r.end_index), (carry.start_index, carry.end_index)) > 0.8
+                   for r in inference.rejected), (carry, inference.to_dict()["rejected"])
+    assert len(inference.segments) == sum(s.kind == "constraint" for s in spans)  # nothing extraneous kept
 
 
 def test_no_constraint_gives_empty_segments():

@@ -11,7 +11,10 @@ windows, several times as many windows per model as here; it was replaced for th
 count, not compared at equal settings; figures: benchmarks/README.md,
 cinfer_jax.inference.changepoint.)
 
-* **cost** ``C(a, b) = min_m n_ab * L_m(a, b)``: over the candidate models ``m``, the
+* **cost** ``C(a, b) = min_m n_ab * L_m(a, b)``: over the candidate models ``m`` and a
+  loaded carry (free motion holding a load, :mod:`cinfer_jax.inference.carry`, fitted in
+  closed form on all the window's samples; without it a carry was cut where different
+  constraints fit its parts least badly, and the fragments were kept), the
   robust fit error of a wrench-aware fit (the selection's fitting method) of the window
   ``[a, b)``: ``L_m`` is the mean Cauchy loss ``log(1 + E_i)`` of the fit's per-sample
   errors ``E_i`` (:attr:`cinfer_jax.fitting.api.IRLSResult.robust_loss`, the yardstick the
@@ -38,7 +41,10 @@ cinfer_jax.inference.changepoint.)
   figures: benchmarks/README.md, cinfer_jax.inference.changepoint).
 * **grid**: boundaries every ``grid_s`` seconds (coarser on long runs, at most
   ``max_grid`` points per run), pieces at least ``min_piece_s`` long; then each boundary
-  is **refined** to one sample from the per-sample losses under the two neighbouring
+  is **relocated** by a local search on the grid (:func:`_relocate`: a boundary moved
+  between its neighbours, two neighbours replaced by one, wherever the penalised cost
+  drops; binary segmentation alone can mask a change beside its first split), then
+  **refined** to one sample from the per-sample losses under the two neighbouring
   pieces' fits (:func:`_refine`), and boundaries whose cost drop no longer exceeds
   ``beta`` are merged away, weakest first.
 
@@ -57,10 +63,11 @@ import numpy as np
 from cinfer_jax.core import progress
 from cinfer_jax.data.batch import bucket_size, stack_batches
 from cinfer_jax.data.demonstration import Demonstration
-from cinfer_jax.data.noise import NoiseModel, inherit_noise
+from cinfer_jax.data.noise import NoiseModel, floored, inherit_noise
 from cinfer_jax.fitting.api import _pose_only, run_many
 from cinfer_jax.fitting.config import FitConfig
 from cinfer_jax.fitting.objectives import ObjectiveScales, combined_errors
+from cinfer_jax.inference.carry import CarryData, CarryFit, carry_errors, fit_carry
 from cinfer_jax.jit import programs
 from cinfer_jax.models.base import get_model
 
@@ -118,6 +125,11 @@ class WindowCosts:
         self.models = [get_model(m) for m in models]
         self.methods = methods
         self.fits = 0
+        # The loaded-carry hypothesis (cinfer_jax.inference.carry) in the same unit.
+        scales = ObjectiveScales(twist=False)
+        self.carry_data = CarryData.of(demo)
+        self.carry_scales = (floored(scales.force, "force_scale", noise.force),
+                             floored(scales.moment, "moment_scale", noise.moment))
 
     def __call__(self, windows) -> np.ndarray:
         """(W,) costs of ``[a, b)`` windows (sample indices of the recording)."""
@@ -163,12 +175,24 @@ class WindowCosts:
                 self.last[w] = (model, fit.method, fit.scales, params)
             best = np.minimum(best, loss)
             self.fits += len(windows)
+        # A loaded carry is a hypothesis of its own: without it the search cuts a carry
+        # where different constraints fit its parts least badly (module docstring).
+        for w, (a, b) in enumerate(windows[:count]):
+            carry = fit_carry(self.carry_data[a:b], *self.carry_scales)
+            loss = float(np.mean(self._carry_losses(carry, a, b)))
+            if loss < best[w]:
+                best[w], self.last[w] = loss, carry
         self.last = self.last[:count]
         return (lengths * best)[:count]
+
+    def _carry_losses(self, carry: CarryFit, start: int, end: int) -> np.ndarray:
+        return np.log1p(carry_errors(carry, self.carry_data[start:end], *self.carry_scales))
 
     def sample_losses(self, fit, start: int, end: int, pad_to: int | None = None) -> np.ndarray:
         """Per-sample Cauchy loss ``log(1 + E_i)`` of samples ``[start, end)`` under a
         window's best fit (as recorded in :attr:`last`)."""
+        if isinstance(fit, CarryFit):
+            return self._carry_losses(fit, start, end)
         model, method, scales, params = fit
         piece = inherit_noise(self.demo[start:end], self.noise)
         size = max(bucket_size(end - start), pad_to or 0)
@@ -228,7 +252,7 @@ def run_changepoints(demo: Demonstration, runs, noise: NoiseModel, models, metho
                 cuts[r].append(ts[k])
                 nxt += [(r, x, ts[k]), (r, ts[k], y)]
         level = nxt
-    chosen = [[a] + sorted(c) + [b] for (a, b), c in zip(runs, cuts)]
+    chosen = _relocate([[a] + sorted(c) + [b] for (a, b), c in zip(runs, cuts)], grids, cost, min_len, betas)
     if config.refine_step > 0:
         chosen = _refine(chosen, grids, cost, config, min_len)
     while True:  # merge boundaries that no longer pay for themselves
@@ -261,6 +285,68 @@ class CachedCosts:
         if window not in self.values:
             self.prefetch([window])
         return self.values[window]
+
+
+def _relocate(chosen, grids, cost, min_len, betas, rounds: int = 8):
+    """Local search on the grid for a lower penalised cost ``sum C + beta x pieces``:
+    (a) move each inner boundary ``y`` (between ``x`` and ``z``) to the grid point ``t`` of
+    ``(x, z)`` with the least ``C(x, t) + C(t, z)``, odd and even boundaries in turn (each
+    half-sweep's moves are independent: one batched prefetch); (b) replace two neighbouring
+    boundaries ``y < z`` (between ``x`` and ``w``) by the one ``t`` of ``(x, w)`` with the
+    least ``C(x, t) + C(t, w)``, where that saves more than ``beta``; repeated until
+    nothing moves.
+
+    Why: binary segmentation places each boundary given only the ones above it, so a
+    first split that is best for the whole run can fall beside a true change and mask it,
+    and its neighbour then sits closer than a piece's minimum length to where the change
+    is, so (a) alone cannot reach it (a slide, a carry lifting off it and a drawer: the
+    splits landed 0.2 s inside the slide and 0.4 s inside the carry, where the slide's
+    end belonged; figures: benchmarks/README.md, cinfer_jax.inference.changepoint).  Each
+    move lowers the penalised cost, so this ends."""
+    chosen = [list(c) for c in chosen]
+
+    def options(r, x, z):
+        return [int(t) for t in grids[r] if x + min_len <= t <= z - min_len]
+
+    def best_split(r, x, z):
+        ts = options(r, x, z)
+        if not ts:
+            return None, np.inf
+        totals = [cost[(x, t)] + cost[(t, z)] for t in ts]
+        return ts[int(np.argmin(totals))], float(min(totals))
+
+    for _ in range(rounds):
+        moved = False
+        for parity in (1, 0):  # (a)
+            slots = [(r, k) for r, c in enumerate(chosen) for k in range(1, len(c) - 1) if k % 2 == parity]
+            cost.prefetch([w for r, k in slots for t in options(r, chosen[r][k - 1], chosen[r][k + 1])
+                           for w in ((chosen[r][k - 1], t), (t, chosen[r][k + 1]))])
+            for r, k in slots:
+                c = chosen[r]
+                t, total = best_split(r, c[k - 1], c[k + 1])
+                if t is not None and t != c[k] and total < cost[(c[k - 1], c[k])] + cost[(c[k], c[k + 1])] - 1e-9:
+                    c[k], moved = t, True
+        pairs = [(r, k) for r, c in enumerate(chosen) for k in range(1, len(c) - 2)]  # (b)
+        cost.prefetch([w for r, k in pairs for t in options(r, chosen[r][k - 1], chosen[r][k + 2])
+                       for w in ((chosen[r][k - 1], t), (t, chosen[r][k + 2]))])
+        gains = []
+        for r, k in pairs:
+            x, y, z, w = chosen[r][k - 1:k + 3]
+            t, total = best_split(r, x, w)
+            gain = cost[(x, y)] + cost[(y, z)] + cost[(z, w)] + betas[r] - total
+            if t is not None and gain > 1e-9:
+                gains.append((gain, r, k, t))
+        used = set()
+        for gain, r, k, t in sorted(gains, reverse=True):
+            if {(r, k - 1), (r, k), (r, k + 1), (r, k + 2)} & used:
+                continue
+            used |= {(r, k - 1), (r, k), (r, k + 1), (r, k + 2)}
+            chosen[r][k], chosen[r][k + 1] = t, None
+            moved = True
+        chosen = [[p for p in c if p is not None] for c in chosen]
+        if not moved:
+            break
+    return chosen
 
 
 def _refine(chosen, grids, cost, config, min_len):

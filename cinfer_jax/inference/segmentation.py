@@ -1,4 +1,4 @@
-"""Segmentation by force thresholding (and, optionally, changepoints inside force runs),
+"""Segmentation by force thresholding (and, by default, changepoints inside force runs),
 the constraint null hypothesis, and end-to-end inference (paper Section VII).
 
 1. **Threshold.**  ``|F|`` smoothed over 5 samples is compared with a threshold; by
@@ -6,15 +6,16 @@ the constraint null hypothesis, and end-to-end inference (paper Section VII).
    ``sigma_F`` estimated robustly from second differences of the force (1.4826 MAD / sqrt 6;
    a smooth contact force barely changes in 1/60 s, white noise does).  Contiguous runs
    above it are candidate segments; runs of five samples or fewer are discarded.
-   With ``segmentation="changepoint"`` each run is further cut where the
-   constraint changes while the force stays on (:mod:`cinfer_jax.inference.changepoint`: binary
-   segmentation by the best candidate model's robust fit cost plus a BIC-like penalty
-   per piece); ``"force"`` (the default) keeps the paper's runs as they are.  Not the
-   default because on the espresso study it kept extraneous pieces (fragments of a
-   lifted cup's carry accepted as axial-relaxed) where ``"force"`` kept none (figures:
-   benchmarks/README.md, cinfer_jax.inference.segmentation); on contiguous constraints,
-   and on the outside composites and long recording, it is the only one that works
-   (README, "changepoints").
+   With ``segmentation="changepoint"`` (the default) each run is further cut where the
+   constraint changes while the force stays on (:mod:`cinfer_jax.inference.changepoint`: a
+   grid search by the best candidate's robust fit cost, a loaded carry among the
+   hypotheses, plus a BIC-like penalty per piece); ``"force"`` keeps the paper's runs as
+   they are (the paper's experiments keep it: :class:`cinfer_jax.studies.paper.SituatedStudyConfig`).
+   Why the default: on contiguous constraints, the outside composites and the long
+   recording only changepoints find the constraints, and on the espresso study it is now
+   as good as ``"force"`` (48/48 with no extraneous piece kept either way; before the
+   carry hypothesis, fragments of a lifted cup's carry were kept as axial-relaxed;
+   figures: docs/segmentation.md).
 2. **Selection** of every candidate model for every segment (:mod:`cinfer_jax.inference.selection`).
 3. **Null hypothesis.**  For the selected model, each metric's per-sample tallies
    ``V_r, V_q, V_f, V_n`` (the selection thresholds, which sit above the noise); if any
@@ -79,9 +80,9 @@ class InferenceConfig:
     """force_threshold: N (None: twice the recording's noise magnitude).
     min_segment_samples: shorter segments are discarded (paper: five or fewer).
     null_share: reject when any metric's tallied share exceeds this (paper: 75 %).
-    segmentation: ``"force"`` (the force runs only, the paper's; default) or
-    ``"changepoint"`` (force runs also cut where the constraint changes, see
-    :mod:`cinfer_jax.inference.changepoint`).
+    segmentation: ``"changepoint"`` (default: force runs also cut where the constraint
+    changes, see :mod:`cinfer_jax.inference.changepoint`) or ``"force"`` (the force runs
+    only, the paper's).
     changepoint: its grid, penalty and window fits."""
 
     force_threshold: float | None = None
@@ -89,7 +90,7 @@ class InferenceConfig:
     null_share: float = 0.75
     selection: SelectionConfig = field(default_factory=SelectionConfig)
     selector: str = DEFAULT_SELECTOR
-    segmentation: str = "force"
+    segmentation: str = "changepoint"
     changepoint: ChangepointConfig = field(default_factory=ChangepointConfig)
 
     def __post_init__(self):
@@ -137,7 +138,7 @@ class Inference:
     force_threshold: float
     noise: dict = field(default_factory=dict)
     boundaries: list = field(default_factory=list)  # changepoint Boundary s inside force runs
-    segmentation: str = "force"
+    segmentation: str = "changepoint"
 
     @property
     def explained(self) -> bool:

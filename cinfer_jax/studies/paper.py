@@ -173,14 +173,15 @@ def selection_study(recordings: Mapping[str, Sequence[Demonstration]] | None = N
 class SituatedStudyConfig:
     """Experiment 3.  lift_cup_probability: chance the cup is carried instead of slid
     (the paper: 6 of 18).  min_iou: overlap for a found segment to count as a true
-    constraint.  inference: the paper's three relaxed candidates, 1-DOF ones kinematic."""
+    constraint.  inference: the paper's three relaxed candidates, 1-DOF ones kinematic,
+    its selector and its segmentation (force runs only, not the library's default)."""
 
     population: Population = field(default_factory=Population)
     lift_cup_probability: float = 1.0 / 3.0
     piece_seconds: float = 3.0
     min_iou: float = 0.5
     inference: InferenceConfig = field(default_factory=lambda: espresso_inference(
-        selector="combined", fit=selection_fit()))  # the paper's selector
+        selector="combined", segmentation="force", fit=selection_fit()))  # the paper's selector and segmentation
 
 
 MISSED, REJECTED, EXTRANEOUS = "missed", "rejected", "extraneous"
