@@ -243,3 +243,32 @@ def test_leverages_are_the_hat_matrix_diagonal_for_least_squares():
     hat = np.diag(flat @ np.linalg.inv(flat.T @ flat) @ flat.T).reshape(30, 2).sum(axis=1)
     assert np.allclose(h, np.minimum(hat, MAX_LEVERAGE)) and abs(hat.sum() - 4.0) < 1e-9
     assert h[3] == h.max() and np.all(np.isfinite(h))
+
+
+def test_fixed_b_critical_values_restore_the_coverage_of_a_short_correlated_window():
+    """The mean of a short AR(1) series (rho 0.5, 40 samples, seed 7; 4,000 series) with
+    its variance from the Bartlett HAC meat at a bandwidth of a quarter of the samples:
+    chi-square's 95 % interval covers the truth in about 0.82 of the series (the estimate
+    is biased low and noisy at that share), the fixed-b one in about 0.92; with no
+    bandwidth the factor is 1."""
+    import jax  # noqa: PLC0415
+    import jax.numpy as jnp  # noqa: PLC0415
+
+    from cinfer_jax.fitting.uncertainty import fixed_b_factor, hac_meat  # noqa: PLC0415
+
+    n, lag, reps, burn = 40, 10, 4000, 100
+    rng = np.random.default_rng(7)
+    e = rng.normal(size=(reps, n + burn))
+    x = np.zeros_like(e)
+    for t in range(1, n + burn):
+        x[:, t] = 0.5 * x[:, t - 1] + e[:, t]
+    x = x[:, burn:]
+    scores = x - x.mean(axis=1, keepdims=True)
+    meat = np.asarray(jax.vmap(lambda s: hac_meat(s[:, None], lag))(jnp.asarray(scores)))[:, 0, 0]
+    t_stat = np.abs(x.mean(axis=1)) / (np.sqrt(meat) / n)
+    factor = float(fixed_b_factor((lag + 1) / n))
+    chi2_coverage = np.mean(t_stat <= 1.96)
+    fixed_b_coverage = np.mean(t_stat <= 1.96 * np.sqrt(factor))
+    assert chi2_coverage < 0.87, chi2_coverage
+    assert 0.90 <= fixed_b_coverage <= 0.98, fixed_b_coverage
+    assert float(fixed_b_factor(0.0)) == 1.0

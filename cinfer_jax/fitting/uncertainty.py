@@ -11,8 +11,10 @@ the **M-estimator sandwich** of that objective (with one IRLS iteration, plain l
 squares: ``rho' = 1``, ``rho'' = 0``)::
 
     H = sum_i [ 2 rho'(E_i) J_i^T J_i + rho''(E_i) g_i g_i^T ],   g_i = 2 J_i^T e_i
-    M = n / (n - m) sum_i rho'(E_i)^2 g_i g_i^T / (1 - h_i)^2
-                                 (h_i: leverages, :func:`leverages`; or the Newey-West form, :func:`hac_meat`)
+    s_i = rho'(E_i) g_i / (1 - h_i)              (h_i: leverages, :func:`leverages`)
+    M = f(b) n / (n - m) sum_{|l| <= L} (1 - |l| / (L + 1)) sum_i s_i s_{i+l}^T
+                                 (Newey-West, :func:`hac_meat`; L: the bandwidth, :func:`_bandwidth`;
+                                  f(b): the fixed-b factor, :func:`fixed_b_factor`, b = (L + 1) / n)
     Cov = H^+ M H^+
 
 ``J_i = de_i / dtheta`` is differentiated *through* the per-sample multiplier least
@@ -86,14 +88,14 @@ def full_residuals(model: ConstraintModel, method, scales: ObjectiveScales, alph
     return residual_rows(alpha, batch, weights, model, method, scales, fixed_multipliers=False)
 
 
-# The HAC bandwidth's cap as a share of the samples; 0 turns the HAC meat off (the plain
-# sum of outer products).  Off by default: on the outside validation windows it lowered
-# the nominal 95 % regions' coverage of the truth on windows and raised it only a little
-# on whole recordings, before and again after the friction projection was differentiated
-# (figures: benchmarks/README.md, cinfer_jax.fitting.uncertainty).
-# The under-coverage is not the serial correlation the HAC corrects (README, "How sure
-# is the fit?").
-HAC_MAX_SHARE = 0.0
+# The HAC bandwidth's cap as a share of the samples (0 turns the HAC meat off: the plain
+# sum of outer products).  A quarter: beyond it a window cannot estimate its long-run
+# variance at all.  On since its regions use fixed-b critical values
+# (:func:`fixed_b_factor`): without them the HAC meat lowered the outside windows'
+# coverage at 40 and 120 samples while it raised it on 360 and whole recordings; with
+# them and the leverage correction it raised every length (figures: benchmarks/README.md,
+# cinfer_jax.fitting.uncertainty).
+HAC_MAX_SHARE = 0.25
 
 
 def _meat_gradient(model: ConstraintModel, method, batch, js, rows, grad):
@@ -144,6 +146,30 @@ def leverages(js: jnp.ndarray, grad: jnp.ndarray, rho1: jnp.ndarray, rho2: jnp.n
     benchmarks/README.md, cinfer_jax.fitting.uncertainty)."""
     own = 2.0 * rho1 * jnp.einsum("nkm,ml,nkl->n", js, binv, js) + rho2 * jnp.einsum("nm,ml,nl->n", grad, binv, grad)
     return jnp.clip(own, 0.0, MAX_LEVERAGE)
+
+
+# Kiefer and Vogelsang (2005): the 95 % two-sided critical value of a t statistic whose
+# variance is the Bartlett-kernel HAC estimate with bandwidth a share ``b`` of the
+# samples, held fixed as the samples grow ("fixed-b"), c(b) = 1.96 + 2.9694 b
+# + 0.4160 b^2 - 0.5324 b^3.
+_FIXED_B_BARTLETT_95 = (1.9600, 2.9694, 0.4160, -0.5324)
+
+
+def fixed_b_factor(b):
+    """``(c(b) / 1.96)^2``: the factor on a Bartlett HAC meat whose bandwidth ``M = b n``
+    is not a vanishing share of the ``n`` samples, so that its nominal 95 % regions
+    (``chi2_95`` of the item's rank) have the fixed-b coverage.
+
+    Why: a bandwidth of a few correlation lengths is a large share of a short window,
+    and there the HAC estimate is both biased low (the scores sum to zero at the
+    optimum, so the long windows of summed scores cancel) and noisy; the usual
+    chi-square critical values then under-cover.  Fixed-b theory gives the critical
+    values that account for both; here they scale the covariance, exact for one
+    dimension, and for two or three an approximation (their fixed-b values grow a
+    little faster)."""
+    b = jnp.clip(b, 0.0, 1.0)
+    c0, c1, c2, c3 = _FIXED_B_BARTLETT_95
+    return ((c0 + b * (c1 + b * (c2 + b * c3))) / c0) ** 2
 
 
 def hac_meat(score: jnp.ndarray, lag) -> jnp.ndarray:
@@ -231,7 +257,8 @@ def laplace(model: ConstraintModel, method, scales: ObjectiveScales, alpha, batc
     score = rho1[:, None] * _meat_gradient(model, method, batch, js, rows, grad)
     score = score / (1.0 - leverages(js, grad, rho1, rho2, binv))[:, None]
     lag = _bandwidth(batch, n)
-    meat = hac_meat(score, lag) * (n / jnp.maximum(n - m, 1.0))
+    bandwidth_share = jnp.where(lag > 0, (lag + 1.0) / n, 0.0)  # Bartlett weights vanish at lag L + 1
+    meat = hac_meat(score, lag) * (n / jnp.maximum(n - m, 1.0)) * fixed_b_factor(bandwidth_share)
     s2 = jnp.sum(rho1 * err) / jnp.maximum(n * k - m, 1.0)
     weak = 2.0 * s2 * (vec * inv_weak) @ vec.T
     sandwich = binv @ meat @ binv
