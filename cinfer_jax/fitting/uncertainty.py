@@ -256,7 +256,7 @@ def laplace(model: ConstraintModel, method, scales: ObjectiveScales, alpha, batc
     n = jnp.maximum(jnp.sum(mask), 1.0)
     score = rho1[:, None] * _meat_gradient(model, method, batch, js, rows, grad)
     score = score / (1.0 - leverages(js, grad, rho1, rho2, binv))[:, None]
-    lag = _bandwidth(batch, n)
+    lag = jnp.round(_bandwidth(batch, n))  # hac_meat's own rounding, so the share is of the lag it uses
     bandwidth_share = jnp.where(lag > 0, (lag + 1.0) / n, 0.0)  # Bartlett weights vanish at lag L + 1
     meat = hac_meat(score, lag) * (n / jnp.maximum(n - m, 1.0)) * fixed_b_factor(bandwidth_share)
     s2 = jnp.sum(rho1 * err) / jnp.maximum(n * k - m, 1.0)
