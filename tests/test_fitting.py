@@ -443,3 +443,26 @@ def test_lm_first_step_evaluates_the_start_and_keeps_the_step_budget():
     bad = solvers.LevenbergMarquardt(maxiter=5).minimize(None, residual, jnp.asarray([jnp.nan, 0.0]), a, b)
     assert int(bad.status) == solvers.NONFINITE and int(bad.num_steps) == 0
     assert not np.isfinite(float(bad.value))
+
+
+@pytest.mark.parametrize("name", ["point_on_line", "point_on_plane"])
+def test_the_wrench_locates_a_point_contact_for_the_first_guess(name):
+    """At a point contact the whole wrench, friction included, acts through the contact
+    point, so ``data_stats`` recovers it from force and moment alone (seed 11, noisy, with
+    friction; the method was not tuned on it), restart 0 starts there, and without wrench
+    data, or with no force at all, the statistics stay the origin's and finite."""
+    demo, truth = demo_and_truth(name, seed=11)
+    batch = batch_from_demo(demo)
+    stats = data_stats(batch, use_wrench=True)
+    contact_true = np.asarray(truth.geometry["contact_point_body"])
+    assert np.linalg.norm(np.asarray(stats.contact_body) - contact_true) < 2e-3, (stats.contact_body, contact_true)
+    world = demo.position + np.einsum("nij,j->ni", np.asarray(jax.vmap(rotation_matrix)(jnp.asarray(demo.quat))), contact_true)
+    np.testing.assert_allclose(stats.contact_centroid, world.mean(axis=0), atol=2e-3)
+    guess = cj.get_model(name).guess(stats)
+    np.testing.assert_allclose(guess["contact_body"], stats.contact_body)
+
+    kinematic = data_stats(batch, use_wrench=False)
+    np.testing.assert_array_equal(kinematic.contact_body, np.zeros(3))
+    np.testing.assert_allclose(kinematic.contact_centroid, kinematic.centroid)
+    unloaded = data_stats(batch._replace(force=0.0 * batch.force, moment=0.0 * batch.moment), use_wrench=True)
+    assert np.all(np.isfinite(np.asarray(unloaded.contact_body))) and np.allclose(unloaded.contact_body, 0.0)

@@ -13,6 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from cinfer_jax.core.geometry import rotation_matrix, skew
 from cinfer_jax.core.linalg import finite_or_identity, spd_solve, symmetric_eigh
 from cinfer_jax.data.demonstration import Demonstration
 from cinfer_jax.data.noise import estimate_noise
@@ -127,6 +128,12 @@ class DataStats(NamedTuple):
         force); zeros when the fit may not use wrench data (kinematic method).
     circle_center: (3,) centre of the circle best fitting the positions in the plane of
         ``axes[:, 1:]`` (algebraic Kasa fit); ``circle_radius``: () its radius.
+    contact_body: (3,) the body point the measured wrench's line of action passes
+        through, least squares over the samples (:func:`wrench_point_body`); zeros when
+        the fit may not use wrench data.
+    contact_centroid, contact_axes: (3,), (3, 3) ``centroid`` and ``axes`` of that
+        point's world trajectory ``r + A(q) contact_body`` (the origin's own without
+        wrench data).
     """
 
     centroid: jnp.ndarray
@@ -137,16 +144,47 @@ class DataStats(NamedTuple):
     force_axis: jnp.ndarray
     circle_center: jnp.ndarray
     circle_radius: jnp.ndarray
+    contact_body: jnp.ndarray
+    contact_centroid: jnp.ndarray
+    contact_axes: jnp.ndarray
+
+
+def _principal_axes(points: jnp.ndarray, m: jnp.ndarray, total) -> tuple:
+    """``(centroid (3,), cov (3, 3), axes (3, 3))`` of masked points, axes as columns in
+    ascending variance."""
+    centroid = (m @ points) / total
+    rel = points - centroid
+    cov = (rel * m[:, None]).T @ rel / total
+    _, axes = symmetric_eigh(finite_or_identity(cov + 1e-18 * jnp.eye(3))[0])  # not LAPACK: see symmetric_eigh
+    return centroid, cov, axes
+
+
+def wrench_point_body(batch: SampleBatch) -> jnp.ndarray:
+    """(3,) the body point ``s`` whose world position ``A(q_i) s`` (from the origin) the
+    measured force's line of action passes through at every sample, in least squares:
+    ``N_i + [F_i]x A(q_i) s = 0`` (a force applied at ``c`` has moment ``c x F`` about
+    the origin).
+
+    Why: at a point contact (a pen on paper or along a ruler) the whole contact wrench,
+    friction included, acts through the contact point, so the wrench locates it to the
+    sensor's precision while the poses alone locate it only through the constraint's
+    shape; restart 0 of those models starts there.  The tiny ridge keeps it finite (the
+    point nearest the origin along the force line) when the force never turns in the
+    body frame or vanishes."""
+    m = batch.mask
+    design = jnp.einsum("nij,njk->nik", jax.vmap(skew)(batch.force), jax.vmap(rotation_matrix)(batch.quat))
+    gram = jnp.einsum("n,nji,njk->ik", m, design, design)
+    rhs = -jnp.einsum("n,nji,nj->i", m, design, batch.moment)
+    ridge = 1e-9 * jnp.trace(gram) + 1e-300
+    return spd_solve(gram + ridge * jnp.eye(3), rhs)
 
 
 def data_stats(batch: SampleBatch, use_wrench: bool) -> DataStats:
     """Weighted summary of one batch for initial guesses (traceable)."""
     m = batch.mask
     total = jnp.maximum(jnp.sum(m), 1.0)
-    centroid = (m @ batch.position) / total
+    centroid, cov, axes = _principal_axes(batch.position, m, total)
     rel = batch.position - centroid
-    cov = (rel * m[:, None]).T @ rel / total
-    _, axes = symmetric_eigh(finite_or_identity(cov + 1e-18 * jnp.eye(3))[0])  # not LAPACK: see symmetric_eigh
     scale = jnp.maximum(jnp.sqrt(jnp.trace(cov)), 1e-2)
     first = jnp.argmax(m)
     if use_wrench:
@@ -154,8 +192,12 @@ def data_stats(batch: SampleBatch, use_wrench: bool) -> DataStats:
         _, faxes = symmetric_eigh(finite_or_identity(fcov + 1e-18 * jnp.eye(3))[0])
         force_axis = faxes[:, 2]
         force_axis = jnp.where(force_axis @ (m @ batch.force) < 0.0, -force_axis, force_axis)
+        contact_body = wrench_point_body(batch)
+        contact_world = batch.position + jnp.einsum("nij,j->ni", jax.vmap(rotation_matrix)(batch.quat), contact_body)
+        contact_centroid, _, contact_axes = _principal_axes(contact_world, m, total)
     else:
-        force_axis = jnp.zeros(3)
+        force_axis = contact_body = jnp.zeros(3)
+        contact_centroid, contact_axes = centroid, axes
     # Kasa circle fit in the plane of the two largest axes: x^2 + y^2 = 2 a x + 2 b y + c.
     xy = rel @ axes[:, 1:]
     design = jnp.concatenate([2.0 * xy, jnp.ones((xy.shape[0], 1))], axis=1)
@@ -165,4 +207,4 @@ def data_stats(batch: SampleBatch, use_wrench: bool) -> DataStats:
     circle_center = centroid + axes[:, 1:] @ coef[:2]
     circle_radius = jnp.sqrt(jnp.maximum(coef[2] + coef[:2] @ coef[:2], 0.0))
     return DataStats(centroid, scale, axes, batch.quat[first], batch.position[first], force_axis,
-                     circle_center, circle_radius)
+                     circle_center, circle_radius, contact_body, contact_centroid, contact_axes)

@@ -26,7 +26,9 @@ from cinfer_jax.models.base import register_model
 
 
 def _guess(stats):
-    return {"contact_body": 0.0 * stats.centroid, **line_params(stats.axes[:, 2], stats.centroid)}
+    """The contact point the wrench's line of action passes through, and the line its
+    world trajectory spans (without wrench data: the origin and its trajectory's)."""
+    return {"contact_body": stats.contact_body, **line_params(stats.contact_axes[:, 2], stats.contact_centroid)}
 
 
 def _init(key, stats):

@@ -26,7 +26,9 @@ from cinfer_jax.models.base import register_model
 
 
 def _guess(stats):
-    return {"contact_body": 0.0 * stats.centroid, **plane_params(guess_normal(stats), stats.centroid)}
+    """The contact point the wrench's line of action passes through, the plane through
+    its world trajectory's centroid (without wrench data: the origin's)."""
+    return {"contact_body": stats.contact_body, **plane_params(guess_normal(stats), stats.contact_centroid)}
 
 
 def _init(key, stats):
