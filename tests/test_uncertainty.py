@@ -272,3 +272,55 @@ def test_fixed_b_critical_values_restore_the_coverage_of_a_short_correlated_wind
     assert chi2_coverage < 0.87, chi2_coverage
     assert 0.90 <= fixed_b_coverage <= 0.98, fixed_b_coverage
     assert float(fixed_b_factor(0.0)) == 1.0
+
+
+def test_fixed_b_table_reproduces_kiefer_vogelsang_and_grows_with_the_dimension():
+    """The simulated table (experiments/fixed_b_table.py, iid series, seed 0) against the
+    published one-dimensional polynomial c(b)^2 (within 5 %), and the factor grows with
+    the share and with the region's dimension."""
+    grid = np.asarray(uncertainty.FIXED_B_GRID)
+    c = 1.96 + 2.9694 * grid + 0.4160 * grid**2 - 0.5324 * grid**3
+    np.testing.assert_allclose(uncertainty.FIXED_B_95[1], c**2, rtol=0.05)
+    for dim in (1, 2, 3):
+        assert uncertainty.FIXED_B_95[dim][0] == pytest.approx(uncertainty.CHI2_95[dim])
+        assert float(uncertainty.fixed_b_factor(0.0, dim)) == 1.0
+        assert np.all(np.diff(uncertainty.FIXED_B_95[dim]) > 0)
+    for b in (0.05, 0.1, 0.2, 0.3):
+        f = [float(uncertainty.fixed_b_factor(b, dim)) for dim in (1, 2, 3)]
+        assert 1.0 < f[0] < f[1] < f[2], (b, f)
+
+
+def _region_coverage(dim: int, rho: float, n: int = 40, lag: int = 10, reps: int = 4000, seed: int = 7) -> tuple:
+    """How often the chi-square region of the mean of ``reps`` AR(1) series (``dim``
+    components, coefficient ``rho``, ``n`` samples), its covariance from the Bartlett HAC
+    meat at bandwidth ``lag``, covers zero: ``(one-dimensional factor, own factor)``."""
+    import jax  # noqa: PLC0415
+    from cinfer_jax.fitting.uncertainty import CHI2_95, fixed_b_factor, hac_meat  # noqa: PLC0415
+
+    burn = 100
+    rng = np.random.default_rng(seed)
+    e = rng.normal(size=(reps, n + burn, dim))
+    x = np.zeros_like(e)
+    for t in range(1, n + burn):
+        x[:, t] = rho * x[:, t - 1] + e[:, t]
+    x = x[:, burn:]
+    mean = x.mean(axis=1)
+    meat = np.asarray(jax.vmap(lambda s: hac_meat(s, lag))(jnp.asarray(x - mean[:, None])))
+    d2 = n**2 * np.einsum("ri,rij,rj->r", mean, np.linalg.inv(meat), mean)
+    share = (lag + 1) / n
+    return (float(np.mean(d2 <= CHI2_95[dim] * float(fixed_b_factor(share)))),
+            float(np.mean(d2 <= CHI2_95[dim] * float(fixed_b_factor(share, dim)))))
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_the_fixed_b_factor_of_the_region_dimension_covers_a_short_window(dim):
+    """The mean of short ``dim``-dimensional series (40 samples, bandwidth a quarter,
+    seed 7, 4,000 series; not the series the table was simulated on).  Independent
+    samples, fixed-b's own setting: the factor of the region's dimension covers 0.93-0.97,
+    the one-dimensional factor under-covers (measured 0.91 for two dimensions, 0.86 for
+    three).  AR(1) with rho 0.5, where 40 samples are short for the asymptotics: the own
+    factor still covers more, by at least 0.04 (measured 0.85 -> 0.90, 0.73 -> 0.86)."""
+    one_dim, own = _region_coverage(dim, rho=0.0)
+    assert one_dim < 0.92 and 0.93 <= own <= 0.97, (one_dim, own)
+    one_dim, own = _region_coverage(dim, rho=0.5)
+    assert own >= one_dim + 0.04 and own >= 0.85, (one_dim, own)

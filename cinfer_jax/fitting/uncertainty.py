@@ -15,7 +15,7 @@ squares: ``rho' = 1``, ``rho'' = 0``)::
     M = f(b) n / (n - m) sum_{|l| <= L} (1 - |l| / (L + 1)) sum_i s_i s_{i+l}^T
                                  (Newey-West, :func:`hac_meat`; L: the bandwidth, :func:`_bandwidth`;
                                   f(b): the fixed-b factor, :func:`fixed_b_factor`, b = (L + 1) / n)
-    Cov = H^+ M H^+
+    Cov = H^+ M H^+            (an item of q dimensions: times f_q(b) / f(b), its own region's)
 
 ``J_i = de_i / dtheta`` is differentiated *through* the per-sample multiplier least
 squares (the full variable-projection Jacobian, ``lam(alpha)`` re-optimised rather than
@@ -148,28 +148,39 @@ def leverages(js: jnp.ndarray, grad: jnp.ndarray, rho1: jnp.ndarray, rho2: jnp.n
     return jnp.clip(own, 0.0, MAX_LEVERAGE)
 
 
-# Kiefer and Vogelsang (2005): the 95 % two-sided critical value of a t statistic whose
-# variance is the Bartlett-kernel HAC estimate with bandwidth a share ``b`` of the
-# samples, held fixed as the samples grow ("fixed-b"), c(b) = 1.96 + 2.9694 b
-# + 0.4160 b^2 - 0.5324 b^3.
-_FIXED_B_BARTLETT_95 = (1.9600, 2.9694, 0.4160, -0.5324)
+# Fixed-b 95 % critical values of the Wald statistic of ``q`` = 1, 2, 3 items whose
+# covariance holds a Bartlett HAC meat at a bandwidth share ``b`` of the samples, held
+# fixed as the samples grow (Kiefer and Vogelsang 2005), at the shares of
+# FIXED_B_GRID; simulated by experiments/fixed_b_table.py (500 samples, 40,000 series per
+# value, seed 0).  At b = 0 the chi-square values (CHI2_95).  For q = 1 they are Kiefer and
+# Vogelsang's polynomial c(b)^2, c(b) = 1.96 + 2.9694 b + 0.4160 b^2 - 0.5324 b^3
+# (checked in tests/test_uncertainty.py).
+FIXED_B_GRID = (0.0, 0.02, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5)
+FIXED_B_95 = {
+    1: (CHI2_95[1], 4.054, 4.392, 4.959, 5.625, 6.423, 7.210, 8.058, 10.194, 11.960),
+    2: (CHI2_95[2], 6.408, 7.279, 8.758, 10.312, 12.288, 14.738, 16.695, 21.871, 26.842),
+    3: (CHI2_95[3], 8.503, 9.859, 12.508, 15.934, 19.611, 23.784, 27.667, 36.575, 46.053),
+}
 
 
-def fixed_b_factor(b):
-    """``(c(b) / 1.96)^2``: the factor on a Bartlett HAC meat whose bandwidth ``M = b n``
-    is not a vanishing share of the ``n`` samples, so that its nominal 95 % regions
-    (``chi2_95`` of the item's rank) have the fixed-b coverage.
+def fixed_b_factor(b, dim: int = 1):
+    """``cv_q(b) / chi2_q``: the factor on a covariance with a Bartlett HAC meat whose
+    bandwidth ``M = b n`` is not a vanishing share of the ``n`` samples, so that the
+    nominal 95 % region of a ``q = dim``-dimensional item (``chi2_95(q)``) has the fixed-b
+    coverage (interpolated in :data:`FIXED_B_95`, ``b`` clipped to its grid).
 
     Why: a bandwidth of a few correlation lengths is a large share of a short window,
     and there the HAC estimate is both biased low (the scores sum to zero at the
     optimum, so the long windows of summed scores cancel) and noisy; the usual
     chi-square critical values then under-cover.  Fixed-b theory gives the critical
-    values that account for both; here they scale the covariance, exact for one
-    dimension, and for two or three an approximation (their fixed-b values grow a
-    little faster)."""
-    b = jnp.clip(b, 0.0, 1.0)
-    c0, c1, c2, c3 = _FIXED_B_BARTLETT_95
-    return ((c0 + b * (c1 + b * (c2 + b * c3))) / c0) ** 2
+    values that account for both.  They grow faster with ``b`` the more dimensions the
+    region has (the noise of a ``q x q`` estimate enters its inverse): at ``b = 0.3``,
+    2.1x chi-square for one dimension, 2.9x for two, 3.5x for three, so the
+    one-dimensional factor alone (as before) under-covered directions and points on
+    short windows (figures: benchmarks/README.md, cinfer_jax.fitting.uncertainty)."""
+    grid = jnp.asarray(FIXED_B_GRID)
+    b = jnp.clip(b, 0.0, grid[-1])
+    return jnp.interp(b, grid, jnp.asarray(FIXED_B_95[dim])) / CHI2_95[dim]
 
 
 def hac_meat(score: jnp.ndarray, lag) -> jnp.ndarray:
@@ -258,6 +269,8 @@ def laplace(model: ConstraintModel, method, scales: ObjectiveScales, alpha, batc
     score = score / (1.0 - leverages(js, grad, rho1, rho2, binv))[:, None]
     lag = jnp.round(_bandwidth(batch, n))  # hac_meat's own rounding, so the share is of the lag it uses
     bandwidth_share = jnp.where(lag > 0, (lag + 1.0) / n, 0.0)  # Bartlett weights vanish at lag L + 1
+    # the parameters' covariance for one-dimensional regions; items of more dimensions
+    # are scaled to theirs below
     meat = hac_meat(score, lag) * (n / jnp.maximum(n - m, 1.0)) * fixed_b_factor(bandwidth_share)
     s2 = jnp.sum(rho1 * err) / jnp.maximum(n * k - m, 1.0)
     weak = 2.0 * s2 * (vec * inv_weak) @ vec.T
@@ -280,7 +293,9 @@ def laplace(model: ConstraintModel, method, scales: ObjectiveScales, alpha, batc
     for key, g in geo_jac.items():
         gt = jnp.where(jnp.isfinite(g), g, 0.0) @ basis  # (d, m)
         none = MAX_VARIANCE * jnp.eye(gt.shape[0], dtype=gt.dtype)
-        geometry[key] = jnp.where(finite, gt @ cov_t @ gt.T, none)
+        dim = model.geometry_types[key].region_dim
+        to_dim = fixed_b_factor(bandwidth_share, dim) / fixed_b_factor(bandwidth_share)
+        geometry[key] = jnp.where(finite, to_dim * (gt @ cov_t @ gt.T), none)
         classical[key] = jnp.where(finite, gt @ classical_t @ gt.T, none)
         weak_var[key] = jnp.where(finite, jnp.trace(gt @ weak_t @ gt.T), jnp.trace(none))
     return {"params": basis @ cov_t @ basis.T, "geometry": geometry, "classical": classical, "weak": weak_var,

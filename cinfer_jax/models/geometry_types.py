@@ -64,6 +64,7 @@ class Quantity:
     # -- how its uncertainty is read (cinfer_jax.fitting.uncertainty) ----------------------
     report_unit = "mm"  # the unit of its standard error: "deg", "mm" or "" (none)
     report_factor = 1e3  # SI -> report_unit
+    region_dim = 3  # the dimension of its confidence region (its fixed-b critical value's q)
 
     def tangent_projector(self, key: str, geometry: dict) -> np.ndarray | None:
         """The projector its covariance is read through; ``None``: all of it."""
@@ -90,6 +91,7 @@ class Direction(Quantity):
     unit = "deg"
     report_unit = "deg"
     report_factor = float(np.degrees(1.0))
+    region_dim = 2  # the tangent plane
 
     def error(self, key, truth, fitted):
         return line_angle_deg(fitted[key], truth[key])
@@ -128,6 +130,10 @@ class Point(Quantity):
 
     along: str | None = None
 
+    @property
+    def region_dim(self) -> int:
+        return 3 if self.along is None else 2  # a line's point: across the line
+
     def tangent_projector(self, key, geometry):
         if self.along is None:
             return None
@@ -158,6 +164,8 @@ class Point(Quantity):
 class Length(Quantity):
     """A length (metres)."""
 
+    region_dim = 1
+
     def error(self, key, truth, fitted):
         return abs(float(fitted[key]) - float(truth[key]))
 
@@ -183,6 +191,7 @@ class PlaneOffset(Quantity):
     ``normal``: the key of the plane's ``Direction``.  Drawn as a patch of the plane."""
 
     normal: str = "normal"
+    region_dim = 1
 
     def truth_delta(self, key, truth, fitted):
         sign = np.sign(np.asarray(fitted[self.normal], float) @ np.asarray(truth[self.normal], float)) or 1.0
@@ -209,6 +218,7 @@ class Pitch(Quantity):
     unit = "ratio"
     report_unit = ""
     report_factor = 1.0
+    region_dim = 1
 
     def error(self, key, truth, fitted):
         true = float(truth[key])
@@ -222,6 +232,7 @@ class Scalar(Quantity):
     unit = ""
     report_unit = ""
     report_factor = 1.0
+    region_dim = 1
 
     def error(self, key, truth, fitted):
         return abs(float(fitted[key]) - float(truth[key]))
