@@ -245,30 +245,37 @@ def test_leverages_are_the_hat_matrix_diagonal_for_least_squares():
     assert h[3] == h.max() and np.all(np.isfinite(h))
 
 
+def _short_window_d2(dim: int, rho: float, n: int = 40, lag: int = 10, reps: int = 4000, seed: int = 7):
+    """``(d2 (reps,), share)``: the squared Mahalanobis distance of the mean of ``reps``
+    AR(1) series (``dim`` components, coefficient ``rho``, ``n`` samples) from zero, its
+    covariance from the Bartlett HAC meat at bandwidth ``lag`` (share ``(lag + 1) / n``)."""
+    import jax  # noqa: PLC0415
+
+    from cinfer_jax.fitting.uncertainty import hac_meat  # noqa: PLC0415
+
+    burn = 100
+    rng = np.random.default_rng(seed)
+    e = rng.normal(size=(reps, n + burn, dim))
+    x = np.zeros_like(e)
+    for t in range(1, n + burn):
+        x[:, t] = rho * x[:, t - 1] + e[:, t]
+    x = x[:, burn:]
+    mean = x.mean(axis=1)
+    meat = np.asarray(jax.vmap(lambda s: hac_meat(s, lag))(jnp.asarray(x - mean[:, None])))
+    return n**2 * np.einsum("ri,rij,rj->r", mean, np.linalg.inv(meat), mean), (lag + 1) / n
+
+
 def test_fixed_b_critical_values_restore_the_coverage_of_a_short_correlated_window():
     """The mean of a short AR(1) series (rho 0.5, 40 samples, seed 7; 4,000 series) with
     its variance from the Bartlett HAC meat at a bandwidth of a quarter of the samples:
     chi-square's 95 % interval covers the truth in about 0.82 of the series (the estimate
     is biased low and noisy at that share), the fixed-b one in about 0.92; with no
     bandwidth the factor is 1."""
-    import jax  # noqa: PLC0415
-    import jax.numpy as jnp  # noqa: PLC0415
+    from cinfer_jax.fitting.uncertainty import CHI2_95, fixed_b_factor  # noqa: PLC0415
 
-    from cinfer_jax.fitting.uncertainty import fixed_b_factor, hac_meat  # noqa: PLC0415
-
-    n, lag, reps, burn = 40, 10, 4000, 100
-    rng = np.random.default_rng(7)
-    e = rng.normal(size=(reps, n + burn))
-    x = np.zeros_like(e)
-    for t in range(1, n + burn):
-        x[:, t] = 0.5 * x[:, t - 1] + e[:, t]
-    x = x[:, burn:]
-    scores = x - x.mean(axis=1, keepdims=True)
-    meat = np.asarray(jax.vmap(lambda s: hac_meat(s[:, None], lag))(jnp.asarray(scores)))[:, 0, 0]
-    t_stat = np.abs(x.mean(axis=1)) / (np.sqrt(meat) / n)
-    factor = float(fixed_b_factor((lag + 1) / n))
-    chi2_coverage = np.mean(t_stat <= 1.96)
-    fixed_b_coverage = np.mean(t_stat <= 1.96 * np.sqrt(factor))
+    d2, share = _short_window_d2(1, rho=0.5)
+    chi2_coverage = np.mean(d2 <= CHI2_95[1])
+    fixed_b_coverage = np.mean(d2 <= CHI2_95[1] * float(fixed_b_factor(share)))
     assert chi2_coverage < 0.87, chi2_coverage
     assert 0.90 <= fixed_b_coverage <= 0.98, fixed_b_coverage
     assert float(fixed_b_factor(0.0)) == 1.0
@@ -290,24 +297,12 @@ def test_fixed_b_table_reproduces_kiefer_vogelsang_and_grows_with_the_dimension(
         assert 1.0 < f[0] < f[1] < f[2], (b, f)
 
 
-def _region_coverage(dim: int, rho: float, n: int = 40, lag: int = 10, reps: int = 4000, seed: int = 7) -> tuple:
-    """How often the chi-square region of the mean of ``reps`` AR(1) series (``dim``
-    components, coefficient ``rho``, ``n`` samples), its covariance from the Bartlett HAC
-    meat at bandwidth ``lag``, covers zero: ``(one-dimensional factor, own factor)``."""
-    import jax  # noqa: PLC0415
-    from cinfer_jax.fitting.uncertainty import CHI2_95, fixed_b_factor, hac_meat  # noqa: PLC0415
+def _region_coverage(dim: int, rho: float) -> tuple:
+    """How often the chi-square region of :func:`_short_window_d2`'s mean covers zero:
+    ``(one-dimensional factor, own factor)``."""
+    from cinfer_jax.fitting.uncertainty import CHI2_95, fixed_b_factor  # noqa: PLC0415
 
-    burn = 100
-    rng = np.random.default_rng(seed)
-    e = rng.normal(size=(reps, n + burn, dim))
-    x = np.zeros_like(e)
-    for t in range(1, n + burn):
-        x[:, t] = rho * x[:, t - 1] + e[:, t]
-    x = x[:, burn:]
-    mean = x.mean(axis=1)
-    meat = np.asarray(jax.vmap(lambda s: hac_meat(s, lag))(jnp.asarray(x - mean[:, None])))
-    d2 = n**2 * np.einsum("ri,rij,rj->r", mean, np.linalg.inv(meat), mean)
-    share = (lag + 1) / n
+    d2, share = _short_window_d2(dim, rho)
     return (float(np.mean(d2 <= CHI2_95[dim] * float(fixed_b_factor(share)))),
             float(np.mean(d2 <= CHI2_95[dim] * float(fixed_b_factor(share, dim)))))
 

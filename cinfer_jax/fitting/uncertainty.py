@@ -175,7 +175,7 @@ def fixed_b_factor(b, dim: int = 1):
     chi-square critical values then under-cover.  Fixed-b theory gives the critical
     values that account for both.  They grow faster with ``b`` the more dimensions the
     region has (the noise of a ``q x q`` estimate enters its inverse): at ``b = 0.3``,
-    2.1x chi-square for one dimension, 2.9x for two, 3.5x for three, so the
+    2.1x chi-square for one dimension, 2.8x for two, 3.5x for three, so the
     one-dimensional factor alone (as before) under-covered directions and points on
     short windows (figures: benchmarks/README.md, cinfer_jax.fitting.uncertainty)."""
     grid = jnp.asarray(FIXED_B_GRID)
