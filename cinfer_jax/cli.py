@@ -7,6 +7,7 @@
     cinfer generate --model NAME --out DEMO.csv|DEMO.bag|DEMO.mcap|DIR [--seed S] [--duration T]
     cinfer demo [--seed S] [--figure FIG.png]
     cinfer recovery
+    cinfer warmup [--samples N,N] [--models a,b] [--commands select,fit]   (compile and save programs ahead)
     cinfer models
 
 A RECORDING is a CSV file (``t,px,py,pz,qw,qx,qy,qz,fx,fy,fz,mx,my,mz``), a pose CSV with
@@ -50,6 +51,7 @@ from cinfer_jax.fitting.config import FitConfig
 from cinfer_jax.fitting.objectives import METHODS  # the names of objectives.Method, checked once there
 from cinfer_jax.inference.evaluation import summarize_errors
 from cinfer_jax.inference.segmentation import SEGMENTATIONS, InferenceConfig
+from cinfer_jax.inference import warmup
 from cinfer_jax.inference.selection import SELECTORS, UNEXPLAINED_CAUSES
 from cinfer_jax.jit import programs
 from cinfer_jax.models import default_candidates, get_model, list_models
@@ -390,6 +392,18 @@ def cmd_generate(args) -> int:
     return 0
 
 
+def cmd_warmup(args) -> int:
+    """Build and save the programs of select (and fit) for the given recording lengths."""
+    if programs.default_cache_root() is None:
+        raise CliError("warmup saves programs for later processes, but the persistent cache is off "
+                       "(CINFER_CACHE_DIR=off); set CINFER_CACHE_DIR to a directory")
+    models = _models_arg(args.models)
+    for row in warmup.warmup(args.samples, models, args.commands, on_step=progress.step):
+        print(json.dumps(row), flush=True)
+    progress.done()
+    return 0
+
+
 def cmd_models(args) -> int:
     rows = []
     for name in list_models():
@@ -468,6 +482,24 @@ def _number(text: str) -> float:
         return float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+
+
+def _samples_arg(text: str) -> tuple[int, ...]:
+    try:
+        values = tuple(int(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        values = ()
+    if not values or min(values) < 2:
+        raise argparse.ArgumentTypeError(f"expected comma-separated sample counts of at least 2, got {text!r}")
+    return values
+
+
+def _commands_arg(text: str) -> tuple[str, ...]:
+    values = tuple(v.strip() for v in text.split(",") if v.strip())
+    unknown = [v for v in values if v not in warmup.COMMANDS]
+    if not values or unknown:
+        raise argparse.ArgumentTypeError(f"expected a comma-separated list of {', '.join(warmup.COMMANDS)}, got {text!r}")
+    return values
 
 
 def _positive_float(text: str) -> float:
@@ -642,6 +674,21 @@ def build_parser() -> argparse.ArgumentParser:
                    help="random restarts (default %(default)s)")
     p.set_defaults(func=cmd_recovery)
 
+    p = sub.add_parser("warmup", parents=[common], help="build and save the programs select/fit run, before the first "
+                       "recording (a later command of that length only loads them)",
+                       description="Compile the programs that select (and fit) run on recordings of the given lengths "
+                                   "and save them in the persistent cache ($CINFER_CACHE_DIR, default "
+                                   "~/.cache/cinfer_jax), so a later command on a recording padded to the same length "
+                                   "loads them instead of compiling. Prints one JSON line per command and length.")
+    p.add_argument("--samples", type=_samples_arg, default=warmup.DEFAULT_SAMPLES, metavar="N,N,...",
+                   help="recording lengths in samples; each warms its padding bucket (default "
+                        f"{','.join(map(str, warmup.DEFAULT_SAMPLES))}: 5, 10 and 20 s at 120 Hz)")
+    p.add_argument("--models", default=None, metavar="A,B,...",
+                   help=f"candidates of select and models of fit (default: {', '.join(default_candidates())})")
+    p.add_argument("--commands", type=_commands_arg, default=("select",), metavar="select,fit",
+                   help="which commands' programs to build (default select)")
+    p.set_defaults(func=cmd_warmup)
+
     p = sub.add_parser("models", parents=[common], help="list the registered models (JSON)")
     p.set_defaults(func=cmd_models)
     return parser
@@ -675,7 +722,7 @@ def main(argv: list[str] | None = None) -> int:
                 return int(exc.code or 0)
             if args.command is None:
                 raise CliError("missing command; try 'cinfer --help' (commands: fit, select, infer, topics, generate, "
-                               "demo, recovery, models)")
+                               "demo, recovery, warmup, models)")
             _state["quiet"] = bool(args.quiet)
             progress.quiet(bool(args.quiet))
             setup_compilation_cache()

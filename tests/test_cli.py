@@ -1,6 +1,7 @@
 """`cinfer`: JSON on stdout only, one-line errors with exit status 2."""
 
 import json
+import os
 import subprocess
 import sys
 
@@ -172,3 +173,29 @@ def test_pose_only_csv_is_selected_and_fitted_from_the_command_line(tmp_path):
     assert fitted["method"] == "kinematic"
     err = evaluation.geometry_errors(truth.geometry, {k: np.asarray(v) for k, v in fitted["geometry"].items()}, "prismatic")
     assert err["direction"] < 1.0, err
+
+
+def test_warmup_builds_what_a_later_select_only_loads(tmp_path):
+    """``cinfer warmup`` compiles and saves a bucket's programs; a later ``cinfer select``
+    of a recording in that bucket (41 samples, padded to 48 like the warm-up's 40) traces
+    nothing: every program it runs is loaded (``CINFER_PROGRAM_LOG`` lists each program a
+    process traces)."""
+    env = dict(os.environ, CINFER_CACHE_DIR=str(tmp_path / "cache"))
+    warm = subprocess.run(["cinfer", "warmup", "--samples", "40", "--models", "planar"], capture_output=True,
+                          text=True, timeout=900, env=env)
+    assert warm.returncode == 0, warm.stderr
+    rows = [json.loads(line) for line in warm.stdout.splitlines()]
+    assert [(r["command"], r["samples"], r["padded"]) for r in rows] == [("select", 40, 48)]
+    assert rows[0]["built"] >= 3 and rows[0]["loaded"] == 0  # guesses, the fit, its summary and metrics
+    gen = subprocess.run(["cinfer", "generate", "--model", "planar", "--duration", "0.34", "--seed", "5",
+                          "--out", str(tmp_path / "p.csv")], capture_output=True, text=True, timeout=300, env=env)
+    assert gen.returncode == 0, gen.stderr
+    log = tmp_path / "traced.log"
+    sel = subprocess.run(["cinfer", "select", str(tmp_path / "p.csv"), "--models", "planar"], capture_output=True,
+                         text=True, timeout=600, env=dict(env, CINFER_PROGRAM_LOG=str(log)))
+    assert sel.returncode == 0, sel.stderr
+    assert json.loads(sel.stdout)["model"] == "planar"
+    assert not log.exists() or log.read_text() == "", log.read_text()
+    bad = subprocess.run(["cinfer", "warmup", "--commands", "infer"], capture_output=True, text=True, timeout=300,
+                         env=env)
+    assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "select, fit" in bad.stderr

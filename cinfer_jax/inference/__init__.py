@@ -9,6 +9,8 @@
 * :mod:`~cinfer_jax.inference.changepoint`, :mod:`~cinfer_jax.inference.segmentation`:
   pieces of a recording, the null hypothesis per piece, :func:`infer`.
 * :mod:`~cinfer_jax.inference.evaluation`: fitted geometry against ground truth.
+* :mod:`~cinfer_jax.inference.warmup`: the programs of ``select`` and ``fit`` compiled and
+  saved ahead of the first recording (``cinfer warmup``).
 """
 
 from cinfer_jax.inference.segmentation import Inference, InferenceConfig, infer

@@ -41,6 +41,7 @@ Static values must be hashable; models hash by identity, configs are frozen data
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import gc
 import hashlib
@@ -64,7 +65,9 @@ MAP_BUDGET = 0.5  # fraction of vm.max_map_count the process may map before a cl
 _CACHE: "OrderedDict[tuple, Program]" = OrderedDict()
 _STATS = {"built": 0, "evicted": 0, "exported": 0, "loaded": 0, "load_failed": 0, "cleared": 0}
 _TRACES: dict = {}
-_PERSIST = {"dir": None, "configured": False}  # configured: a caller chose (else the default at first use)
+# configured: a caller chose (else the default at first use); xla: JAX's compilation cache
+# is ours (root/xla), so a program saved in dir has its executable there.
+_PERSIST = {"dir": None, "configured": False, "xla": False}
 # XLA compilations (and the compilation-cache writes that follow them) run one at a
 # time: a cache write serialising one executable while another thread compiled aborted
 # the process (seen once in the slow tests, select's two worker threads).  Tracing
@@ -110,21 +113,30 @@ class Program:
 
     def _compile(self, signature: str, args):
         """Trace and lower (Python, outside the lock: one thread traces while another
-        compiles), then compile (or load from the XLA cache) and run once, under the
-        lock.  All XLA work of a first call is serial, as it was when CI last passed:
-        with the cache load and the first run outside the lock (a warm select somewhat
-        faster; figures: benchmarks/README.md, cinfer_jax.jit.programs) a CI slow-test
-        run stopped making progress, in a worker whose other thread could be compiling,
-        and never finished.  Not reproduced locally, so
-        the conservative order stays."""
+        compiles), then compile and run once.  A compilation (and the cache write that
+        follows it) runs under the lock; a program loaded from disk, whose executable
+        is in our XLA cache (saved only once compiled), is a cache read, which threads
+        do at once (a warm ``select`` loads its programs on both cores).
+
+        History: cache reads outside the lock were tried before and reverted when a CI
+        slow-test run stopped making progress; the cause found later was two programs
+        running batched LAPACK ``eigh`` at once, which deadlocked XLA's 2-worker pool
+        (gdb: both workers in ``lapack_dsyevd_ffi``), and since then the programs call no
+        LAPACK (``cinfer_jax.core.linalg``).  Compilations stay serial: a cache write
+        while another thread compiled once aborted a worker."""
         directory = _PERSIST["dir"]
         # An exported program runs on one device: with several (sharded fits) the traced
         # programs stay in memory; XLA's own cache still serves the compilation.
         if directory is None or self._key is None or jax.device_count() > 1:
-            lowered, save = self.jitted.lower(*args), None
+            lowered, save, loaded = self.jitted.lower(*args), None, False
         else:
-            program, save = self._load_or_export(Path(directory), signature, args)
+            program, save, loaded = self._load_or_export(Path(directory), signature, args)
             lowered = program.lower(*args)
+        if loaded and _PERSIST["xla"]:
+            with _COMPILE_LOCK:
+                _guard_maps(keep=self)
+            compiled = lowered.compile(compiler_options=self.compiler_options)
+            return compiled, compiled(*args)
         with _COMPILE_LOCK:
             _guard_maps(keep=self)
             compiled = lowered.compile(compiler_options=self.compiler_options)
@@ -149,25 +161,26 @@ class Program:
         """Compiled executables held (one per argument signature)."""
         return len(self._ready)
 
-    def _load_or_export(self, directory: Path, signature: str, args) -> tuple[Callable, Callable | None]:
-        """``(program, save)``: the exported program read from ``directory``, or traced
-        and exported now with ``save()`` writing it there (called once it is compiled,
-        so a saved program always has its executable cached); ``save`` is ``None`` when
-        there is nothing to write (loaded, or not exportable: in memory only)."""
+    def _load_or_export(self, directory: Path, signature: str, args) -> tuple[Callable, Callable | None, bool]:
+        """``(program, save, loaded)``: the exported program read from ``directory``
+        (``loaded``), or traced and exported now with ``save()`` writing it there (called
+        once it is compiled, so a saved program always has its executable cached);
+        ``save`` is ``None`` when there is nothing to write (loaded, or not exportable:
+        in memory only)."""
         digest = hashlib.sha256((self._key + signature + _environment_key()).encode()).hexdigest()[:32]
         path = directory / f"{self.fn.__name__}-{digest}.jaxexport"
         if path.is_file():
             try:
                 exported = jax.export.deserialize(bytearray(path.read_bytes()))
                 _STATS["loaded"] += 1
-                return jax.jit(exported.call), None
+                return jax.jit(exported.call), None, True
             except Exception:  # noqa: BLE001  (stale or corrupt: rebuild below)
                 _STATS["load_failed"] += 1
         try:
-            exported = jax.export.export(self.jitted)(*args)
+            exported = _without_locations(jax.export.export(self.jitted)(*args))
             data = exported.serialize()
         except Exception:  # noqa: BLE001  (not exportable here: stay in memory)
-            return self.jitted, None
+            return self.jitted, None, False
         _log_build(self._key, signature)
 
         def save():
@@ -180,7 +193,35 @@ class Program:
             except OSError:
                 pass  # a read-only cache still works in memory
 
-        return jax.jit(exported.call), save
+        return jax.jit(exported.call), save, False
+
+
+def _without_locations(exported):
+    """``exported`` with its module's source locations stripped (MLIR's
+    ``strip-debuginfo``): the same operations, without the name stack and traceback of
+    every one, which XLA would otherwise copy into each executable's metadata.
+
+    Why: a fitting program's serialized XLA:CPU executable was ~80 % HLO with metadata
+    and ~20 % machine code, and loading one (a warm command's main cost) scales with its
+    bytes; stripped, the module is ~40 % smaller and the executable ~20 % (figures:
+    benchmarks/README.md, cinfer_jax.jit.programs).  What is lost is only the Python
+    source line an XLA runtime error would name; results are bit-identical
+    (``tests/test_programs.py``).  JAX's compilation-cache key already ignores
+    locations.  Where the private MLIR helpers are missing (another jax), ``exported``
+    is returned as it is."""
+    try:
+        from jax._src.export import _export  # noqa: PLC0415
+        from jax._src.interpreters import mlir  # noqa: PLC0415
+        from jax._src.lib import _jax  # noqa: PLC0415
+        from jax._src.lib.mlir import passmanager  # noqa: PLC0415
+
+        with mlir.make_ir_context():
+            module = _jax.mlir.deserialize_portable_artifact(exported.mlir_module_serialized)
+            passmanager.PassManager.parse("builtin.module(strip-debuginfo)").run(module.operation)
+            stripped = _export._module_to_bytecode(module)
+    except Exception:  # noqa: BLE001  (another jax's internals: keep the locations)
+        return exported
+    return dataclasses.replace(exported, mlir_module_serialized=stripped)
 
 
 # Threads of :func:`map_threads`.  With two, each thread traced its next program while
@@ -392,6 +433,7 @@ def enable_persistent_cache(root: str | os.PathLike | None = None, xla: bool = T
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
         jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
         _recheck_xla_cache()
+        _PERSIST["xla"] = True
     _PERSIST["dir"] = str(root / "programs")
     return root
 
@@ -422,6 +464,7 @@ def disable_persistent_cache(xla: bool = False) -> str | None:
     if xla:
         jax.config.update("jax_compilation_cache_dir", None)
         _recheck_xla_cache()
+        _PERSIST["xla"] = False
     return use_program_dir(None)
 
 
