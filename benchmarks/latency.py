@@ -10,7 +10,9 @@
 2. The CLI as fresh processes (``cinfer fit`` planar, ``cinfer select`` all eight models,
    ``cinfer infer`` of the espresso composite): cold (empty caches in a temp dir) and
    warm (the median of the next three runs with the same cache); the same for a Python
-   script calling ``cj.fit`` and ``cj.select`` (``python -c``).
+   script calling ``cj.fit`` and ``cj.select`` (``python -c``).  Per command, what its
+   cache holds afterwards: executables, their bytes and the seconds to load them one
+   after another (:func:`cache_contents`).
 
 Writes ``benchmarks/results/latency.json``; the last line printed is
 ``RESULT fit_warm_s=.. select_warm_s=.. select_cold_s=.. infer_warm_s=.. trace_s=.. api_fit_vs_cli=..
@@ -154,6 +156,32 @@ def cli(args, cache, cwd):
     return elapsed
 
 
+def cache_contents(cache: Path) -> dict:
+    """What a command left in its cache: XLA executables (count, bytes compressed on
+    disk and serialized, and the seconds to deserialize them all one after another in
+    this process: what a warm process pays to load them) and the traced programs saved
+    with ``jax.export``."""
+    from jax._src import compilation_cache, compiler  # noqa: PLC0415  (private: a benchmark's look inside)
+    from jax._src.lib import xla_client  # noqa: PLC0415
+
+    backend = jax.devices()[0].client
+    devices = xla_client.DeviceList(tuple(backend.devices()[:1]))
+    options = compiler.get_compile_options(num_replicas=1, num_partitions=1)
+    entries = sorted((cache / "xla").glob("*-cache"))
+    raw, load_s = 0, 0.0
+    for path in entries:
+        data = path.read_bytes()
+        serialized, _ = compilation_cache.extract_executable_and_time(compilation_cache.decompress_executable(data))
+        raw += len(serialized)
+        t0 = time.perf_counter()
+        backend.deserialize_executable(serialized, devices, options)
+        load_s += time.perf_counter() - t0
+    exported = list((cache / "programs").glob("*.jaxexport"))
+    return {"executables": len(entries), "compressed_bytes": sum(p.stat().st_size for p in entries),
+            "executable_bytes": raw, "serial_load_s": load_s, "exported_programs": len(exported),
+            "exported_bytes": sum(p.stat().st_size for p in exported)}
+
+
 def end_to_end(tmp: Path):
     demo, _ = synthetic.generate("planar", seed=0)
     cj.save_csv(demo, tmp / "planar.csv")
@@ -171,8 +199,11 @@ def end_to_end(tmp: Path):
         warm_runs = [cli(args, cache, tmp) for _ in range(WARM_RUNS)]
         warm = float(np.median(warm_runs))  # one run varies by ~1 s on a shared 2-core machine
         command = f"python -c \"{API_SCRIPTS[key]}\"" if key in API_SCRIPTS else "cinfer " + " ".join(args)
-        out[key] = {"command": command, "cold_s": cold, "warm_s": warm, "warm_runs_s": warm_runs}
-        print(f"{key:10s} cold {cold:6.1f} s  warm {warm:5.1f} s", flush=True)
+        out[key] = {"command": command, "cold_s": cold, "warm_s": warm, "warm_runs_s": warm_runs,
+                    "cache": cache_contents(cache)}
+        c = out[key]["cache"]
+        print(f"{key:10s} cold {cold:6.1f} s  warm {warm:5.1f} s  {c['executables']} executables, "
+              f"{c['executable_bytes'] / 1e6:.1f} MB, loaded one by one in {c['serial_load_s']:.2f} s", flush=True)
     return out
 
 

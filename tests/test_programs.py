@@ -67,9 +67,10 @@ def test_corrupt_or_stale_entries_are_rebuilt(tmp_path):
 
 
 def test_saved_programs_carry_no_source_locations_and_compute_the_same():
-    """What is saved for other processes is the module without its source locations
-    (smaller executables, faster loads: programs._without_locations): no named location
-    is left, the module is smaller, and the stripped program returns the same bits."""
+    """What is saved for other processes is the module without its source locations,
+    and what XLA compiles carries none in its metadata (smaller executables, faster
+    loads: programs._strip_locations): no named location is left, the module is
+    smaller, and the stripped program returns the same bits."""
     import jax
     import jax.numpy as jnp
 
@@ -83,7 +84,11 @@ def test_saved_programs_carry_no_source_locations_and_compute_the_same():
     text = stripped.mlir_module()
     assert "jit(f)" in exported.mlir_module() and "jit(f)" not in text and "test_programs.py" not in text
     loaded = jax.export.deserialize(bytearray(stripped.serialize()))
-    for a, b in zip(jax.jit(loaded.call)(x, y), f(x, y)):
+    lowered = jax.jit(loaded.call).lower(x, y)
+    assert "call_exported" in lowered.as_text(debug_info=True)  # the caller names each operation again
+    compiled = programs._lowered_without_locations(lowered).compile()
+    assert "op_name" not in compiled.as_text() and "call_exported" not in compiled.as_text()
+    for a, b in zip(compiled(x, y), f(x, y)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 

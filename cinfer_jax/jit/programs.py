@@ -132,6 +132,7 @@ class Program:
         else:
             program, save, loaded = self._load_or_export(Path(directory), signature, args)
             lowered = program.lower(*args)
+        lowered = _lowered_without_locations(lowered)
         if loaded and _PERSIST["xla"]:
             with _COMPILE_LOCK:
                 _guard_maps(keep=self)
@@ -196,32 +197,51 @@ class Program:
         return jax.jit(exported.call), save, False
 
 
-def _without_locations(exported):
-    """``exported`` with its module's source locations stripped (MLIR's
+def _strip_locations(module) -> None:
+    """Drop every source location of an MLIR ``module``, in place (MLIR's
     ``strip-debuginfo``): the same operations, without the name stack and traceback of
-    every one, which XLA would otherwise copy into each executable's metadata.
+    each one, which XLA would otherwise copy into the executable's metadata.
 
-    Why: a fitting program's serialized XLA:CPU executable was ~80 % HLO with metadata
-    and ~20 % machine code, and loading one (a warm command's main cost) scales with its
-    bytes; stripped, the module is ~40 % smaller and the executable ~20 % (figures:
+    Why: a fitting program's serialized XLA:CPU executable was ~80 % HLO with its
+    metadata and ~20 % machine code, and loading one (a warm command's main cost) grows
+    with its bytes; stripped, a select's executables are about a quarter smaller, and
+    the saved ``jax.export`` programs 40 % smaller and faster to lower (figures:
     benchmarks/README.md, cinfer_jax.jit.programs).  What is lost is only the Python
     source line an XLA runtime error would name; results are bit-identical
-    (``tests/test_programs.py``).  JAX's compilation-cache key already ignores
-    locations.  Where the private MLIR helpers are missing (another jax), ``exported``
-    is returned as it is."""
+    (``tests/test_programs.py``), and JAX's compilation-cache key ignores locations."""
+    from jax._src.lib.mlir import passmanager  # noqa: PLC0415
+
+    with module.context:
+        passmanager.PassManager.parse("builtin.module(strip-debuginfo)").run(module.operation)
+
+
+def _without_locations(exported):
+    """``exported`` with its module's source locations stripped (:func:`_strip_locations`);
+    as it is where the private MLIR helpers differ (another jax)."""
     try:
         from jax._src.export import _export  # noqa: PLC0415
         from jax._src.interpreters import mlir  # noqa: PLC0415
         from jax._src.lib import _jax  # noqa: PLC0415
-        from jax._src.lib.mlir import passmanager  # noqa: PLC0415
 
         with mlir.make_ir_context():
             module = _jax.mlir.deserialize_portable_artifact(exported.mlir_module_serialized)
-            passmanager.PassManager.parse("builtin.module(strip-debuginfo)").run(module.operation)
+            _strip_locations(module)
             stripped = _export._module_to_bytecode(module)
     except Exception:  # noqa: BLE001  (another jax's internals: keep the locations)
         return exported
     return dataclasses.replace(exported, mlir_module_serialized=stripped)
+
+
+def _lowered_without_locations(lowered):
+    """``lowered`` (a ``jax.stages.Lowered``) with its StableHLO module stripped in place
+    before XLA compiles it, so the executable carries no location metadata either
+    (a program that calls an exported one names each operation after the call); as it
+    is where the module is not reachable (another jax)."""
+    try:
+        _strip_locations(lowered.compiler_ir("stablehlo"))
+    except Exception:  # noqa: BLE001
+        pass
+    return lowered
 
 
 # Threads of :func:`map_threads`.  With two, each thread traced its next program while
