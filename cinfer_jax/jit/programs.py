@@ -258,7 +258,8 @@ def map_threads(fn: Callable, items) -> list:
     For independent calls that each build programs (a ``select``'s candidates, the
     changepoint costs' models): while one thread compiles or runs (XLA, outside the GIL)
     the others trace, so a traced program is waiting whenever the compiler is free.
-    Compilations themselves still run one at a time (see :meth:`Program._compile`).
+    Compilations themselves still run one at a time; loads of saved executables do not
+    (see :meth:`Program._compile`).
     Results do not depend on the thread count."""
     items = list(items)
     if len(items) <= 1:
