@@ -66,32 +66,6 @@ def test_corrupt_or_stale_entries_are_rebuilt(tmp_path):
         programs.clear()
 
 
-def test_saved_programs_carry_no_source_locations_and_compute_the_same():
-    """What is saved for other processes is the module without its source locations,
-    and what XLA compiles carries none in its metadata (smaller executables, faster
-    loads: programs._strip_locations): no named location is left, the module is
-    smaller, and the stripped program returns the same bits."""
-    import jax
-    import jax.numpy as jnp
-
-    def f(x, y):
-        return jnp.where(x > 0, jnp.sin(x) * y, jnp.cos(y)).sum(0), jnp.linalg.norm(x - y)
-
-    x, y = np.linspace(-1.0, 1.0, 12).reshape(4, 3), np.arange(12.0).reshape(4, 3)
-    exported = jax.export.export(jax.jit(f))(x, y)
-    stripped = programs._without_locations(exported)
-    assert len(stripped.mlir_module_serialized) < len(exported.mlir_module_serialized)
-    text = stripped.mlir_module()
-    assert "jit(f)" in exported.mlir_module() and "jit(f)" not in text and "test_programs.py" not in text
-    loaded = jax.export.deserialize(bytearray(stripped.serialize()))
-    lowered = jax.jit(loaded.call).lower(x, y)
-    assert "call_exported" in lowered.as_text(debug_info=True)  # the caller names each operation again
-    compiled = programs._lowered_without_locations(lowered).compile()
-    assert "op_name" not in compiled.as_text() and "call_exported" not in compiled.as_text()
-    for a, b in zip(compiled(x, y), f(x, y)):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-
-
 def test_the_cache_key_hashes_every_source_file_of_the_package():
     """An edit anywhere in the package (a model, an objective) must change the persistent
     cache's key, or a process loads the program the old source built."""

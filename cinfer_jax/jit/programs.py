@@ -41,7 +41,6 @@ Static values must be hashable; models hash by identity, configs are frozen data
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import gc
 import hashlib
@@ -65,9 +64,7 @@ MAP_BUDGET = 0.5  # fraction of vm.max_map_count the process may map before a cl
 _CACHE: "OrderedDict[tuple, Program]" = OrderedDict()
 _STATS = {"built": 0, "evicted": 0, "exported": 0, "loaded": 0, "load_failed": 0, "cleared": 0}
 _TRACES: dict = {}
-# configured: a caller chose (else the default at first use); xla: JAX's compilation cache
-# is ours (root/xla), so a program saved in dir has its executable there.
-_PERSIST = {"dir": None, "configured": False, "xla": False}
+_PERSIST = {"dir": None, "configured": False}  # configured: a caller chose (else the default at first use)
 # XLA compilations (and the compilation-cache writes that follow them) run one at a
 # time: a cache write serialising one executable while another thread compiled aborted
 # the process (seen once in the slow tests, select's two worker threads).  Tracing
@@ -113,31 +110,21 @@ class Program:
 
     def _compile(self, signature: str, args):
         """Trace and lower (Python, outside the lock: one thread traces while another
-        compiles), then compile and run once.  A compilation (and the cache write that
-        follows it) runs under the lock; a program loaded from disk, whose executable
-        is in our XLA cache (saved only once compiled), is a cache read, which threads
-        do at once (a warm ``select`` loads its programs on both cores).
-
-        History: cache reads outside the lock were tried before and reverted when a CI
-        slow-test run stopped making progress; the cause found later was two programs
-        running batched LAPACK ``eigh`` at once, which deadlocked XLA's 2-worker pool
-        (gdb: both workers in ``lapack_dsyevd_ffi``), and since then the programs call no
-        LAPACK (``cinfer_jax.core.linalg``).  Compilations stay serial: a cache write
-        while another thread compiled once aborted a worker."""
+        compiles), then compile (or load from the XLA cache) and run once, under the
+        lock.  All XLA work of a first call is serial, as it was when CI last passed:
+        with the cache load and the first run outside the lock (a warm select somewhat
+        faster; figures: benchmarks/README.md, cinfer_jax.jit.programs) a CI slow-test
+        run stopped making progress, in a worker whose other thread could be compiling,
+        and never finished.  Not reproduced locally, so
+        the conservative order stays."""
         directory = _PERSIST["dir"]
         # An exported program runs on one device: with several (sharded fits) the traced
         # programs stay in memory; XLA's own cache still serves the compilation.
         if directory is None or self._key is None or jax.device_count() > 1:
-            lowered, save, loaded = self.jitted.lower(*args), None, False
+            lowered, save = self.jitted.lower(*args), None
         else:
-            program, save, loaded = self._load_or_export(Path(directory), signature, args)
+            program, save = self._load_or_export(Path(directory), signature, args)
             lowered = program.lower(*args)
-        lowered = _lowered_without_locations(lowered)
-        if loaded and _PERSIST["xla"]:
-            with _COMPILE_LOCK:
-                _guard_maps(keep=self)
-            compiled = lowered.compile(compiler_options=self.compiler_options)
-            return compiled, compiled(*args)
         with _COMPILE_LOCK:
             _guard_maps(keep=self)
             compiled = lowered.compile(compiler_options=self.compiler_options)
@@ -162,26 +149,25 @@ class Program:
         """Compiled executables held (one per argument signature)."""
         return len(self._ready)
 
-    def _load_or_export(self, directory: Path, signature: str, args) -> tuple[Callable, Callable | None, bool]:
-        """``(program, save, loaded)``: the exported program read from ``directory``
-        (``loaded``), or traced and exported now with ``save()`` writing it there (called
-        once it is compiled, so a saved program always has its executable cached);
-        ``save`` is ``None`` when there is nothing to write (loaded, or not exportable:
-        in memory only)."""
+    def _load_or_export(self, directory: Path, signature: str, args) -> tuple[Callable, Callable | None]:
+        """``(program, save)``: the exported program read from ``directory``, or traced
+        and exported now with ``save()`` writing it there (called once it is compiled,
+        so a saved program always has its executable cached); ``save`` is ``None`` when
+        there is nothing to write (loaded, or not exportable: in memory only)."""
         digest = hashlib.sha256((self._key + signature + _environment_key()).encode()).hexdigest()[:32]
         path = directory / f"{self.fn.__name__}-{digest}.jaxexport"
         if path.is_file():
             try:
                 exported = jax.export.deserialize(bytearray(path.read_bytes()))
                 _STATS["loaded"] += 1
-                return jax.jit(exported.call), None, True
+                return jax.jit(exported.call), None
             except Exception:  # noqa: BLE001  (stale or corrupt: rebuild below)
                 _STATS["load_failed"] += 1
         try:
-            exported = _without_locations(jax.export.export(self.jitted)(*args))
+            exported = jax.export.export(self.jitted)(*args)
             data = exported.serialize()
         except Exception:  # noqa: BLE001  (not exportable here: stay in memory)
-            return self.jitted, None, False
+            return self.jitted, None
         _log_build(self._key, signature)
 
         def save():
@@ -194,54 +180,7 @@ class Program:
             except OSError:
                 pass  # a read-only cache still works in memory
 
-        return jax.jit(exported.call), save, False
-
-
-def _strip_locations(module) -> None:
-    """Drop every source location of an MLIR ``module``, in place (MLIR's
-    ``strip-debuginfo``): the same operations, without the name stack and traceback of
-    each one, which XLA would otherwise copy into the executable's metadata.
-
-    Why: a fitting program's serialized XLA:CPU executable was ~80 % HLO with its
-    metadata and ~20 % machine code, and loading one (a warm command's main cost) grows
-    with its bytes; stripped, a select's executables are about a quarter smaller, and
-    the saved ``jax.export`` programs 40 % smaller and faster to lower (figures:
-    benchmarks/README.md, cinfer_jax.jit.programs).  What is lost is only the Python
-    source line an XLA runtime error would name; results are bit-identical
-    (``tests/test_programs.py``), and JAX's compilation-cache key ignores locations."""
-    from jax._src.lib.mlir import passmanager  # noqa: PLC0415
-
-    with module.context:
-        passmanager.PassManager.parse("builtin.module(strip-debuginfo)").run(module.operation)
-
-
-def _without_locations(exported):
-    """``exported`` with its module's source locations stripped (:func:`_strip_locations`);
-    as it is where the private MLIR helpers differ (another jax)."""
-    try:
-        from jax._src.export import _export  # noqa: PLC0415
-        from jax._src.interpreters import mlir  # noqa: PLC0415
-        from jax._src.lib import _jax  # noqa: PLC0415
-
-        with mlir.make_ir_context():
-            module = _jax.mlir.deserialize_portable_artifact(exported.mlir_module_serialized)
-            _strip_locations(module)
-            stripped = _export._module_to_bytecode(module)
-    except Exception:  # noqa: BLE001  (another jax's internals: keep the locations)
-        return exported
-    return dataclasses.replace(exported, mlir_module_serialized=stripped)
-
-
-def _lowered_without_locations(lowered):
-    """``lowered`` (a ``jax.stages.Lowered``) with its StableHLO module stripped in place
-    before XLA compiles it, so the executable carries no location metadata either
-    (a program that calls an exported one names each operation after the call); as it
-    is where the module is not reachable (another jax)."""
-    try:
-        _strip_locations(lowered.compiler_ir("stablehlo"))
-    except Exception:  # noqa: BLE001
-        pass
-    return lowered
+        return jax.jit(exported.call), save
 
 
 # Threads of :func:`map_threads`.  With two, each thread traced its next program while
@@ -258,8 +197,7 @@ def map_threads(fn: Callable, items) -> list:
     For independent calls that each build programs (a ``select``'s candidates, the
     changepoint costs' models): while one thread compiles or runs (XLA, outside the GIL)
     the others trace, so a traced program is waiting whenever the compiler is free.
-    Compilations themselves still run one at a time; loads of saved executables do not
-    (see :meth:`Program._compile`).
+    Compilations themselves still run one at a time (see :meth:`Program._compile`).
     Results do not depend on the thread count."""
     items = list(items)
     if len(items) <= 1:
@@ -454,7 +392,6 @@ def enable_persistent_cache(root: str | os.PathLike | None = None, xla: bool = T
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
         jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
         _recheck_xla_cache()
-        _PERSIST["xla"] = True
     _PERSIST["dir"] = str(root / "programs")
     return root
 
@@ -485,7 +422,6 @@ def disable_persistent_cache(xla: bool = False) -> str | None:
     if xla:
         jax.config.update("jax_compilation_cache_dir", None)
         _recheck_xla_cache()
-        _PERSIST["xla"] = False
     return use_program_dir(None)
 
 
