@@ -485,21 +485,11 @@ def _number(text: str) -> float:
 
 
 def _samples_arg(text: str) -> tuple[int, ...]:
+    """Comma-separated integers (warmup.warmup checks their range)."""
     try:
-        values = tuple(int(v) for v in text.split(",") if v.strip())
+        return tuple(int(v) for v in text.split(",") if v.strip())
     except ValueError:
-        values = ()
-    if not values or min(values) < 2:
-        raise argparse.ArgumentTypeError(f"expected comma-separated sample counts of at least 2, got {text!r}")
-    return values
-
-
-def _commands_arg(text: str) -> tuple[str, ...]:
-    values = tuple(v.strip() for v in text.split(",") if v.strip())
-    unknown = [v for v in values if v not in warmup.COMMANDS]
-    if not values or unknown:
-        raise argparse.ArgumentTypeError(f"expected a comma-separated list of {', '.join(warmup.COMMANDS)}, got {text!r}")
-    return values
+        raise argparse.ArgumentTypeError(f"expected comma-separated sample counts, got {text!r}") from None
 
 
 def _positive_float(text: str) -> float:
@@ -685,7 +675,8 @@ def build_parser() -> argparse.ArgumentParser:
                         f"{','.join(map(str, warmup.DEFAULT_SAMPLES))}: 5, 10 and 20 s at 120 Hz)")
     p.add_argument("--models", default=None, metavar="A,B,...",
                    help=f"candidates of select and models of fit (default: {', '.join(default_candidates())})")
-    p.add_argument("--commands", type=_commands_arg, default=("select",), metavar="select,fit",
+    p.add_argument("--commands", type=lambda text: tuple(v.strip() for v in text.split(",") if v.strip()),
+                   default=("select",), metavar="select,fit",
                    help="which commands' programs to build (default select)")
     p.set_defaults(func=cmd_warmup)
 
