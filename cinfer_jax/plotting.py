@@ -290,3 +290,37 @@ def plot_uncertainty_vs_samples(summary, models, path, title: str = "", method: 
     fig.suptitle(title or "predicted vs actual error")
     fig.tight_layout()
     return _save(fig, path)
+
+
+def plot_coverage_grid(tables, path, title: str = "", band: tuple = (0.85, 0.99)) -> Path:
+    """Coverage per item (rows) and window length (columns), one panel per source
+    (``tables``: name -> :func:`cinfer_jax.studies.calibration.coverage_table`).  Each cell
+    shows its share, ``n`` and Wilson interval; green within ``band``, amber outside it but
+    consistent with it (its interval meets the band), red inconsistent."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, len(tables), figsize=(5.4 * len(tables), 0.5 * 12 + 1.6), squeeze=False)
+    for ax, (name, table) in zip(axes[0], tables.items()):
+        items = list(table["per_item"])
+        columns = sorted({w for by in table["per_item"].values() for w in by},
+                         key=lambda w: (w == "whole", int(w) if w != "whole" else 0))
+        ax.set_xlim(0, len(columns))
+        ax.set_ylim(len(items), 0)
+        for i, item in enumerate(items):
+            for j, w in enumerate(columns):
+                c = table["per_item"][item].get(w)
+                if c is None:
+                    continue
+                color = "#8fd18f" if c["within"] else ("#f3cf7a" if c["consistent"] else "#ee8a8a")
+                ax.add_patch(plt.Rectangle((j, i), 1, 1, color=color, ec="white"))
+                lo, hi = c["interval"]
+                ax.text(j + 0.5, i + 0.5, f"{c['coverage']:.2f} ({c['n']})\n{lo:.2f}-{hi:.2f}",
+                        ha="center", va="center", fontsize=7)
+        ax.set_xticks(np.arange(len(columns)) + 0.5, [f"{w}" if w == "whole" else f"{w} samples" for w in columns],
+                      fontsize=8)
+        ax.set_yticks(np.arange(len(items)) + 0.5, items, fontsize=8)
+        ax.set_title(f"{name}: overall {table['overall']:.3f}, cells consistent {table['cells_consistent']:.2f}",
+                     fontsize=9)
+    fig.suptitle(title or f"share of nominal 95 % regions holding the truth (band {band[0]:.2f}-{band[1]:.2f})",
+                 fontsize=10)
+    fig.tight_layout()
+    return _save(fig, path)
