@@ -24,9 +24,11 @@ It is a *validation* set: read where the method fails and why, never fit constan
   segmentations: true constraints found (a kept segment of the same model, IoU >= 0.8)
   and extraneous kept segments (overlapping no true constraint by IoU >= 0.5);
 * ``long``: the same on ``long_recording/`` (5 minutes, 60 constraints, 20 loaded carries);
-* ``coverage``: windows of 40, 120 and 360 samples (6 per recording) and the whole of
-  every ``fit_10s/`` recording fitted with its model: how often each item's nominal 95 %
-  region covers the truth, per item and window length (asked: 85-99 % in every cell).
+* ``coverage``: windows of 40, 120 and 360 samples (as many disjoint ones as a recording
+  holds, at least 6: 30, 10 and 6 of a 10 s recording) and the whole of every
+  ``fit_10s/`` recording fitted with its model: how often each item's nominal 95 % region
+  covers the truth, per item and window length, each cell with its Wilson interval
+  (asked: 85-99 % in every cell); also over the identified items only (``identified``).
 
 The last line is ``RESULT key=value ...``; the JSON holds every per-recording figure.
 """
@@ -197,50 +199,25 @@ def part_long(root, truth):
     return _infer_part(root, [e for e in truth if e["file"].startswith("long_recording/")], "long_recording")
 
 
-COVERAGE_WINDOWS = (40, 120, 360, None)  # samples (None: the whole recording)
-COVERAGE_PER_LENGTH = 6  # evenly spread, disjoint windows per recording and length
-
-
 def part_coverage(root, truth):
     """How often the nominal 95 % region of each geometry item covers the truth, per item
-    and window length, on ``fit_10s/`` (every model, both contact-force kinds)."""
-    from cinfer_jax.fitting import uncertainty  # noqa: PLC0415
+    and window length (:data:`cinfer_jax.studies.calibration.WINDOWS`), on ``fit_10s/``
+    (every model, both contact-force kinds); each cell with its Wilson interval
+    (:func:`cinfer_jax.studies.calibration.coverage_table`)."""
+    from cinfer_jax.studies import calibration  # noqa: PLC0415
 
     rows = []
     for e in truth:
         if not e["file"].startswith("fit_10s/"):
             continue
-        demo = load(root, e)
-        model = cj.get_model(e["model"])
-        for size in COVERAGE_WINDOWS:
-            if size is None:
-                windows = [demo]
-            else:
-                starts = np.linspace(0, len(demo) - size, COVERAGE_PER_LENGTH).astype(int)
-                windows = [demo[a:a + size] for a in starts]
-            for fit in fit_many(windows, model, cj.FitConfig()):
-                keys = [k for k in model.geometry_types if k in e["geometry"]]
-                # Items the truth does not give are filled with the fit's own (and not counted).
-                covered = uncertainty.covers(model, dict(fit.geometry) | {k: e["geometry"][k] for k in keys},
-                                             fit.geometry, fit.covariance["geometry"])
-                for key in keys:
-                    rows.append({"file": e["file"], "model": e["model"], "contact_force": e["contact_force"],
-                                 "window": size or len(demo), "whole": size is None, "item": key,
-                                 "covered": bool(covered[key]),
-                                 "unidentified": key in fit.uncertainty["unidentified"]})
-        log(f"coverage: {e['file']}: {np.mean([r['covered'] for r in rows if r['file'] == e['file']]):.2f}")
-    table = {}
-    for r in rows:
-        label = "whole" if r["whole"] else str(r["window"])
-        table.setdefault(r["item"], {}).setdefault(label, []).append(r["covered"])
-    summary = {item: {w: {"coverage": float(np.mean(v)), "n": len(v)} for w, v in by.items()} for item, by in table.items()}
-    by_window = {}
-    for r in rows:
-        by_window.setdefault("whole" if r["whole"] else str(r["window"]), []).append(r["covered"])
-    cells = [c["coverage"] for by in summary.values() for c in by.values()]
-    return {"rows": rows, "per_item": summary, "per_window": {w: float(np.mean(v)) for w, v in by_window.items()},
-            "overall": float(np.mean([r["covered"] for r in rows])), "worst_cell": float(min(cells)),
-            "cells_within_85_99": float(np.mean([0.85 <= c <= 0.99 for c in cells]))}
+        file_rows = calibration.window_coverage(load(root, e), e["model"], e["geometry"],
+                                                label={"file": e["file"], "contact_force": e["contact_force"]})
+        rows += file_rows
+        log(f"coverage: {e['file']}: {np.mean([r['covered'] for r in file_rows]):.2f}")
+    table = calibration.coverage_table(rows)
+    identified = calibration.coverage_table([r for r in rows if not r["unidentified"]])
+    return {"rows": rows, **table, "cells_within_85_99": table["cells_within"], "identified": identified,
+            "unidentified_items": sum(r["unidentified"] for r in rows)}
 
 
 def main(argv=None) -> int:
@@ -280,7 +257,8 @@ def main(argv=None) -> int:
     if "coverage" in results:
         c = results["coverage"]
         summary.append(f"coverage_overall={c['overall']:.3f} coverage_worst_cell={c['worst_cell']:.2f} "
-                       f"coverage_cells_in_85_99={c['cells_within_85_99']:.2f}")
+                       f"coverage_cells_in_85_99={c['cells_within_85_99']:.2f} "
+                       f"coverage_cells_consistent={c['cells_consistent']:.2f}")
     for part in ("composites", "long"):
         if part in results:
             summary += [f"{part}_{s}={r['found']}/{r['total']}+{r['extraneous']}" for s, r in results[part].items()]

@@ -19,12 +19,12 @@ from collections import defaultdict
 
 import numpy as np
 
-from cinfer_jax.inference import evaluation
 from cinfer_jax import fitting
 from cinfer_jax.data.batch import bucket_size
 from cinfer_jax.synthetic import generator as synthetic
 from cinfer_jax.fitting import uncertainty
 from cinfer_jax.models.base import get_model
+from cinfer_jax.studies.calibration import item_errors
 
 DEFAULT_MODELS = ("planar", "point_on_plane", "prismatic", "point_on_line", "axial_relaxed", "ball_joint",
                   "cylindrical", "screw")
@@ -48,17 +48,13 @@ def run(models, durations, seeds, method="wrench", noise_scale=1.0, pad_to=None,
         results = fitting.fit_many(demos, model, fitting.FitConfig(method=method), pad_to=pad)
         timings[name] = time.perf_counter() - t0
         for res, truth, (duration, seed) in zip(results, truths, meta):
-            errors = evaluation.geometry_errors(truth.geometry, res.geometry, model)
+            actual_errors = item_errors(model, truth.geometry, res.geometry)
             cov_s = uncertainty.covers(model, truth.geometry, res.geometry, res.covariance["geometry"])
             cov_c = uncertainty.covers(model, truth.geometry, res.geometry, res.covariance["classical"])
             for key, kind in model.geometry_types.items():
-                unit = kind.report_unit
-                actual = errors[key] * (1e3 if unit == "mm" else 1.0)
-                if kind.unit == "ratio":  # pitch: the evaluation error is relative; use the absolute one
-                    actual = abs(float(res.geometry[key]) - float(truth.geometry[key]))
-                rows.append({"model": name, "item": key, "unit": unit, "duration": duration, "seed": seed,
+                rows.append({"model": name, "item": key, "unit": kind.report_unit, "duration": duration, "seed": seed,
                              "samples": res.num_samples, "predicted": res.uncertainty[uncertainty.key_name(key, kind)],
-                             "actual": float(actual), "covered": cov_s[key], "covered_classical": cov_c[key],
+                             "actual": actual_errors[key], "covered": cov_s[key], "covered_classical": cov_c[key],
                              "unidentified": key in res.uncertainty["unidentified"]})
     return {"rows": rows, "timings_s": timings, **coverage(rows)}
 

@@ -337,6 +337,43 @@ def validation_coverage() -> str:
                            f"{cov['cells_within_85_99']:.2f}")])
 
 
+WINDOW_CALIBRATION = f"{DOCS}/window_calibration.json"
+
+
+@table(WINDOW_CALIBRATION)
+def window_calibration() -> str:
+    """Both sources side by side: per item and window length, share (n) and Wilson interval."""
+    c = load(WINDOW_CALIBRATION)
+    sources = list(c["tables"])
+    windows = sorted({w for t in c["tables"].values() for by in t["per_item"].values() for w in by},
+                     key=lambda w: (w == "whole", int(w) if w != "whole" else 0))
+    items = list(dict.fromkeys(i for t in c["tables"].values() for i in t["per_item"]))
+    rows = []
+    for item in items:
+        for s in sources:
+            cells = c["tables"][s]["per_item"].get(item)
+            if cells is None:
+                continue
+            rows.append([f"`{item}`", s] + [
+                (f"{cells[w]['coverage']:.2f} ({cells[w]['n']}) {cells[w]['interval'][0]:.2f}–"
+                 f"{cells[w]['interval'][1]:.2f}" + ("" if cells[w]["consistent"] else " ✗")) if w in cells else "–"
+                for w in windows])
+    for s in sources:
+        t = c["tables"][s]
+        rows.append([f"**all items**", f"**{s}**"] + [f"**{t['per_window'][w]:.2f}**" if w in t["per_window"] else "–"
+                                                     for w in windows])
+    summary = "; ".join(f"{s}: overall {c['tables'][s]['overall']:.3f}, cells within 0.85–0.99 "
+                        f"{c['tables'][s]['cells_within']:.2f}, consistent with it {c['tables'][s]['cells_consistent']:.2f}"
+                        for s in sources)
+    runs = "; ".join(f"{s}: " + ", ".join(f"{k} {quoted(v)}" for k, v in c["runs"][s].items() if v)
+                     for s in sources if s in c.get("runs", {}))
+    return "\n\n".join([
+        md(["item", "source"] + [f"{w} samples" if w != "whole" else "whole recording" for w in windows], rows,
+           ["l", "l"] + ["r"] * len(windows)),
+        source(f"`{WINDOW_CALIBRATION}`", runs, "cell: share of nominal 95 % regions holding the truth (items) "
+               "and its Wilson 95 % interval; ✗: the interval misses 0.85–0.99", summary)])
+
+
 # ---------------------------------------------------------------- uncertainty: synthetic calibration
 
 CALIBRATION = f"{DOCS}/uncertainty_calibration.json"

@@ -4,7 +4,7 @@ validation set's ``fit_10s/`` recordings, in one table and one figure
 (:mod:`cinfer_jax.studies.calibration`).
 
     python experiments/window_calibration.py [--sources synthetic,outside] [--root ../shared/validation]
-        [--models a b] [--seeds 2] [--first-seed 3000] [--per-length 6] [--out calib.json] [--figure calib.png]
+        [--models a b] [--seeds 2] [--first-seed 3000] [--per-length K] [--out calib.json] [--figure calib.png]
     python experiments/window_calibration.py --from-json calib.json [--outside-json benchmarks/results/validation.json]
         --figure calib.png        (re-plot, no fitting)
 
@@ -18,7 +18,10 @@ windows) instead of fitting them again.
 from __future__ import annotations
 
 import argparse
+import datetime
 import json
+import os
+import platform
 import sys
 import time
 import warnings
@@ -33,7 +36,7 @@ DEFAULT_ROOT = Path(__file__).resolve().parents[1].parent / "shared" / "validati
 SOURCES = ("synthetic", "outside")
 
 
-def synthetic_rows(models, seeds: int, first_seed: int, per_length: int) -> list[dict]:
+def synthetic_rows(models, seeds: int, first_seed: int, per_length: int | None) -> list[dict]:
     rows = []
     for i, name in enumerate(models):
         for s in range(seeds):
@@ -47,7 +50,7 @@ def synthetic_rows(models, seeds: int, first_seed: int, per_length: int) -> list
     return rows
 
 
-def outside_rows(root: Path, models, per_length: int) -> list[dict]:
+def outside_rows(root: Path, models, per_length: int | None) -> list[dict]:
     truth = json.loads((root / "truth.json").read_text())
     rows = []
     for e in truth:
@@ -69,7 +72,8 @@ def main(argv=None) -> int:
     ap.add_argument("--models", nargs="+", default=None, help="default: every registered model")
     ap.add_argument("--seeds", type=int, default=2)
     ap.add_argument("--first-seed", type=int, default=3000)
-    ap.add_argument("--per-length", type=int, default=6)
+    ap.add_argument("--per-length", type=int, default=None,
+                    help="windows per recording and length (default: as many disjoint ones as fit, at least 6)")
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--figure", type=Path, default=None)
     ap.add_argument("--from-json", type=Path, default=None, help="re-summarise a previous --out instead of fitting")
@@ -79,16 +83,23 @@ def main(argv=None) -> int:
     sources = [s for s in args.sources.split(",") if s]
     if unknown := [s for s in sources if s not in SOURCES]:
         ap.error(f"unknown sources {unknown}; expected some of {','.join(SOURCES)}")
-    if args.per_length < 1 or args.seeds < 1:
+    if (args.per_length is not None and args.per_length < 1) or args.seeds < 1:
         ap.error("--per-length and --seeds must be at least 1")
     t0 = time.perf_counter()
-    rows = json.loads(args.from_json.read_text())["rows"] if args.from_json else {}
+    previous = json.loads(args.from_json.read_text()) if args.from_json else {}
+    rows, runs = previous.get("rows", {}), previous.get("runs", {})
     if args.outside_json:
-        rows["outside"] = json.loads(args.outside_json.read_text())["coverage"]["rows"]
+        outside = json.loads(args.outside_json.read_text())
+        rows["outside"] = outside["coverage"]["rows"]
+        runs["outside"] = {"command": f"benchmarks/validation.py --parts coverage ({args.outside_json.name})",
+                           "note": outside.get("note", "")}
     if not args.from_json:
         for source in sources:
             if source in rows:
                 continue
+            runs[source] = {"command": "python experiments/window_calibration.py " + " ".join(sys.argv[1:]),
+                            "machine": f"{os.cpu_count()}-core {platform.machine()} CPU",
+                            "date": datetime.date.today().isoformat()}
             if source == "synthetic":
                 rows[source] = synthetic_rows(args.models or list_models(), args.seeds, args.first_seed,
                                               args.per_length)
@@ -97,12 +108,18 @@ def main(argv=None) -> int:
                     ap.error(f"{args.root}: no truth.json (the outside validation set)")
                 rows[source] = outside_rows(args.root, args.models, args.per_length)
     tables = {source: calibration.coverage_table(r) for source, r in rows.items()}
-    out = {"rows": rows, "tables": tables, "seconds": time.perf_counter() - t0,
-           "arguments": {k: str(v) for k, v in vars(args).items()}}
+    # Flagged items' regions are no confidence statement (experiments/calibration.py counts
+    # only the identified): both are reported.
+    identified = {source: calibration.coverage_table([x for x in r if not x["unidentified"]])
+                  for source, r in rows.items()}
+    out = {"rows": rows, "tables": tables, "identified": identified, "runs": runs,
+           "seconds": previous.get("seconds", 0.0) + time.perf_counter() - t0}
     for source, table in tables.items():
         print(f"RESULT {source} overall={table['overall']:.3f} worst_cell={table['worst_cell']:.2f} "
               f"cells_within={table['cells_within']:.2f} cells_consistent={table['cells_consistent']:.2f} "
-              f"inconsistent={','.join(table['inconsistent']) or '-'}")
+              f"inconsistent={','.join(table['inconsistent']) or '-'} "
+              f"identified_overall={identified[source]['overall']:.3f} "
+              f"unidentified_items={sum(x['unidentified'] for x in rows[source])}")
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(out, indent=1))

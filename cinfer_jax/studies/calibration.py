@@ -25,38 +25,70 @@ import numpy as np
 
 from cinfer_jax.data.demonstration import Demonstration
 from cinfer_jax.fitting import uncertainty
+from cinfer_jax.inference import evaluation
 from cinfer_jax.fitting.api import fit_many
 from cinfer_jax.fitting.config import FitConfig
 from cinfer_jax.models.base import ConstraintModel, get_model
 
-__all__ = ["BAND", "WINDOWS", "coverage_table", "wilson_interval", "window_coverage", "window_label", "windows_of"]
+__all__ = ["BAND", "WINDOWS", "MIN_WINDOWS", "coverage_table", "item_errors", "wilson_interval", "window_coverage", "window_label",
+           "windows_of"]
 
 WINDOWS = (40, 120, 360, None)  # samples (None: the whole recording)
 BAND = (0.85, 0.99)  # accepted share of nominal 95 % regions that hold the truth
 Z95 = 1.959963984540054
 
 
-def windows_of(demo: Demonstration, size: int | None, count: int) -> list[Demonstration]:
-    """``count`` windows of ``size`` samples spread evenly over ``demo`` (first at its start,
-    last at its end; disjoint when ``count * size <= len(demo)``), or ``[demo]`` for
-    ``size=None``.  Slices keep the whole recording's velocities and noise model."""
+MIN_WINDOWS = 6  # windows per recording and length at least (overlapping where the recording is short)
+
+
+def windows_of(demo: Demonstration, size: int | None, count: int | None = None) -> list[Demonstration]:
+    """Windows of ``size`` samples spread evenly over ``demo`` (the first at its start, the
+    last at its end), or ``[demo]`` for ``size=None``.  ``count``: how many; ``None`` tiles
+    the recording with as many disjoint windows as fit, at least :data:`MIN_WINDOWS`
+    (those overlap).  Slices keep the whole recording's velocities and noise model.
+
+    Why tile: a cell's share is only as exact as its count (a 95 % region reads 12 of 12
+    items half the time), and disjoint windows of one recording are nearly independent
+    fits, so a short window length gets as many as the recording holds."""
     if size is None:
         return [demo]
     if not 0 < size <= len(demo):
         raise ValueError(f"a window of {size} samples does not fit a recording of {len(demo)}")
+    count = max(MIN_WINDOWS, len(demo) // size) if count is None else count
     starts = np.linspace(0, len(demo) - size, count).astype(int)
     return [demo[a:a + size] for a in starts]
 
 
+def item_errors(model: str | ConstraintModel, truth: Mapping, geometry: Mapping) -> dict[str, float]:
+    """Each item's actual error in the unit its standard error is reported in
+    (:attr:`~cinfer_jax.models.geometry_types.Quantity.report_unit`: deg, mm, or a pitch's
+    own, absolute rather than the evaluation's relative error), for predicted-vs-actual
+    comparisons.  Items ``truth`` lacks are left out."""
+    model = get_model(model)
+    keys = [k for k in model.geometry_types if k in truth]
+    errors = evaluation.geometry_errors({k: truth[k] for k in keys} | {k: geometry[k] for k in model.geometry_types
+                                                                       if k not in truth}, geometry, model)
+    out = {}
+    for key in keys:
+        kind = model.geometry_types[key]
+        if kind.unit == "ratio":  # pitch: the evaluation error is relative; use the absolute one
+            out[key] = abs(float(geometry[key]) - float(truth[key]))
+        else:
+            out[key] = float(errors[key]) * (1e3 if kind.report_unit == "mm" else 1.0)
+    return out
+
+
 def window_coverage(demo: Demonstration, model: str | ConstraintModel, truth: Mapping, *,
-                    windows: Sequence[int | None] = WINDOWS, per_length: int = 6,
+                    windows: Sequence[int | None] = WINDOWS, per_length: int | None = None,
                     config: FitConfig | None = None, label: Mapping | None = None) -> list[dict]:
-    """One row per (window, item of ``truth``): fit ``model`` to ``per_length`` windows of each
-    length in ``windows`` (one batched :func:`cinfer_jax.fitting.api.fit_many` per length)
-    and record whether the item's nominal 95 % region holds the truth.
+    """One row per (window, item of ``truth``): fit ``model`` to windows of each length in
+    ``windows`` (``per_length`` of them, default :func:`windows_of`'s tiling; one batched
+    :func:`cinfer_jax.fitting.api.fit_many` per length) and record whether the item's
+    nominal 95 % region holds the truth.
 
     Row keys: ``window`` (samples), ``whole`` (the whole recording), ``item``, ``covered``,
-    ``unidentified`` and ``predicted`` (the reported standard error, the item's unit), plus
+    ``unidentified``, ``predicted`` (the reported standard error) and ``actual`` (the
+    error, :func:`item_errors`), both in the item's ``unit``, plus
     ``label``'s entries (e.g. the file).  Items ``truth`` lacks are filled with the fit's own
     value and not counted."""
     model = get_model(model)
@@ -66,12 +98,14 @@ def window_coverage(demo: Demonstration, model: str | ConstraintModel, truth: Ma
         for fit in fit_many(windows_of(demo, size, per_length), model, config or FitConfig()):
             covered = uncertainty.covers(model, dict(fit.geometry) | {k: truth[k] for k in keys},
                                          fit.geometry, fit.covariance["geometry"])
+            actual = item_errors(model, truth, fit.geometry)
             for key in keys:
                 kind = model.geometry_types[key]
                 rows.append({**(label or {}), "model": model.name, "window": size or len(demo),
                              "whole": size is None, "item": key, "covered": bool(covered[key]),
-                             "unidentified": key in fit.uncertainty["unidentified"],
-                             "predicted": float(fit.uncertainty[uncertainty.key_name(key, kind)])})
+                             "unidentified": key in fit.uncertainty["unidentified"], "unit": kind.report_unit,
+                             "predicted": float(fit.uncertainty[uncertainty.key_name(key, kind)]),
+                             "actual": actual[key]})
     return rows
 
 
