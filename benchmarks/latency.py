@@ -213,7 +213,8 @@ def main():
     args = parser.parse_args()
     programs.disable_persistent_cache(xla=True)  # in process: compile times are real, not loads from disk
     models = ("planar",) if args.quick else tuple(cj.list_models()[:8])
-    report = {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
+    report = {"date": time.strftime("%Y-%m-%d"), "machine": platform.processor() or platform.machine(),
+              "cpus": os.cpu_count(),
               "devices": str(jax.devices()), "jax": jax.__version__}
     report["in_process"] = in_process(models)
     with tempfile.TemporaryDirectory() as tmp:

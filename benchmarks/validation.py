@@ -258,7 +258,11 @@ def main(argv=None) -> int:
         c = results["coverage"]
         summary.append(f"coverage_overall={c['overall']:.3f} coverage_worst_cell={c['worst_cell']:.2f} "
                        f"coverage_cells_in_85_99={c['cells_within_85_99']:.2f} "
-                       f"coverage_cells_consistent={c['cells_consistent']:.2f}")
+                       f"coverage_cells_consistent={c['cells_consistent']:.2f} "
+                       f"coverage_identified_overall={c['identified']['overall']:.3f} "
+                       f"coverage_identified_worst_cell={c['identified']['worst_cell']:.2f} "
+                       f"coverage_identified_cells_in_85_99={c['identified']['cells_within']:.2f} "
+                       f"coverage_unidentified_items={c['unidentified_items']}")
     for part in ("composites", "long"):
         if part in results:
             summary += [f"{part}_{s}={r['found']}/{r['total']}+{r['extraneous']}" for s, r in results[part].items()]

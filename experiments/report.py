@@ -327,14 +327,21 @@ def validation_coverage() -> str:
     windows = list(cov["per_window"])
     rows = []
     for item, cells in cov["per_item"].items():
-        rows.append([f"`{item}`"] + [f"{cells[w]['coverage']:.2f} ({cells[w]['n']})" for w in windows])
+        rows.append([f"`{item}`"] + [(f"{cells[w]['coverage']:.2f} ({cells[w]['n']}) {cells[w]['interval'][0]:.2f}–"
+                                      f"{cells[w]['interval'][1]:.2f}" + ("" if cells[w]["consistent"] else " ✗"))
+                                     if w in cells else "–" for w in windows])
     rows.append(["**all items**"] + [f"**{cov['per_window'][w]:.2f}**" for w in windows])
+    ident = cov["identified"]
+    rows.append(["**identified items**"] + [f"**{ident['per_window'][w]:.2f}**" for w in windows])
     return "\n\n".join([
         md(["item"] + [f"{w} samples" if w != "whole" else "whole recording" for w in windows], rows,
            ["l"] + ["r"] * len(windows)),
-        _validation_source(f"cell: the share of nominal 95 % regions that cover the truth (items); overall "
-                           f"{cov['overall']:.2f}, share of cells within 0.85–0.99: "
-                           f"{cov['cells_within_85_99']:.2f}")])
+        _validation_source(f"cell: the share of nominal 95 % regions that cover the truth (items) and its Wilson "
+                           f"95 % interval (✗: the interval misses 0.85–0.99); overall {cov['overall']:.3f}, "
+                           f"share of cells within 0.85–0.99: {cov['cells_within_85_99']:.2f}, consistent with "
+                           f"it: {cov['cells_consistent']:.2f}; {cov['unidentified_items']} items flagged "
+                           f"unidentified, counted above; the identified items alone: overall "
+                           f"{ident['overall']:.3f}")])
 
 
 WINDOW_CALIBRATION = f"{DOCS}/window_calibration.json"
@@ -535,7 +542,7 @@ SPEED, SPEED_QUICK = f"{BENCH}/fitting_speed.json", f"{BENCH}/fitting_speed_quic
 
 
 def _machine(d: dict) -> str:
-    parts = [f"{k} {d[k]}" for k in ("machine", "cpus", "devices", "jax") if k in d]
+    parts = [f"{k} {d[k]}" for k in ("date", "machine", "cpus", "devices", "jax") if k in d]
     return ", ".join(parts)
 
 
@@ -544,11 +551,16 @@ def _cli_table(rel: str) -> str:
     rows = []
     for name, c in d["cli"].items():
         runs = c.get("warm_runs_s")
+        cache = c.get("cache")
         rows.append([f"`{c['command']}`", f"{c['cold_s']:.1f}", f"{c['warm_s']:.1f}"]
-                    + ([", ".join(f"{x:.2f}" for x in runs)] if runs is not None else []))
+                    + ([", ".join(f"{x:.2f}" for x in runs)] if runs is not None else [])
+                    + ([f"{cache['executables']}", f"{cache['executable_bytes'] / 1e6:.1f}",
+                        f"{cache['serial_load_s']:.2f}"] if cache else []))
     header = ["command (fresh process)", "cold s (empty caches)", "warm s"]
     if any("warm_runs_s" in c for c in d["cli"].values()):
         header = header[:2] + ["warm s (median)", "warm runs s"]
+    if any("cache" in c for c in d["cli"].values()):
+        header += ["executables cached", "MB", "s to load them one by one"]
     extra = ""
     s = d.get("summary", {})
     if "api_fit_vs_cli" in s:

@@ -99,3 +99,23 @@ def test_script_replots_rows_without_fitting(tmp_path):
     bad = subprocess.run([sys.executable, str(script), "--sources", "elsewhere"], capture_output=True, text=True,
                          timeout=300)
     assert bad.returncode == 2 and "unknown sources" in bad.stderr
+
+
+@pytest.mark.slow(expected_s=240)  # four 10 s recordings, windows of every length: ~3 min on 2 cores
+def test_window_calibration_on_unseen_seeds(tmp_path):
+    """Our generator, seeds 5000-5003 (never used to tune the method), planar and
+    prismatic: over every window length (30 / 10 / 6 windows of 40 / 120 / 360 samples
+    and the whole recording), nominal 95 % regions hold the truth 85-99 % of the time,
+    over all items and over the identified ones."""
+    from conftest import run_watched  # noqa: PLC0415
+
+    script = Path(__file__).parent.parent / "experiments" / "window_calibration.py"
+    proc = run_watched([sys.executable, str(script), "--sources", "synthetic", "--models", "planar", "prismatic",
+                        "--seeds", "2", "--first-seed", "5000", "--out", str(tmp_path / "w.json")], timeout_s=1800)
+    assert proc.returncode == 0, proc.stderr[-5000:]
+    out = json.loads((tmp_path / "w.json").read_text())
+    rows = out["rows"]["synthetic"]
+    assert len(rows) == (3 + 2) * 2 * (30 + 10 + 6 + 1)  # (planar 3 + prismatic 2 items) x 2 seeds x windows
+    summary = {k: out[k]["synthetic"]["per_window"] for k in ("tables", "identified")}
+    assert 0.85 <= out["tables"]["synthetic"]["overall"] <= 0.99, summary
+    assert 0.85 <= out["identified"]["synthetic"]["overall"] <= 0.99, summary
