@@ -91,8 +91,8 @@ def main(argv=None) -> int:
     if args.outside_json:
         outside = json.loads(args.outside_json.read_text())
         rows["outside"] = outside["coverage"]["rows"]
-        runs["outside"] = {"command": f"benchmarks/validation.py --parts coverage ({args.outside_json.name})",
-                           "note": outside.get("note", "")}
+        runs["outside"] = {"command": f"benchmarks/validation.py --parts coverage (the rows of {args.outside_json.name}; "
+                                      "its note says which run)"}
     if not args.from_json:
         for source in sources:
             if source in rows:

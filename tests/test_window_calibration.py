@@ -101,7 +101,7 @@ def test_script_replots_rows_without_fitting(tmp_path):
     assert bad.returncode == 2 and "unknown sources" in bad.stderr
 
 
-@pytest.mark.slow(expected_s=240)  # four 10 s recordings, windows of every length: ~3 min on 2 cores
+@pytest.mark.slow(expected_s=150)  # four 10 s recordings, windows of every length: 114 s here (programs cached)
 def test_window_calibration_on_unseen_seeds(tmp_path):
     """Our generator, seeds 5000-5003 (never used to tune the method), planar and
     prismatic: over every window length (30 / 10 / 6 windows of 40 / 120 / 360 samples
