@@ -83,6 +83,8 @@ def main(argv=None) -> int:
     sources = [s for s in args.sources.split(",") if s]
     if unknown := [s for s in sources if s not in SOURCES]:
         ap.error(f"unknown sources {unknown}; expected some of {','.join(SOURCES)}")
+    if args.models and (unknown := [m for m in args.models if m not in list_models()]):
+        ap.error(f"unknown models {unknown}; registered: {', '.join(list_models())}")
     if (args.per_length is not None and args.per_length < 1) or args.seeds < 1:
         ap.error("--per-length and --seeds must be at least 1")
     t0 = time.perf_counter()
