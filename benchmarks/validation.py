@@ -215,9 +215,7 @@ def part_coverage(root, truth):
         rows += file_rows
         log(f"coverage: {e['file']}: {np.mean([r['covered'] for r in file_rows]):.2f}")
     table = calibration.coverage_table(rows)
-    identified = calibration.coverage_table([r for r in rows if not r["unidentified"]])
-    return {"rows": rows, **table, "cells_within_85_99": table["cells_within"], "identified": identified,
-            "unidentified_items": sum(r["unidentified"] for r in rows)}
+    return {"rows": rows, **table, "cells_within_85_99": table["cells_within"]}
 
 
 def main(argv=None) -> int:

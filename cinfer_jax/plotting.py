@@ -298,7 +298,8 @@ def plot_coverage_grid(tables, path, title: str = "", band: tuple = (0.85, 0.99)
     shows its share, ``n`` and Wilson interval; green within ``band``, amber outside it but
     consistent with it (its interval meets the band), red inconsistent."""
     plt = _pyplot()
-    fig, axes = plt.subplots(1, len(tables), figsize=(5.4 * len(tables), 0.5 * 12 + 1.6), squeeze=False)
+    rows = max(len(t["per_item"]) for t in tables.values())
+    fig, axes = plt.subplots(1, len(tables), figsize=(5.4 * len(tables), 0.5 * rows + 1.6), squeeze=False)
     for ax, (name, table) in zip(axes[0], tables.items()):
         items = list(table["per_item"])
         columns = sorted({w for by in table["per_item"].values() for w in by},

@@ -110,18 +110,14 @@ def main(argv=None) -> int:
                     ap.error(f"{args.root}: no truth.json (the outside validation set)")
                 rows[source] = outside_rows(args.root, args.models, args.per_length)
     tables = {source: calibration.coverage_table(r) for source, r in rows.items()}
-    # Flagged items' regions are no confidence statement (experiments/calibration.py counts
-    # only the identified): both are reported.
-    identified = {source: calibration.coverage_table([x for x in r if not x["unidentified"]])
-                  for source, r in rows.items()}
-    out = {"rows": rows, "tables": tables, "identified": identified, "runs": runs,
+    out = {"rows": rows, "tables": tables, "runs": runs,
            "seconds": previous.get("seconds", 0.0) + time.perf_counter() - t0}
     for source, table in tables.items():
         print(f"RESULT {source} overall={table['overall']:.3f} worst_cell={table['worst_cell']:.2f} "
               f"cells_within={table['cells_within']:.2f} cells_consistent={table['cells_consistent']:.2f} "
               f"inconsistent={','.join(table['inconsistent']) or '-'} "
-              f"identified_overall={identified[source]['overall']:.3f} "
-              f"unidentified_items={sum(x['unidentified'] for x in rows[source])}")
+              f"identified_overall={table['identified']['overall']:.3f} "
+              f"unidentified_items={table['unidentified_items']}")
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(out, indent=1))

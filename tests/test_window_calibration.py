@@ -11,10 +11,11 @@ import numpy as np
 import pytest
 
 import cinfer_jax as cj
+from cinfer_jax.fitting import uncertainty
 from cinfer_jax.studies import calibration
 from conftest import demo_and_truth
 
-Z2 = calibration.Z95 ** 2
+Z2 = uncertainty.Z95 ** 2
 
 
 def test_wilson_interval_closed_forms_and_empty():
@@ -48,6 +49,11 @@ def test_coverage_table_within_consistent_and_inconsistent():
     assert table["worst_cell"] == pytest.approx(5 / 12)
     assert table["overall"] == pytest.approx(52 / 62)
     assert table["per_window"]["whole"] == 0.5
+    # the identified items' own table: rows flagged unidentified left out
+    flagged = [dict(r, unidentified=i < 2) for i, r in enumerate(_rows("axis", 40, [False] * 2 + [True] * 10))]
+    both = calibration.coverage_table(flagged)
+    assert both["unidentified_items"] == 2 and both["overall"] == pytest.approx(10 / 12)
+    assert both["identified"]["overall"] == 1.0 and both["identified"]["per_item"]["axis"]["40"]["n"] == 10
 
 
 def test_windows_spread_disjoint_and_checked():
@@ -77,7 +83,7 @@ def test_window_coverage_rows_of_a_real_fit():
     assert all(r["file"] == "planar-200" and r["whole"] and r["window"] == len(demo) for r in rows)
     assert all(np.isfinite(r["predicted"]) and r["predicted"] > 0 for r in rows)
     fit = cj.fit(demo, "planar", config=config)
-    covered = cj.fitting.uncertainty.covers(cj.get_model("planar"), truth.geometry, fit.geometry,
+    covered = uncertainty.covers(cj.get_model("planar"), truth.geometry, fit.geometry,
                                             fit.covariance["geometry"])
     assert {r["item"]: r["covered"] for r in rows} == covered
 
@@ -116,6 +122,7 @@ def test_window_calibration_on_unseen_seeds(tmp_path):
     out = json.loads((tmp_path / "w.json").read_text())
     rows = out["rows"]["synthetic"]
     assert len(rows) == (3 + 2) * 2 * (30 + 10 + 6 + 1)  # (planar 3 + prismatic 2 items) x 2 seeds x windows
-    summary = {k: out[k]["synthetic"]["per_window"] for k in ("tables", "identified")}
-    assert 0.85 <= out["tables"]["synthetic"]["overall"] <= 0.99, summary
-    assert 0.85 <= out["identified"]["synthetic"]["overall"] <= 0.99, summary
+    table = out["tables"]["synthetic"]
+    summary = (table["per_window"], table["identified"]["per_window"])
+    assert 0.85 <= table["overall"] <= 0.99, summary
+    assert 0.85 <= table["identified"]["overall"] <= 0.99, summary

@@ -30,15 +30,12 @@ from cinfer_jax.fitting.api import fit_many
 from cinfer_jax.fitting.config import FitConfig
 from cinfer_jax.models.base import ConstraintModel, get_model
 
-__all__ = ["BAND", "WINDOWS", "MIN_WINDOWS", "coverage_table", "item_errors", "wilson_interval", "window_coverage", "window_label",
-           "windows_of"]
+__all__ = ["BAND", "MIN_WINDOWS", "WINDOWS", "coverage_table", "item_errors", "wilson_interval", "window_coverage",
+           "window_label", "windows_of"]
 
 WINDOWS = (40, 120, 360, None)  # samples (None: the whole recording)
-BAND = (0.85, 0.99)  # accepted share of nominal 95 % regions that hold the truth
-Z95 = 1.959963984540054
-
-
 MIN_WINDOWS = 6  # windows per recording and length at least (overlapping where the recording is short)
+BAND = (0.85, 0.99)  # accepted share of nominal 95 % regions that hold the truth
 
 
 def windows_of(demo: Demonstration, size: int | None, count: int | None = None) -> list[Demonstration]:
@@ -109,7 +106,7 @@ def window_coverage(demo: Demonstration, model: str | ConstraintModel, truth: Ma
     return rows
 
 
-def wilson_interval(k: int, n: int, z: float = Z95) -> tuple[float, float]:
+def wilson_interval(k: int, n: int, z: float = uncertainty.Z95) -> tuple[float, float]:
     """The Wilson score interval (95 % for the default ``z``) of a share ``k / n``; ``(0, 1)``
     for ``n = 0``.  Why Wilson: at shares near 1 and small ``n`` the normal interval leaves
     [0, 1] or collapses to a point (``k = n``)."""
@@ -126,13 +123,18 @@ def window_label(row: Mapping) -> str:
     return "whole" if row["whole"] else str(row["window"])
 
 
-def coverage_table(rows: Sequence[Mapping], band: tuple[float, float] = BAND) -> dict:
+def coverage_table(rows: Sequence[Mapping], band: tuple[float, float] = BAND, identified: bool = True) -> dict:
     """Coverage per item and window length, per window length and overall.
 
     Each cell: ``coverage``, ``n``, ``interval`` (Wilson 95 %), ``within`` (the share lies in
     ``band``) and ``consistent`` (the interval meets ``band``).  Summary: ``overall``,
-    ``worst_cell``, ``cells_within`` and ``cells_consistent`` (shares of the cells), and the
-    cells ``inconsistent`` with the band (``item@window``)."""
+    ``worst_cell``, ``cells_within`` and ``cells_consistent`` (shares of the cells), the
+    cells ``inconsistent`` with the band (``item@window``), ``unidentified_items`` and, with
+    ``identified``, the same table of the rows not flagged ``unidentified`` (``identified``).
+
+    Why both: a flagged item's region is no confidence statement (no bounded region holds
+    a weakly identified item's truth 95 % of the time), and ``experiments/calibration.py``
+    counts only the identified; every row counts here."""
     lo, hi = band
     table: dict = {}
     for r in rows:
@@ -154,4 +156,7 @@ def coverage_table(rows: Sequence[Mapping], band: tuple[float, float] = BAND) ->
             "worst_cell": min((c["coverage"] for _, c in cells), default=float("nan")),
             "cells_within": float(np.mean([c["within"] for _, c in cells])) if cells else float("nan"),
             "cells_consistent": float(np.mean([c["consistent"] for _, c in cells])) if cells else float("nan"),
-            "inconsistent": [name for name, c in cells if not c["consistent"]]}
+            "inconsistent": [name for name, c in cells if not c["consistent"]],
+            "unidentified_items": sum(bool(r.get("unidentified")) for r in rows),
+            **({"identified": coverage_table([r for r in rows if not r.get("unidentified")], band, identified=False)}
+               if identified else {})}
