@@ -184,7 +184,8 @@ def pytest_sessionfinish(session, exitstatus):
         reporter.ensure_newline()
         reporter.write_line(f"cinfer programs: {total} used by {len(used)} process(es) "
                             f"({sum(i['built'] for i in used)} built, {sum(i['loaded'] for i in used)} loaded from "
-                            f"the cache, {sum(i['evicted'] for i in used)} evicted)")
+                            f"the cache, {sum(i['evicted'] for i in used)} evicted; "
+                            f"{sum(i.get('executables', 0) for i in used)} executables)")
     if PROGRAM_BUDGET and _whole_default_suite(session.config) and total > PROGRAM_BUDGET:
         if reporter is not None:
             reporter.write_line(f"FAILED: the default suite used {total} programs, over its budget of "

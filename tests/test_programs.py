@@ -158,3 +158,22 @@ def test_map_threads_builds_programs_concurrently_in_order(steady_programs):
 
     with pytest.raises(ValueError, match="candidate 3 failed"):
         programs.map_threads(fails_on_three, powers)
+
+
+def _row_sums(x):
+    return x.sum(axis=1)
+
+
+def test_recording_counts_share_padded_executables():
+    """Calls with 5 and 6 recordings run one executable (padded to 6 by repeating
+    recording 0) and return exactly the unpadded rows; counts up to 4 are not padded."""
+    assert [programs.count_bucket(n) for n in (0, 1, 2, 3, 4, 5, 6, 7, 9, 13, 17, 25, 33)] == \
+        [1, 1, 2, 3, 4, 6, 6, 8, 12, 16, 24, 32, 48]
+    program = programs.get(_row_sums)
+    rows = np.arange(18.0).reshape(6, 3)
+    for n in (5, 6):
+        out = programs.call_padded(program, rows[:n])
+        assert out.shape == (n,) and isinstance(out, np.ndarray)
+        np.testing.assert_array_equal(out, rows[:n].sum(axis=1))
+    assert program._cache_size() == 1
+    assert programs.call_padded(program, rows[:3]).shape == (3,) and program._cache_size() == 2

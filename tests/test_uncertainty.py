@@ -56,6 +56,25 @@ def test_planar_uncertainty_keys_units_and_json(tmp_path):
     assert plot_fit(demo, res, tmp_path / "fit.png").stat().st_size > 10_000
 
 
+def test_uncertainty_of_given_fits_is_the_fits_own():
+    """``with_uncertainty`` (segmentation's identification test) gives a fit made without
+    the uncertainty exactly the standard errors and covariance of the same fit made with
+    it (the fitting program is the same; the summary adds the covariance)."""
+    demo, _ = demo_and_truth("planar", seed=11)
+    with_unc = _fit(demo, "planar")
+    plain = cj.fit(demo, "planar", "wrench", uncertainty=False, **CONFIG)
+    assert plain.uncertainty == {} and plain.covariance == {}
+    model, config, batch, _ = prepare_many([demo], "planar", cj.FitConfig(uncertainty=False, **CONFIG))
+    (given,) = fitting.results.with_uncertainty(model, config, batch, [plain])
+    assert given.uncertainty["unidentified"] == with_unc.uncertainty["unidentified"] == []
+    for key, value in with_unc.uncertainty.items():
+        if key != "unidentified":
+            assert given.uncertainty[key] == pytest.approx(value, rel=1e-6), key
+    np.testing.assert_allclose(given.covariance["params"], with_unc.covariance["params"], rtol=1e-6,
+                               atol=1e-9 * np.abs(with_unc.covariance["params"]).max())
+    assert given.params is plain.params and given.objective == plain.objective  # nothing refitted
+
+
 @pytest.mark.slow(expected_s=25)  # three more models' programs (compiled by test_fitting too, but not always first)
 @pytest.mark.parametrize("name", ["point_on_line", "axial_relaxed", "screw"])
 def test_every_item_has_a_finite_standard_error(name):

@@ -44,6 +44,7 @@ from cinfer_jax.fitting.config import FitConfig, FitError, configured
 from cinfer_jax.fitting.irls import IRLSResult
 from cinfer_jax.fitting.objectives import Method, ObjectiveScales
 from cinfer_jax.fitting.results import FitResult, make_results
+from cinfer_jax.jit import programs
 from cinfer_jax.models.base import ConstraintModel, get_model
 
 
@@ -108,9 +109,10 @@ def run_many(model: ConstraintModel, config: FitConfig, keys: jax.Array, batch: 
     """``keys (D,)``, ``batch (D, N, ...)`` -> :class:`IRLSResult` ``(D, R', ...)`` (see
     :func:`fit_lanes` for ``R'``).
 
-    The batched fast path.  Recordings are fitted in chunks of a fixed size (the last
-    padded by repeating recording 0), so memory stays bounded as ``D x restarts`` grows
-    and every chunk reuses one compiled program.  With several devices (GPUs, or CPU
+    The batched fast path.  Recordings are fitted in chunks of one size (the fewest that
+    the lane-sample bound allows, padded to a recording count of
+    :func:`cinfer_jax.jit.programs.count_bucket` by repeating recording 0), so memory
+    stays bounded as ``D x restarts`` grows and every chunk reuses one compiled program.  With several devices (GPUs, or CPU
     host devices forced by ``XLA_FLAGS=--xla_force_host_platform_device_count=k``) each
     chunk's recording axis is sharded across them; lanes are independent, so the
     result does not depend on the device count.  ``guesses``: the raw initial guesses
@@ -120,8 +122,10 @@ def run_many(model: ConstraintModel, config: FitConfig, keys: jax.Array, batch: 
     devices = list(jax.devices()) if devices is None else list(devices)
     total = int(keys.shape[0])
     samples = int(batch.mask.shape[-1])
-    chunk = max(1, max_lane_samples // (samples * config.restarts))
-    chunk = min(chunk, total)
+    largest = max(1, max_lane_samples // (samples * config.restarts))
+    # As few chunks as the bound allows, each of a padded recording count
+    # (programs.count_bucket): few counts, few executables, and little padding.
+    chunk = min(largest, programs.count_bucket(-(-total // -(-total // largest))))
     chunk = -(-chunk // len(devices)) * len(devices)  # a multiple of the device count
     program = fit_many_program(model, config, tuple(devices) if len(devices) > 1 else ())
     pieces = []

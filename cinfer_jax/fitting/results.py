@@ -5,7 +5,7 @@ program of the chosen fits."""
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import jax
 import jax.numpy as jnp
@@ -23,10 +23,6 @@ from cinfer_jax.jit import programs
 from cinfer_jax.models.base import ConstraintModel
 
 # -- results -------------------------------------------------------------------------------
-
-def _to_numpy(tree):
-    return jax.tree_util.tree_map(lambda x: np.asarray(x), tree)
-
 
 def _jsonable(tree):
     return jax.tree_util.tree_map(lambda x: np.asarray(x).tolist(), tree)
@@ -196,7 +192,8 @@ def chosen_summaries(model: ConstraintModel, config: FitConfig, batch: SampleBat
     """``(K_error, W_error, geometry, quality (D, 4), covariances or None)`` (numpy, leading
     axis D) of one chosen fit per recording (``chosen``: :func:`chosen_restarts` of a
     call's results), see :func:`_summary`."""
-    return _to_numpy(programs.get(summaries, model, *summary_static(config))(chosen.params, batch, chosen.weights))
+    return programs.call_padded(programs.get(summaries, model, *summary_static(config)), chosen.params, batch,
+                                chosen.weights)
 
 
 def make_results(model: ConstraintModel, config: FitConfig, batch: SampleBatch, results: IRLSResult,
@@ -230,11 +227,40 @@ def make_results(model: ConstraintModel, config: FitConfig, batch: SampleBatch, 
             residual_noise=dict(zip(("force", "moment", "force_info", "moment_info"),
                                     residual_noise(np.asarray(stats[d])[mask[d]]))),
             residual_stats=np.asarray(stats[d])[:n],
-            uncertainty={} if cov_d is None else standard_errors(model, geo_d, cov_d["geometry"], cov_d["weak"]),
-            covariance={} if cov_d is None else {
-                "param_names": names, "params": cov_d["params"], "geometry": cov_d["geometry"],
-                "classical": cov_d["classical"], "s2": float(cov_d["s2"])}))
+            **_uncertainty_fields(model, names, geo_d, cov_d)))
     return out
+
+
+def _uncertainty_fields(model: ConstraintModel, names, geometry: dict, cov: dict | None) -> dict:
+    """A :class:`FitResult`'s ``uncertainty`` and ``covariance`` from one fit's
+    covariances (:func:`cinfer_jax.fitting.uncertainty.laplace`, numpy; None: not computed)."""
+    if cov is None:
+        return {"uncertainty": {}, "covariance": {}}
+    return {"uncertainty": standard_errors(model, geometry, cov["geometry"], cov["weak"]),
+            "covariance": {"param_names": names, "params": cov["params"], "geometry": cov["geometry"],
+                           "classical": cov["classical"], "s2": float(cov["s2"])}}
+
+
+def with_uncertainty(model: ConstraintModel, config: FitConfig, batch: SampleBatch, fits) -> list[FitResult]:
+    """``fits`` (of ``model`` under ``config``, one per recording of ``batch (D, N, ...)``)
+    with their ``uncertainty`` and ``covariance`` at their own parameters: the summary
+    program with the covariance (:func:`summaries`), no refit.
+
+    Why: a caller that fitted without the uncertainty (a selection, which does not use
+    it) and later needs it for the fits it keeps (segmentation's identification test)
+    got it by fitting those recordings again, which cost more than the summary (figures:
+    docs/performance.md)."""
+    fits = list(fits)
+    config = replace(config, uncertainty=True)
+    size = int(batch.mask.shape[-1])
+    params = jax.tree_util.tree_map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *[f.params for f in fits])
+    weights = np.stack([np.pad(np.asarray(f.weights, float), (0, size - len(f.weights))) for f in fits])
+    _, _, geometry, _, cov, _ = programs.call_padded(programs.get(summaries, model, *summary_static(config)),
+                                                     params, batch, weights.astype(np.asarray(batch.mask).dtype))
+    names = param_names(model)
+    return [replace(f, **_uncertainty_fields(model, names, {k: v[d] for k, v in geometry.items()},
+                                             jax.tree_util.tree_map(lambda x: x[d], cov)))
+            for d, f in enumerate(fits)]
 
 
 def noise_report(row, scales: ObjectiveScales) -> dict:

@@ -47,7 +47,7 @@ import numpy as np
 from cinfer_jax.core.geometry import rotation_matrix
 from cinfer_jax.data.velocity import savgol_derivative, window_samples
 
-__all__ = ["CarryFit", "CarryData", "fit_carry", "carry_errors"]
+__all__ = ["CarryFit", "CarryData", "fit_carry", "fit_carry_windows", "carry_errors"]
 
 
 @dataclass(frozen=True)
@@ -90,39 +90,90 @@ class CarryFit:
     load_body: np.ndarray
 
 
-def _predict(fit: CarryFit, data: CarryData) -> tuple[np.ndarray, np.ndarray]:
-    force = fit.force0[None, :] + fit.mass * data.acceleration
-    return force, np.cross(data.rotation @ fit.load_body, force)
+def _errors(force0, mass, load_body, data: CarryData, force_scale: float, moment_scale: float) -> np.ndarray:
+    """``(..., N)`` errors ``E_i`` of carry parameters ``force0 (..., 3)``, ``mass (...)``,
+    ``load_body (..., 3)`` on ``data`` whose arrays lead with the same ``...``."""
+    force = force0[..., None, :] + np.asarray(mass)[..., None, None] * data.acceleration
+    moment = np.cross(np.einsum("...nij,...j->...ni", data.rotation, load_body), force)
+    return (np.sum((data.force - force) ** 2, axis=-1) / force_scale**2
+            + np.sum((data.moment - moment) ** 2, axis=-1) / moment_scale**2)
 
 
 def carry_errors(fit: CarryFit, data: CarryData, force_scale: float, moment_scale: float) -> np.ndarray:
     """(N,) per-sample errors ``E_i`` of the carry hypothesis (module docstring)."""
-    force, moment = _predict(fit, data)
-    return (np.sum((data.force - force) ** 2, axis=1) / force_scale**2
-            + np.sum((data.moment - moment) ** 2, axis=1) / moment_scale**2)
+    return _errors(fit.force0, fit.mass, fit.load_body, data, force_scale, moment_scale)
 
 
 def _weighted_lstsq(design: np.ndarray, target: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """argmin sum_i w_i |A_i x - b_i|^2 for ``design`` (N, 3, P), ``target`` (N, 3)."""
-    root = np.sqrt(weights)[:, None, None]
-    a = (root * design).reshape(-1, design.shape[-1])
-    b = (root[..., 0] * target).reshape(-1)
-    return np.linalg.lstsq(a, b, rcond=1e-10)[0]  # minimum norm where degenerate (no load, no motion)
+    """argmin sum_i w_i |A_i x - b_i|^2 for ``design`` (W, N, 3, P), ``target`` (W, N, 3),
+    ``weights`` (W, N), per leading ``W``: the normal equations with their columns
+    equilibrated, solved by a batched eigen-decomposition; directions with a singular
+    value under 1e-7 of the largest (``lstsq``'s cut-off, squared at float precision)
+    are left out, the minimum-norm solution where the window is degenerate (no load, no
+    motion).  Why not a batched SVD of the stacked rows: it cost several times as much
+    for the same solution (figures: docs/performance.md)."""
+    root = np.sqrt(weights)[..., None, None]
+    a = (root * design).reshape(design.shape[0], -1, design.shape[-1])
+    b = (root[..., 0] * target).reshape(design.shape[0], -1, 1)
+    at = np.swapaxes(a, 1, 2)
+    normal, rhs = at @ a, (at @ b)[..., 0]
+    cols = np.sqrt(np.einsum("wpp->wp", normal))
+    cols = np.where(cols > 1e-12 * np.max(cols, axis=1, keepdims=True), cols, 1.0)
+    lam, vec = np.linalg.eigh(normal / (cols[:, :, None] * cols[:, None, :]))
+    keep = lam > 1e-14 * np.max(lam, axis=1, keepdims=True)
+    inv = np.where(keep, 1.0 / np.where(keep, lam, 1.0), 0.0)
+    return np.einsum("wpk,wk,wqk,wq->wp", vec, inv, vec, rhs / cols) / cols
+
+
+def _fit_batched(data: CarryData, mask: np.ndarray, force_scale: float, moment_scale: float, iterations: int):
+    """``(force0 (W, 3), mass (W,), load_body (W, 3), errors (W, N))`` of windows padded
+    to one length (``data`` arrays ``(W, N, ...)``, ``mask (W, N)`` 1 on real samples)."""
+    shape = data.acceleration.shape[:2]
+    force_design = np.concatenate([np.broadcast_to(np.eye(3), shape + (3, 3)), data.acceleration[..., None]], axis=-1)
+    weights = mask.astype(float)
+    for _ in range(iterations + 1):
+        coef = _weighted_lstsq(force_design, data.force, weights)
+        force0, mass = coef[:, :3], coef[:, 3]
+        predicted = force0[:, None, :] + mass[:, None, None] * data.acceleration
+        # N_i = (R_i c) x F_i = sum_j c_j (R_i e_j) x F_i: linear in c.
+        design = np.stack([np.cross(data.rotation[..., :, j], predicted) for j in range(3)], axis=-1)
+        load = _weighted_lstsq(design, data.moment, weights)
+        errors = _errors(force0, mass, load, data, force_scale, moment_scale)
+        weights = mask / (1.0 + errors)
+    return force0, mass, load, errors
 
 
 def fit_carry(data: CarryData, force_scale: float, moment_scale: float, iterations: int = 3) -> CarryFit:
     """The robust closed-form fit of the carry hypothesis to ``data`` (module docstring):
     ``iterations`` reweightings with Cauchy weights ``1 / (1 + E_i)``."""
-    n = len(data)
-    force_design = np.concatenate([np.broadcast_to(np.eye(3), (n, 3, 3)), data.acceleration[:, :, None]], axis=2)
-    weights = np.ones(n)
-    for _ in range(iterations + 1):
-        coef = _weighted_lstsq(force_design, data.force, weights)
-        force0, mass = coef[:3], float(coef[3])
-        predicted = force0[None, :] + mass * data.acceleration
-        # N_i = (R_i c) x F_i = sum_j c_j (R_i e_j) x F_i: linear in c.
-        design = np.stack([np.cross(data.rotation[:, :, j], predicted) for j in range(3)], axis=2)
-        load = _weighted_lstsq(design, data.moment, weights)
-        fit = CarryFit(force0, mass, load)
-        weights = 1.0 / (1.0 + carry_errors(fit, data, force_scale, moment_scale))
-    return fit
+    batched = CarryData(*(x[None] for x in (data.force, data.moment, data.acceleration, data.rotation)))
+    force0, mass, load, _ = _fit_batched(batched, np.ones((1, len(data))), force_scale, moment_scale, iterations)
+    return CarryFit(force0[0], float(mass[0]), load[0])
+
+
+def fit_carry_windows(data: CarryData, windows, force_scale: float, moment_scale: float, iterations: int = 3,
+                      chunk: int = 64) -> tuple[list[CarryFit], np.ndarray]:
+    """:func:`fit_carry` of many windows ``[a, b)`` of one recording's ``data`` and each
+    fit's mean Cauchy loss ``mean_i log(1 + E_i)`` over its window, in batched numpy
+    (windows of similar length padded together, ``chunk`` at a time).
+
+    Why: the changepoint search scores thousands of windows of a long recording by this
+    hypothesis, and one at a time the Python and LAPACK call overhead was ~3 ms a window
+    (figures: docs/performance.md)."""
+    windows = [(int(a), int(b)) for a, b in windows]
+    fits: list = [None] * len(windows)
+    losses = np.zeros(len(windows))
+    order = sorted(range(len(windows)), key=lambda w: windows[w][1] - windows[w][0])
+    for start in range(0, len(order), chunk):
+        part = order[start:start + chunk]
+        size = max(windows[w][1] - windows[w][0] for w in part)
+        offsets = np.arange(size)
+        lo = np.array([windows[w][0] for w in part])
+        hi = np.array([windows[w][1] for w in part])
+        mask = (lo[:, None] + offsets[None, :] < hi[:, None]).astype(float)
+        idx = np.minimum(lo[:, None] + offsets[None, :], hi[:, None] - 1)
+        force0, mass, load, errors = _fit_batched(data[idx], mask, force_scale, moment_scale, iterations)
+        mean = np.sum(mask * np.log1p(errors), axis=1) / np.sum(mask, axis=1)
+        for j, w in enumerate(part):
+            fits[w], losses[w] = CarryFit(force0[j], float(mass[j]), load[j]), mean[j]
+    return fits, losses

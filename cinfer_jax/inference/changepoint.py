@@ -67,7 +67,7 @@ from cinfer_jax.data.noise import NoiseModel, floored, inherit_noise
 from cinfer_jax.fitting.api import _pose_only, run_many
 from cinfer_jax.fitting.config import FitConfig
 from cinfer_jax.fitting.objectives import ObjectiveScales, combined_errors
-from cinfer_jax.inference.carry import CarryData, CarryFit, carry_errors, fit_carry
+from cinfer_jax.inference.carry import CarryData, CarryFit, carry_errors, fit_carry_windows
 from cinfer_jax.jit import programs
 from cinfer_jax.models.base import get_model
 
@@ -177,11 +177,9 @@ class WindowCosts:
             self.fits += len(windows)
         # A loaded carry is a hypothesis of its own: without it the search cuts a carry
         # where different constraints fit its parts least badly (module docstring).
-        for w, (a, b) in enumerate(windows[:count]):
-            carry = fit_carry(self.carry_data[a:b], *self.carry_scales)
-            loss = float(np.mean(self._carry_losses(carry, a, b)))
-            if loss < best[w]:
-                best[w], self.last[w] = loss, carry
+        carries, carry_losses = fit_carry_windows(self.carry_data, windows[:count], *self.carry_scales)
+        for w in np.flatnonzero(carry_losses < best[:count]):
+            best[w], self.last[w] = carry_losses[w], carries[w]
         self.last = self.last[:count]
         return (lengths * best)[:count]
 

@@ -163,7 +163,8 @@ def sample_metrics_many(demos, fits, config: MetricConfig | None = None) -> list
 def _metrics_of(model, demos, params, config) -> list[SampleMetrics]:
     demos = list(demos)
     alpha = jax.tree_util.tree_map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *params)
-    out = programs.get(_constrained_metrics, model, config or MetricConfig())(alpha, stack_batches(demos))
+    out = programs.call_padded(programs.get(_constrained_metrics, model, config or MetricConfig()), alpha,
+                               stack_batches(demos))
     return [SampleMetrics(*(np.asarray(x)[i, : len(d)] for x in out)) for i, d in enumerate(demos)]
 
 

@@ -37,14 +37,17 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from cinfer_jax.core import progress
+from cinfer_jax.data.batch import stack_batches
 from cinfer_jax.data.demonstration import Demonstration, find_gaps, split_runs
 from cinfer_jax.data.noise import estimate_noise
 from cinfer_jax.data.noise import report as noise_report
-from cinfer_jax.fitting.api import fit_many
+from cinfer_jax.fitting.objectives import Method
+from cinfer_jax.fitting.results import with_uncertainty
 from cinfer_jax.inference.changepoint import Boundary, ChangepointConfig, run_changepoints, split_runs_at
 from cinfer_jax.inference.metrics import SampleMetrics
 from cinfer_jax.inference.selection import DEFAULT_SELECTOR, LIKELIHOOD_KINDS, SELECTORS, Selection, SelectionConfig, evidence, select_many, unexplained_message, widths_of
 from cinfer_jax.inference.tallying import tallies
+from cinfer_jax.models.base import get_model
 
 METRIC_NAMES = ("position", "orientation", "force", "moment")
 SEGMENTATIONS = ("force", "changepoint")
@@ -200,8 +203,10 @@ def piece_identification(demo: Demonstration, pieces, selections, config: Infere
                          selectors=(DEFAULT_SELECTOR,)) -> dict:
     """``{(start, end, model): reason}`` for the pieces whose chosen fit does not identify
     its constraint: an item the data do not determine (the fit's ``unidentified``), or a
-    standard error over :data:`PIECE_LIMITS`.  Each chosen model is refitted once, with
-    its uncertainty, to all pieces that chose it (the selection's fits skip it)."""
+    standard error over :data:`PIECE_LIMITS`.  The standard errors are those of the
+    selection's own fits (which skip them), computed at their parameters for all pieces
+    that chose a model in one summary program (:func:`cinfer_jax.fitting.results.with_uncertainty`;
+    until 2026-12-23 each model was refitted to its pieces for them)."""
 
     groups: dict = {}
     for (a, b), sel in zip(pieces, selections):
@@ -209,11 +214,12 @@ def piece_identification(demo: Demonstration, pieces, selections, config: Infere
             # Only pieces that would otherwise be kept (past the null hypothesis, explained).
             if null_hypothesis(sel.as_selector(_selector_choosing(sel, name, selectors)), config) is None \
                     and not sel.fits[name].poor:
-                groups.setdefault(name, []).append((a, b))
+                groups.setdefault(name, []).append(((a, b), sel.fits[name]))
     out = {}
-    for name, spans in groups.items():
-        fit_config = replace(config.selection.fit, method=config.selection.method_for(name), uncertainty=True)
-        fits = fit_many([demo[a:b] for a, b in spans], name, fit_config)
+    for name, entries in groups.items():
+        spans, chosen = [s for s, _ in entries], [f for _, f in entries]
+        fit_config = replace(config.selection.fit, method=Method.parse(chosen[0].method))
+        fits = with_uncertainty(get_model(name), fit_config, stack_batches([demo[a:b] for a, b in spans]), chosen)
         for (a, b), fit in zip(spans, fits):
             unc = fit.uncertainty
             over = [f"{k} {v:.3g}" for k, v in unc.items() if k != "unidentified" and np.isfinite(v)

@@ -45,7 +45,6 @@ import itertools
 from dataclasses import dataclass, field, replace
 from typing import Mapping, Sequence
 
-import jax
 import numpy as np
 
 from cinfer_jax.core import progress
@@ -300,8 +299,8 @@ def fit_and_score(demos: Sequence[Demonstration], model: str, fit_config: FitCon
     model, fit_config, batch, keys = prepare_many(demos, model, fit_config, seed=seed)
     results = run_many(model, fit_config, keys, batch, guesses=guesses)
     chosen = chosen_restarts(results, best_restarts(results))
-    summary, scored = (jax.tree_util.tree_map(np.asarray, out) for out in programs.get(
-        _summaries_and_metrics, model, *summary_static(fit_config), metric_config)(chosen.params, batch, chosen.weights))
+    summary, scored = programs.call_padded(programs.get(_summaries_and_metrics, model, *summary_static(fit_config),
+                                                        metric_config), chosen.params, batch, chosen.weights)
     sizes = [len(d) for d in demos]
     fits = make_results(model, fit_config, batch, results, sizes, summary=summary)
     return fits, [SampleMetrics(*(x[i, :n] for x in scored)) for i, n in enumerate(sizes)]
@@ -317,10 +316,11 @@ def _all_guesses(demos, fit_configs: Mapping[str, FitConfig], seed: int) -> dict
     _, _, batch, keys = prepare_many(demos, first, fit_configs[first], seed=seed)  # the same for every candidate
     models = tuple(get_model(name) for name in fit_configs)
     wrench = tuple(fc.method.uses_wrench for fc in fit_configs.values())
-    drawn = programs.get(starts_many_lanes, models, fit_configs[first].restarts, wrench)(keys, batch)
-    # On the host: run_many slices them per chunk, and slicing device arrays would
-    # compile small eager programs.
-    return dict(zip(fit_configs, jax.tree_util.tree_map(np.asarray, drawn)))
+    # On the host (call_padded's outputs): run_many slices them per chunk, and slicing
+    # device arrays would compile small eager programs.
+    drawn = programs.call_padded(programs.get(starts_many_lanes, models, fit_configs[first].restarts, wrench),
+                                 keys, batch)
+    return dict(zip(fit_configs, drawn))
 
 
 def select_many(demos: Sequence[Demonstration], models: Sequence[str] | None = None, selector: str = DEFAULT_SELECTOR,

@@ -62,7 +62,7 @@ MAX_PROGRAMS = 48
 MAP_BUDGET = 0.5  # fraction of vm.max_map_count the process may map before a clear()
 
 _CACHE: "OrderedDict[tuple, Program]" = OrderedDict()
-_STATS = {"built": 0, "evicted": 0, "exported": 0, "loaded": 0, "load_failed": 0, "cleared": 0}
+_STATS = {"built": 0, "executables": 0, "evicted": 0, "exported": 0, "loaded": 0, "load_failed": 0, "cleared": 0}
 _TRACES: dict = {}
 _PERSIST = {"dir": None, "configured": False}  # configured: a caller chose (else the default at first use)
 # XLA compilations (and the compilation-cache writes that follow them) run one at a
@@ -128,6 +128,7 @@ class Program:
         with _COMPILE_LOCK:
             _guard_maps(keep=self)
             compiled = lowered.compile(compiler_options=self.compiler_options)
+            _STATS["executables"] += 1
             out = compiled(*args)  # dispatched here (asynchronous), as before
         if save is not None:
             save()
@@ -204,6 +205,37 @@ def map_threads(fn: Callable, items) -> list:
         return [fn(item) for item in items]
     with ThreadPoolExecutor(max_workers=min(WORKERS, len(items))) as pool:
         return list(pool.map(fn, items))
+
+
+def count_bucket(n: int) -> int:
+    """Padded recording count of a call for ``n`` recordings: ``n`` up to 4, then the
+    next of 6, 8, 12, 16, 24, ... (powers of two and 1.5 times them), as samples are
+    padded (:func:`cinfer_jax.data.batch.bucket_size`)."""
+    size = max(int(n), 1)
+    if size <= 4:
+        return size
+    size = 4
+    while size < n:
+        size = size * 3 // 2 if (size & (size - 1)) == 0 else (size // 3) * 4
+    return size
+
+
+def call_padded(program: Callable, *args):
+    """``program(*args)`` with every argument's leading (recording) axis padded to
+    :func:`count_bucket` by repeating recording 0, the outputs (numpy) cut back to the
+    real recordings.  For programs whose recordings are independent lanes (fits,
+    summaries, metrics, guesses).
+
+    Why: every recording count is an executable of its own, so a segmentation whose
+    rounds select 9, 8, then 7 pieces, or a test suite whose tests fit a few recordings
+    each, compiled one per count (figures: docs/performance.md)."""
+    leaves = jax.tree_util.tree_leaves(args)
+    n = int(np.shape(leaves[0])[0])
+    size = count_bucket(n)
+    if size != n:
+        idx = np.where(np.arange(size) < n, np.arange(size), 0)
+        args = jax.tree_util.tree_map(lambda x: np.asarray(x)[idx], args)
+    return jax.tree_util.tree_map(lambda x: np.asarray(x)[:n], program(*args))
 
 
 ONE_SHOT_OPTIONS = {"xla_backend_optimization_level": 0}
@@ -343,8 +375,9 @@ def _guard_maps(keep: "Program") -> None:
 
 
 def info() -> dict:
-    """``{"live": programs held, "built", "evicted", "exported", "loaded", "load_failed",
-    "cleared" (times the map budget cleared everything)}``."""
+    """``{"live": programs held, "built", "executables" (compiled or read from XLA's
+    cache, one per program and argument signature), "evicted", "exported", "loaded",
+    "load_failed", "cleared" (times the map budget cleared everything)}``."""
     return {"live": len(_CACHE), **_STATS}
 
 
