@@ -145,3 +145,24 @@ def test_carry_hypothesis_recovers_a_load_and_does_not_explain_a_slide():
     data = carry.CarryData.of(still)
     errors = carry.carry_errors(carry.fit_carry(data, 0.3, 0.03), data, 0.3, 0.03)
     assert np.all(np.isfinite(errors)) and np.max(errors) < 1e-12
+
+
+def test_carry_windows_batched_equal_one_at_a_time():
+    """``fit_carry_windows`` (the search's batched carry costs) gives every window the
+    fit and mean Cauchy loss of ``fit_carry`` on that window alone, whatever the windows
+    it is padded with (lengths 8 to 400, a still stretch included); the rotations it reads
+    are ``rotation_matrix``'s (scalar-first quaternions)."""
+    import jax  # noqa: PLC0415
+
+    from cinfer_jax.core.geometry import rotation_matrix  # noqa: PLC0415
+
+    slide, _ = composite.composite([("planar_relaxed", 3.0)], seed=21)
+    data = carry.CarryData.of(slide)
+    np.testing.assert_allclose(data.rotation, np.asarray(jax.vmap(rotation_matrix)(slide.quat)), atol=1e-12)
+    windows = [(0, 8), (10, 410), (60, 200), (100, 130), (0, len(slide))]
+    fits, losses = carry.fit_carry_windows(data, windows, 0.3, 0.03, chunk=2)
+    for (a, b), fit, loss in zip(windows, fits, losses):
+        alone = carry.fit_carry(data[a:b], 0.3, 0.03)
+        assert fit.mass == pytest.approx(alone.mass, rel=1e-9, abs=1e-12)
+        np.testing.assert_allclose(fit.load_body, alone.load_body, rtol=1e-9, atol=1e-12)
+        assert loss == pytest.approx(np.mean(np.log1p(carry.carry_errors(alone, data[a:b], 0.3, 0.03))), rel=1e-12)

@@ -41,10 +41,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import jax
 import numpy as np
 
-from cinfer_jax.core.geometry import rotation_matrix
 from cinfer_jax.data.velocity import savgol_derivative, window_samples
 
 __all__ = ["CarryFit", "CarryData", "fit_carry", "fit_carry_windows", "carry_errors"]
@@ -70,14 +68,27 @@ class CarryData:
         # recording too short for a quadratic has no acceleration to speak of).
         accel = (2.0 * savgol_derivative(demo.time, demo.position, max(window, 3), order=2, deriv=2)
                  if len(demo) >= 3 else np.zeros_like(np.asarray(demo.position, float)))
-        rot = np.asarray(jax.vmap(rotation_matrix)(np.asarray(demo.quat)))
-        return cls(np.asarray(demo.force, float), np.asarray(demo.moment, float), accel, rot)
+        return cls(np.asarray(demo.force, float), np.asarray(demo.moment, float), accel, _rotations(demo.quat))
 
     def __getitem__(self, index) -> "CarryData":
         return CarryData(self.force[index], self.moment[index], self.acceleration[index], self.rotation[index])
 
     def __len__(self) -> int:
         return len(self.force)
+
+
+def _rotations(quat) -> np.ndarray:
+    """(N, 3, 3) body-to-world rotations of scalar-first quaternions (N, 4) ``(w, x, y, z)``,
+    :func:`cinfer_jax.core.geometry.rotation_matrix`'s formula in numpy.  Why not that
+    function under ``jax.vmap``: called eagerly it built its small programs in every
+    process, ~0.7 s of a warm espresso ``infer`` (figures: docs/performance.md)."""
+    q = np.asarray(quat, float)
+    e0, e = q[:, 0], q[:, 1:]
+    skew = np.zeros((len(q), 3, 3))
+    skew[:, 0, 1], skew[:, 0, 2], skew[:, 1, 2] = -e[:, 2], e[:, 1], -e[:, 0]
+    skew -= np.swapaxes(skew, 1, 2)
+    return ((e0 * e0 - np.sum(e * e, axis=1))[:, None, None] * np.eye(3) + 2.0 * e[:, :, None] * e[:, None, :]
+            + 2.0 * e0[:, None, None] * skew)
 
 
 @dataclass(frozen=True)
