@@ -154,8 +154,8 @@ def _report_hang(nodeid: str, config) -> None:
 # summed over the worker processes; the CLI's subprocesses not counted), so the count of
 # compiled programs cannot creep back up unnoticed (issue 27).  Measured on 2026-12-22:
 # 444 (364 built, 80 loaded, 138 of them rebuilt after the LRU evicted them); on
-# 2026-12-23 (d0d6786, recording counts padded to a ladder): 417 (346 built, 71 loaded,
-# 119 evicted; 391 executables).  The budget leaves room for the spread of xdist's file
+# 2026-12-23 (b2ca17b, recording counts padded to a ladder): 430 (353 built, 77 loaded,
+# 141 evicted; 396 executables).  The budget leaves room for the spread of xdist's file
 # scheduling.  A change that needs more says so
 # here.  CINFER_TEST_PROGRAM_BUDGET overrides it (0: no budget).
 PROGRAM_BUDGET = int(os.environ.get("CINFER_TEST_PROGRAM_BUDGET", 500)) or None
