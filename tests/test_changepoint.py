@@ -166,3 +166,39 @@ def test_carry_windows_batched_equal_one_at_a_time():
         assert fit.mass == pytest.approx(alone.mass, rel=1e-9, abs=1e-12)
         np.testing.assert_allclose(fit.load_body, alone.load_body, rtol=1e-9, atol=1e-12)
         assert loss == pytest.approx(np.mean(np.log1p(carry.carry_errors(alone, data[a:b], 0.3, 0.03))), rel=1e-12)
+
+
+def test_changepoint_decisions_take_every_sample_of_a_window():
+    """Issue 29, item 1: a window's decision cost is the Cauchy loss summed over *all*
+    its samples under the fits made on its subsample, least over the candidates and the
+    carry; the (window, sample) pairs program equals each window evaluated as its own
+    batch.  Recording: seed 5's slide, carry and drawer (the test above's)."""
+    from cinfer_jax.data.batch import stack_batches
+    from cinfer_jax.data.noise import estimate_noise, inherit_noise
+    from cinfer_jax.jit import programs
+    from cinfer_jax.synthetic.composite import ESPRESSO_MODELS
+
+    demo, _ = composite.contiguous_composite(composite.CONTIGUOUS_TASKS["slide_carry_drawer"], seed=5)
+    noise = estimate_noise(demo)
+    costs = changepoint.WindowCosts(demo, noise, ESPRESSO_MODELS, lambda m: "wrench", changepoint.ChangepointConfig())
+    cached = changepoint.CachedCosts(costs)
+    (a, b), = segmentation.force_segments(demo)[0]
+    windows = [(a, a + 200), (a + 40, a + 240), (b - 230, b - 30)]  # one padded size below: one program per model
+    exact = cached.full(windows)
+    differs = 0
+    for (x, y), value in zip(windows, exact):
+        totals = []
+        for hypothesis in cached._hypotheses((x, y)):
+            if isinstance(hypothesis, carry.CarryFit):
+                totals.append(float(np.sum(costs.sample_losses(hypothesis, x, y))))
+                continue
+            model, method, scales, params = hypothesis
+            batch = stack_batches([inherit_noise(demo[x:y], noise)], pad_to=256)
+            errors = programs.get(changepoint._sample_errors, model, method, scales)(
+                {k: np.asarray(v)[None] for k, v in params.items()}, batch)
+            own = np.log1p(np.maximum(np.asarray(errors)[0, : y - x], 0.0))
+            assert np.allclose(costs.sample_losses(hypothesis, x, y), own, rtol=1e-9, atol=1e-12)
+            totals.append(float(own.sum()))
+        assert np.isclose(value, min(totals), rtol=1e-9), (x, y, value, totals)
+        differs += not np.isclose(value, cached[(x, y)], rtol=1e-6)
+    assert differs >= 1  # the decision cost is not the subsample's n x mean

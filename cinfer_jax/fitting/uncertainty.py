@@ -106,7 +106,19 @@ def _meat_gradient(model: ConstraintModel, method, batch, js, rows, grad):
     the rows of neighbouring samples carry nearly the same noise, so the variance of their
     summed scores is ``m_c`` times what independent samples would give; without the factor
     a 12-sample hinge window reported its axis as far more precise than it was (figures:
-    benchmarks/README.md, cinfer_jax.fitting.uncertainty).  The twist rows are the last
+    benchmarks/README.md, cinfer_jax.fitting.uncertainty).
+
+    Kept beside the HAC meat, which also sees the smoothing's correlation, because the
+    two are not the same correction: with the factor dropped, or cut to
+    ``sqrt(m_c / (L + 1))`` (only what a bandwidth ``L`` below ``m_c`` misses), the outside
+    ``fit_10s/`` windows' coverage fell from 0.95 / 0.98 / 0.98 / 0.98 (40 / 120 / 360 /
+    whole) to 0.87 / 0.93 / 0.93 / 0.95 (dropped) and 0.90 / 0.93 / 0.93 / 0.95 (cut); more
+    cells read inside 85-99 % (0.41 -> 0.59 / 0.61) but axial items fell below it for
+    real (``radius`` at 360 samples 6 of 12, ``center`` at 40 0.75 of 180, Wilson
+    intervals wholly below 0.85): a rotation's smoothed twist is off along the arc by
+    more than its noise, over longer than ``m_c`` samples (the :data:`TWIST_FLOOR
+    <cinfer_jax.fitting.objectives.TWIST_FLOOR>` comment), which the factor covers and a
+    ``m_c``-sample bandwidth does not (2026-12-23, not committed as a switch).  The twist rows are the last
     ``k`` of each sample's rows for the wrench method
     (:func:`cinfer_jax.fitting.objectives.residual_rows`)."""
     k = model.num_equations

@@ -24,9 +24,18 @@ cinfer_jax.inference.changepoint.)
   grows only logarithmically, so a window straddling two constraints costs about
   ``log(1 + E)`` per sample of the part its model cannot explain, and a few outliers do
   not force a boundary.  Each window is fitted on ``window_samples`` evenly spread
-  samples and its mean loss scaled by its true length, so every window of every run is
-  one padded size: **one compiled program per model**, all windows of a recording in
-  one batched call per model (:func:`cinfer_jax.fitting.api.run_many`).
+  samples, so every window of every run is one padded size: **one compiled program per
+  model**, all windows of a recording in one batched call per model
+  (:func:`cinfer_jax.fitting.api.run_many`).  The search ranks a piece's candidate
+  splits by the fitted samples' mean loss times the window's length; every *decision*
+  (does the best split pay ``beta``, does a boundary survive the merge, its reported
+  cost drop) takes the costs on **all** the window's samples under those fits
+  (:meth:`WindowCosts.full_costs`; least over the candidates and the carry).  Why:
+  the subsample's mean has a sampling noise that grows like ``n / window_samples``
+  while ``beta`` grows like ``log n`` (for a 5 s window its sd was about ``beta``), so
+  the decisions were partly decided by which samples were drawn.  The fits stay
+  subsampled: their scatter is small, and fitting every window on all its samples
+  costs as many times more as the windows are longer.
 * **penalty** ``beta = penalty * log(n)`` per segment: the BIC form (a segment costs its
   boundary plus the parameters of its model, each ``~ log n / 2`` in log-likelihood
   units).  ``log(1 + E)`` is not a Gaussian log-likelihood (``E`` is in units of noise
@@ -49,8 +58,9 @@ cinfer_jax.inference.changepoint.)
   ``beta`` are merged away, weakest first.
 
 Each boundary is reported with its time, sample index and **cost drop**
-``C(left + right) - C(left) - C(right)``: how much the best single-model cost of the two
-neighbouring pieces joined exceeds that of the two apart (>= beta when it was chosen).
+``C(left + right) - C(left) - C(right)`` on all samples: how much the best single-model
+cost of the two neighbouring pieces joined exceeds that of the two apart (>= beta when it
+was kept).
 """
 
 from __future__ import annotations
@@ -61,7 +71,7 @@ import jax
 import numpy as np
 
 from cinfer_jax.core import progress
-from cinfer_jax.data.batch import bucket_size, stack_batches
+from cinfer_jax.data.batch import batch_from_demo, stack_batches
 from cinfer_jax.data.demonstration import Demonstration
 from cinfer_jax.data.noise import NoiseModel, floored, inherit_noise
 from cinfer_jax.fitting.api import _pose_only, run_many
@@ -149,6 +159,7 @@ class WindowCosts:
         keys = jax.random.split(jax.random.PRNGKey(self.seed), len(pieces))
         best = np.full(len(windows), np.inf)
         self.last = [None] * len(windows)  # (model, method, params) of each window's best fit
+        self.hypotheses = []  # every candidate's fit of every window: (model, method, scales, params (W, ...))
         # Without the twist rows: a window's twist is smoothed over 0.2 s, so near a
         # boundary it mixes both constraints and charges windows on both sides (with them
         # a slide's end was found late, inside the carry that followed; figures:
@@ -170,6 +181,9 @@ class WindowCosts:
             loss = np.where(np.isfinite(loss), loss, np.inf)
             pick = np.argmin(loss, axis=1)
             loss = loss[np.arange(len(loss)), pick]
+            self.hypotheses.append((model, fit.method, fit.scales,
+                                    jax.tree_util.tree_map(lambda x: np.asarray(x)[np.arange(len(pick)), pick],
+                                                           out.params)))
             for w in np.flatnonzero(loss < best):
                 params = jax.tree_util.tree_map(lambda x: np.asarray(x[w, pick[w]]), out.params)
                 self.last[w] = (model, fit.method, fit.scales, params)
@@ -181,23 +195,83 @@ class WindowCosts:
         for w in np.flatnonzero(carry_losses < best[:count]):
             best[w], self.last[w] = carry_losses[w], carries[w]
         self.last = self.last[:count]
+        self.carries = carries
         return (lengths * best)[:count]
+
+    def full_costs(self, windows, hypotheses) -> np.ndarray:
+        """(W,) ``sum_i log(1 + E_i)`` over *every* sample of each window ``[a, b)``,
+        least over its hypotheses (each window's list of :meth:`hypotheses_of` entries:
+        every candidate's fit, made on the window's subsample, and its loaded carry).
+
+        Why: the search's cost is ``n x`` the mean loss over the ``window_samples`` that
+        were fitted, whose sampling noise grows like ``n / window_samples`` while the
+        penalty grows like ``log n`` (for a 5 s window its sd was about the penalty), so a
+        split or a boundary decided on it was partly decided by which samples were drawn.
+        The fits stay subsampled (their scatter is small); the evaluation is exact."""
+        totals = np.full(len(windows), np.inf)
+        by_model: dict = {}
+        for w, ((a, b), hyps) in enumerate(zip(windows, hypotheses)):
+            for hyp in hyps:
+                if isinstance(hyp, CarryFit):
+                    totals[w] = min(totals[w], float(np.sum(self._carry_losses(hyp, a, b))))
+                else:
+                    by_model.setdefault(hyp[:3], []).append((w, a, b, hyp[3]))
+        for (model, method, scales), items in by_model.items():
+            sums = self.pair_losses(model, method, scales, [(a, b) for _, a, b, _ in items],
+                                    [params for *_, params in items], total=True)
+            for (w, *_), value in zip(items, sums):
+                totals[w] = min(totals[w], value if np.isfinite(value) else np.inf)
+        return totals
+
+    def pair_losses(self, model, method, scales, spans, params, total: bool = False):
+        """Per-sample Cauchy losses ``log(1 + E_i)`` of samples ``[a, b)`` of the recording
+        under each span's constrained ``params`` (a list of one array per span, or their
+        sums with ``total``), every (span, sample) pair in fixed chunks of
+        :data:`PAIR_CHUNK` samples: one compiled program per model, whatever the spans."""
+        full = self._full_batch()
+        lengths = np.array([b - a for a, b in spans], dtype=int)
+        owner = np.repeat(np.arange(len(spans)), lengths)
+        starts = np.array([a for a, _ in spans], dtype=int)
+        index = (np.arange(lengths.sum()) - np.repeat(np.cumsum(lengths) - lengths, lengths)
+                 + np.repeat(starts, lengths))
+        stacked = jax.tree_util.tree_map(lambda *xs: np.stack(xs), *params)
+        count = len(index)
+        pad = -count % PAIR_CHUNK
+        index, owner = np.append(index, np.repeat(index[:1], pad)), np.append(owner, np.repeat(owner[:1], pad))
+        # the turn accumulated since each span's first sample, as a slice of its own computes it
+        turned = full.turned[index] - full.turned[starts[owner]]
+        rows = jax.tree_util.tree_map(lambda x: x[index][:, None], full)._replace(turned=turned[:, None])
+        alpha = jax.tree_util.tree_map(lambda x: x[owner], stacked)
+        program = programs.get(_sample_errors, model, method, scales)
+        errors = np.concatenate([
+            np.asarray(program(jax.tree_util.tree_map(lambda x: x[c:c + PAIR_CHUNK], alpha),
+                               jax.tree_util.tree_map(lambda x: x[c:c + PAIR_CHUNK], rows)))[:, 0]
+            for c in range(0, len(index), PAIR_CHUNK)])[:count]
+        losses = np.log1p(np.maximum(np.where(np.isnan(errors), np.inf, errors), 0.0))
+        if total:
+            return np.array([v.sum() for v in np.split(losses, np.cumsum(lengths)[:-1])]) if spans else np.zeros(0)
+        return np.split(losses, np.cumsum(lengths)[:-1])
+
+    def _full_batch(self):
+        """The whole recording as one batch under the search's noise model (built once)."""
+        if getattr(self, "_full", None) is None:
+            self._full = batch_from_demo(inherit_noise(self.demo[0:len(self.demo)], self.noise),
+                                         pad_to=len(self.demo))
+        return self._full
 
     def _carry_losses(self, carry: CarryFit, start: int, end: int) -> np.ndarray:
         return np.log1p(carry_errors(carry, self.carry_data[start:end], *self.carry_scales))
 
-    def sample_losses(self, fit, start: int, end: int, pad_to: int | None = None) -> np.ndarray:
+    def sample_losses(self, fit, start: int, end: int) -> np.ndarray:
         """Per-sample Cauchy loss ``log(1 + E_i)`` of samples ``[start, end)`` under a
         window's best fit (as recorded in :attr:`last`)."""
         if isinstance(fit, CarryFit):
             return self._carry_losses(fit, start, end)
         model, method, scales, params = fit
-        piece = inherit_noise(self.demo[start:end], self.noise)
-        size = max(bucket_size(end - start), pad_to or 0)
-        batch = stack_batches([piece], pad_to=size)
-        errors = programs.get(_sample_errors, model, method, scales)(
-            jax.tree_util.tree_map(lambda x: x[None], params), batch)
-        return np.log1p(np.maximum(np.asarray(errors)[0, : end - start], 0.0))
+        return self.pair_losses(model, method, scales, [(start, end)], [params])[0]
+
+
+PAIR_CHUNK = 2048  # (span, sample) pairs per call of the per-sample error program
 
 
 @programs.one_shot
@@ -240,23 +314,24 @@ def run_changepoints(demo: Demonstration, runs, noise: NoiseModel, models, metho
         windows += [w for (r, x, y), ts in zip(level, options) for t in ts for w in ((x, t), (t, y))]
         progress.step(f"changepoint: {len(windows)} windows, {len(level)} pieces")
         cost.prefetch(windows)
-        nxt = []
+        best = {}
         for (r, x, y), ts in zip(level, options):
-            if not ts:
-                continue
-            split = [cost[(x, t)] + cost[(t, y)] for t in ts]
-            k = int(np.argmin(split))
-            if cost[(x, y)] - split[k] > betas[r]:
-                cuts[r].append(ts[k])
-                nxt += [(r, x, ts[k]), (r, ts[k], y)]
+            if ts:  # where the subsampled costs put the split; whether it pays is decided on all samples
+                best[(r, x, y)] = ts[int(np.argmin([cost[(x, t)] + cost[(t, y)] for t in ts]))]
+        cost.full([w for (r, x, y), t in best.items() for w in ((x, y), (x, t), (t, y))])
+        nxt = []
+        for (r, x, y), t in best.items():
+            if cost.full([(x, y)])[0] - sum(cost.full([(x, t), (t, y)])) > betas[r]:
+                cuts[r].append(t)
+                nxt += [(r, x, t), (r, t, y)]
         level = nxt
     chosen = _relocate([[a] + sorted(c) + [b] for (a, b), c in zip(runs, cuts)], grids, cost, min_len, betas)
     if config.refine_step > 0:
         chosen = _refine(chosen, grids, cost, config, min_len)
     while True:  # merge boundaries that no longer pay for themselves
         triples = [(c[k - 1], c[k], c[k + 1]) for c in chosen for k in range(1, len(c) - 1)]
-        cost.prefetch([w for x, y, z in triples for w in ((x, z), (x, y), (y, z))])
-        drops = [[cost[(c[k - 1], c[k + 1])] - cost[(c[k - 1], c[k])] - cost[(c[k], c[k + 1])]
+        cost.full([w for x, y, z in triples for w in ((x, z), (x, y), (y, z))])
+        drops = [[cost.full([(c[k - 1], c[k + 1])])[0] - sum(cost.full([(c[k - 1], c[k]), (c[k], c[k + 1])]))
                   for k in range(1, len(c) - 1)] for c in chosen]
         weak = [(d[k] - betas[r], r, k) for r, d in enumerate(drops) for k in range(len(d)) if d[k] < betas[r]]
         if not weak:
@@ -269,15 +344,36 @@ def run_changepoints(demo: Demonstration, runs, noise: NoiseModel, models, metho
 
 
 class CachedCosts:
-    """Window costs computed once: :meth:`prefetch` fits the missing ones in one call."""
+    """Window costs computed once: :meth:`prefetch` fits the missing ones in one call;
+    :meth:`full` evaluates fitted windows on all their samples (also once)."""
 
     def __init__(self, costs: WindowCosts):
-        self.costs, self.values, self.fits = costs, {}, {}
+        self.costs, self.values, self.fits, self.hypotheses, self.exact = costs, {}, {}, {}, {}
 
     def prefetch(self, windows):
         missing = sorted({(int(a), int(b)) for a, b in windows} - set(self.values))
-        for w, v, f in zip(missing, self.costs(missing), self.costs.last if missing else []):
-            self.values[w], self.fits[w] = float(v), f
+        if not missing:
+            return
+        values = self.costs(missing)
+        call = (self.costs.hypotheses, self.costs.carries)
+        for i, (w, v, f) in enumerate(zip(missing, values, self.costs.last)):
+            self.values[w], self.fits[w], self.hypotheses[w] = float(v), f, (call, i)
+
+    def _hypotheses(self, window) -> list:
+        """Every hypothesis fitted to ``window``: each candidate's fit, then its carry."""
+        (fits, carries), i = self.hypotheses[window]
+        return [(model, method, scales, jax.tree_util.tree_map(lambda x: x[i], params))
+                for model, method, scales, params in fits] + [carries[i]]
+
+    def full(self, windows) -> list[float]:
+        """Each window's cost on all its samples (:meth:`WindowCosts.full_costs`)."""
+        windows = [(int(a), int(b)) for a, b in windows]
+        self.prefetch(windows)
+        missing = sorted(set(windows) - set(self.exact))
+        if missing:
+            for w, v in zip(missing, self.costs.full_costs(missing, [self._hypotheses(w) for w in missing])):
+                self.exact[w] = float(v)
+        return [self.exact[w] for w in windows]
 
     def __getitem__(self, window):
         if window not in self.values:
@@ -363,9 +459,8 @@ def _refine(chosen, grids, cost, config, min_len):
             left, right = cost.fits.get((x, y)), cost.fits.get((y, z))
             if hi <= lo or left is None or right is None:
                 continue
-            pad = bucket_size(4 * step + 1)  # every refinement of a run: one program per model
-            rho_l = cost.costs.sample_losses(left, lo, hi, pad)
-            rho_r = cost.costs.sample_losses(right, lo, hi, pad)
+            rho_l = cost.costs.sample_losses(left, lo, hi)
+            rho_r = cost.costs.sample_losses(right, lo, hi)
             total = np.concatenate([[0.0], np.cumsum(rho_l)]) + np.concatenate([np.cumsum(rho_r[::-1])[::-1], [0.0]])
             out[r][k] = lo + int(np.argmin(total))
     return out
