@@ -138,6 +138,8 @@ class WindowCosts:
         # The loaded-carry hypothesis (cinfer_jax.inference.carry) in the same unit.
         scales = ObjectiveScales(twist=False)
         self.carry_data = CarryData.of(demo)
+        # the whole recording as one batch under the search's noise model, for pair_losses
+        self.full_batch = batch_from_demo(inherit_noise(demo[0:len(demo)], noise), pad_to=len(demo))
         self.carry_scales = (floored(scales.force, "force_scale", noise.force),
                              floored(scales.moment, "moment_scale", noise.moment))
 
@@ -181,12 +183,10 @@ class WindowCosts:
             loss = np.where(np.isfinite(loss), loss, np.inf)
             pick = np.argmin(loss, axis=1)
             loss = loss[np.arange(len(loss)), pick]
-            self.hypotheses.append((model, fit.method, fit.scales,
-                                    jax.tree_util.tree_map(lambda x: np.asarray(x)[np.arange(len(pick)), pick],
-                                                           out.params)))
+            chosen = jax.tree_util.tree_map(lambda x: np.asarray(x)[np.arange(len(pick)), pick], out.params)
+            self.hypotheses.append((model, fit.method, fit.scales, chosen))
             for w in np.flatnonzero(loss < best):
-                params = jax.tree_util.tree_map(lambda x: np.asarray(x[w, pick[w]]), out.params)
-                self.last[w] = (model, fit.method, fit.scales, params)
+                self.last[w] = (model, fit.method, fit.scales, jax.tree_util.tree_map(lambda x: x[w], chosen))
             best = np.minimum(best, loss)
             self.fits += len(windows)
         # A loaded carry is a hypothesis of its own: without it the search cuts a carry
@@ -200,7 +200,7 @@ class WindowCosts:
 
     def full_costs(self, windows, hypotheses) -> np.ndarray:
         """(W,) ``sum_i log(1 + E_i)`` over *every* sample of each window ``[a, b)``,
-        least over its hypotheses (each window's list of :meth:`hypotheses_of` entries:
+        least over its hypotheses (each window's list from :meth:`CachedCosts._hypotheses`:
         every candidate's fit, made on the window's subsample, and its loaded carry).
 
         Why: the search's cost is ``n x`` the mean loss over the ``window_samples`` that
@@ -217,18 +217,18 @@ class WindowCosts:
                 else:
                     by_model.setdefault(hyp[:3], []).append((w, a, b, hyp[3]))
         for (model, method, scales), items in by_model.items():
-            sums = self.pair_losses(model, method, scales, [(a, b) for _, a, b, _ in items],
-                                    [params for *_, params in items], total=True)
-            for (w, *_), value in zip(items, sums):
-                totals[w] = min(totals[w], value if np.isfinite(value) else np.inf)
+            losses = self.pair_losses(model, method, scales, [(a, b) for _, a, b, _ in items],
+                                      [params for *_, params in items])
+            for (w, *_), loss in zip(items, losses):
+                totals[w] = min(totals[w], float(loss.sum()))
         return totals
 
-    def pair_losses(self, model, method, scales, spans, params, total: bool = False):
+    def pair_losses(self, model, method, scales, spans, params) -> list[np.ndarray]:
         """Per-sample Cauchy losses ``log(1 + E_i)`` of samples ``[a, b)`` of the recording
-        under each span's constrained ``params`` (a list of one array per span, or their
-        sums with ``total``), every (span, sample) pair in fixed chunks of
+        under each span's constrained ``params`` (one array per span; a NaN error counts
+        as an infinite loss), every (span, sample) pair in fixed chunks of
         :data:`PAIR_CHUNK` samples: one compiled program per model, whatever the spans."""
-        full = self._full_batch()
+        full = self.full_batch
         lengths = np.array([b - a for a, b in spans], dtype=int)
         owner = np.repeat(np.arange(len(spans)), lengths)
         starts = np.array([a for a, _ in spans], dtype=int)
@@ -248,16 +248,7 @@ class WindowCosts:
                                jax.tree_util.tree_map(lambda x: x[c:c + PAIR_CHUNK], rows)))[:, 0]
             for c in range(0, len(index), PAIR_CHUNK)])[:count]
         losses = np.log1p(np.maximum(np.where(np.isnan(errors), np.inf, errors), 0.0))
-        if total:
-            return np.array([v.sum() for v in np.split(losses, np.cumsum(lengths)[:-1])]) if spans else np.zeros(0)
         return np.split(losses, np.cumsum(lengths)[:-1])
-
-    def _full_batch(self):
-        """The whole recording as one batch under the search's noise model (built once)."""
-        if getattr(self, "_full", None) is None:
-            self._full = batch_from_demo(inherit_noise(self.demo[0:len(self.demo)], self.noise),
-                                         pad_to=len(self.demo))
-        return self._full
 
     def _carry_losses(self, carry: CarryFit, start: int, end: int) -> np.ndarray:
         return np.log1p(carry_errors(carry, self.carry_data[start:end], *self.carry_scales))
