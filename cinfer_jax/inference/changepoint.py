@@ -310,11 +310,23 @@ def run_changepoints(demo: Demonstration, runs, noise: NoiseModel, models, metho
             if ts:  # where the subsampled costs put the split; whether it pays is decided on all samples
                 best[(r, x, y)] = ts[int(np.argmin([cost[(x, t)] + cost[(t, y)] for t in ts]))]
         cost.full([w for (r, x, y), t in best.items() for w in ((x, y), (x, t), (t, y))])
-        nxt = []
+        nxt, unsplit = [], []
         for (r, x, y), t in best.items():
             if cost.full([(x, y)])[0] - sum(cost.full([(x, t), (t, y)])) > betas[r]:
                 cuts[r].append(t)
                 nxt += [(r, x, t), (r, t, y)]
+            else:
+                unsplit.append((r, x, y))
+        # A piece no single split pays for may still hold a short stretch of another
+        # constraint between two of the same (an epidemic change): try the pair of
+        # boundaries around the stretch its own best fit explains worst.
+        pairs = {(r, x, y): p for r, x, y in unsplit
+                 if (p := _epidemic_pair(cost, grids[r], x, y, min_len)) is not None}
+        cost.full([w for (r, x, y), (t, u) in pairs.items() for w in ((x, t), (t, u), (u, y))])
+        for (r, x, y), (t, u) in pairs.items():
+            if cost.full([(x, y)])[0] - sum(cost.full([(x, t), (t, u), (u, y)])) > 2 * betas[r]:
+                cuts[r] += [t, u]
+                nxt += [(r, x, t), (r, t, u), (r, u, y)]
         level = nxt
     chosen = _relocate([[a] + sorted(c) + [b] for (a, b), c in zip(runs, cuts)], grids, cost, min_len, betas)
     if config.refine_step > 0:
@@ -370,6 +382,43 @@ class CachedCosts:
         if window not in self.values:
             self.prefetch([window])
         return self.values[window]
+
+
+def _epidemic_pair(cost, grid_points, x: int, y: int, min_len: int) -> tuple[int, int] | None:
+    """The grid boundaries ``(t, u)`` of the stretch of ``[x, y)`` that the piece's own
+    best fit explains worst, or None (no room for three pieces).
+
+    The stretch is the interval of the largest sum of per-sample Cauchy losses less
+    their mean, i.e. between the low and the high of their cumulative sum (the estimate
+    of an epidemic change in a mean: a shift that starts and ends inside the piece; the
+    median is no level here, the losses are skewed so that the samples the fit explains
+    sum above it), found in one pass over the prefix sums, its ends moved
+    to the nearest grid points that leave every piece ``min_len`` long.  Why: binary
+    segmentation splits a piece once at a time, and a short stretch of another
+    constraint between two of the same (a pen along a ruler's edge for a second, then on
+    the paper again) leaves either half with the stretch's whole misfit: no single split
+    pays for itself, so the stretch was masked (figures: docs/segmentation.md).  Whether
+    the pair is taken is decided on all samples, like every split."""
+    fit = cost.fits.get((x, y))
+    if fit is None or y - x < 3 * min_len:
+        return None
+    rho = np.asarray(cost.costs.sample_losses(fit, x, y), dtype=float)
+    finite = np.isfinite(rho)
+    if not finite.any():
+        return None
+    rho = np.where(finite, rho, rho[finite].max())
+    prefix = np.concatenate([[0.0], np.cumsum(rho - rho.mean())])
+    end = int(np.argmax(prefix - np.minimum.accumulate(prefix)))
+    start = int(np.argmin(prefix[: end + 1]))
+    points = np.asarray(grid_points, dtype=int)
+
+    def nearest(target, lo, hi):
+        ok = points[(points >= lo) & (points <= hi)]
+        return None if len(ok) == 0 else int(ok[np.argmin(np.abs(ok - target))])
+
+    t = nearest(x + start, x + min_len, y - 2 * min_len)
+    u = None if t is None else nearest(x + end, t + min_len, y - min_len)
+    return None if u is None else (t, u)
 
 
 def _relocate(chosen, grids, cost, min_len, betas, rounds: int = 8):
