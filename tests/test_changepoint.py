@@ -53,6 +53,70 @@ def test_slide_carry_drawer_found_inside_one_force_run():
     assert all(set(b) == {"time", "index", "cost_drop"} and b["cost_drop"] > 0 for b in out["boundaries"])
 
 
+def _pen_ruler_pen(seed: int, ruler_s: float = 1.0, paper_s: float = 3.0):
+    """A pen on paper, ``ruler_s`` along a ruler edge lying in the paper, then on the same
+    paper again from where the ruler left it (the force on throughout): a short stretch
+    of one constraint between two pieces of another."""
+    import jax.numpy as jnp  # noqa: PLC0415
+
+    from cinfer_jax.core.geometry import plane_frame  # noqa: PLC0415
+    from cinfer_jax.models import sampling  # noqa: PLC0415
+
+    cfg = synthetic.SyntheticConfig()
+    rng = np.random.default_rng(seed)
+    rec = composite._Recording(cfg)
+    paper = synthetic.constrained_piece("point_on_plane", rng, rec.times(paper_s), cfg)
+    t = rec.times(ruler_s)
+    previous = ("point_on_plane", paper[0][-1], paper[1][-1], paper[4].params)
+    ruler = synthetic.constrained_piece("point_on_line", rng, t, cfg,
+                                        motion=composite._continuation("point_on_line", previous, rng, t, cfg))
+    params = paper[4].params
+    normal = np.asarray(plane_frame(jnp.asarray(params["normal_rotvec"])))[:, 2]
+    contact_body = np.asarray(params["contact_body"])
+    p_end, q_end = ruler[0][-1], ruler[1][-1]
+    t = rec.times(paper_s)
+    slide = sampling.smooth_signal(rng, t, 2, cfg.motion_scale)
+    path = p_end + sampling.rotation(q_end) @ contact_body + (slide - slide[:1]) @ np.stack(sampling.orthonormal_pair(normal))
+    quat = sampling.rebase(sampling.free_orientation(rng, t, q_end, cfg.rotation_scale), q_end)
+    again = synthetic.constrained_piece("point_on_plane", rng, t, cfg,
+                                        motion=(sampling.body_origin(path, quat, contact_body), quat, params))
+    rec.hold(paper[0][0], paper[1][0], 0.5)
+    for piece, model in ((paper, "point_on_plane"), (ruler, "point_on_line"), (again, "point_on_plane")):
+        rec.add(piece[:4], "constraint", model, piece[4].geometry)
+    rec.hold(again[0][-1], again[1][-1], 0.5)
+    return rec.finish(rng)
+
+
+def test_a_short_stretch_between_two_pieces_of_one_constraint_is_not_masked():
+    """Issue 29, item 1 (a search that cannot mask short pieces): 1 s along a ruler edge
+    between two stretches on the same paper, one force run.  Either half of any single
+    split keeps the ruler's whole misfit, so no single split pays for itself: binary
+    segmentation alone kept the run as one point-on-plane piece (pilot seeds 201-203, used
+    while developing; this test fails on the code before the pair search).  The pair
+    search (``changepoint._epidemic_pair``) must find both boundaries to 0.1 s, keep both
+    stretches on the paper as point-on-plane, and report the ruler's stretch as its own:
+    kept as point-on-line, or rejected because 1 s of it does not locate the edge to the
+    stated limits (seed 11: standard errors of 22 mm; item 2 of the issue), never
+    absorbed into the paper.  Seeds 11 and 12, not used while developing."""
+    models = ["point_on_plane", "point_on_line", "planar_relaxed"]  # the contiguous study's pen candidates
+    for seed in (11, 12):
+        demo, spans = _pen_ruler_pen(seed)
+        assert len(segmentation.force_segments(demo)[0]) == 1
+        inference = cj.infer(demo, models=models)
+        truth = [s for s in spans if s.kind == "constraint"]
+        edges = np.array([b.index for b in inference.boundaries])
+        assert len(edges) == 2, inference.to_dict()["boundaries"]
+        for span in truth[1:]:
+            assert np.min(np.abs(demo.time[edges] - demo.time[span.start_index])) <= 0.1, (seed, edges)
+        found = [(s.start_index, s.end_index, s.model, "kept") for s in inference.segments]
+        found += [(r.start_index, r.end_index, r.model, r.kind) for r in inference.rejected]
+        for span in truth:
+            ious = [segmentation.span_iou((a, b), (span.start_index, span.end_index)) for a, b, *_ in found]
+            _, _, model, kind = found[int(np.argmax(ious))]
+            allowed = {"kept"} if span.model == "point_on_plane" else {"kept", "unidentified"}
+            assert max(ious) >= 0.8 and model == span.model and kind in allowed, (seed, found)
+
+
 def test_options_fail_with_one_line_errors(tmp_path, capsys):
     demo, _ = composite.contiguous_composite(composite.CONTIGUOUS_TASKS["drawer_turn"], seed=0)
     with pytest.raises(ValueError, match="unknown segmentation 'pelt'"):

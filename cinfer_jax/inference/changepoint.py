@@ -6,7 +6,11 @@ Within one force run of ``n`` samples, boundaries are chosen by **binary segment
 over candidate boundaries on a grid: a piece ``[x, y)`` is split at the grid point ``t``
 minimising ``C(x, t) + C(t, y)`` if that is below ``C(x, y) - beta``, and the halves are
 searched again, level by level, every piece of every run of a level in one batched call
-per model.  (The first version was optimal partitioning over all ``O(G^2)`` grid
+per model.  A piece that no single split pays for is tried once more with a **pair** of
+boundaries around the stretch its own best fit explains worst (:func:`_epidemic_pair`),
+taken if it lowers ``C`` by more than ``2 beta``: a short stretch of one constraint
+between two pieces of another is otherwise masked, since either half of any single split
+keeps the stretch's whole misfit.  (The first version was optimal partitioning over all ``O(G^2)`` grid
 windows, several times as many windows per model as here; it was replaced for that
 count, not compared at equal settings; figures: benchmarks/README.md,
 cinfer_jax.inference.changepoint.)
