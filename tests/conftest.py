@@ -156,7 +156,9 @@ def _report_hang(nodeid: str, config) -> None:
 # 444 (364 built, 80 loaded, 138 of them rebuilt after the LRU evicted them); on
 # 2026-12-23 (b2ca17b, recording counts padded to a ladder): 430 (353 built, 77 loaded,
 # 141 evicted; 396 executables); on 2026-12-23 (38e0acb, changepoint decisions on all
-# samples, one more test): 447 (363 built, 84 loaded, 149 evicted; 408 executables).  The budget leaves room for the spread of xdist's file
+# samples, one more test): 447 (363 built, 84 loaded, 149 evicted; 408 executables); on
+# 2026-12-24 (90ba061, the changepoint pair search and its test): 451 (370 built, 81
+# loaded, 156 evicted; 414 executables).  The budget leaves room for the spread of xdist's file
 # scheduling.  A change that needs more says so
 # here.  CINFER_TEST_PROGRAM_BUDGET overrides it (0: no budget).
 PROGRAM_BUDGET = int(os.environ.get("CINFER_TEST_PROGRAM_BUDGET", 500)) or None

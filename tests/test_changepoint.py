@@ -94,9 +94,10 @@ def test_a_short_stretch_between_two_pieces_of_one_constraint_is_not_masked():
     segmentation alone found no boundary (pilot seeds 201-203, used while developing;
     this test fails on the code before the pair search).  The pair search
     (``changepoint._epidemic_pair``) must find both boundaries, to 0.1 s.  The search
-    alone, with the contiguous study's pen candidates: its window programs are shared
-    with that test (a whole ``infer`` of three pieces built 30 programs of its own).
-    Seeds 11 and 12, not used while developing."""
+    alone, with the contiguous study's pen candidates: a whole ``infer`` of three pieces
+    added 30 programs to the default suite (new recording counts and padded sizes for
+    every selection program), the search alone 4.  Seeds 11 and 12, not used while
+    developing."""
     from cinfer_jax.data.noise import estimate_noise  # noqa: PLC0415
 
     models = ["point_on_plane", "point_on_line", "planar_relaxed"]
