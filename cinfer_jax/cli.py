@@ -324,7 +324,8 @@ def cmd_infer(args) -> int:
     demos = {}
 
     def run(demo):
-        inference = cj.infer(demo, models, config=InferenceConfig(selector=args.selector),
+        inference = cj.infer(demo, models, config=InferenceConfig(selector=args.selector,
+                                                                  force_threshold=args.force_threshold),
                              segmentation=args.segmentation)
         demos[id(inference)] = demo
         return inference
@@ -618,6 +619,10 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("--segmentation", default=_INFER.segmentation, choices=SEGMENTATIONS,
                            help="force (cut only where the force drops, the paper's) or changepoint "
                                 "(force runs also cut where the constraint changes); default %(default)s")
+            p.add_argument("--force-threshold", type=_positive_float, default=_INFER.force_threshold, metavar="N",
+                           help="contact where the smoothed force norm exceeds this many newtons (default: twice "
+                                "the noise the force's own second differences suggest; give one above your "
+                                "sensor's noise when the contact force varies from sample to sample)")
         p.set_defaults(func=func)
 
     p = sub.add_parser("topics", parents=[common], help="list the pose and wrench topics of a bag or MCAP file (JSON)")

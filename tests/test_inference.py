@@ -143,6 +143,28 @@ def test_threshold_from_noise():
     assert 0.04 < sigma < 0.06  # the generator's 0.05 N
 
 
+def test_a_threshold_above_the_force_itself_is_reported_and_can_be_given(tmp_path, capsys):
+    """A force that varies from sample to sample more than its own size (as the outside
+    recordings in contact throughout with white contact forces: threshold 7.3-8.6 N,
+    median force 4.3 N) leaves no force run: ``infer`` says why and names the option;
+    the CLI's ``--force-threshold`` is the threshold used (none of it a fit)."""
+    demo, _ = composite.espresso_task(0)
+    force = 1.0 + np.random.default_rng(3).normal(scale=3.0, size=demo.force.shape)
+    shaky = cj.Demonstration.from_arrays(demo.time, demo.position, demo.quat, force, demo.moment)
+    runs, threshold = segmentation.force_segments(shaky)
+    assert runs == [] and threshold > np.median(np.linalg.norm(force, axis=1))
+    from cinfer_jax.data.demonstration import RecordingWarning  # noqa: PLC0415
+
+    with pytest.warns(RecordingWarning, match="above the median force.*--force-threshold"):
+        assert cj.infer(shaky, config=FAST_ESPRESSO).segments == []
+    path = cj.save_csv(shaky, tmp_path / "shaky.csv")
+    assert cli.main(["infer", str(path), "--force-threshold", "1000"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["force_threshold"] == 1000.0 and out["segments"] == []
+    assert cli.main(["infer", str(path), "--force-threshold", "-1"]) == 2
+    assert "--force-threshold: must be a positive number" in capsys.readouterr().err
+
+
 def test_cli_infer_and_select(tmp_path, capsys):
     demo, _ = composite.espresso_task(1)
     path = cj.save_csv(demo, tmp_path / "esp.csv")

@@ -32,13 +32,14 @@ the constraint null hypothesis, and end-to-end inference (paper Section VII).
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from cinfer_jax.core import progress
 from cinfer_jax.data.batch import stack_batches
-from cinfer_jax.data.demonstration import Demonstration, find_gaps, split_runs
+from cinfer_jax.data.demonstration import Demonstration, RecordingWarning, find_gaps, split_runs
 from cinfer_jax.data.noise import estimate_noise
 from cinfer_jax.data.noise import report as noise_report
 from cinfer_jax.fitting.objectives import Method
@@ -162,7 +163,7 @@ class Inference:
         return {"explained": self.explained,
                 "segments": [s.to_dict() for s in self.segments], "rejected": [r.to_dict() for r in self.rejected],
                 "boundaries": [b.to_dict() for b in self.boundaries], "segmentation": self.segmentation,
-                "noise": self.noise}
+                "force_threshold": self.force_threshold, "noise": self.noise}
 
 
 def _tally_shares(selection: Selection, config: InferenceConfig, model: str | None = None,
@@ -335,6 +336,7 @@ def infer_selectors(demo: Demonstration, models=None, config: InferenceConfig | 
     whole = estimate_noise(demo)
     noise = noise_report(whole, adaptive=config.selection.thresholds.adaptive)
     if not runs:
+        _warn_threshold_above_force(demo, threshold, config)
         return {name: Inference([], [], threshold, noise, segmentation=config.segmentation) for name in selectors}
     progress.step(f"infer: {len(runs)} force-contact segments in {demo.duration:.1f} s")
     boundaries: list[Boundary] = []
@@ -374,6 +376,27 @@ def infer_selectors(demo: Demonstration, models=None, config: InferenceConfig | 
                                         sel.likelihoods, sel.fits[sel.model].geometry, sel))
         out[name] = Inference(segments, rejected, threshold, noise, boundaries, config.segmentation)
     return out
+
+
+def _warn_threshold_above_force(demo: Demonstration, threshold: float, config: InferenceConfig) -> None:
+    """Say so when no segment was found because the noise-derived force threshold lies
+    above the median force itself.
+
+    Why: the threshold's noise figure comes from the force's second differences, which
+    measure the sensor noise only where the contact force is smooth.  A contact force
+    that varies from sample to sample (chatter, stick-slip) makes them large: on the
+    outside recordings in contact throughout with such forces the threshold was
+    7.3-8.6 N against a median force of 4.3 N, and no segment was found (32 of 63
+    recordings); with ``force_threshold=1.0`` the four tried were each found whole, with
+    the right model.  Not yet corrected automatically (the sensor noise is not
+    observable from such a force alone), so the answer says what to give."""
+    median = float(np.median(np.linalg.norm(demo.force, axis=1))) if len(demo) else 0.0
+    if config.force_threshold is None and median > 0.0 and threshold > median:
+        warnings.warn(RecordingWarning(
+            f"no force-contact segment: the force threshold {threshold:.3g} N (twice the noise the force's own second "
+            f"differences suggest) lies above the median force {median:.3g} N; a contact force that varies from sample "
+            f"to sample inflates that figure: give a threshold above the sensor's noise (force_threshold, CLI "
+            f"--force-threshold N)"), stacklevel=3)
 
 
 def span_iou(a: tuple[int, int], b: tuple[int, int]) -> float:
