@@ -146,8 +146,9 @@ def test_threshold_from_noise():
 def test_a_threshold_above_the_force_itself_is_reported_and_can_be_given(tmp_path, capsys):
     """A force that varies from sample to sample more than its own size (as the outside
     recordings in contact throughout with white contact forces: threshold 7.3-8.6 N,
-    median force 4.3 N) leaves no force run: ``infer`` says why and names the option;
-    the CLI's ``--force-threshold`` is the threshold used (none of it a fit)."""
+    median force 4.3 N) leaves no force run: ``infer`` says why and names the option (a
+    recording without contact gets the same message, as the force alone cannot tell the
+    two apart); the CLI's ``--force-threshold`` is the threshold used (none of it a fit)."""
     demo, _ = composite.espresso_task(0)
     force = 1.0 + np.random.default_rng(3).normal(scale=3.0, size=demo.force.shape)
     shaky = cj.Demonstration.from_arrays(demo.time, demo.position, demo.quat, force, demo.moment)
@@ -155,7 +156,7 @@ def test_a_threshold_above_the_force_itself_is_reported_and_can_be_given(tmp_pat
     assert runs == [] and threshold > np.median(np.linalg.norm(force, axis=1))
     from cinfer_jax.data.demonstration import RecordingWarning  # noqa: PLC0415
 
-    with pytest.warns(RecordingWarning, match="above the median force.*--force-threshold"):
+    with pytest.warns(RecordingWarning, match="never exceeds.*if the tool was in contact.*--force-threshold"):
         assert cj.infer(shaky, config=FAST_ESPRESSO).segments == []
     path = cj.save_csv(shaky, tmp_path / "shaky.csv")
     assert cli.main(["infer", str(path), "--force-threshold", "1000"]) == 0

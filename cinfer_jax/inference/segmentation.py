@@ -336,7 +336,7 @@ def infer_selectors(demo: Demonstration, models=None, config: InferenceConfig | 
     whole = estimate_noise(demo)
     noise = noise_report(whole, adaptive=config.selection.thresholds.adaptive)
     if not runs:
-        _warn_threshold_above_force(demo, threshold, config)
+        _warn_no_contact(demo, threshold, config)
         return {name: Inference([], [], threshold, noise, segmentation=config.segmentation) for name in selectors}
     progress.step(f"infer: {len(runs)} force-contact segments in {demo.duration:.1f} s")
     boundaries: list[Boundary] = []
@@ -378,9 +378,9 @@ def infer_selectors(demo: Demonstration, models=None, config: InferenceConfig | 
     return out
 
 
-def _warn_threshold_above_force(demo: Demonstration, threshold: float, config: InferenceConfig) -> None:
-    """Say so when no segment was found because the noise-derived force threshold lies
-    above the median force itself.
+def _warn_no_contact(demo: Demonstration, threshold: float, config: InferenceConfig) -> None:
+    """Say why no segment was found when the threshold was derived from the noise, and
+    what to give if the tool was in contact all the same.
 
     Why: the threshold's noise figure comes from the force's second differences, which
     measure the sensor noise only where the contact force is smooth.  A contact force
@@ -388,15 +388,16 @@ def _warn_threshold_above_force(demo: Demonstration, threshold: float, config: I
     outside recordings in contact throughout with such forces the threshold was
     7.3-8.6 N against a median force of 4.3 N, and no segment was found (32 of 63
     recordings); with ``force_threshold=1.0`` the four tried were each found whole, with
-    the right model.  Not yet corrected automatically (the sensor noise is not
-    observable from such a force alone), so the answer says what to give."""
+    the right model.  From the force alone such a recording cannot be told from one
+    without contact and a noisier sensor (either way the threshold lies above the median
+    force), so the message says both; not yet corrected automatically."""
     median = float(np.median(np.linalg.norm(demo.force, axis=1))) if len(demo) else 0.0
-    if config.force_threshold is None and median > 0.0 and threshold > median:
+    if config.force_threshold is None and median > 0.0:
         warnings.warn(RecordingWarning(
-            f"no force-contact segment: the force threshold {threshold:.3g} N (twice the noise the force's own second "
-            f"differences suggest) lies above the median force {median:.3g} N; a contact force that varies from sample "
-            f"to sample inflates that figure: give a threshold above the sensor's noise (force_threshold, CLI "
-            f"--force-threshold N)"), stacklevel=3)
+            f"no force-contact segment: the smoothed force never exceeds {threshold:.3g} N, twice the noise its own "
+            f"second differences suggest (median force {median:.3g} N); if the tool was in contact, a contact force "
+            f"that varies from sample to sample inflates that figure: give a threshold above the sensor's noise "
+            f"(force_threshold, CLI --force-threshold N)"), stacklevel=3)
 
 
 def span_iou(a: tuple[int, int], b: tuple[int, int]) -> float:
