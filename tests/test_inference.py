@@ -156,7 +156,7 @@ def test_a_threshold_above_the_force_itself_is_reported_and_can_be_given(tmp_pat
     assert runs == [] and threshold > np.median(np.linalg.norm(force, axis=1))
     from cinfer_jax.data.demonstration import RecordingWarning  # noqa: PLC0415
 
-    with pytest.warns(RecordingWarning, match="never exceeds.*if the tool was in contact.*--force-threshold"):
+    with pytest.warns(RecordingWarning, match="for no run of 6 samples.*if the tool was in contact.*--force-threshold"):
         assert cj.infer(shaky, config=FAST_ESPRESSO).segments == []
     path = cj.save_csv(shaky, tmp_path / "shaky.csv")
     assert cli.main(["infer", str(path), "--force-threshold", "1000"]) == 0

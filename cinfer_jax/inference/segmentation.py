@@ -394,9 +394,10 @@ def _warn_no_contact(demo: Demonstration, threshold: float, config: InferenceCon
     median = float(np.median(np.linalg.norm(demo.force, axis=1))) if len(demo) else 0.0
     if config.force_threshold is None and median > 0.0:
         warnings.warn(RecordingWarning(
-            f"no force-contact segment: the smoothed force never exceeds {threshold:.3g} N, twice the noise its own "
-            f"second differences suggest (median force {median:.3g} N); if the tool was in contact, a contact force "
-            f"that varies from sample to sample inflates that figure: give a threshold above the sensor's noise "
+            f"no force-contact segment: the smoothed force stays above {threshold:.3g} N for no run of "
+            f"{config.min_segment_samples} samples (the threshold is twice the noise its own second differences "
+            f"suggest; the median force is {median:.3g} N); if the tool was in contact, a contact force that "
+            f"varies from sample to sample inflates that figure: give a threshold above the sensor's noise "
             f"(force_threshold, CLI --force-threshold N)"), stacklevel=3)
 
 
