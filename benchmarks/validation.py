@@ -20,6 +20,11 @@ It is a *validation* set: read where the method fails and why, never fit constan
 * ``windows``: 10 evenly spaced 12-sample windows of each ``fit_10s/point_on_plane-*`` and
   ``planar_relaxed-*`` recording (slices: the whole recording's velocities and noise
   model), median normal error by both methods;
+* ``whole``: every recording in contact throughout (``select_3s/``, ``fit_10s/``,
+  ``noise10x_10s/``, ``pauses_10s/``) inferred as a user would (``cj.infer``, the default
+  candidates; all eleven for ball_joint, screw and cylindrical): found when a kept segment
+  of the true model covers the recording with IoU >= 0.8, with any other kept segment
+  extraneous; per contact-force kind (white forces inflate the noise-derived threshold);
 * ``composites``: ``composites/`` inferred with the espresso candidates under both
   segmentations: true constraints found (a kept segment of the same model, IoU >= 0.8)
   and extraneous kept segments (overlapping no true constraint by IoU >= 0.5);
@@ -52,7 +57,7 @@ from cinfer_jax.models import PAPER_MODELS, list_models
 from cinfer_jax.data.noise import estimate_noise
 from cinfer_jax.inference.selection import SELECTORS, SelectionConfig, select_many
 
-PARTS = ("noise", "fits", "select", "windows", "composites", "long", "coverage")
+PARTS = ("noise", "fits", "select", "windows", "whole", "composites", "long", "coverage")
 DEFAULT_ROOT = Path(__file__).resolve().parents[1].parent / "shared" / "validation"
 NOISE = {"position": 0.3e-3, "orientation": np.deg2rad(0.3), "force": 0.05, "moment": 0.003}
 
@@ -191,6 +196,34 @@ def _infer_part(root, entries, label):
     return out
 
 
+WHOLE_FOLDERS = ("select_3s/", "fit_10s/", "noise10x_10s/", "pauses_10s/")
+
+
+def part_whole(root, truth):
+    rows = []
+    for e in truth:
+        if not e["file"].startswith(WHOLE_FOLDERS):
+            continue
+        demo = load(root, e)
+        models = None if e["model"] in PAPER_MODELS else list(list_models())
+        t0 = time.perf_counter()
+        inference = cj.infer(demo, models=models)
+        entry = {"file": e["file"], "segments": [{"model": e["model"], "start_index": 0, "end_index": len(demo)}]}
+        row = _score_inference(entry, inference) | {
+            "contact_force": e["contact_force"], "force_threshold": inference.force_threshold,
+            "force_threshold_source": inference.force_threshold_source, "seconds": time.perf_counter() - t0}
+        row["extraneous"] = len(row["segments"]) - int(row["found"][0])
+        log(f"whole: {e['file']}: {'found' if row['found'][0] else 'MISSED'} ({row['segments']}, threshold "
+            f"{inference.force_threshold:.3g} N from {inference.force_threshold_source})")
+        rows.append(row)
+    out = {"rows": rows}
+    for force in ("white", "smooth"):
+        sub = [r for r in rows if r["contact_force"] == force]
+        out[force] = {"found": sum(r["found"][0] for r in sub), "total": len(sub),
+                      "extraneous": sum(r["extraneous"] for r in sub)}
+    return out
+
+
 def part_composites(root, truth):
     return _infer_part(root, [e for e in truth if e["file"].startswith("composites/")], "composites")
 
@@ -252,6 +285,9 @@ def main(argv=None) -> int:
     if "windows" in results:
         summary += [f"window12_{m}_{meth}_deg={res[meth]['median_normal_deg']:.2f}"
                     for m, res in results["windows"].items() for meth in ("wrench", "kinematic")]
+    if "whole" in results:
+        summary += [f"whole_{force}={results['whole'][force]['found']}/{results['whole'][force]['total']}"
+                    f"+{results['whole'][force]['extraneous']}" for force in ("white", "smooth")]
     if "coverage" in results:
         c = results["coverage"]
         summary.append(f"coverage_overall={c['overall']:.3f} coverage_worst_cell={c['worst_cell']:.2f} "

@@ -166,6 +166,27 @@ def test_a_threshold_above_the_force_itself_is_reported_and_can_be_given(tmp_pat
     assert "--force-threshold: must be a positive number" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("model, seed, before", [("planar_relaxed", 61, "fragments"), ("prismatic_relaxed", 62, "nothing")])
+def test_a_rattling_contact_is_found_whole_from_the_sensor_noise_a_fit_leaves(model, seed, before):
+    """A bilateral contact whose reaction changes size and sign from sample to sample
+    (``contact_force="rattle"``, as the outside recordings' white forces do) inflates the
+    force's second differences: their threshold leaves fragments (planar-relaxed) or no
+    run at all (prismatic-relaxed; every outside recording in contact throughout with
+    white forces, 32 of 63).  The threshold then comes from the sensor noise a fit of the
+    doubtful span leaves (planar-relaxed: its force residual), or, where the chosen model
+    explains every force component (prismatic-relaxed), the fits' assumed noise, and the
+    contact is found whole with its model.  Seeds 61 and 62 were not used in development."""
+    demo, _ = synthetic.generate(model, seed=seed, config=synthetic.SyntheticConfig(duration=3.0, contact_force="rattle"))
+    runs, threshold = segmentation.force_segments(demo)
+    assert (len(runs) > 1 if before == "fragments" else runs == [])  # the failure this fixes
+    result = cj.infer(demo, config=FAST_ESPRESSO)
+    assert [s.model for s in result.segments] == [model]
+    assert result.segments[0].end_index - result.segments[0].start_index >= 0.95 * len(demo)
+    assert result.force_threshold < 0.5 * threshold
+    assert result.force_threshold_source == ("residual" if before == "fragments" else "assumed")
+    assert result.to_dict()["force_threshold_source"].startswith("twice the")
+
+
 def test_cli_infer_and_select(tmp_path, capsys):
     demo, _ = composite.espresso_task(1)
     path = cj.save_csv(demo, tmp_path / "esp.csv")

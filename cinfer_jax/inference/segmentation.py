@@ -40,7 +40,7 @@ import numpy as np
 from cinfer_jax.core import progress
 from cinfer_jax.data.batch import stack_batches
 from cinfer_jax.data.demonstration import Demonstration, RecordingWarning, find_gaps, split_runs
-from cinfer_jax.data.noise import estimate_noise
+from cinfer_jax.data.noise import MULTIPLES, SCALES, WRENCH_SOURCES, estimate_noise, has_wrench
 from cinfer_jax.data.noise import report as noise_report
 from cinfer_jax.fitting.objectives import Method
 from cinfer_jax.fitting.results import with_uncertainty
@@ -143,6 +143,7 @@ class Inference:
     noise: dict = field(default_factory=dict)
     boundaries: list = field(default_factory=list)  # changepoint Boundary s inside force runs
     segmentation: str = "changepoint"
+    force_threshold_source: str = "differences"  # a key of THRESHOLD_SOURCES
 
     @property
     def explained(self) -> bool:
@@ -163,7 +164,8 @@ class Inference:
         return {"explained": self.explained,
                 "segments": [s.to_dict() for s in self.segments], "rejected": [r.to_dict() for r in self.rejected],
                 "boundaries": [b.to_dict() for b in self.boundaries], "segmentation": self.segmentation,
-                "force_threshold": self.force_threshold, "noise": self.noise}
+                "force_threshold": self.force_threshold,
+                "force_threshold_source": THRESHOLD_SOURCES[self.force_threshold_source], "noise": self.noise}
 
 
 def _tally_shares(selection: Selection, config: InferenceConfig, model: str | None = None,
@@ -332,12 +334,13 @@ def infer_selectors(demo: Demonstration, models=None, config: InferenceConfig | 
     if segmentation is not None:
         config = replace(config, segmentation=segmentation)
     candidates = config.selection.candidates()  # unknown model names fail before any work
-    runs, threshold = force_segments(demo, config.force_threshold, config.min_segment_samples)
+    runs, threshold, source, provisional = contact_runs(demo, config, selectors[0], seed)
     whole = estimate_noise(demo)
     noise = noise_report(whole, adaptive=config.selection.thresholds.adaptive)
     if not runs:
-        _warn_no_contact(demo, threshold, config)
-        return {name: Inference([], [], threshold, noise, segmentation=config.segmentation) for name in selectors}
+        _warn_no_contact(demo, threshold, source, config)
+        return {name: Inference([], [], threshold, noise, segmentation=config.segmentation,
+                                force_threshold_source=source) for name in selectors}
     progress.step(f"infer: {len(runs)} force-contact segments in {demo.duration:.1f} s")
     boundaries: list[Boundary] = []
     pieces = runs
@@ -345,8 +348,12 @@ def infer_selectors(demo: Demonstration, models=None, config: InferenceConfig | 
         cuts = run_changepoints(demo, runs, whole, candidates, lambda m: "wrench", config.changepoint, seed=seed)
         boundaries = [b for run in cuts for b in run]
         pieces = split_runs_at(runs, cuts)
-    demos = [demo[a:b] for a, b in pieces]  # slices: the whole recording's noise model
-    selections = select_many(demos, selector=selectors[0], config=config.selection, seed=seed)
+    # Slices: the whole recording's noise model.  A piece the provisional fit already
+    # selected (the whole recording, found as one run) is not selected again.
+    todo = [p for p in pieces if p not in provisional]
+    fresh = dict(zip(todo, select_many([demo[a:b] for a, b in todo], selector=selectors[0],
+                                       config=config.selection, seed=seed))) if todo else {}
+    selections = [fresh[p] if p in fresh else provisional[p] for p in pieces]
     if config.segmentation == "changepoint":
         pieces, selections = merge_unearned_boundaries(demo, pieces, selections, config, seed)
     identified = piece_identification(demo, pieces, selections, config, selectors)
@@ -374,30 +381,137 @@ def infer_selectors(demo: Demonstration, models=None, config: InferenceConfig | 
             else:
                 segments.append(Segment(a, b, float(demo.time[a]), float(demo.time[b - 1]), sel.model,
                                         sel.likelihoods, sel.fits[sel.model].geometry, sel))
-        out[name] = Inference(segments, rejected, threshold, noise, boundaries, config.segmentation)
+        out[name] = Inference(segments, rejected, threshold, noise, boundaries, config.segmentation, source)
     return out
 
 
-def _warn_no_contact(demo: Demonstration, threshold: float, config: InferenceConfig) -> None:
+THRESHOLD_SOURCES = {
+    "given": "given (force_threshold)",
+    "sensor": "twice the given sensor noise",
+    "differences": "twice the noise of the force's second differences",
+    "residual": "twice the sensor noise a fit of the whole recording leaves (its force's second differences "
+                "held the contact force's own variation)",
+    "outside": "twice the noise of the force's second differences outside the contact spans (a fit of those "
+               "cannot estimate it: the chosen model explains every force component; within them the second "
+               "differences held the contact force's own variation)",
+    "assumed": "twice the objective's assumed sensor noise (the chosen model explains every force component, "
+               "so the fit cannot estimate it; the force's second differences held the contact force's own variation)",
+}
+# The per-axis sensor noise the objective's constant force scale stands for (0.075 N):
+# what the fits assume where the wrench noise is not estimated (cinfer_jax.data.noise).
+ASSUMED_FORCE_NOISE = SCALES["force"] / MULTIPLES["force_scale"]
+
+
+def contact_runs(demo: Demonstration, config: InferenceConfig, selector: str = DEFAULT_SELECTOR, seed: int = 0):
+    """``(runs, threshold, source, provisional)``: the force runs, the threshold (N), where
+    it came from (a key of :data:`THRESHOLD_SOURCES`) and ``{(a, b): Selection}`` of the
+    provisional fits whose span is a run (not selected again).
+
+    The paper's threshold is "twice the measurement noise of the system": the sensor's.
+    Given (``force_threshold``, or a force figure by :func:`cinfer_jax.data.noise.set_noise`)
+    it is used.  Otherwise the force's second differences estimate it, which is right
+    only where the contact force is smooth.  A contact force that varies from sample to
+    sample (chatter, stick-slip, a joint with play) inflates them: on the outside
+    recordings in contact throughout with such forces the threshold was 7.3-8.6 N against
+    a median force of 4.3 N, and no run was found (32 of 63 recordings); on the project's
+    own generator the run broke into fragments.  From the force alone that cannot be told
+    from no contact and a noisier sensor.  So where the threshold leaves **no run**, or
+    **fragments** (a crossing shorter than ``min_segment_samples``, which the smoothed
+    noise of a smooth force never makes, or a gap as short), the candidates are fitted to the spans in
+    question (the whole recording, or the hull of the crossings), and the sensor noise is
+    what the chosen constraint leaves unexplained (:func:`cinfer_jax.data.noise.residual_noise`,
+    the fits' own estimate; a wrong or unexplained model's residual holds reaction it does
+    not model, so it errs high).  The threshold is lowered only where the second
+    differences' figure is over twice that (over 3/4 of its variance is then not the
+    sensor's): without contact the two are the same figure, the force being the noise.
+    Where the chosen model explains every force component (prismatic, axial: no residual
+    rank), the second differences of the force outside the spans (free motion, where the
+    force is the noise) give the figure; where the spans leave too little outside, the
+    figure the fits assume, :data:`ASSUMED_FORCE_NOISE`, if the chosen model explains the
+    recording (:attr:`Selection.explained`: a hand moving freely is explained by none)."""
+    if config.force_threshold is not None:
+        runs, threshold = force_segments(demo, config.force_threshold, config.min_segment_samples)
+        return runs, threshold, "given", {}
+    noise = estimate_noise(demo)
+    if noise.wrench_source == WRENCH_SOURCES["given"] and noise.force > 0.0:
+        runs, threshold = force_segments(demo, 2.0 * np.sqrt(3.0) * noise.force, config.min_segment_samples)
+        return runs, threshold, "sensor", {}
+    runs, threshold = force_segments(demo, None, config.min_segment_samples)
+    spans = _doubtful_spans(demo, runs, threshold, config.min_segment_samples)
+    if not spans or not has_wrench(demo):
+        return runs, threshold, "differences", {}
+    what = "no force run" if not runs else "force runs in fragments"
+    progress.step(f"infer: {what} above {threshold:.3g} N; fitting {len(spans)} span(s) for the sensor noise")
+    selections = select_many([demo[a:b] for a, b in spans], selector=selector, config=config.selection, seed=seed)
+    residual = [sel.fits[sel.model].residual_noise.get("force", float("nan")) for sel in selections]
+    outside = _noise_outside(demo.force, spans, config.min_segment_samples)
+    if any(np.isfinite(r) for r in residual):
+        sigma, source = estimate_noise(demo).force, "residual"  # pooled over the spans that tell
+    elif outside is not None:
+        sigma, source = outside, "outside"
+    elif all(sel.explained for sel in selections):
+        sigma, source = ASSUMED_FORCE_NOISE, "assumed"
+    else:
+        return runs, threshold, "differences", {}
+    lowered = 2.0 * np.sqrt(3.0) * sigma
+    if not 0.0 < lowered < 0.5 * threshold:
+        return runs, threshold, "differences", {}
+    runs, lowered = force_segments(demo, lowered, config.min_segment_samples)
+    return runs, lowered, source, dict(zip(spans, selections))
+
+
+def _noise_outside(force: np.ndarray, spans, min_samples: int) -> float | None:
+    """The force noise (N per axis) from the second differences of the samples outside
+    ``spans`` (free motion: the force there is the sensor's noise, or a carried load,
+    which is smooth), or None where fewer than ``4 min_samples`` second differences lie
+    wholly outside."""
+    outside = np.ones(len(force), dtype=bool)
+    for a, b in spans:
+        outside[a:b] = False
+    whole = outside[2:] & outside[1:-1] & outside[:-2]
+    if whole.sum() < 4 * min_samples:
+        return None
+    d2 = (force[2:] - 2.0 * force[1:-1] + force[:-2])[whole]
+    return float(1.4826 * np.median(np.abs(d2 - np.median(d2, axis=0))) / np.sqrt(6.0))
+
+
+def _doubtful_spans(demo: Demonstration, runs, threshold: float, min_samples: int) -> list[tuple[int, int]]:
+    """The spans whose threshold :func:`contact_runs` checks: with no run, every stretch
+    between gaps; else, per stretch with a crossing shorter than ``min_samples``, the
+    hull of its crossings; none otherwise."""
+    stretches = [(a, b) for a, b in split_runs(0, len(demo), find_gaps(demo.time)) if b - a >= min_samples]
+    if not runs:
+        return stretches
+    crossings, _ = force_segments(demo, threshold, 1)
+    spans = []
+    for a, b in stretches:
+        inside = [(c, d) for c, d in crossings if a <= c and d <= b]
+        short_gap = any(c1 - d0 < min_samples for (_, d0), (c1, _) in zip(inside, inside[1:]))
+        if short_gap or any(d - c < min_samples for c, d in inside):
+            hull = (inside[0][0], inside[-1][1])
+            if hull[1] - hull[0] >= min_samples:
+                spans.append(hull)
+    return spans
+
+
+def _warn_no_contact(demo: Demonstration, threshold: float, source: str, config: InferenceConfig) -> None:
     """Say why no segment was found when the threshold was derived from the noise, and
     what to give if the tool was in contact all the same.
 
     Why: the threshold's noise figure comes from the force's second differences, which
-    measure the sensor noise only where the contact force is smooth.  A contact force
-    that varies from sample to sample (chatter, stick-slip) makes them large: on the
-    outside recordings in contact throughout with such forces the threshold was
-    7.3-8.6 N against a median force of 4.3 N, and no segment was found (32 of 63
-    recordings); with ``force_threshold=1.0`` the four tried were each found whole, with
-    the right model.  From the force alone such a recording cannot be told from one
-    without contact and a noisier sensor (either way the threshold lies above the median
-    force), so the message says both; not yet corrected automatically."""
+    measure the sensor noise only where the contact force is smooth; :func:`contact_runs`
+    lowers it where a fit of the whole recording finds a smaller sensor noise.  Where no
+    fit does (no candidate explains the motion, or the wrench is the noise), the
+    recording either had no contact or was in contact with a constraint outside the
+    candidates; the force alone cannot tell which, so the message says both."""
     median = float(np.median(np.linalg.norm(demo.force, axis=1))) if len(demo) else 0.0
-    if config.force_threshold is None and median > 0.0:
+    if source == "differences" and median > 0.0:
         warnings.warn(RecordingWarning(
             f"no force-contact segment: the smoothed force stays above {threshold:.3g} N for no run of "
             f"{config.min_segment_samples} samples (the threshold is twice the noise its own second differences "
-            f"suggest; the median force is {median:.3g} N); if the tool was in contact, a contact force that "
-            f"varies from sample to sample inflates that figure: give a threshold above the sensor's noise "
+            f"suggest, and no fit of the whole recording leaves a smaller sensor noise; the median force is "
+            f"{median:.3g} N); if the tool was in contact, a contact force that varies from sample to sample "
+            f"inflates that figure: give a threshold above the sensor's noise "
             f"(force_threshold, CLI --force-threshold N)"), stacklevel=3)
 
 

@@ -74,15 +74,20 @@ class SyntheticConfig:
     tool_mass: float = 0.0  # kg below the sensor (its weight is measured too)
     tool_com: tuple = (0.0, 0.0, 0.0)  # its centre of mass in the sensor frame (m)
     sensor_pose: tuple | None = None  # (x, y, z, qw, qx, qy, qz): sensor in the body frame
-    contact_force: str = "smooth"  # or "white": the multipliers change from sample to sample
+    # "white": the multipliers change from sample to sample; "rattle": as "white", and the
+    # dominant one's sign drawn afresh too (a joint or slot with play, hit from either side)
+    contact_force: str = "smooth"
 
     def __post_init__(self):
-        if self.contact_force not in ("smooth", "white"):
-            raise ValueError(f"contact_force must be 'smooth' or 'white', got {self.contact_force!r}")
+        if self.contact_force not in CONTACT_FORCES:
+            raise ValueError(f"contact_force must be one of {', '.join(CONTACT_FORCES)}, got {self.contact_force!r}")
 
     @property
     def sensor_effects(self) -> bool:
         return self.bias is not None or self.tool_mass != 0.0 or self.sensor_pose is not None
+
+
+CONTACT_FORCES = ("smooth", "white", "rattle")
 
 
 @dataclass(frozen=True)
@@ -109,7 +114,11 @@ def _multipliers(rng, t, phi_r, phi_pi, cfg):
     """Random multipliers (N, k) sized so each equation presses with press_force
     (length-valued rows) or press_moment (orientation rows): smooth (below 1 Hz), or with
     ``contact_force="white"`` drawn afresh at every sample on top of that (chatter,
-    tremor, stick-slip: nothing in the paper's model makes them smooth)."""
+    tremor, stick-slip: nothing in the paper's model makes them smooth).  With
+    ``"rattle"`` the dominant one's sign is drawn afresh too: a bilateral joint with play
+    pushed from either side, whose world force averages to about zero (the outside
+    validation recordings' white forces do that); friction still opposes the motion, with
+    the reaction's magnitude."""
     n, k = phi_r.shape[:2]
     lam = np.zeros((n, k))
     for j in range(k):
@@ -119,8 +128,10 @@ def _multipliers(rng, t, phi_r, phi_pi, cfg):
         sign = rng.choice([-1.0, 1.0])
         steady = 1.0 if j == 0 else rng.uniform(-0.8, 0.8)
         shape = steady + 0.35 * smooth_signal(rng, t, 1, 1.0, freqs=(0.1, 0.6))[:, 0]
-        if cfg.contact_force == "white":  # drawn afresh at every sample, the dominant one keeping its sign
+        if cfg.contact_force != "smooth":  # drawn afresh at every sample, the dominant one keeping its sign
             shape = shape * rng.uniform(0.4, 1.6, size=n) if j == 0 else shape + rng.uniform(-0.8, 0.8, size=n)
+            if cfg.contact_force == "rattle" and j == 0:  # ... unless it rattles
+                shape = shape * rng.choice([-1.0, 1.0], size=n)
         lam[:, j] = sign * level * shape
     return lam
 
