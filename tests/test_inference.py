@@ -148,8 +148,11 @@ def test_a_threshold_above_the_force_itself_is_reported_and_can_be_given(tmp_pat
     recordings in contact throughout with white contact forces: threshold 7.3-8.6 N,
     median force 4.3 N) leaves no force run: ``infer`` says why and names the option (a
     recording without contact gets the same message, as the force alone cannot tell the
-    two apart); the CLI's ``--force-threshold`` is the threshold used (none of it a fit)."""
-    demo, _ = composite.espresso_task(0)
+    two apart); the CLI's ``--force-threshold`` is the threshold used (none of it a fit).
+    (The motion of a loaded carry, which no candidate explains: the fit of the whole
+    recording finds no smaller sensor noise; the length of the rattle test's, so the two
+    share programs.)"""
+    demo, _ = composite.composite([("carry", 2.0)], seed=3)
     force = 1.0 + np.random.default_rng(3).normal(scale=3.0, size=demo.force.shape)
     shaky = cj.Demonstration.from_arrays(demo.time, demo.position, demo.quat, force, demo.moment)
     runs, threshold = segmentation.force_segments(shaky)

@@ -416,10 +416,10 @@ def contact_runs(demo: Demonstration, config: InferenceConfig, selector: str = D
     a median force of 4.3 N, and no run was found (32 of 63 recordings); on the project's
     own generator the run broke into fragments.  From the force alone that cannot be told
     from no contact and a noisier sensor.  So where the threshold leaves **no run**, or
-    **fragments** (a crossing shorter than ``min_segment_samples``, which the smoothed
-    noise of a smooth force never makes, or a gap as short), the candidates are fitted to the spans in
-    question (the whole recording, or the hull of the crossings), and the sensor noise is
-    what the chosen constraint leaves unexplained (:func:`cinfer_jax.data.noise.residual_noise`,
+    **fragments** (a crossing shorter than ``min_segment_samples``, or a gap as short,
+    which the smoothed noise of a smooth force never makes), the candidates are fitted to
+    the spans in question (:func:`_doubtful_spans`: the whole recording; or the hull of
+    the crossings, then the stretch that holds it), and the sensor noise is what the chosen constraint leaves unexplained (:func:`cinfer_jax.data.noise.residual_noise`,
     the fits' own estimate; a wrong or unexplained model's residual holds reaction it does
     not model, so it errs high).  The threshold is lowered only where the second
     differences' figure is over twice that (over 3/4 of its variance is then not the
@@ -437,27 +437,35 @@ def contact_runs(demo: Demonstration, config: InferenceConfig, selector: str = D
         runs, threshold = force_segments(demo, 2.0 * np.sqrt(3.0) * noise.force, config.min_segment_samples)
         return runs, threshold, "sensor", {}
     runs, threshold = force_segments(demo, None, config.min_segment_samples)
-    spans = _doubtful_spans(demo, runs, threshold, config.min_segment_samples)
-    if not spans or not has_wrench(demo):
+    if not has_wrench(demo):
         return runs, threshold, "differences", {}
-    what = "no force run" if not runs else "force runs in fragments"
-    progress.step(f"infer: {what} above {threshold:.3g} N; fitting {len(spans)} span(s) for the sensor noise")
+    for spans in _doubtful_spans(demo, runs, threshold, config.min_segment_samples):
+        found = _sensor_noise(demo, spans, bool(runs), config, selector, seed)
+        if found is None:
+            continue
+        sigma, source, selections = found
+        lowered = 2.0 * np.sqrt(3.0) * sigma
+        if 0.0 < lowered < 0.5 * threshold:
+            lowered_runs, lowered = force_segments(demo, lowered, config.min_segment_samples)
+            return lowered_runs, lowered, source, dict(zip(spans, selections))
+    return runs, threshold, "differences", {}
+
+
+def _sensor_noise(demo: Demonstration, spans, fragments: bool, config: InferenceConfig, selector: str, seed: int):
+    """``(sigma N per axis, source, selections)`` from a fit of the candidates to
+    ``spans`` (:func:`contact_runs`), or None where nothing tells."""
+    what = "force runs in fragments" if fragments else "no force run"
+    progress.step(f"infer: {what}; fitting {len(spans)} span(s) for the sensor noise")
     selections = select_many([demo[a:b] for a, b in spans], selector=selector, config=config.selection, seed=seed)
     residual = [sel.fits[sel.model].residual_noise.get("force", float("nan")) for sel in selections]
     outside = _noise_outside(demo.force, spans, config.min_segment_samples)
     if any(np.isfinite(r) for r in residual):
-        sigma, source = estimate_noise(demo).force, "residual"  # pooled over the spans that tell
-    elif outside is not None:
-        sigma, source = outside, "outside"
-    elif all(sel.explained for sel in selections):
-        sigma, source = ASSUMED_FORCE_NOISE, "assumed"
-    else:
-        return runs, threshold, "differences", {}
-    lowered = 2.0 * np.sqrt(3.0) * sigma
-    if not 0.0 < lowered < 0.5 * threshold:
-        return runs, threshold, "differences", {}
-    runs, lowered = force_segments(demo, lowered, config.min_segment_samples)
-    return runs, lowered, source, dict(zip(spans, selections))
+        return estimate_noise(demo).force, "residual", selections  # pooled over the spans that tell
+    if outside is not None:
+        return outside, "outside", selections
+    if all(sel.explained for sel in selections):
+        return ASSUMED_FORCE_NOISE, "assumed", selections
+    return None
 
 
 def _noise_outside(force: np.ndarray, spans, min_samples: int) -> float | None:
@@ -475,23 +483,28 @@ def _noise_outside(force: np.ndarray, spans, min_samples: int) -> float | None:
     return float(1.4826 * np.median(np.abs(d2 - np.median(d2, axis=0))) / np.sqrt(6.0))
 
 
-def _doubtful_spans(demo: Demonstration, runs, threshold: float, min_samples: int) -> list[tuple[int, int]]:
-    """The spans whose threshold :func:`contact_runs` checks: with no run, every stretch
-    between gaps; else, per stretch with a crossing shorter than ``min_samples``, the
-    hull of its crossings; none otherwise."""
+def _doubtful_spans(demo: Demonstration, runs, threshold: float, min_samples: int) -> list[list[tuple[int, int]]]:
+    """The span sets whose threshold :func:`contact_runs` checks, in turn: with no run,
+    every stretch between gaps; else the hull of the crossings of each stretch with a
+    crossing or a gap between crossings shorter than ``min_samples``, then those
+    stretches whole (a hull can leave contact outside it, whose second differences are
+    the contact's too); none where the runs are clean."""
     stretches = [(a, b) for a, b in split_runs(0, len(demo), find_gaps(demo.time)) if b - a >= min_samples]
     if not runs:
-        return stretches
+        return [stretches] if stretches else []
     crossings, _ = force_segments(demo, threshold, 1)
-    spans = []
+    hulls, whole = [], []
     for a, b in stretches:
         inside = [(c, d) for c, d in crossings if a <= c and d <= b]
         short_gap = any(c1 - d0 < min_samples for (_, d0), (c1, _) in zip(inside, inside[1:]))
         if short_gap or any(d - c < min_samples for c, d in inside):
             hull = (inside[0][0], inside[-1][1])
             if hull[1] - hull[0] >= min_samples:
-                spans.append(hull)
-    return spans
+                hulls.append(hull)
+                whole.append((a, b))
+    if not hulls:
+        return []
+    return [hulls] if whole == hulls else [hulls, whole]
 
 
 def _warn_no_contact(demo: Demonstration, threshold: float, source: str, config: InferenceConfig) -> None:
