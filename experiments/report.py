@@ -230,6 +230,12 @@ def validation_summary() -> str:
         rows.append([f"infer: {label}, true constraints found (changepoint / force segmentation)",
                      f"{frac(c['found'], c['total'])} with {c['extraneous']} extraneous / "
                      f"{frac(f['found'], f['total'])} with {f['extraneous']} extraneous"])
+    if "whole" in v:
+        w = v["whole"]
+        rows.append(["infer: recordings in contact throughout (`select_3s/`, `fit_10s/`, `noise10x_10s/`, "
+                     "`pauses_10s/`), found whole with the right model, white / smooth contact forces",
+                     f"{frac(w['white']['found'], w['white']['total'])} with {w['white']['extraneous']} extraneous / "
+                     f"{frac(w['smooth']['found'], w['smooth']['total'])} with {w['smooth']['extraneous']} extraneous"])
     n = v["noise"]
     within = round(n["white_within_30pct"] * n["white_identified"])
     rows.append(["noise estimate, white contact forces: identified figures within 30 % of the generator's",

@@ -137,6 +137,19 @@ def test_no_constraint_gives_empty_segments():
     assert cj.infer(still, config=FAST_ESPRESSO).segments == []
 
 
+def test_a_dip_shorter_than_a_segment_does_not_end_a_force_run():
+    """A contact force passing near zero for fewer than ``min_segment_samples`` samples
+    (the outside screw recording in contact throughout was cut in two by a one-sample
+    dip) stays one run; a longer drop still separates two."""
+    demo, _ = composite.composite([("carry", 2.0)], seed=3)
+    for dip, expected in ((3, 1), (12, 2)):
+        force = np.tile([2.0, 0.0, 0.0], (len(demo), 1))
+        force[180:180 + dip] = 0.0
+        runs, _ = segmentation.force_segments(cj.Demonstration.from_arrays(demo.time, demo.position, demo.quat, force,
+                                                                             demo.moment), threshold=1.0, smoothing=1)
+        assert len(runs) == expected and runs[0][0] == 0 and runs[-1][1] == len(demo)
+
+
 def test_threshold_from_noise():
     demo, _ = composite.espresso_task(0)
     sigma = segmentation.estimate_force_noise(demo.force)

@@ -5,7 +5,10 @@ the constraint null hypothesis, and end-to-end inference (paper Section VII).
    default twice the noise magnitude of the recording itself, ``2 sqrt(3) sigma_F``, with
    ``sigma_F`` estimated robustly from second differences of the force (1.4826 MAD / sqrt 6;
    a smooth contact force barely changes in 1/60 s, white noise does).  Contiguous runs
-   above it are candidate segments; runs of five samples or fewer are discarded.
+   above it are candidate segments; runs of five samples or fewer are discarded, and a
+   drop below it as short does not end a run.  Where the force's own variation inflates
+   that noise figure (no run, or fragments), a fit of the doubtful span gives the
+   sensor's instead (:func:`contact_runs`).
    With ``segmentation="changepoint"`` (the default) each run is further cut where the
    constraint changes while the force stays on (:mod:`cinfer_jax.inference.changepoint`: a
    grid search by the best candidate's robust fit cost, a loaded carry among the
@@ -65,7 +68,11 @@ def estimate_force_noise(force: np.ndarray) -> float:
 def force_segments(demo: Demonstration, threshold: float | None = None, min_samples: int = 6,
                    smoothing: int = 5) -> tuple[list[tuple[int, int]], float]:
     """Contiguous ``[start, end)`` runs where the smoothed force norm exceeds the threshold,
-    of at least ``min_samples`` samples, and the threshold used."""
+    of at least ``min_samples`` samples, and the threshold used.  A drop below it shorter
+    than ``min_samples`` does not end a run: a dip shorter than the shortest segment
+    separates nothing (a smooth contact force passing near zero: outside `fit_10s/`
+    screw and cylindrical recordings in contact throughout were cut in two and three;
+    a change of constraint inside a run is the changepoint search's to find)."""
     if threshold is None:
         threshold = 2.0 * np.sqrt(3.0) * estimate_force_noise(demo.force)
     norm = np.linalg.norm(demo.force, axis=1)
@@ -73,9 +80,14 @@ def force_segments(demo: Demonstration, threshold: float | None = None, min_samp
         norm = np.convolve(norm, np.ones(smoothing) / smoothing, mode="same")
     above = np.concatenate([[False], norm > threshold, [False]])
     edges = np.flatnonzero(np.diff(above.astype(int)))
+    closed: list[list[int]] = []
+    for a, b in zip(edges[::2].tolist(), edges[1::2].tolist()):
+        if closed and a - closed[-1][1] < min_samples:
+            closed[-1][1] = b
+        else:
+            closed.append([a, b])
     gaps = find_gaps(demo.time)  # a segment never spans a gap in the recording
-    runs = [(a, b) for a0, b0 in zip(edges[::2], edges[1::2]) for a, b in split_runs(int(a0), int(b0), gaps)
-            if b - a >= min_samples]
+    runs = [(a, b) for a0, b0 in closed for a, b in split_runs(a0, b0, gaps) if b - a >= min_samples]
     return runs, float(threshold)
 
 
