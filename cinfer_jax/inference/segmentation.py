@@ -61,7 +61,11 @@ def estimate_force_noise(force: np.ndarray) -> float:
     """Per-axis standard deviation of the force noise (N), from second differences."""
     if len(force) < 3:
         return 0.0
-    d2 = force[2:] - 2.0 * force[1:-1] + force[:-2]
+    return _second_difference_sigma(force[2:] - 2.0 * force[1:-1] + force[:-2])
+
+
+def _second_difference_sigma(d2: np.ndarray) -> float:
+    """Per-axis sigma from second differences ``(n, 3)``: 1.4826 MAD / sqrt 6."""
     return float(1.4826 * np.median(np.abs(d2 - np.median(d2, axis=0))) / np.sqrt(6.0))
 
 
@@ -491,8 +495,7 @@ def _noise_outside(force: np.ndarray, spans, min_samples: int) -> float | None:
     whole = outside[2:] & outside[1:-1] & outside[:-2]
     if whole.sum() < 4 * min_samples:
         return None
-    d2 = (force[2:] - 2.0 * force[1:-1] + force[:-2])[whole]
-    return float(1.4826 * np.median(np.abs(d2 - np.median(d2, axis=0))) / np.sqrt(6.0))
+    return _second_difference_sigma((force[2:] - 2.0 * force[1:-1] + force[:-2])[whole])
 
 
 def _doubtful_spans(demo: Demonstration, runs, threshold: float, min_samples: int) -> list[list[tuple[int, int]]]:
