@@ -184,6 +184,60 @@ def test_kept_pieces_earn_their_boundary_and_their_constraint():
     assert reasons and next(iter(reasons.values())).startswith("not identified"), reasons
 
 
+def _v_slide(seed: int, stroke_s: float = 3.0):
+    """A planar-relaxed slide whose origin makes two straight strokes, 100 deg apart (a V,
+    at rest at the corner), orientation free: each stroke alone is also a
+    prismatic-relaxed motion (a line), the two together only a plane's."""
+    from cinfer_jax.models import sampling  # noqa: PLC0415
+    from cinfer_jax.models._common import true_plane  # noqa: PLC0415
+
+    cfg = synthetic.SyntheticConfig()
+    rng = np.random.default_rng(seed)
+    rec = composite._Recording(cfg)
+    point = sampling.random_centre(rng)
+    plane, normal = true_plane(sampling.tilted_normal(rng), point)
+    e1, e2 = sampling.orthonormal_pair(normal)
+    second = np.cos(np.deg2rad(100.0)) * e1 + np.sin(np.deg2rad(100.0)) * e2
+    t = rec.times(2 * stroke_s)
+    half = len(t) // 2
+    tau = np.concatenate([np.linspace(0.0, 1.0, half), np.linspace(0.0, 1.0, len(t) - half)])
+    s = 1.5 * cfg.motion_scale * 0.5 * (1.0 - np.cos(np.pi * tau))[:, None]  # from rest to rest
+    path = np.where(np.arange(len(t))[:, None] < half, point + s * e1, point + 1.5 * cfg.motion_scale * e1 + s * second)
+    quat = sampling.free_orientation(rng, t, sampling.random_quat(rng), cfg.rotation_scale)
+    piece = synthetic.constrained_piece("planar_relaxed", rng, t, cfg, motion=(path, quat, plane))
+    rec.hold(piece[0][0], piece[1][0], 0.5)
+    rec.add(piece[:4], "constraint", "planar_relaxed", piece[4].geometry)
+    rec.hold(piece[0][-1], piece[1][-1], 0.5)
+    demo, spans = rec.finish(rng)
+    start = spans[1].start_index
+    return demo, [(start, start + half), (start + half, spans[1].end_index)]
+
+
+def test_pieces_a_nested_constraint_fits_by_coincidence_are_joined_under_the_joined_spans_choice():
+    """Two straight strokes of one planar-relaxed slide: each stroke is selected as
+    prismatic-relaxed (a line fits it, and the BIC rewards the tighter model), their lines
+    differ, so neither piece's model explains both and the BIC evidence keeps them apart.
+    The joined span's own choice (the plane) passes the paper's null hypothesis on each
+    stroke, so the boundary has no evidence of a change and the slide is one segment.
+    Without the joined span's choice as a candidate (before 2026-12-24) the two were kept
+    as prismatic-relaxed pieces; at ten times the outside noise a point sliding on a plane
+    was cut so (``noise10x_10s/point_on_plane-1021``).  Seed 91, not used while
+    developing."""
+    from cinfer_jax.inference.selection import SelectionConfig, select_many  # noqa: PLC0415
+
+    demo, pieces = _v_slide(91)
+    config = segmentation.InferenceConfig(selection=SelectionConfig(models=composite.ESPRESSO_MODELS))
+    selections = select_many([demo[a:b] for a, b in pieces], config=config.selection)
+    assert [s.model for s in selections] == ["prismatic_relaxed", "prismatic_relaxed"]
+    (joined_span,) = select_many([demo[pieces[0][0]:pieces[1][1]]], config=config.selection)
+    assert joined_span.model == "planar_relaxed"
+    split = pieces[0][1] - pieces[0][0]
+    assert segmentation._one_explains_both(joined_span, ("prismatic_relaxed",), split, config) is None
+    joined, chosen = segmentation.merge_unearned_boundaries(demo, pieces, selections, config)
+    assert joined == [(pieces[0][0], pieces[1][1])], joined
+    assert [s.model for s in chosen] == ["planar_relaxed"]
+
+
 def test_carry_hypothesis_recovers_a_load_and_does_not_explain_a_slide():
     """The changepoint search's loaded-carry hypothesis (cinfer_jax.inference.carry): on
     a noise-free carry (seed 21) the closed-form fit finds the load's mass and hanging

@@ -157,9 +157,12 @@ class Inference:
     rejected: list
     force_threshold: float
     noise: dict = field(default_factory=dict)
-    boundaries: list = field(default_factory=list)  # changepoint Boundary s inside force runs
+    boundaries: list = field(default_factory=list)  # changepoint Boundary s between the final pieces
     segmentation: str = "changepoint"
     force_threshold_source: str = "differences"  # a key of THRESHOLD_SOURCES
+    # the search's boundaries that merge_unearned_boundaries joined away (until 2026-12-24
+    # they were reported in ``boundaries``, beside segments that spanned them)
+    joined_boundaries: list = field(default_factory=list)
 
     @property
     def explained(self) -> bool:
@@ -179,7 +182,8 @@ class Inference:
     def to_dict(self) -> dict:
         return {"explained": self.explained,
                 "segments": [s.to_dict() for s in self.segments], "rejected": [r.to_dict() for r in self.rejected],
-                "boundaries": [b.to_dict() for b in self.boundaries], "segmentation": self.segmentation,
+                "boundaries": [b.to_dict() for b in self.boundaries],
+                "joined_boundaries": [b.to_dict() for b in self.joined_boundaries], "segmentation": self.segmentation,
                 "force_threshold": self.force_threshold,
                 "force_threshold_source": THRESHOLD_SOURCES[self.force_threshold_source], "noise": self.noise}
 
@@ -254,7 +258,7 @@ def piece_identification(demo: Demonstration, pieces, selections, config: Infere
 
 
 def _one_explains_both(joined: Selection, models, split: int, config: InferenceConfig) -> str | None:
-    """The first of ``models`` (the two pieces' own) whose fit to the joined span explains
+    """The first of ``models`` (the joined span's choice, the two pieces' own) whose fit to the joined span explains
     it (not poor) and passes the null hypothesis on *each* piece alone (no metric's
     tallied share over ``config.null_share`` left or right of ``split``), else None."""
     for name in dict.fromkeys(models):
@@ -272,16 +276,23 @@ def merge_unearned_boundaries(demo: Demonstration, pieces, selections, config: I
     support: where the best model of the two joined has at least the BIC evidence of the
     two apart, less a changepoint's own cost (half a log sample count: one parameter),
     all three scored with the joined samples' prior widths (:func:`cinfer_jax.inference.selection.evidence`),
-    or where one of the two pieces' models, fitted to the joined span, passes the paper's
-    null hypothesis on each piece alone (:func:`_one_explains_both`): the boundary then has
-    no evidence in the paper's own test.  Why the second: over a short piece a smooth path
+    or where the joined span's own choice or one of the two pieces' models, fitted to the
+    joined span, passes the paper's null hypothesis on each piece alone
+    (:func:`_one_explains_both`, the joined span's choice tried first): the boundary then
+    has no evidence in the paper's own test.  Why the second: over a short piece a smooth path
     satisfies a *nested* constraint within the noise (any smooth curve is locally a
     circle), and the BIC scores that coincidence as a constraint, since it takes samples
     as independent (on the espresso study the end of a planar-relaxed slide was kept as
     axial-relaxed, the circle's axis along the plane's normal; figures:
-    benchmarks/README.md, cinfer_jax.inference.segmentation).  A true change
+    benchmarks/README.md, cinfer_jax.inference.segmentation).  At ten times the outside
+    recordings' noise the same holds for the more constrained models: a point sliding on
+    a plane for 10 s was cut into pieces each straight within 3 mm and kept as prismatic
+    and point-on-line pieces, their lines differing, and a planar-relaxed slide into nine
+    pieces joined as axial-relaxed (the first piece's model, a circle of large radius,
+    passed on both), though the joined span's own selection was the plane: hence the
+    joined span's choice is tried first and is itself a candidate.  A true change
     fails it: a ruler's side force is no point-on-plane reaction, a drawer's turn no
-    prismatic motion.
+    prismatic motion and its side force no planar reaction.
     Only pieces that would each be kept (past the null hypothesis, explained) are joined:
     a carry joined to a constraint would stretch it.  Why: the changepoint search scores
     windows on subsamples with its own penalty, and pieces it cut at a constraint's end
@@ -307,7 +318,7 @@ def merge_unearned_boundaries(demo: Demonstration, pieces, selections, config: I
             apart = (evidence(selections[k], demo[a:b], widths, config.selection)
                      + evidence(selections[k + 1], demo[b:c], widths, config.selection) - 0.5 * np.log(c - a))
             gain = evidence(sel, demo[a:c], widths, config.selection) - apart
-            one = _one_explains_both(sel, (selections[k].model, selections[k + 1].model), b - a, config)
+            one = _one_explains_both(sel, (sel.model, selections[k].model, selections[k + 1].model), b - a, config)
             if one is not None:  # no evidence of a change in the paper's own test: join under that model
                 sel, gain = replace(sel, model=one), max(gain, 0.0)
             gains.append((gain, k, sel))
@@ -359,6 +370,7 @@ def infer_selectors(demo: Demonstration, models=None, config: InferenceConfig | 
                                 force_threshold_source=source) for name in selectors}
     progress.step(f"infer: {len(runs)} force-contact segments in {demo.duration:.1f} s")
     boundaries: list[Boundary] = []
+    joined: list[Boundary] = []
     pieces = runs
     if config.segmentation == "changepoint":
         cuts = run_changepoints(demo, runs, whole, candidates, lambda m: "wrench", config.changepoint, seed=seed)
@@ -372,6 +384,9 @@ def infer_selectors(demo: Demonstration, models=None, config: InferenceConfig | 
     selections = [fresh[p] if p in fresh else provisional[p] for p in pieces]
     if config.segmentation == "changepoint":
         pieces, selections = merge_unearned_boundaries(demo, pieces, selections, config, seed)
+        starts = {a for a, _ in pieces}
+        joined = [b for b in boundaries if b.index not in starts]
+        boundaries = [b for b in boundaries if b.index in starts]
     identified = piece_identification(demo, pieces, selections, config, selectors)
     # The wrench noise as the segments' fits found it (cinfer_jax.data.noise).
     noise = noise_report(estimate_noise(demo), adaptive=config.selection.thresholds.adaptive)
@@ -397,7 +412,7 @@ def infer_selectors(demo: Demonstration, models=None, config: InferenceConfig | 
             else:
                 segments.append(Segment(a, b, float(demo.time[a]), float(demo.time[b - 1]), sel.model,
                                         sel.likelihoods, sel.fits[sel.model].geometry, sel))
-        out[name] = Inference(segments, rejected, threshold, noise, boundaries, config.segmentation, source)
+        out[name] = Inference(segments, rejected, threshold, noise, boundaries, config.segmentation, source, joined)
     return out
 
 
