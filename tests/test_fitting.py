@@ -24,7 +24,7 @@ from cinfer_jax.fitting import solvers
 from cinfer_jax.synthetic import generator as synthetic
 from cinfer_jax.core.geometry import rotation_matrix
 from cinfer_jax.models import PAPER_MODELS, Param
-from conftest import demo_and_truth
+from conftest import FAST_FIT, demo_and_truth
 
 
 
@@ -443,6 +443,36 @@ def test_lm_first_step_evaluates_the_start_and_keeps_the_step_budget():
     bad = solvers.LevenbergMarquardt(maxiter=5).minimize(None, residual, jnp.asarray([jnp.nan, 0.0]), a, b)
     assert int(bad.status) == solvers.NONFINITE and int(bad.num_steps) == 0
     assert not np.isfinite(float(bad.value))
+
+
+def test_a_cylinder_turning_more_than_it_slides_is_found_from_its_turn_axis():
+    """A cylindrical joint whose slide is short beside the arc its origin turns through
+    (the generator's slide shrunk to 3 cm, 4 s; seeds 41-46, not used while writing the
+    method): the positions' main direction is then not the axis, so the slide guess
+    alone misses it (restart 0 of a one-restart fit: axis error 56-89 deg on 5 of these
+    seeds), while the orientations turn about the axis whichever way the positions
+    spread (``DataStats.turn_axis``), and the second data-driven start, about that axis
+    through the centre of the positions' arc across it, finds it with no random restart
+    (``FAST_FIT``: 2 restarts, both data-driven; before, the second was a random draw
+    and 3 of the 6 were missed, axis errors 61-86 deg).
+    Where nothing turns the statistics stay finite."""
+    cfg = synthetic.SyntheticConfig(duration=4.0, motion_scale=0.03)
+    off_main = 0
+    for seed in range(41, 47):
+        demo, truth = synthetic.generate("cylindrical", seed=seed, config=cfg)
+        axis = np.asarray(truth.geometry["axis"])
+        stats = data_stats(batch_from_demo(demo), use_wrench=True)
+        assert abs(float(np.asarray(stats.turn_axis) @ axis)) > np.cos(np.radians(1.0)), seed
+        across = np.asarray(stats.turn_center) - np.asarray(truth.geometry["point"])
+        assert np.linalg.norm(across - (across @ axis) * axis) < 5e-3, seed
+        off_main += abs(float(np.asarray(stats.axes)[:, 2] @ axis)) < np.cos(np.radians(30.0))
+        errors = evaluation.geometry_errors(truth.geometry, cj.fit(demo, "cylindrical", config=FAST_FIT).geometry,
+                                            "cylindrical")
+        assert errors["axis"] < 1.0 and errors["point"] < 2e-3, (seed, errors)
+    assert off_main >= 3  # the case in question: the axis is not the positions' main direction
+    still, _ = demo_and_truth("prismatic", seed=11)
+    for name in ("turn_axis", "turn_center"):
+        assert np.all(np.isfinite(np.asarray(getattr(data_stats(batch_from_demo(still), use_wrench=True), name))))
 
 
 @pytest.mark.parametrize("name", ["point_on_line", "point_on_plane"])

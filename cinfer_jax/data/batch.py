@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cinfer_jax.core.geometry import rotation_matrix, skew
+from cinfer_jax.core.geometry import quat_conjugate, quat_log, quat_multiply, rotation_matrix, skew
 from cinfer_jax.core.linalg import finite_or_identity, spd_solve, symmetric_eigh
 from cinfer_jax.data.demonstration import Demonstration
 from cinfer_jax.data.noise import estimate_noise
@@ -134,6 +134,12 @@ class DataStats(NamedTuple):
     contact_centroid, contact_axes: (3,), (3, 3) ``centroid`` and ``axes`` of that
         point's world trajectory ``r + A(q) contact_body`` (the origin's own without
         wrench data).
+    turn_axis: (3,) the world axis the orientations turn about relative to the first
+        valid sample: the dominant direction of the rotation vectors ``log(A(q_i)
+        A(q_ref)^T)`` (exact for a joint that turns about a fixed axis, whichever way
+        the positions spread; arbitrary but finite when nothing turns).
+        ``turn_center``: (3,) centre of the circle best fitting the positions in the
+        plane across ``turn_axis`` (a point on that axis when the origin is off it).
     """
 
     centroid: jnp.ndarray
@@ -147,6 +153,8 @@ class DataStats(NamedTuple):
     contact_body: jnp.ndarray
     contact_centroid: jnp.ndarray
     contact_axes: jnp.ndarray
+    turn_axis: jnp.ndarray
+    turn_center: jnp.ndarray
 
 
 def _principal_axes(points: jnp.ndarray, m: jnp.ndarray, total) -> tuple:
@@ -198,13 +206,26 @@ def data_stats(batch: SampleBatch, use_wrench: bool) -> DataStats:
     else:
         force_axis = contact_body = jnp.zeros(3)
         contact_centroid, contact_axes = centroid, axes
-    # Kasa circle fit in the plane of the two largest axes: x^2 + y^2 = 2 a x + 2 b y + c.
-    xy = rel @ axes[:, 1:]
+    circle_center, circle_radius = _circle(rel, m, axes[:, 1:])
+    circle_center = centroid + circle_center
+    # World-frame turns from the first sample (scalar-first quaternions: q_i q_ref^* is
+    # A(q_i) A(q_ref)^T); a fixed-axis turn makes every one parallel to its axis.
+    turns = jax.vmap(lambda q: quat_log(quat_multiply(q, quat_conjugate(batch.quat[first]))))(batch.quat)
+    _, turn_axes = symmetric_eigh(finite_or_identity((turns * m[:, None]).T @ turns / total + 1e-18 * jnp.eye(3))[0])
+    turn_center = centroid + _circle(rel, m, turn_axes[:, :2])[0]
+    return DataStats(centroid, scale, axes, batch.quat[first], batch.position[first], force_axis,
+                     circle_center, circle_radius, contact_body, contact_centroid, contact_axes,
+                     turn_axes[:, 2], turn_center)
+
+
+def _circle(rel: jnp.ndarray, m: jnp.ndarray, basis: jnp.ndarray) -> tuple:
+    """``(centre (3,) relative to the points' origin, radius ())`` of the circle best
+    fitting the masked points ``rel (N, 3)`` projected on the plane of the orthonormal
+    ``basis (3, 2)``: the Kasa fit ``x^2 + y^2 = 2 a x + 2 b y + c`` (linear; a tiny
+    ridge keeps it finite for points on a line or a single point)."""
+    xy = rel @ basis
     design = jnp.concatenate([2.0 * xy, jnp.ones((xy.shape[0], 1))], axis=1)
     rhs = jnp.sum(xy * xy, axis=1)
     gram = (design * m[:, None]).T @ design
     coef = spd_solve(gram + (1e-12 * jnp.trace(gram) + 1e-300) * jnp.eye(3), (design * m[:, None]).T @ rhs)
-    circle_center = centroid + axes[:, 1:] @ coef[:2]
-    circle_radius = jnp.sqrt(jnp.maximum(coef[2] + coef[:2] @ coef[:2], 0.0))
-    return DataStats(centroid, scale, axes, batch.quat[first], batch.position[first], force_axis,
-                     circle_center, circle_radius, contact_body, contact_centroid, contact_axes)
+    return basis @ coef[:2], jnp.sqrt(jnp.maximum(coef[2] + coef[:2] @ coef[:2], 0.0))

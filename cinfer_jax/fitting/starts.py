@@ -1,5 +1,6 @@
-"""Initial guesses: restart 0 the model's data-driven ``guess`` (if it has one), the
-rest random draws from the model's ``init`` or its parameters' declared draws."""
+"""Initial guesses: the first restarts the model's data-driven ``guess`` (if it has one;
+one start, or a tuple of them for lanes 0, 1, ...), the rest random draws from the
+model's ``init`` or its parameters' declared draws."""
 
 from __future__ import annotations
 
@@ -11,12 +12,14 @@ from cinfer_jax.models.base import ConstraintModel
 
 
 def initial_guesses(model: ConstraintModel, key: jax.Array, stats: DataStats, restarts: int) -> dict:
-    """(restarts, ...) stacked initial guesses: the data-driven guess first (if any)."""
+    """(restarts, ...) stacked initial guesses: the data-driven guesses first (if any;
+    those past ``restarts`` are dropped, the first kept)."""
     keys = jax.random.split(key, restarts)
     guesses = jax.vmap(model.random_init, in_axes=(0, None))(keys, stats)
     if model.guess is not None:
-        first = model.guess(stats)
-        guesses = jax.tree_util.tree_map(lambda g, f: g.at[0].set(f), guesses, first)
+        firsts = model.guess(stats)
+        for lane, first in enumerate(firsts[:restarts] if isinstance(firsts, tuple) else (firsts,)):
+            guesses = jax.tree_util.tree_map(lambda g, f, lane=lane: g.at[lane].set(f), guesses, first)
     return guesses
 
 

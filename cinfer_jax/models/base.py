@@ -101,7 +101,8 @@ class Param:
 FrictionRule = Callable[..., tuple]
 GeometryFn = Callable[[Alpha], Mapping[str, jnp.ndarray]]
 InitFn = Callable[[jax.Array, DataStats], Alpha]
-GuessFn = Callable[[DataStats], Alpha]
+# One data-driven start, or a tuple of them (restarts 0, 1, ...: cinfer_jax.fitting.starts)
+GuessFn = Callable[[DataStats], Alpha | tuple[Alpha, ...]]
 SamplerFn = Callable  # (rng, t, cfg) -> (position (N, 3), quat (N, 4), params)
 # (previous, rng, t, cfg) -> (position, quat, params) like a sampler, starting at the pose
 # where ``previous = (model name, position (3,), quat (4,), params)`` ended

@@ -31,11 +31,28 @@ def _point(alpha):
     return plane_frame(alpha["axis_rotvec"])[:, :2] @ alpha["axis_offset"]
 
 
-def _start(stats, direction):
-    line = line_params(direction, stats.centroid)
-    axis = plane_frame(line["line_rotvec"])[:, 2]
+def _start(stats, direction, point=None):
+    """The start along ``direction``: through the positions' centroid with the origin on
+    the axis, or through ``point`` with the origin across from it."""
+    line = line_params(direction, stats.centroid if point is None else point)
+    frame = plane_frame(line["line_rotvec"])
+    axis = frame[:, 2]
+    if point is None:
+        to_axis = 0.0 * axis
+    else:
+        to_axis = frame[:, :2] @ line["line_offset"] - stats.position_ref
+        to_axis = to_axis - (to_axis @ axis) * axis  # from the first sample's origin across to the axis
     return {"axis_rotvec": line["line_rotvec"], "axis_offset": line["line_offset"],
-            "body_axis": body_vector(stats, axis), "body_offset": 0.0 * axis}
+            "body_axis": body_vector(stats, axis), "body_offset": body_vector(stats, to_axis)}
+
+
+def _guesses(stats):
+    """Along the positions' main direction (a slide), then about the axis the
+    orientations turn about, through the centre of the positions' arc across it (a
+    turn).  Why both: the positions' spread follows the axis only where the slide
+    dominates; an outside recording's piece turned 120 deg while sliding 13 cm, its axis
+    the positions' *middle* principal direction, and none of 4 restarts found it."""
+    return _start(stats, stats.axes[:, 2]), _start(stats, stats.turn_axis, stats.turn_center)
 
 
 def _sample(rng, t, cfg):
@@ -61,7 +78,8 @@ def _sample(rng, t, cfg):
     friction=friction.SlideAndTurn(_axis, _point, name="cylindrical"),
     geometry={"axis": Direction(_axis), "point": Point(_point, along="axis")},
     sampler=_sample,
-    **direction_starts(_start, lambda stats: stats.axes[:, 2]),
+    init=direction_starts(_start, lambda stats: stats.axes[:, 2])["init"],
+    guess=_guesses,
 )
 def cylindrical(r, q, alpha):
     """Cylindrical: a body point on the axis, s_bar along it."""

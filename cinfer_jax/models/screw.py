@@ -60,8 +60,8 @@ def _atan2(y, x):
     return jnp.where(ok, jnp.arctan2(jnp.where(ok, y, 0.0), jnp.where(ok, x, 1.0)), 0.0)
 
 
-def _start(stats, direction):
-    line = line_params(direction, stats.circle_center)
+def _start(stats, direction, point=None):
+    line = line_params(direction, stats.circle_center if point is None else point)
     frame = plane_frame(line["line_rotvec"])
     axis = frame[:, 2]
     to_axis = frame[:, :2] @ line["line_offset"] - stats.position_ref
@@ -104,7 +104,10 @@ def _sample(rng, t, cfg):
     friction=friction.Thread(_axis, _point, lambda alpha: alpha["pitch"]),
     geometry={"axis": Direction(_axis), "point": Point(_point, along="axis"), "pitch": Pitch()},
     sampler=_sample,
-    **direction_starts(_start, lambda stats: stats.axes[:, 0]),
+    init=direction_starts(_start, lambda stats: stats.axes[:, 0])["init"],
+    # Across the positions' arc, then about the axis the orientations turn about (exact
+    # for a screw whichever way the positions spread; see cylindrical._guesses).
+    guess=lambda stats: (_start(stats, stats.axes[:, 0]), _start(stats, stats.turn_axis, stats.turn_center)),
 )
 def screw(r, q, alpha, turned=None):
     """Screw: a body point on the axis, advancing pitch x angle along it (``turned``: the
