@@ -316,3 +316,37 @@ def test_changepoint_decisions_take_every_sample_of_a_window():
         assert np.isclose(value, min(totals), rtol=1e-9), (x, y, value, totals)
         differs += not np.isclose(value, cached[(x, y)], rtol=1e-6)
     assert differs >= 1  # the decision cost is not the subsample's n x mean
+
+
+def test_pieces_across_a_short_force_lapse_are_joined_only_if_the_pose_stays_on_the_constraint():
+    """A steady hand's contact force passes near zero for a few samples (an outside
+    cylindrical recording in contact for 10 s had a 9-sample dip, and was reported as two
+    constraints): the two force runs' pieces are joined when the joined span's fit passes
+    the null hypothesis on each piece and the lapse's poses stay on the constraint.  The
+    same lapse with the tool lifted 1 cm off the board is two contacts, and so is any
+    lapse with joining across lapses off (``lapse_samples=0``, the paper's reading);
+    without the test of the lapse's own poses the lifted one was joined too.
+    Planar-relaxed slide, seed 93 (no method developed on it)."""
+    from cinfer_jax.inference.selection import SelectionConfig, select_many  # noqa: PLC0415
+
+    demo, truth = synthetic.generate("planar_relaxed", seed=93, config=synthetic.SyntheticConfig(duration=4.0))
+    normal = np.asarray(truth.geometry["normal"])
+    a, b = len(demo) // 2, len(demo) // 2 + 9
+    pieces = [(0, a), (b, len(demo))]
+    config = segmentation.InferenceConfig(selection=SelectionConfig(models=composite.ESPRESSO_MODELS))
+    rng = np.random.default_rng(93)
+    force, moment, position = demo.force.copy(), demo.moment.copy(), demo.position.copy()
+    force[a:b] = rng.normal(scale=0.05, size=(b - a, 3))  # the sensor's noise alone
+    moment[a:b] = rng.normal(scale=0.005, size=(b - a, 3))
+    lifted = position.copy()
+    lifted[a:b] += 0.01 * np.sin(np.linspace(0.0, np.pi, b - a))[:, None] * normal  # off and back in 75 ms
+    for pose, joins in ((position, True), (lifted, False)):
+        dipped = cj.Demonstration.from_arrays(demo.time, pose, demo.quat, force, moment)
+        selections = select_many([dipped[p:q] for p, q in pieces], config=config.selection)
+        assert [s.model for s in selections] == ["planar_relaxed", "planar_relaxed"]
+        joined, chosen = segmentation.merge_unearned_boundaries(dipped, pieces, selections, config, lapse_samples=72)
+        assert joined == ([(0, len(demo))] if joins else pieces), (joins, joined)
+        if joins:
+            assert [s.model for s in chosen] == ["planar_relaxed"]
+            apart, _ = segmentation.merge_unearned_boundaries(dipped, pieces, selections, config)
+            assert apart == pieces

@@ -257,21 +257,28 @@ def piece_identification(demo: Demonstration, pieces, selections, config: Infere
     return out
 
 
-def _one_explains_both(joined: Selection, models, split: int, config: InferenceConfig) -> str | None:
-    """The first of ``models`` (the joined span's choice, the two pieces' own) whose fit to the joined span explains
-    it (not poor) and passes the null hypothesis on *each* piece alone (no metric's
-    tallied share over ``config.null_share`` left or right of ``split``), else None."""
+def _one_explains_both(joined: Selection, models, split: int, config: InferenceConfig, lapse: int = 0) -> str | None:
+    """The first of ``models`` (the joined span's choice, the two pieces' own) whose fit
+    to the joined span explains it (not poor) and passes the null hypothesis on *each*
+    piece alone (no metric's tallied share over ``config.null_share`` left of ``split``
+    or right of ``split + lapse``), else None.  ``lapse``: samples between the pieces
+    where the force fell below the threshold; their poses must pass too (the position
+    and orientation tallies: a tool lifted off and put back leaves the constraint there,
+    while a contact force passing near zero does not move it)."""
     for name in dict.fromkeys(models):
         fit = joined.fits.get(name)
         if fit is None or fit.poor or name not in joined.metrics:
             continue
         if all(np.max(_tally_shares(joined, config, name, part)) <= config.null_share
-               for part in (slice(0, split), slice(split, None))):
+               for part in (slice(0, split), slice(split + lapse, None))) \
+                and (lapse == 0 or np.max(_tally_shares(joined, config, name, slice(split, split + lapse))[:2])
+                     <= config.null_share):
             return name
     return None
 
 
-def merge_unearned_boundaries(demo: Demonstration, pieces, selections, config: InferenceConfig, seed: int = 0):
+def merge_unearned_boundaries(demo: Demonstration, pieces, selections, config: InferenceConfig, seed: int = 0,
+                              lapse_samples: int = 0):
     """Join neighbouring pieces whose boundary the selection's own likelihood does not
     support: where the best model of the two joined has at least the BIC evidence of the
     two apart, less a changepoint's own cost (half a log sample count: one parameter),
@@ -298,27 +305,48 @@ def merge_unearned_boundaries(demo: Demonstration, pieces, selections, config: I
     windows on subsamples with its own penalty, and pieces it cut at a constraint's end
     were kept as constraints of their own (on an outside long recording; figures:
     benchmarks/README.md, cinfer_jax.inference.segmentation).  Repeated until no
-    neighbours join; every pair of a round in one :func:`select_many`."""
+    neighbours join; every pair of a round in one :func:`select_many`.
+
+    Pieces of two force runs separated by a **lapse** shorter than ``lapse_samples`` (a
+    drop of the force below the threshold, no gap in the recording) are joined by the
+    second rule only, the lapse's poses tested too (:func:`_one_explains_both`): their
+    BIC evidences are of different samples.  Why: a steady hand's contact force passes
+    near zero now and then (an outside smooth cylindrical recording in contact for 10 s
+    had a 9-sample dip and was reported in three pieces); a tool lifted off its
+    constraint and put back leaves the constraint's poses, and a drop as long as a piece
+    the changepoint search resolves is left to the paper's reading (two contacts)."""
     pieces, selections = list(pieces), list(selections)
 
     def kept(sel):  # a piece that would be kept as a constraint (a carry is never joined to one)
         return null_hypothesis(sel, config) is None and sel.explained
 
+    gaps = find_gaps(demo.time)
+
+    def lapse(k):  # samples of force below the threshold between pieces k and k + 1 (0: touching; -1: apart)
+        b, b2 = pieces[k][1], pieces[k + 1][0]
+        if np.any((gaps >= b) & (gaps <= b2)):  # a gap in the recording: a segment never spans one
+            return -1
+        return b2 - b if b2 == b or b2 - b < lapse_samples else -1
+
     for _ in range(8):
         pairs = [k for k in range(len(pieces) - 1)
-                 if pieces[k][1] == pieces[k + 1][0] and kept(selections[k]) and kept(selections[k + 1])]
+                 if lapse(k) >= 0 and kept(selections[k]) and kept(selections[k + 1])]
         if not pairs:
             break
         joined = select_many([demo[pieces[k][0]:pieces[k + 1][1]] for k in pairs], selector=selections[0].selector,
                              config=config.selection, seed=seed)
         gains = []
         for k, sel in zip(pairs, joined):
-            (a, b), (_, c) = pieces[k], pieces[k + 1]
-            widths = widths_of(demo[a:c], config.selection)  # one prior for both: evidences then add
-            apart = (evidence(selections[k], demo[a:b], widths, config.selection)
-                     + evidence(selections[k + 1], demo[b:c], widths, config.selection) - 0.5 * np.log(c - a))
-            gain = evidence(sel, demo[a:c], widths, config.selection) - apart
-            one = _one_explains_both(sel, (sel.model, selections[k].model, selections[k + 1].model), b - a, config)
+            (a, b), (b2, c) = pieces[k], pieces[k + 1]
+            if b2 == b:
+                widths = widths_of(demo[a:c], config.selection)  # one prior for both: evidences then add
+                apart = (evidence(selections[k], demo[a:b], widths, config.selection)
+                         + evidence(selections[k + 1], demo[b:c], widths, config.selection) - 0.5 * np.log(c - a))
+                gain = evidence(sel, demo[a:c], widths, config.selection) - apart
+            else:  # across a lapse the evidences are of different samples: the paper's test alone
+                gain = -np.inf
+            one = _one_explains_both(sel, (sel.model, selections[k].model, selections[k + 1].model), b - a, config,
+                                     b2 - b)
             if one is not None:  # no evidence of a change in the paper's own test: join under that model
                 sel, gain = replace(sel, model=one), max(gain, 0.0)
             gains.append((gain, k, sel))
@@ -383,7 +411,8 @@ def infer_selectors(demo: Demonstration, models=None, config: InferenceConfig | 
                                        config=config.selection, seed=seed))) if todo else {}
     selections = [fresh[p] if p in fresh else provisional[p] for p in pieces]
     if config.segmentation == "changepoint":
-        pieces, selections = merge_unearned_boundaries(demo, pieces, selections, config, seed)
+        lapse = int(round(config.changepoint.min_piece_s * demo.sample_rate))
+        pieces, selections = merge_unearned_boundaries(demo, pieces, selections, config, seed, lapse)
         starts = {a for a, _ in pieces}
         joined = [b for b in boundaries if b.index not in starts]
         boundaries = [b for b in boundaries if b.index in starts]
