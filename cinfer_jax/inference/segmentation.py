@@ -269,10 +269,10 @@ def _one_explains_both(joined: Selection, models, split: int, config: InferenceC
         fit = joined.fits.get(name)
         if fit is None or fit.poor or name not in joined.metrics:
             continue
-        if all(np.max(_tally_shares(joined, config, name, part)) <= config.null_share
-               for part in (slice(0, split), slice(split + lapse, None))) \
-                and (lapse == 0 or np.max(_tally_shares(joined, config, name, slice(split, split + lapse))[:2])
-                     <= config.null_share):
+        shares = [_tally_shares(joined, config, name, part) for part in (slice(0, split), slice(split + lapse, None))]
+        if lapse:  # the lapse's poses only: its force is below the threshold by definition
+            shares.append(_tally_shares(joined, config, name, slice(split, split + lapse))[:2])
+        if all(np.max(s) <= config.null_share for s in shares):
             return name
     return None
 

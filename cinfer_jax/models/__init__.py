@@ -15,7 +15,7 @@ from cinfer_jax.models import sampling  # noqa: F401
 # Parameterisations shared by models (planes, lines and axes as the paper writes them).
 from cinfer_jax.models._common import (  # noqa: F401
     CONTACT_BODY, CONTACT_GEOMETRY, LINE_GEOMETRY, LINE_OFFSET, LINE_ROTVEC, NORMAL_ROTVEC, PLANE_GEOMETRY,
-    PLANE_OFFSET, body_vector, line_params, plane_params, true_line, true_plane)
+    PLANE_OFFSET, across_to_axis, body_vector, line_params, plane_params, true_line, true_plane)
 from cinfer_jax.models.base import (
     ConstraintModel, DataStats, Param, UnknownModelError, default_candidates, direction_starts, get_model,
     import_models, list_models, random_direction, register_model, row_scaling, unregister_model)
@@ -37,4 +37,4 @@ __all__ = ["ConstraintModel", "DataStats", "Param", "UnknownModelError", "get_mo
            "random_direction", "row_scaling", "PAPER_MODELS", "sampling",
            "Quantity", "Direction", "Point", "Length", "Radius", "PlaneOffset", "Pitch", "Scalar",
            "CONTACT_BODY", "CONTACT_GEOMETRY", "LINE_GEOMETRY", "LINE_OFFSET", "LINE_ROTVEC", "NORMAL_ROTVEC",
-           "PLANE_GEOMETRY", "PLANE_OFFSET", "body_vector", "line_params", "plane_params", "true_line", "true_plane"]
+           "PLANE_GEOMETRY", "PLANE_OFFSET", "across_to_axis", "body_vector", "line_params", "plane_params", "true_line", "true_plane"]

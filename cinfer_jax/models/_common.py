@@ -90,6 +90,14 @@ def body_vector(stats: DataStats, world_vector: jnp.ndarray) -> jnp.ndarray:
     return rotation_matrix(stats.quat_ref).T @ world_vector
 
 
+def across_to_axis(stats: DataStats, point: jnp.ndarray, axis: jnp.ndarray) -> jnp.ndarray:
+    """(3,) world vector from the reference sample's origin across to the axis through
+    ``point`` along the unit ``axis`` (perpendicular to it): a joint's start puts the
+    body's offset to its axis there."""
+    to_axis = point - stats.position_ref
+    return to_axis - (to_axis @ axis) * axis
+
+
 def slide_from(rng, t, cfg, start) -> tuple[dict, np.ndarray, np.ndarray]:
     """``(line params, frame, position (N, 3))``: a slide along a random line through
     ``start``, beginning there (a contiguous composite's drawer or slide)."""

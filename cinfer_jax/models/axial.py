@@ -27,7 +27,7 @@ import numpy as np
 from cinfer_jax.core import friction
 from cinfer_jax.core.geometry import plane_frame, rotation_matrix, rotvec_xy_from_direction, safe_normalize
 from cinfer_jax.models import sampling as S
-from cinfer_jax.models._common import body_vector, random_direction
+from cinfer_jax.models._common import across_to_axis, body_vector, random_direction
 from cinfer_jax.models.base import Param, register_model
 from cinfer_jax.models.geometry_types import Direction, Point
 
@@ -39,8 +39,7 @@ def _axis(alpha):
 def _from(stats, axis, center):
     w = rotvec_xy_from_direction(axis)
     axis = plane_frame(w)[:, 2]
-    offset_world = center - stats.position_ref
-    offset_world = offset_world - (offset_world @ axis) * axis
+    offset_world = across_to_axis(stats, center, axis)
     perp_world = safe_normalize(jnp.cross(axis, offset_world))
     return {"body_offset": body_vector(stats, offset_world), "body_perp": body_vector(stats, perp_world),
             "center": center, "axis_rotvec": w}

@@ -18,8 +18,8 @@ import jax.numpy as jnp
 from cinfer_jax.core import friction
 from cinfer_jax.core.geometry import plane_frame, rotation_matrix
 from cinfer_jax.models import (
-    LINE_OFFSET, LINE_ROTVEC, Direction, Param, Point, body_vector, direction_starts, line_params, register_model,
-    true_line)
+    LINE_OFFSET, LINE_ROTVEC, Direction, Param, Point, across_to_axis, body_vector, line_params, random_direction,
+    register_model, true_line)
 from cinfer_jax.models import sampling as S
 
 
@@ -37,11 +37,7 @@ def _start(stats, direction, point=None):
     line = line_params(direction, stats.centroid if point is None else point)
     frame = plane_frame(line["line_rotvec"])
     axis = frame[:, 2]
-    if point is None:
-        to_axis = 0.0 * axis
-    else:
-        to_axis = frame[:, :2] @ line["line_offset"] - stats.position_ref
-        to_axis = to_axis - (to_axis @ axis) * axis  # from the first sample's origin across to the axis
+    to_axis = 0.0 * axis if point is None else across_to_axis(stats, frame[:, :2] @ line["line_offset"], axis)
     return {"axis_rotvec": line["line_rotvec"], "axis_offset": line["line_offset"],
             "body_axis": body_vector(stats, axis), "body_offset": body_vector(stats, to_axis)}
 
@@ -78,7 +74,7 @@ def _sample(rng, t, cfg):
     friction=friction.SlideAndTurn(_axis, _point, name="cylindrical"),
     geometry={"axis": Direction(_axis), "point": Point(_point, along="axis")},
     sampler=_sample,
-    init=direction_starts(_start, lambda stats: stats.axes[:, 2])["init"],
+    init=lambda key, stats: _start(stats, random_direction(key)),
     guess=_guesses,
 )
 def cylindrical(r, q, alpha):

@@ -41,7 +41,7 @@ import jax.numpy as jnp
 from cinfer_jax.core import friction
 from cinfer_jax.core.geometry import plane_frame, rotation_matrix
 from cinfer_jax.models import (
-    LINE_OFFSET, LINE_ROTVEC, Direction, Param, Pitch, Point, body_vector, direction_starts, line_params,
+    LINE_OFFSET, LINE_ROTVEC, Direction, Param, Pitch, Point, across_to_axis, body_vector, line_params, random_direction,
     register_model, true_line)
 from cinfer_jax.models import sampling as S
 
@@ -64,8 +64,7 @@ def _start(stats, direction, point=None):
     line = line_params(direction, stats.circle_center if point is None else point)
     frame = plane_frame(line["line_rotvec"])
     axis = frame[:, 2]
-    to_axis = frame[:, :2] @ line["line_offset"] - stats.position_ref
-    to_axis = to_axis - (to_axis @ axis) * axis  # from the first sample's origin across to the axis
+    to_axis = across_to_axis(stats, frame[:, :2] @ line["line_offset"], axis)
     return {"axis_rotvec": line["line_rotvec"], "axis_offset": line["line_offset"], "pitch": 0.0 * stats.scale,
             "phase": (stats.position_ref + to_axis) @ axis,
             "body_axis": body_vector(stats, axis), "body_ref": body_vector(stats, frame[:, 0]),
@@ -104,7 +103,7 @@ def _sample(rng, t, cfg):
     friction=friction.Thread(_axis, _point, lambda alpha: alpha["pitch"]),
     geometry={"axis": Direction(_axis), "point": Point(_point, along="axis"), "pitch": Pitch()},
     sampler=_sample,
-    init=direction_starts(_start, lambda stats: stats.axes[:, 0])["init"],
+    init=lambda key, stats: _start(stats, random_direction(key)),
     # Across the positions' arc, then about the axis the orientations turn about (exact
     # for a screw whichever way the positions spread; see cylindrical._guesses).
     guess=lambda stats: (_start(stats, stats.axes[:, 0]), _start(stats, stats.turn_axis, stats.turn_center)),
