@@ -329,7 +329,8 @@ def test_pieces_across_a_short_force_lapse_are_joined_only_if_the_pose_stays_on_
     Planar-relaxed slide, seed 93 (no method developed on it)."""
     from cinfer_jax.inference.selection import SelectionConfig, select_many  # noqa: PLC0415
 
-    demo, truth = synthetic.generate("planar_relaxed", seed=93, config=synthetic.SyntheticConfig(duration=4.0))
+    # 6 s: pieces and joined span in the padded shapes of the V-slide test above (shared programs)
+    demo, truth = synthetic.generate("planar_relaxed", seed=93, config=synthetic.SyntheticConfig(duration=6.0))
     normal = np.asarray(truth.geometry["normal"])
     a, b = len(demo) // 2, len(demo) // 2 + 9
     pieces = [(0, a), (b, len(demo))]
