@@ -102,6 +102,37 @@ def test_point_on_plane_contact_without_rotation_is_flagged():
     assert res.uncertainty["contact_point_body_mm"] > 100.0
     assert "normal" not in res.uncertainty["unidentified"]
     assert all(np.isfinite(v) for k, v in res.uncertainty.items() if k != "unidentified")
+    # the flagged point's reported region is the ball of its standard error
+    ball = np.asarray(res.covariance["geometry"]["contact_point_body"])
+    np.testing.assert_allclose(ball, ball[0, 0] * np.eye(3), rtol=0, atol=1e-12 * ball[0, 0])
+    assert 1e3 * np.sqrt(np.trace(ball)) == pytest.approx(res.uncertainty["contact_point_body_mm"], rel=1e-9)
+    again = uncertainty.standard_errors(cj.get_model("point_on_plane"), res.geometry, res.covariance["geometry"])
+    assert again.pop("unidentified") == res.uncertainty["unidentified"]  # the same flags and errors from the regions
+    assert again == pytest.approx({k: v for k, v in res.uncertainty.items() if k != "unidentified"}, rel=1e-12)
+
+
+def test_an_unidentified_items_region_is_the_ball_of_its_standard_error():
+    """A hinge's centre seen over a short arc: the linearised ellipsoid is 5 m long and
+    1 mm thin, and the truth 0.1 m off across it (where the true centre lies when the
+    fit's radius is wrong: the valley is curved).  Flagged, the centre's region is the
+    5 m ball and holds it; the same ellipsoid, unflagged, does not (the linearised
+    region is kept for identified items), nor are the axis and 1-D items changed."""
+    model = cj.get_model("axial")
+    axis = np.array([0.0, 0.0, 1.0])
+    geometry = {"center": np.zeros(3), "axis": axis, "body_offset": np.array([0.1, 0.0, 0.0])}
+    long, thin = np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
+    ellipsoid = 25.0 * np.outer(long, long) + 1e-6 * (np.outer(thin, thin) + np.outer(axis, axis))
+    cov = {"center": ellipsoid, "axis": np.diag([1e-4, 4e-4, 0.0]), "body_offset": 1e-6 * np.eye(3)}
+    truth = dict(geometry, center=np.array([0.3, 0.1, 0.0]))
+    flagged = uncertainty.unidentified_regions(model, geometry, cov, ["center"])
+    np.testing.assert_allclose(flagged["center"], np.trace(ellipsoid) / 3 * np.eye(3))
+    assert flagged["axis"] is cov["axis"] and flagged["body_offset"] is cov["body_offset"]
+    assert uncertainty.covers(model, truth, geometry, flagged)["center"]
+    assert not uncertainty.covers(model, truth, geometry, cov)["center"]
+    # a direction's ball lies in its tangent plane; an unflagged model is unchanged
+    tilted = uncertainty.unidentified_regions(model, geometry, cov, ["axis"])["axis"]
+    np.testing.assert_allclose(tilted, 2.5e-4 * np.diag([1.0, 1.0, 0.0]), atol=1e-15)
+    assert uncertainty.unidentified_regions(model, geometry, cov, []) == cov
 
 
 def test_static_and_wrench_free_recordings_stay_finite():

@@ -18,7 +18,7 @@ from cinfer_jax.fitting import solvers
 from cinfer_jax.fitting.config import FitConfig
 from cinfer_jax.fitting.irls import IRLSResult
 from cinfer_jax.fitting.objectives import Method, ObjectiveScales, residual_stats, sample_terms
-from cinfer_jax.fitting.uncertainty import laplace, param_names, standard_errors
+from cinfer_jax.fitting.uncertainty import laplace, param_names, standard_errors, unidentified_regions
 from cinfer_jax.jit import programs
 from cinfer_jax.models.base import ConstraintModel
 
@@ -65,7 +65,9 @@ class FitResult:
     residual_stats: (n, 11) per-sample residual statistics
         (:func:`cinfer_jax.fitting.objectives.residual_stats`), the BIC's input.
     covariance: ``{"param_names", "params" (p, p)`` covariance of the flattened
-        constrained parameters, ``"geometry": {key: (d, d)}`` (SI units), ``"classical"``
+        constrained parameters, ``"geometry": {key: (d, d)}`` (SI units; an unidentified
+        item's is the ball of its standard error,
+        :func:`cinfer_jax.fitting.uncertainty.unidentified_regions`), ``"classical"``
         (the ``s^2 (J^T J)^+`` alternative, for comparison), ``"s2"}``.
     """
 
@@ -236,8 +238,10 @@ def _uncertainty_fields(model: ConstraintModel, names, geometry: dict, cov: dict
     covariances (:func:`cinfer_jax.fitting.uncertainty.laplace`, numpy; None: not computed)."""
     if cov is None:
         return {"uncertainty": {}, "covariance": {}}
-    return {"uncertainty": standard_errors(model, geometry, cov["geometry"], cov["weak"]),
-            "covariance": {"param_names": names, "params": cov["params"], "geometry": cov["geometry"],
+    errors = standard_errors(model, geometry, cov["geometry"], cov["weak"])
+    regions = unidentified_regions(model, geometry, cov["geometry"], errors["unidentified"])
+    return {"uncertainty": errors,
+            "covariance": {"param_names": names, "params": cov["params"], "geometry": regions,
                            "classical": cov["classical"], "s2": float(cov["s2"])}}
 
 

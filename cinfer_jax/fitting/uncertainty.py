@@ -45,6 +45,8 @@ negative) are not determined by the data.  The sandwich would give them *zero* v
 (their score is zero too), so along them the covariance is ``2 s^2 / max(lam, RTOL
 max|lam|)`` instead: huge, finite, and an item whose variance comes mostly from them (or
 whose standard error passes :data:`UNIDENTIFIED_LIMITS`) is flagged ``unidentified``.
+A flagged item's reported region (``FitResult.covariance["geometry"]``) is then the ball
+of its standard error, not the linearised ellipsoid (:func:`unidentified_regions`).
 
 **Geometry.**  ``Cov_g = G Cov G^T`` with ``G = d geometry / dx T`` (``jacfwd``).  Reported
 per type (:mod:`cinfer_jax.models.geometry_types`): a direction as ``sqrt(trace)`` of its
@@ -356,6 +358,39 @@ def standard_errors(model: ConstraintModel, geometry: dict, cov: dict, weak: dic
         if se > UNIDENTIFIED_LIMITS[kind.report_unit] or weak_fraction > 0.5 or not np.isfinite(se):
             flagged.append(key)
     out["unidentified"] = flagged
+    return out
+
+
+def unidentified_regions(model: ConstraintModel, geometry: dict, cov: dict, unidentified) -> dict:
+    """``cov`` (geometry covariances, SI units, ``{key: (d, d)}``) with each item of
+    ``unidentified`` of more than one dimension replaced by the **ball of its standard
+    error**: ``(trace(P C P) / rank P) P``, ``P`` its type's tangent projector (the
+    identity for a point), so its standard error (``sqrt(trace)``) is unchanged and its
+    95 % region is the ball of that radius (scaled by ``chi2_95``).  Identified items
+    and one-dimensional ones (an offset, a radius, a pitch: an interval has no thin axis)
+    are returned as they are.
+
+    Why: an unidentified item's linearised region is an ellipsoid whose long axis (what
+    the data do not determine) reaches far past where the linearisation of the geometry
+    holds.  Along it the item moves on a curve (a hinge seen over a short arc: the centre
+    slides along the radius while the axis tilts), and the ellipsoid's thin axes, tangent
+    to that curve at the fit, claim a precision across it that nothing supports.  On the
+    outside ``fit_10s/`` axial windows of 40 samples, flagged centres were 100-120 mm off
+    with standard errors of 5-9 m, yet outside their ellipsoids in 22 of 30 white-force
+    windows.  The ball says only what the fit supports: the item is not determined to
+    better than its standard error.  The price: a flagged item whose unidentified
+    directions really are flat (a contact point that never turns, known only along the
+    normal) loses the precision of its identified component; it is flagged either way."""
+    flagged = set(unidentified)
+    out = dict(cov)
+    for key, kind in model.geometry_types.items():
+        c = np.atleast_2d(np.asarray(cov[key], float))
+        if key not in flagged or c.shape[0] < 2:
+            continue
+        proj = kind.tangent_projector(key, geometry)
+        proj = np.eye(c.shape[0]) if proj is None else proj
+        rank = max(int(round(float(np.trace(proj)))), 1)
+        out[key] = float(np.trace(proj @ c @ proj)) / rank * proj
     return out
 
 
