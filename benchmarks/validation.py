@@ -292,6 +292,7 @@ def main(argv=None) -> int:
         c = results["coverage"]
         summary.append(f"coverage_overall={c['overall']:.3f} coverage_worst_cell={c['worst_cell']:.2f} "
                        f"coverage_cells_in_85_99={c['cells_within_85_99']:.2f} "
+                       f"coverage_cells_in_85_99_if_exact={c['cells_within_expected']:.2f} "
                        f"coverage_cells_consistent={c['cells_consistent']:.2f} "
                        f"coverage_identified_overall={c['identified']['overall']:.3f} "
                        f"coverage_identified_worst_cell={c['identified']['worst_cell']:.2f} "

@@ -344,7 +344,11 @@ def validation_coverage() -> str:
            ["l"] + ["r"] * len(windows)),
         _validation_source(f"cell: the share of nominal 95 % regions that cover the truth (items) and its Wilson "
                            f"95 % interval (✗: the interval misses 0.85–0.99); overall {cov['overall']:.3f}, "
-                           f"share of cells within 0.85–0.99: {cov['cells_within_85_99']:.2f}, consistent with "
+                           f"share of cells within 0.85–0.99: {cov['cells_within_85_99']:.2f}"
+                           + (f" (a method covering exactly 95 % would read {cov['cells_within_expected']:.2f} "
+                              f"on cells of these sizes, and all of them within with probability "
+                              f"{cov['all_within_probability']:.2g})" if "cells_within_expected" in cov else "")
+                           + f", consistent with "
                            f"it: {cov['cells_consistent']:.2f}; {cov['unidentified_items']} items flagged "
                            f"unidentified, counted above; the identified items alone: overall "
                            f"{ident['overall']:.3f}")])

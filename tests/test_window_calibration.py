@@ -49,6 +49,13 @@ def test_coverage_table_within_consistent_and_inconsistent():
     assert table["worst_cell"] == pytest.approx(5 / 12)
     assert table["overall"] == pytest.approx(52 / 62)
     assert table["per_window"]["whole"] == 0.5
+    # what an exactly calibrated method reads on cells of these sizes (12, 12, 36, 2)
+    chance = [calibration.chance_within(n) for n in (12, 12, 36, 2)]
+    assert chance[0] == pytest.approx(12 * 0.05 * 0.95**11)  # only 11 of 12 lies inside 0.85-0.99
+    assert chance[3] == 0.0  # 2 regions read 0, 0.5 or 1
+    assert table["cells_within_expected"] == pytest.approx(np.mean(chance))
+    assert table["all_within_probability"] == 0.0
+    assert calibration.chance_within(1000) > 0.99 and calibration.chance_within(6) == 0.0
     # the identified items' own table: rows flagged unidentified left out
     flagged = [dict(r, unidentified=i < 2) for i, r in enumerate(_rows("axis", 40, [False] * 2 + [True] * 10))]
     both = calibration.coverage_table(flagged)

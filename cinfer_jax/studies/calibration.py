@@ -20,6 +20,7 @@ above 0.99) is a real miscalibration at that size.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+import math
 
 import numpy as np
 
@@ -30,7 +31,7 @@ from cinfer_jax.fitting.api import fit_many
 from cinfer_jax.fitting.config import FitConfig
 from cinfer_jax.models.base import ConstraintModel, get_model
 
-__all__ = ["BAND", "MIN_WINDOWS", "WINDOWS", "coverage_table", "item_errors", "wilson_interval", "window_coverage",
+__all__ = ["BAND", "MIN_WINDOWS", "WINDOWS", "chance_within", "coverage_table", "item_errors", "wilson_interval", "window_coverage",
            "window_label", "windows_of"]
 
 WINDOWS = (40, 120, 360, None)  # samples (None: the whole recording)
@@ -118,6 +119,21 @@ def wilson_interval(k: int, n: int, z: float = uncertainty.Z95) -> tuple[float, 
     return float(max(0.0, centre - half)), float(min(1.0, centre + half))
 
 
+def chance_within(n: int, band: tuple[float, float] = BAND, nominal: float = 0.95) -> float:
+    """The probability that a cell of ``n`` regions reads a share inside ``band`` when
+    every region covers the truth with probability exactly ``nominal`` (independently):
+    ``P(lo <= K / n <= hi)``, ``K ~ Binomial(n, nominal)``.
+
+    Why: what a cell can show depends on its size.  A cell of 6 reads 5/6 = 0.83 or 1.0
+    (never inside 0.85-0.99); of 20, it reads 1.0 a third of the time.  Summed over a
+    table's cells, this is the share of cells a perfectly calibrated method would have
+    inside the band on the same windows (``cells_within_expected``): the yardstick for
+    ``cells_within``, whose own reading alone says little on a small set."""
+    lo, hi = band
+    p = float(nominal)
+    return float(sum(math.comb(n, k) * p**k * (1.0 - p) ** (n - k) for k in range(n + 1) if lo <= k / n <= hi))
+
+
 def window_label(row: Mapping) -> str:
     """A row's column: its window length in samples, or ``"whole"``."""
     return "whole" if row["whole"] else str(row["window"])
@@ -128,7 +144,9 @@ def coverage_table(rows: Sequence[Mapping], band: tuple[float, float] = BAND, id
 
     Each cell: ``coverage``, ``n``, ``interval`` (Wilson 95 %), ``within`` (the share lies in
     ``band``) and ``consistent`` (the interval meets ``band``).  Summary: ``overall``,
-    ``worst_cell``, ``cells_within`` and ``cells_consistent`` (shares of the cells), the
+    ``worst_cell``, ``cells_within`` and ``cells_consistent`` (shares of the cells),
+    ``cells_within_expected`` and ``all_within_probability`` (what an exactly calibrated
+    method would read on cells of these sizes, :func:`chance_within`), the
     cells ``inconsistent`` with the band (``item@window``), ``unidentified_items`` and, with
     ``identified``, the same table of the rows not flagged ``unidentified`` (``identified``).
 
@@ -156,6 +174,9 @@ def coverage_table(rows: Sequence[Mapping], band: tuple[float, float] = BAND, id
             "worst_cell": min((c["coverage"] for _, c in cells), default=float("nan")),
             "cells_within": float(np.mean([c["within"] for _, c in cells])) if cells else float("nan"),
             "cells_consistent": float(np.mean([c["consistent"] for _, c in cells])) if cells else float("nan"),
+            "cells_within_expected": float(np.mean([chance_within(c["n"], band) for _, c in cells]))
+            if cells else float("nan"),
+            "all_within_probability": float(np.prod([chance_within(c["n"], band) for _, c in cells])),
             "inconsistent": [name for name, c in cells if not c["consistent"]],
             "unidentified_items": sum(bool(r.get("unidentified")) for r in rows),
             **({"identified": coverage_table([r for r in rows if not r.get("unidentified")], band, identified=False)}
