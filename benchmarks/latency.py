@@ -28,6 +28,7 @@ import functools
 import json
 import os
 import platform
+import re
 import subprocess
 import sys
 import tempfile
@@ -71,7 +72,32 @@ def split_program(fn, *args, one_shot=None):
     t4 = time.perf_counter()
     jax.block_until_ready(compiled(*args))
     t5 = time.perf_counter()
-    return {"trace_s": t1 - t0, "lower_s": t2 - t1, "compile_s": t3 - t2, "first_run_s": t4 - t3, "run_s": t5 - t4}
+    return {"trace_s": t1 - t0, "lower_s": t2 - t1, "compile_s": t3 - t2, "first_run_s": t4 - t3, "run_s": t5 - t4,
+            **program_size(jitted, args, lowered, compiled, programs.compiler_options(one_shot))}
+
+
+def program_size(jitted, args, lowered, compiled, options) -> dict:
+    """How big a program is: StableHLO operations as lowered, HLO instructions and fusions
+    (XLA:CPU kernels) after optimisation, and the bytes of its serialized executable
+    (what a warm process reads and loads, ~0.1 s per MB here: figures,
+    benchmarks/README.md, cinfer_jax.jit.programs).
+
+    The bytes are those of the program as the persistent cache holds it, compiled from its
+    ``jax.export`` form (one more compilation, not timed): XLA:CPU cannot serialize the
+    directly jitted fitting programs ("`LessThan` is not serializable", their sorts'
+    comparator), while the exported ones, which every process with the cache on runs,
+    serialize."""
+    hlo = compiled.as_text()
+    client = jax.devices()[0].client
+    try:
+        blob = client.serialize_executable(compiled.runtime_executable())
+    except Exception:  # noqa: BLE001
+        exported = jax.jit(jax.export.export(jitted)(*args).call).lower(*args).compile(compiler_options=options)
+        blob = client.serialize_executable(exported.runtime_executable())
+    return {"stablehlo_ops": len(re.findall(r"= stablehlo\.|^\s*stablehlo\.", lowered.as_text(), re.M)),
+            "hlo_instructions": len(re.findall(r"^\s+(?:ROOT )?%\S+ = ", hlo, re.M)),
+            "fusions": len(re.findall(r" fusion\(", hlo)),
+            "executable_mb": None if blob is None else len(blob) / 1e6}
 
 
 def lm_step_arithmetic(model, demo, method="wrench"):

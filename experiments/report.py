@@ -615,11 +615,13 @@ def latency_programs_quick() -> str:
         for prog in ("starts", "fit", "summary", "metrics"):
             if prog in r:
                 p = r[prog]
+                size = [f"{p[k]:,}" if k in p else "–" for k in ("hlo_instructions", "fusions")]
                 rows.append([f"`{r['model']}`", prog, f"{p['trace_s']:.2f}", f"{p['lower_s']:.2f}",
-                             f"{p['compile_s']:.2f}", f"{p['first_run_s']:.3f}", f"{p['run_s']:.3f}"])
+                             f"{p['compile_s']:.2f}", f"{p['first_run_s']:.3f}", f"{p['run_s']:.3f}", *size,
+                             f"{p['executable_mb']:.2f}" if p.get("executable_mb") is not None else "–"])
     return "\n\n".join([
-        md(["model", "program", "trace s", "lower s", "XLA compile s", "first run s", "warm run s"], rows,
-           ["l", "l"] + ["r"] * 5),
+        md(["model", "program", "trace s", "lower s", "XLA compile s", "first run s", "warm run s",
+            "HLO instructions", "fusions", "executable MB"], rows, ["l", "l"] + ["r"] * 8),
         source(f"`{LATENCY_QUICK}` ({_machine(d)}), written by `benchmarks/latency.py --quick`")])
 
 
