@@ -70,7 +70,7 @@ _PERSIST = {"dir": None, "configured": False}  # configured: a caller chose (els
 # the process (seen once in the slow tests, select's two worker threads).  Tracing
 # and exporting, the Python half of a new program, stay outside the lock, so one thread
 # still traces while the other compiles.
-_COMPILE_LOCK = threading.RLock() if not os.environ.get("NOLOCK") else __import__("contextlib").nullcontext()  # re-entrant: a program built while building another
+_COMPILE_LOCK = threading.RLock()  # re-entrant: a program built while building another
 # The cache's look-up-then-update steps, from several threads (map_threads): without it
 # one thread's LRU eviction could drop a key between another's look-up and move_to_end.
 _CACHE_LOCK = threading.RLock()
