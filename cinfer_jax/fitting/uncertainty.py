@@ -375,9 +375,9 @@ def unidentified_regions(model: ConstraintModel, geometry: dict, cov: dict, unid
     holds.  Along it the item moves on a curve (a hinge seen over a short arc: the centre
     slides along the radius while the axis tilts), and the ellipsoid's thin axes, tangent
     to that curve at the fit, claim a precision across it that nothing supports.  On the
-    outside ``fit_10s/`` axial windows of 40 samples, flagged centres were 100-120 mm off
-    with standard errors of 5-9 m, yet outside their ellipsoids in 22 of 30 white-force
-    windows.  The ball says only what the fit supports: the item is not determined to
+    outside ``fit_10s/`` hinge windows of 40 samples (axial, axial_relaxed), 22 of the 68
+    flagged centres lay outside their ellipsoids (on axial ones about 100 mm off, with
+    standard errors of metres).  The ball says only what the fit supports: the item is not determined to
     better than its standard error.  The price: a flagged item whose unidentified
     directions really are flat (a contact point that never turns, known only along the
     normal) loses the precision of its identified component; it is flagged either way."""
