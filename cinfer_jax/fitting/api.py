@@ -97,15 +97,28 @@ def fit(demo: Demonstration, model: str | ConstraintModel = "planar", method: st
     return with_noise([out], [demo], config.scales)[0]
 
 
-# Lanes (recordings x restarts) times padded samples per compiled call.  Bounds the
-# working memory of one call: XLA's temporary buffers grow linearly with the
-# lane-samples of an unchunked call, and a chunk of 2**17 keeps them small (figures,
-# from benchmarks/fitting_speed.py: benchmarks/README.md, cinfer_jax.fitting.api).
-DEFAULT_MAX_LANE_SAMPLES = 2**17
+# Lanes (recordings x restarts) times padded samples per compiled call on CPU.  It
+# bounds the working memory of one call (XLA's temporary buffers grow linearly with the
+# lane-samples of an unchunked call), and it sets how many lanes wait for the slowest:
+# a call's solver loop runs until its last lane has converged, so every lane of a chunk
+# pays for that one's steps.  2**15 against the earlier 2**17: a select over the 80
+# pieces of the long outside recording in 40-44 s instead of 55-58 s, the same fits
+# (figures: benchmarks/README.md, cinfer_jax.fitting.api).
+DEFAULT_MAX_LANE_SAMPLES = 2**15
+# On accelerators, which run many more lanes side by side, the earlier bound (not
+# measured there since).
+ACCELERATOR_MAX_LANE_SAMPLES = 2**17
+
+
+def default_max_lane_samples(devices=None) -> int:
+    """The lane-sample bound of a call on ``devices`` (default: JAX's): CPU or not."""
+    devices = list(jax.devices()) if devices is None else list(devices)
+    cpu = all(d.platform == "cpu" for d in devices)
+    return DEFAULT_MAX_LANE_SAMPLES if cpu else ACCELERATOR_MAX_LANE_SAMPLES
 
 
 def run_many(model: ConstraintModel, config: FitConfig, keys: jax.Array, batch: SampleBatch, *,
-             max_lane_samples: int = DEFAULT_MAX_LANE_SAMPLES, devices=None, guesses: dict | None = None) -> IRLSResult:
+             max_lane_samples: int | None = None, devices=None, guesses: dict | None = None) -> IRLSResult:
     """``keys (D,)``, ``batch (D, N, ...)`` -> :class:`IRLSResult` ``(D, R', ...)`` (see
     :func:`fit_lanes` for ``R'``).
 
@@ -120,6 +133,7 @@ def run_many(model: ConstraintModel, config: FitConfig, keys: jax.Array, batch: 
     has computed them already.
     """
     devices = list(jax.devices()) if devices is None else list(devices)
+    max_lane_samples = max_lane_samples or default_max_lane_samples(devices)
     total = int(keys.shape[0])
     samples = int(batch.mask.shape[-1])
     largest = max(1, max_lane_samples // (samples * config.restarts))
@@ -139,7 +153,7 @@ def run_many(model: ConstraintModel, config: FitConfig, keys: jax.Array, batch: 
 
 
 def fit_many(demos, model: str | ConstraintModel, config: FitConfig | None = None, *, seed: int = 0,
-             pad_to: int | None = None, max_lane_samples: int = DEFAULT_MAX_LANE_SAMPLES) -> list[FitResult]:
+             pad_to: int | None = None, max_lane_samples: int | None = None) -> list[FitResult]:
     """Fit one model to many demonstrations (segments of a recording, windows of a sweep)
     in batched jitted calls of demonstrations x restarts lanes (see :func:`run_many`).
 

@@ -94,7 +94,11 @@ class ChangepointConfig:
     penalty: beta = penalty * log(n) per segment (see the module docstring).
     restarts, irls_iterations: of the window fits (cheaper than selection's).
     refine_step: 0 turns the per-sample refinement off (any positive value: on).
-    chunk: windows per compiled call (calls are padded to whole chunks, one shape)."""
+    chunk: windows per compiled call (calls are padded to whole chunks, one shape).
+    Small, because a call's solver loop runs until its slowest lane has converged and
+    every lane of the chunk pays for it: 16 windows against the earlier 64 took the
+    long outside recording's search from 30-33 s to 19-20 s, the same boundaries
+    (figures: benchmarks/README.md, cinfer_jax.inference.changepoint)."""
 
     grid_s: float = 0.2
     min_piece_s: float = 0.6
@@ -104,7 +108,7 @@ class ChangepointConfig:
     restarts: int = 2
     irls_iterations: int = 3
     refine_step: int = 3
-    chunk: int = 64
+    chunk: int = 16
 
     def __post_init__(self):
         if not (self.grid_s > 0 and self.min_piece_s > 0 and self.penalty >= 0):
