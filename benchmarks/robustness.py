@@ -103,9 +103,19 @@ def _gravity(a, rng):
     return b
 
 
-EFFECTS = {"none": lambda a, rng: a, "spikes": _spikes, "drop": _drop, "jitter": _jitter, "lag": _lag,
-           "quatflip": _quatflip, "decimate": lambda a, rng: a[::2], "bias": _bias, "bodybias": _bodybias,
-           "gravity": _gravity}
+# name: (effect on one recording's rows t,px,py,pz,qw,qx,qy,qz,fx,fy,fz,mx,my,mz, what it is)
+EFFECTS = {
+    "none": (lambda a, rng: a, "none (the recordings as they are)"),
+    "spikes": (_spikes, "1 % of samples with a 10 N force spike"),
+    "drop": (_drop, "5 % of samples dropped at random"),
+    "jitter": (_jitter, "time stamps jittered by 2 ms"),
+    "lag": (_lag, "wrench 25 ms behind the pose"),
+    "quatflip": (_quatflip, "quaternion signs flipped at random"),
+    "decimate": (lambda a, rng: a[::2], "every second sample (60 Hz)"),
+    "bias": (_bias, "untared sensor, world axes (0.3 N, 0.02 N m per axis)"),
+    "bodybias": (_bodybias, "untared sensor, sensor axes (0.3 N, 0.02 N m per axis)"),
+    "gravity": (_gravity, "uncompensated 100 g tool, centre of mass 3 cm off"),
+}
 
 
 def run_effect(name, raw, entries):
@@ -113,7 +123,7 @@ def run_effect(name, raw, entries):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         demos = [cj.Demonstration.from_arrays(b[:, 0], b[:, 1:4], b[:, 4:8], b[:, 8:11], b[:, 11:14])
-                 for b in (EFFECTS[name](a, rng) for a in raw)]
+                 for b in (EFFECTS[name][0](a, rng) for a in raw)]
         sels = select_many(demos, selector="bic")
     rows = []
     for e, s in zip(entries, sels):
@@ -121,7 +131,7 @@ def run_effect(name, raw, entries):
         rows.append({"file": e["file"], "truth": e["model"], "chosen": s.model,
                      "true_model_deg": float(err["angle_deg"]), "true_model_mm": 1e3 * float(err["distance_m"])})
     deg, mm = np.array([r["true_model_deg"] for r in rows]), np.array([r["true_model_mm"] for r in rows])
-    return {"accuracy": float(np.mean([r["chosen"] == r["truth"] for r in rows])),
+    return {"description": EFFECTS[name][1], "accuracy": float(np.mean([r["chosen"] == r["truth"] for r in rows])),
             "wrong": [[r["truth"], r["chosen"]] for r in rows if r["chosen"] != r["truth"]],
             "deg_median": float(np.median(deg)), "deg_worst": float(deg.max()),
             "mm_median": float(np.median(mm)), "mm_worst": float(mm.max()), "rows": rows}

@@ -355,22 +355,15 @@ def validation_coverage() -> str:
 
 
 ROBUSTNESS = f"{BENCH}/robustness.json"
-EFFECT_NAMES = {"none": "none (the recordings as they are)", "spikes": "1 % of samples with a 10 N force spike",
-                "drop": "5 % of samples dropped at random", "jitter": "time stamps jittered by 2 ms",
-                "lag": "wrench 25 ms behind the pose", "quatflip": "quaternion signs flipped at random",
-                "decimate": "every second sample (60 Hz)",
-                "bias": "untared sensor, world axes (0.3 N, 0.02 N m per axis)",
-                "bodybias": "untared sensor, sensor axes (0.3 N, 0.02 N m per axis)",
-                "gravity": "uncompensated 100 g tool, centre of mass 3 cm off"}
 
 
 @table(ROBUSTNESS)
 def robustness() -> str:
     r = load(ROBUSTNESS)
-    rows = [[EFFECT_NAMES.get(name, name), f"{e['accuracy']:.3f}",
+    rows = [[e["description"], f"{e['accuracy']:.3f}",
              ", ".join(f"`{t}` as `{c}`" for t, c in e["wrong"]) or "–",
              f"{e['deg_median']:.2f} / {e['deg_worst']:.2f}", f"{e['mm_median']:.2f} / {e['mm_worst']:.2f}"]
-            for name, e in r["effects"].items()]
+            for e in r["effects"].values()]
     return "\n\n".join([md(["effect on `select_3s/` (24 recordings)", "`bic` accuracy", "wrong choices",
                              "true model deg, median / worst", "mm, median / worst"], rows, ["l", "r", "l", "r", "r"]),
                          source(run_of(ROBUSTNESS, r, "date", "note") + ", written by `benchmarks/robustness.py`")])
