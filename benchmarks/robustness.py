@@ -88,15 +88,20 @@ def _bias(a, rng):
     return b
 
 
+def _body_to_world(a):
+    """(N, 3, 3) rotations of the rows' scalar-first quaternions (w, x, y, z)."""
+    return rotations(a[:, 4:8] / np.linalg.norm(a[:, 4:8], axis=1, keepdims=True))
+
+
 def _bodybias(a, rng):
-    b, rot = a.copy(), rotations(a[:, 4:8] / np.linalg.norm(a[:, 4:8], axis=1, keepdims=True))
+    b, rot = a.copy(), _body_to_world(a)
     b[:, 8:11] += rot @ (0.3 * _signs(rng))
     b[:, 11:14] += rot @ (0.02 * _signs(rng))
     return b
 
 
 def _gravity(a, rng):
-    b, rot = a.copy(), rotations(a[:, 4:8] / np.linalg.norm(a[:, 4:8], axis=1, keepdims=True))
+    b, rot = a.copy(), _body_to_world(a)
     weight = np.array([0.0, 0.0, -0.1 * 9.81])
     b[:, 8:11] += weight
     b[:, 11:14] += np.cross(rot @ np.array([0.03, 0.0, 0.0]), weight)  # about the tracked origin
