@@ -201,6 +201,18 @@ def pytest_sessionfinish(session, exitstatus):
         shutil.rmtree(_CACHE_ROOT, ignore_errors=True)
 
 
+def slow_beyond(values, keep, expected_s: float) -> list:
+    """``values`` for ``parametrize``, those not in ``keep`` marked ``slow(expected_s=...)``.
+
+    Why: the default suite is a developer's few-minute loop (README, Tests), so a check
+    run over every model keeps a representative or two there and runs the rest in CI's
+    slow run, every assertion still made.  A tuple value is one case of a multi-name
+    ``parametrize``."""
+    return [value if value in keep else
+            pytest.param(*(value if isinstance(value, tuple) else (value,)), marks=pytest.mark.slow(expected_s=expected_s))
+            for value in values]
+
+
 # Selection's own settings (one polished restart, no uncertainty) with less fitting effort,
 # which keeps the selection tests fast (the data-driven restart does most of the work);
 # test_configs' tiny situated run fits with the same programs as the espresso tests.

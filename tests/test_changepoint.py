@@ -26,6 +26,7 @@ def test_contiguous_composite_is_one_force_run_with_continuous_pose():
     assert [s.model for s in spans if s.kind == "constraint"] == ["point_on_plane", "point_on_line"]
 
 
+@pytest.mark.slow(expected_s=47)
 def test_slide_carry_drawer_found_inside_one_force_run():
     """The issue's failure: a planar slide, a loaded carry lifting straight off it, and a
     drawer pull, with the force on throughout.  Force thresholding sees one segment;
@@ -87,6 +88,7 @@ def _pen_ruler_pen(seed: int, ruler_s: float = 1.0, paper_s: float = 3.0):
     return rec.finish(rng)
 
 
+@pytest.mark.slow(expected_s=20)
 def test_a_short_stretch_between_two_pieces_of_one_constraint_is_not_masked():
     """Issue 29, item 1 (a search that cannot mask short pieces): 1 s along a ruler edge
     between two stretches on the same paper, one force run.  Either half of any single
@@ -160,6 +162,7 @@ def test_espresso_changepoints_find_what_force_finds():
     assert with_cp["correct"] == force["correct"], (with_cp, force)
 
 
+@pytest.mark.slow(expected_s=101)
 def test_kept_pieces_earn_their_boundary_and_their_constraint():
     """Two halves of one slide are joined (the BIC evidence of the two joined, under one
     prior width, beats the two apart less a changepoint's cost); a slide and a drawer
@@ -213,6 +216,7 @@ def _v_slide(seed: int, stroke_s: float = 3.0):
     return demo, [(start, start + half), (start + half, spans[1].end_index)]
 
 
+@pytest.mark.slow(expected_s=29)
 def test_pieces_a_nested_constraint_fits_by_coincidence_are_joined_under_the_joined_spans_choice():
     """Two straight strokes of one planar-relaxed slide: each stroke is selected as
     prismatic-relaxed (a line fits it, and the BIC rewards the tighter model), their lines

@@ -17,7 +17,7 @@ from cinfer_jax.synthetic import generator as synthetic
 from cinfer_jax.core.geometry import rotation_matrix
 from cinfer_jax.models import PAPER_MODELS, Param, Point
 from cinfer_jax.testing import check_model
-from conftest import demo_and_truth
+from conftest import demo_and_truth, slow_beyond
 
 NEW_MODELS = [m for m in cj.list_models() if m not in PAPER_MODELS]
 
@@ -35,7 +35,7 @@ def test_new_models_are_registered_and_opt_in():
     assert [cj.get_model(m).paper_row for m in PAPER_MODELS] == list(range(1, 9))
 
 
-@pytest.mark.parametrize("name", cj.list_models())
+@pytest.mark.parametrize("name", slow_beyond(cj.list_models(), keep=["point_on_plane", "planar_relaxed"], expected_s=4))
 def test_check_model_quick_part(name):
     """Record, angular rows, phi on the sampler's trajectories, Jacobians three ways,
     friction synthesised = removed, finite at degenerate inputs (recovery of the eight
@@ -43,6 +43,7 @@ def test_check_model_quick_part(name):
     check_model(name, recovery=False)
 
 
+@pytest.mark.slow(expected_s=31)
 @pytest.mark.parametrize("name", NEW_MODELS)
 def test_new_models_recover_by_both_methods(name):
     """10 s demos: within 1 deg / 2 mm, pitch within 5 %."""
@@ -58,6 +59,7 @@ def test_selection_among_all_models_picks_new_model(name):
     assert sel.model == name, sel.likelihoods
 
 
+@pytest.mark.slow(expected_s=27)
 def test_new_model_is_swept_drawn_and_listed(tmp_path, capsys):
     from cinfer_jax import plotting
     from cinfer_jax.studies.sweep import Recording, SweepConfig, fit_vs_samples

@@ -152,6 +152,7 @@ def test_generate_two_file_csv_and_read_it_back(tmp_path, capsys):
     assert len(demo) == out["num_samples"]
 
 
+@pytest.mark.slow(expected_s=19)
 def test_pose_only_csv_is_selected_and_fitted_from_the_command_line(tmp_path):
     """A camera-tracked recording without a force/torque sensor: ``t,px..qz`` only."""
     demo, truth = demo_and_truth("prismatic", seed=12, duration=3.0)
@@ -175,6 +176,7 @@ def test_pose_only_csv_is_selected_and_fitted_from_the_command_line(tmp_path):
     assert err["direction"] < 1.0, err
 
 
+@pytest.mark.slow(expected_s=18)
 def test_warmup_builds_what_a_later_select_only_loads(tmp_path):
     """``cinfer warmup`` compiles and saves a bucket's programs; a later ``cinfer select``
     of a recording in that bucket (41 samples, padded to 48 like the warm-up's 40) traces

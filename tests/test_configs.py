@@ -292,6 +292,7 @@ TINY_SWEEP = ["experiment=tiny", "population.trials=1", "model.name=planar_relax
               "reference_stride=8"]
 
 
+@pytest.mark.slow(expected_s=34)
 def test_fit_vs_samples_tiny_and_multirun_equal(tmp_path):
     import fit_vs_samples
     import plot_fit_vs_samples
@@ -315,6 +316,7 @@ def test_fit_vs_samples_tiny_and_multirun_equal(tmp_path):
     assert len(collected["rows"]) == 4 and collected["figures"]
 
 
+@pytest.mark.slow(expected_s=13)
 def test_model_selection_tiny(tmp_path):
     import model_selection
 
@@ -331,6 +333,7 @@ def test_model_selection_tiny(tmp_path):
     assert sum(map(sum, result["confusion"]["combined"])) == 4  # the test split
 
 
+@pytest.mark.slow(expected_s=38)
 def test_situated_tiny(tmp_path):
     import situated
 

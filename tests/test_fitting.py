@@ -24,12 +24,13 @@ from cinfer_jax.fitting import solvers
 from cinfer_jax.synthetic import generator as synthetic
 from cinfer_jax.core.geometry import rotation_matrix
 from cinfer_jax.models import PAPER_MODELS, Param
-from conftest import FAST_FIT, demo_and_truth
+from conftest import FAST_FIT, demo_and_truth, slow_beyond
 
 
 
-@pytest.mark.parametrize("method", ["wrench", "kinematic"])
-@pytest.mark.parametrize("name", PAPER_MODELS)
+@pytest.mark.parametrize("name, method", slow_beyond(
+    [(name, method) for name in PAPER_MODELS for method in ("wrench", "kinematic")],
+    keep=[("planar", "wrench"), ("point_on_plane", "kinematic")], expected_s=11))
 def test_recovers_every_model(name, method):
     """Clean 10 s at 120 Hz, noise 0.3 mm / 0.3 deg / 0.05 N: directions within 1 deg,
     offsets and points within 2 mm."""
@@ -64,7 +65,7 @@ def chess_demo(seed=0, outlier_fraction=0.3):
     return cj.Demonstration.from_arrays(demo.time, pos, demo.quat, force, moment), truth
 
 
-@pytest.mark.parametrize("method", ["wrench", "kinematic"])
+@pytest.mark.parametrize("method", slow_beyond(["wrench", "kinematic"], keep=["wrench"], expected_s=8))
 def test_irls_rejects_mislabelled_free_space_samples(method):
     demo, truth = chess_demo()
     robust = cj.fit(demo, "planar_relaxed", method, irls_iterations=10)
@@ -78,6 +79,7 @@ def test_irls_rejects_mislabelled_free_space_samples(method):
     assert robust.weights[n_in + 50:].mean() < 0.1 * robust.weights[:n_in].mean()
 
 
+@pytest.mark.slow(expected_s=14)
 def test_batched_restarts_equal_individual_fits():
     demo, _ = demo_and_truth("point_on_plane", seed=11)
     model = cj.get_model("point_on_plane")
@@ -94,6 +96,7 @@ def test_batched_restarts_equal_individual_fits():
             np.testing.assert_allclose(batched.params[key][i], one.params[key], rtol=1e-7, atol=1e-9)
 
 
+@pytest.mark.slow(expected_s=17)
 def test_best_restart_is_returned():
     """A 10 s recording explores its 8 restarts on a subsample and polishes the best 2 on
     all samples; a short one fits all 8 on all samples."""
@@ -128,6 +131,7 @@ def test_restart_choice_by_common_robust_loss_not_own_weighted_objective():
     assert best_restarts(results).tolist() == [0]
 
 
+@pytest.mark.slow(expected_s=15)
 def test_exploring_on_a_subsample_finds_the_same_fit():
     """Restarts explored on 256 of 1200 samples, the best polished on all: the same
     optimum as fitting every restart on every sample."""
@@ -148,6 +152,7 @@ def test_exploring_on_a_subsample_finds_the_same_fit():
     assert max(errors.values()) < 1e-6, errors
 
 
+@pytest.mark.slow(expected_s=21)
 def test_explore_and_polish_in_one_loop_equals_two_loops():
     """Exploring and polishing share one IRLS loop (the polish fits' samples cut into
     pieces, their normal equations summed): the same fits as exploring with one loop and
@@ -210,6 +215,7 @@ def test_unknown_model_and_method_are_clear_errors():
         cj.fit(demo, "planar", "force")
 
 
+@pytest.mark.slow(expected_s=33)
 def test_jaxopt_bfgs_solver_behind_our_interface():
     demo, truth = demo_and_truth("planar_relaxed", seed=11)
     config = fitting.FitConfig(restarts=2, irls_iterations=2, solver=solvers.BFGS(maxiter=60, linesearch="zoom", maxls=15))
@@ -218,6 +224,7 @@ def test_jaxopt_bfgs_solver_behind_our_interface():
     assert errors["normal"] < 1.0 and errors["offset"] < 2e-3, errors
 
 
+@pytest.mark.slow(expected_s=14)
 def test_optax_lbfgs_solver_behind_our_interface():
     """optax's L-BFGS on the lane interface: batched like LM, the same fit."""
     demo, truth = demo_and_truth("planar_relaxed", seed=11)
@@ -239,6 +246,7 @@ def test_solver_status_says_how_the_fit_stopped():
     assert cj.fit(demo[:100], "planar_relaxed", config=config).status_name == "iteration_limit"
 
 
+@pytest.mark.slow(expected_s=14)
 def test_a_ninth_model_defined_outside_the_package():
     """A ball joint (a body point pinned in space), in a few lines, with no library change."""
     name = "test_ball_joint"
@@ -333,6 +341,7 @@ def test_chunked_many_equals_one_call():
     np.testing.assert_allclose(chunked.params["normal_rotvec"], whole.params["normal_rotvec"], rtol=1e-8, atol=1e-12)
 
 
+@pytest.mark.slow(expected_s=12)
 def test_clear_programs_then_fit_again():
     """Long sweeps drop compiled programs between models; fitting afterwards recompiles
     and gives the same answer."""
@@ -445,6 +454,7 @@ def test_lm_first_step_evaluates_the_start_and_keeps_the_step_budget():
     assert not np.isfinite(float(bad.value))
 
 
+@pytest.mark.slow(expected_s=24)
 def test_a_cylinder_turning_more_than_it_slides_is_found_from_its_turn_axis():
     """A cylindrical joint whose slide is short beside the arc its origin turns through
     (the generator's slide shrunk to 3 cm, 4 s; seeds 41-46, not used while writing the

@@ -74,6 +74,7 @@ def selections():
     return selection.select_many(demos, config=FAST), labels
 
 
+@pytest.mark.slow(expected_s=123)
 def test_combined_selection_accuracy(selections):
     sels, labels = selections
     acc = {k: np.mean([s.choices[k] == y for s, y in zip(sels, labels)]) for k in selection.SELECTORS}
@@ -90,6 +91,7 @@ def test_combined_selection_accuracy(selections):
     assert ("planar", "point_on_plane") in confused or ("planar_relaxed", "point_on_plane") in confused
 
 
+@pytest.mark.slow(expected_s=1)
 def test_fit_penalty_grid_search(selections):
     sels, labels = selections
     beta, gamma, acc = selection.fit_penalty(sels, labels, betas=np.linspace(0, 3, 7), gammas=np.linspace(0, 1, 5))
@@ -130,6 +132,7 @@ def test_end_to_end_espresso(seed, lift):
     assert len(inference.segments) == sum(s.kind == "constraint" for s in spans)  # nothing extraneous kept
 
 
+@pytest.mark.slow(expected_s=19)
 def test_no_constraint_gives_empty_segments():
     demo, spans = composite.composite([("carry", 2.0)], seed=3)
     still = cj.Demonstration.from_arrays(demo.time, demo.position, demo.quat, 0 * demo.force + np.random.default_rng(0).normal(scale=0.05, size=demo.force.shape),
@@ -203,6 +206,7 @@ def test_a_rattling_contact_is_found_whole_from_the_sensor_noise_a_fit_leaves(mo
     assert result.to_dict()["force_threshold_source"].startswith("twice the")
 
 
+@pytest.mark.slow(expected_s=34)
 def test_cli_infer_and_select(tmp_path, capsys):
     demo, _ = composite.espresso_task(1)
     path = cj.save_csv(demo, tmp_path / "esp.csv")

@@ -17,6 +17,7 @@ from cinfer_jax.fitting.starts import initial_guesses
 from cinfer_jax.data.batch import batch_from_demo, data_stats
 from cinfer_jax.synthetic import generator as synthetic
 from cinfer_jax.fitting.objectives import ObjectiveScales, objective
+from conftest import slow_beyond
 
 _PATH = Path(__file__).resolve().parents[1] / "benchmarks" / "numpy_objective.py"
 
@@ -48,8 +49,10 @@ def _raw_vectors(name, batch, truth):
     return [np.asarray(x) for x in flat], ravel_pytree(template)[1]
 
 
-@pytest.mark.parametrize("method", ["kinematic", "wrench"])
-@pytest.mark.parametrize("name", ["point_on_plane", "planar_relaxed", "prismatic"])
+@pytest.mark.parametrize("name, method", slow_beyond(
+    [(name, method) for name in ("point_on_plane", "planar_relaxed", "prismatic") for method in ("kinematic", "wrench")],
+    keep=[("point_on_plane", "wrench"), ("planar_relaxed", "kinematic"), ("planar_relaxed", "wrench"),
+          ("prismatic", "kinematic"), ("prismatic", "wrench")], expected_s=9))
 def test_numpy_objective_matches_jax(name, method):
     ref = _reference()
     batch, truth = _demo(name)

@@ -11,6 +11,7 @@ import pytest
 from jax.flatten_util import ravel_pytree
 
 import cinfer_jax as cj
+from conftest import slow_beyond
 from cinfer_jax.fitting.api import prepare_many
 from cinfer_jax.fitting.objectives import objective, residuals
 from cinfer_jax.synthetic import generator as synthetic
@@ -45,7 +46,7 @@ class _Static:
 jax.tree_util.register_static(_Static)
 
 
-@pytest.mark.parametrize("name", cj.list_models())
+@pytest.mark.parametrize("name", slow_beyond(cj.list_models(), keep=["point_on_line", "planar_relaxed"], expected_s=8))
 def test_gradient_matches_finite_differences_with_friction(name):
     """The friction rule reads the twist projected onto the admissible motions, which
     depends on the parameters through ``Phi_r``, ``Phi_pi``: held fixed for

@@ -80,6 +80,7 @@ def test_the_new_model_is_synthesised_and_fitted(sphere, recording):
     assert not se["unidentified"]
 
 
+@pytest.mark.slow(expected_s=29)
 def test_the_new_model_is_selected_against_the_paper_models(sphere, recording):
     demo, _ = recording
     selection = cj.select(demo, [sphere, "point_on_plane", "planar"])
@@ -93,6 +94,7 @@ def test_the_new_model_is_drawn(sphere, recording, tmp_path):
     assert path.exists() and path.stat().st_size > 10_000
 
 
+@pytest.mark.slow(expected_s=47)
 def test_the_new_model_is_found_in_a_composite(sphere):
     demo, spans = composite.composite([(sphere, 4.0), ("carry", 1.5), ("prismatic_relaxed", 3.0)], seed=73)
     assert [s.model for s in spans if s.kind == "constraint"] == [sphere, "prismatic_relaxed"]

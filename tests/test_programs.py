@@ -44,6 +44,7 @@ def test_second_process_loads_the_traced_program(tmp_path):
     assert second["objective"] == first["objective"]
 
 
+@pytest.mark.slow(expected_s=18)
 def test_corrupt_or_stale_entries_are_rebuilt(tmp_path):
     demo, _ = demo_and_truth("planar_relaxed", seed=3)
     config = fitting.FitConfig(method="kinematic", restarts=1, irls_iterations=1)

@@ -19,11 +19,13 @@ from cinfer_jax.data import sensor
 from cinfer_jax.synthetic import generator as synthetic
 from cinfer_jax.models import PAPER_MODELS
 from cinfer_jax.fitting.objectives import ObjectiveScales
+from conftest import slow_beyond
 
 FAST = dict(restarts=4, irls_iterations=5)
 BASE = synthetic.SyntheticConfig(duration=5.0)
 
 
+@pytest.mark.slow(expected_s=5)
 @pytest.mark.parametrize("scale", [0.1, 1.0, 30.0])
 def test_noise_estimate_follows_the_generator(scale):
     """Poses from their fourth differences at once; the wrench once a fit has said what
@@ -111,7 +113,8 @@ def test_bias_and_weight_estimated_from_free_space():
         sensor.estimate_bias_weight(setup.gravity_sensor(np.tile(quat[:1], (50, 1))), f[:50], n[:50])
 
 
-@pytest.mark.parametrize("name", PAPER_MODELS)
+@pytest.mark.parametrize("name", slow_beyond(PAPER_MODELS, keep=[m for m in PAPER_MODELS if m not in ("axial_relaxed", "axial", "prismatic")],
+                                             expected_s=7))
 def test_recovery_with_pauses_and_compensated_sensor_effects(name):
     """Pauses + bias + tool weight + sensor offset (compensated with the known setup):
     directions within 1 deg, offsets and points within 2 mm."""
@@ -170,6 +173,7 @@ def test_other_noise_does_not_retrace_and_is_reported(steady_programs):
     assert fa.to_dict()["noise"]["estimate"]["position"] > 0
 
 
+@pytest.mark.slow(expected_s=16)
 def test_pose_only_recording_fits_kinematically_and_selects_by_the_kinematic_bic():
     demo, _ = synthetic.generate("prismatic", seed=1, config=replace(BASE, duration=3.0))
     pose_only = cj.Demonstration.from_arrays(demo.time, demo.position, demo.quat, np.zeros((len(demo), 3)),
@@ -224,6 +228,7 @@ def test_recovery_at_ten_times_the_noise(name):
         assert not result.poor, result.quality
 
 
+@pytest.mark.slow(expected_s=16)
 def test_pose_noise_does_not_shrink_the_contact_point():
     """Errors in variables: orientation noise enters ``Phi`` through the lever arm, and
     plain least squares (the paper's constant scales) pulls the contact point toward the

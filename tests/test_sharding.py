@@ -9,6 +9,7 @@ import sys
 
 import jax
 import numpy as np
+import pytest
 
 from cinfer_jax import fitting
 from cinfer_jax.data.batch import stack_batches
@@ -19,6 +20,7 @@ SCRIPT = r"""
 import json, sys
 import jax
 import numpy as np
+import pytest
 from cinfer_jax import fitting
 from cinfer_jax.data.batch import stack_batches
 from cinfer_jax.models.base import get_model
@@ -34,6 +36,7 @@ print(json.dumps({"objective": np.asarray(out.objective).tolist(),
 """
 
 
+@pytest.mark.slow(expected_s=17)
 def test_two_devices_equal_one():
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu")
     proc = subprocess.run([sys.executable, "-c", SCRIPT], env=env, capture_output=True, text=True, timeout=600)

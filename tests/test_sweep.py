@@ -8,6 +8,7 @@ from cinfer_jax.studies import paper as studies
 from cinfer_jax.studies import sweep
 
 
+@pytest.mark.slow(expected_s=22)
 def test_wrench_beats_kinematic_for_point_on_plane_at_small_n():
     """Paper Fig. 6: with few samples, wrench data pins the plane that a short kinematic
     window leaves undetermined."""

@@ -150,6 +150,7 @@ def test_static_and_wrench_free_recordings_stay_finite():
     assert "normal" in res.uncertainty["unidentified"], res.uncertainty
 
 
+@pytest.mark.slow(expected_s=9)
 def test_overflowed_lane_is_flagged_and_never_reaches_lapack():
     """A diverged restart lane (parameters that overflow): LAPACK's SVD and eigensolvers
     can loop forever on Inf / NaN entries, so the covariance of such a lane is computed
@@ -177,6 +178,7 @@ def test_overflowed_lane_is_flagged_and_never_reaches_lapack():
     assert set(errors["unidentified"]) == set(model.geometry_types), errors
 
 
+@pytest.mark.slow(expected_s=29)
 def test_jacobi_eigh_matches_lapack_and_leaves_no_lapack_call_in_the_fit():
     """``linalg.symmetric_eigh`` (which replaced batched LAPACK ``eigh``/``svd`` in the
     fitting programs: two of them at once deadlocked XLA's 2-worker pool) agrees with

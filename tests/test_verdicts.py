@@ -99,6 +99,7 @@ def recordings(tmp_path_factory):
     return root, {"sensor_frame": body_truth, "scalar_last": last_truth}
 
 
+@pytest.mark.slow(expected_s=58)
 def test_a_sensor_frame_wrench_read_as_world_is_no_confident_answer(recordings):
     root, truth = recordings
     rc, out, err = _cinfer("select", root / "sensor_frame.csv")
@@ -120,6 +121,7 @@ def test_scalar_last_quaternions_are_read_right_under_auto(recordings):
     assert err_geo["normal"] < 1.0 and err_geo["offset"] < 2e-3, err_geo
 
 
+@pytest.mark.slow(expected_s=23)
 def test_a_constraint_outside_the_candidates_gets_no_candidate(recordings):
     root, _ = recordings
     rc, out, err = _cinfer("select", root / "sphere.csv")
@@ -132,6 +134,7 @@ def test_a_constraint_outside_the_candidates_gets_no_candidate(recordings):
     assert rc == 0 and out["model"] == out["verdict"]["best"] and not out["verdict"]["explained"]
 
 
+@pytest.mark.slow(expected_s=21)
 def test_a_screw_turned_three_times_is_fitted_through_every_turn():
     """A lead screw turned three full turns (and back by one), written here from the
     screw's own helix with the project's wrench synthesis (seed 64, not used in
