@@ -322,6 +322,7 @@ def test_changepoint_decisions_take_every_sample_of_a_window():
     assert differs >= 1  # the decision cost is not the subsample's n x mean
 
 
+@pytest.mark.slow(expected_s=45)
 def test_pieces_across_a_short_force_lapse_are_joined_only_if_the_pose_stays_on_the_constraint():
     """A steady hand's contact force passes near zero for a few samples (an outside
     cylindrical recording in contact for 10 s had a 9-sample dip, and was reported as two

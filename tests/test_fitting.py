@@ -328,6 +328,7 @@ def test_one_guesses_program_for_many_models_draws_their_own_guesses():
     assert key is not None and "planar_relaxed" in key and "point_on_line" in key
 
 
+@pytest.mark.slow(expected_s=9)
 def test_chunked_many_equals_one_call():
     """run_many in chunks (bounded memory) gives the lanes of one big call."""
     demo, _ = demo_and_truth("planar_relaxed", seed=2)

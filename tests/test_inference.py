@@ -159,6 +159,7 @@ def test_threshold_from_noise():
     assert 0.04 < sigma < 0.06  # the generator's 0.05 N
 
 
+@pytest.mark.slow(expected_s=18)
 def test_a_threshold_above_the_force_itself_is_reported_and_can_be_given(tmp_path, capsys):
     """A force that varies from sample to sample more than its own size (as the outside
     recordings in contact throughout with white contact forces: threshold 7.3-8.6 N,

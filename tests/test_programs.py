@@ -35,6 +35,7 @@ def _run(cache):
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+@pytest.mark.slow(expected_s=11)
 def test_second_process_loads_the_traced_program(tmp_path):
     first = _run(tmp_path)
     second = _run(tmp_path)

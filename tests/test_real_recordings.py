@@ -113,8 +113,7 @@ def test_bias_and_weight_estimated_from_free_space():
         sensor.estimate_bias_weight(setup.gravity_sensor(np.tile(quat[:1], (50, 1))), f[:50], n[:50])
 
 
-@pytest.mark.parametrize("name", slow_beyond(PAPER_MODELS, keep=[m for m in PAPER_MODELS if m not in ("axial_relaxed", "axial", "prismatic")],
-                                             expected_s=7))
+@pytest.mark.parametrize("name", slow_beyond(PAPER_MODELS, keep=["point_on_plane"], expected_s=7))
 def test_recovery_with_pauses_and_compensated_sensor_effects(name):
     """Pauses + bias + tool weight + sensor offset (compensated with the known setup):
     directions within 1 deg, offsets and points within 2 mm."""
@@ -134,6 +133,7 @@ def _about(axis, deg):
     return (np.cos(np.radians(deg) / 2), *(np.sin(np.radians(deg) / 2) * axis))
 
 
+@pytest.mark.slow(expected_s=10)
 @pytest.mark.parametrize("offset, axis, deg", [((0.08, 0.02, -0.03), (1, 1, 0), 30.0), ((0.15, -0.05, 0.02), (0, 1, 1), 90.0)])
 def test_an_offset_sensor_is_exact_within_a_millimetre(offset, axis, deg):
     """A pen's F/T sensor 8-15 cm from the tracked origin, turned 30-90 deg, with a bias

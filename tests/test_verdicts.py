@@ -110,6 +110,7 @@ def test_a_sensor_frame_wrench_read_as_world_is_no_confident_answer(recordings):
     assert "no candidate explains this recording" in err and "--wrench-frame body" in err
 
 
+@pytest.mark.slow(expected_s=61)
 def test_scalar_last_quaternions_are_read_right_under_auto(recordings):
     root, truth = recordings
     rc, out, err = _cinfer("select", root / "scalar_last.csv", "--quat-order", "auto")
