@@ -186,6 +186,7 @@ def test_a_threshold_above_the_force_itself_is_reported_and_can_be_given(tmp_pat
     assert "--force-threshold: must be a positive number" in capsys.readouterr().err
 
 
+@pytest.mark.slow(expected_s=10)
 @pytest.mark.parametrize("model, seed, before", [("planar_relaxed", 61, "fragments"), ("prismatic_relaxed", 62, "nothing")])
 def test_a_rattling_contact_is_found_whole_from_the_sensor_noise_a_fit_leaves(model, seed, before):
     """A bilateral contact whose reaction changes size and sign from sample to sample

@@ -19,7 +19,6 @@ from cinfer_jax.data import sensor
 from cinfer_jax.synthetic import generator as synthetic
 from cinfer_jax.models import PAPER_MODELS
 from cinfer_jax.fitting.objectives import ObjectiveScales
-from conftest import slow_beyond
 
 FAST = dict(restarts=4, irls_iterations=5)
 BASE = synthetic.SyntheticConfig(duration=5.0)
@@ -113,7 +112,8 @@ def test_bias_and_weight_estimated_from_free_space():
         sensor.estimate_bias_weight(setup.gravity_sensor(np.tile(quat[:1], (50, 1))), f[:50], n[:50])
 
 
-@pytest.mark.parametrize("name", slow_beyond(PAPER_MODELS, keep=["point_on_plane"], expected_s=7))
+@pytest.mark.slow(expected_s=7)
+@pytest.mark.parametrize("name", PAPER_MODELS)
 def test_recovery_with_pauses_and_compensated_sensor_effects(name):
     """Pauses + bias + tool weight + sensor offset (compensated with the known setup):
     directions within 1 deg, offsets and points within 2 mm."""
