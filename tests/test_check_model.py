@@ -35,7 +35,7 @@ def test_new_models_are_registered_and_opt_in():
     assert [cj.get_model(m).paper_row for m in PAPER_MODELS] == list(range(1, 9))
 
 
-@pytest.mark.parametrize("name", slow_beyond(cj.list_models(), keep=["point_on_plane", "planar_relaxed"], expected_s=4))
+@pytest.mark.parametrize("name", slow_beyond(cj.list_models(), keep=["planar_relaxed"], expected_s=4))
 def test_check_model_quick_part(name):
     """Record, angular rows, phi on the sampler's trajectories, Jacobians three ways,
     friction synthesised = removed, finite at degenerate inputs (recovery of the eight

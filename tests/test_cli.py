@@ -78,6 +78,7 @@ def test_bad_input_one_line_exit_2(demo_csv, capsys, argv, message):
     assert len(lines) == 1 and message in lines[0] and "Traceback" not in captured.err
 
 
+@pytest.mark.slow(expected_s=15)
 def test_console_script_end_to_end(tmp_path):
     """A real process: stdout is exactly one JSON document; a bad CSV exits 2 without a traceback."""
     gen = subprocess.run([sys.executable, "-m", "cinfer_jax.cli", "generate", "--model", "point_on_plane",

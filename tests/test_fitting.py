@@ -30,7 +30,7 @@ from conftest import FAST_FIT, demo_and_truth, slow_beyond
 
 @pytest.mark.parametrize("name, method", slow_beyond(
     [(name, method) for name in PAPER_MODELS for method in ("wrench", "kinematic")],
-    keep=[("planar", "wrench"), ("point_on_plane", "kinematic")], expected_s=11))
+    keep=[("planar", "wrench"), ("planar_relaxed", "kinematic")], expected_s=11))
 def test_recovers_every_model(name, method):
     """Clean 10 s at 120 Hz, noise 0.3 mm / 0.3 deg / 0.05 N: directions within 1 deg,
     offsets and points within 2 mm."""
@@ -235,6 +235,7 @@ def test_optax_lbfgs_solver_behind_our_interface():
     assert result.status_name in ("converged", "iteration_limit_small_gradient", "iteration_limit")
 
 
+@pytest.mark.slow(expected_s=7)
 def test_solver_status_says_how_the_fit_stopped():
     """One Gauss-Newton step from the guesses is stopped by the iteration limit far from the
     optimum: "iteration_limit", not "converged" (and not "..._small_gradient", which a fit
@@ -355,6 +356,7 @@ def test_clear_programs_then_fit_again():
     np.testing.assert_allclose(after.objective, before.objective, rtol=1e-12)
 
 
+@pytest.mark.slow(expected_s=18)
 def test_second_fit_does_not_retrace(steady_programs):
     """The same model, config and padding bucket reuse the traced and compiled program:
     a second fit traces nothing (counted by JAX's own tracing of the program body)."""
