@@ -14,7 +14,7 @@ from cinfer_jax.inference import selection
 from cinfer_jax.inference.tallying import Thresholds, likelihoods, penalized_choice, pick, tallies
 from cinfer_jax.synthetic import generator as synthetic
 from cinfer_jax.models import PAPER_MODELS
-from conftest import FAST_ESPRESSO, FAST_FIT, demo_and_truth, slow_beyond
+from conftest import FAST_ESPRESSO, FAST_FIT, demo_and_truth
 
 FAST = selection.SelectionConfig(fit=FAST_FIT)
 
@@ -187,8 +187,8 @@ def test_a_threshold_above_the_force_itself_is_reported_and_can_be_given(tmp_pat
     assert "--force-threshold: must be a positive number" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("model, seed, before", slow_beyond(
-    [("planar_relaxed", 61, "fragments"), ("prismatic_relaxed", 62, "nothing")], keep=[("prismatic_relaxed", 62, "nothing")], expected_s=20))
+@pytest.mark.slow(expected_s=29)
+@pytest.mark.parametrize("model, seed, before", [("planar_relaxed", 61, "fragments"), ("prismatic_relaxed", 62, "nothing")])
 def test_a_rattling_contact_is_found_whole_from_the_sensor_noise_a_fit_leaves(model, seed, before):
     """A bilateral contact whose reaction changes size and sign from sample to sample
     (``contact_force="rattle"``, as the outside recordings' white forces do) inflates the
