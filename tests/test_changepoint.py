@@ -286,6 +286,7 @@ def test_carry_windows_batched_equal_one_at_a_time():
         assert loss == pytest.approx(np.mean(np.log1p(carry.carry_errors(alone, data[a:b], 0.3, 0.03))), rel=1e-12)
 
 
+@pytest.mark.slow(expected_s=26)
 def test_changepoint_decisions_take_every_sample_of_a_window():
     """Issue 29, item 1: a window's decision cost is the Cauchy loss summed over *all*
     its samples under the fits made on its subsample, least over the candidates and the
