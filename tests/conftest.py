@@ -159,8 +159,8 @@ def _report_hang(nodeid: str, config) -> None:
 # samples, one more test): 447 (363 built, 84 loaded, 149 evicted; 408 executables); on
 # 2026-12-24 (90ba061, the changepoint pair search and its test): 451 (370 built, 81
 # loaded, 156 evicted; 414 executables).  Then the heavier reproduction tests moved to the
-# slow tier (the default suite a few-minute loop, README): 152 (138 built, 14 loaded, 26
-# evicted; 107 executables), 345 passed in 202 s on a fresh clone.  The budget leaves room
+# slow tier (the default suite a few-minute loop, README): 128 (117 built, 11 loaded, 22
+# evicted; 84 executables), 343 passed in 194 s on a fresh clone.  The budget leaves room
 # for the spread of xdist's file scheduling.  A change that needs more says so
 # here.  CINFER_TEST_PROGRAM_BUDGET overrides it (0: no budget).
 PROGRAM_BUDGET = int(os.environ.get("CINFER_TEST_PROGRAM_BUDGET", 200)) or None
