@@ -20,7 +20,6 @@ SCRIPT = r"""
 import json, sys
 import jax
 import numpy as np
-import pytest
 from cinfer_jax import fitting
 from cinfer_jax.data.batch import stack_batches
 from cinfer_jax.models.base import get_model
