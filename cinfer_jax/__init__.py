@@ -50,11 +50,12 @@ from cinfer_jax.data.load import load  # noqa: E402
 from cinfer_jax.fitting.api import fit  # noqa: E402
 from cinfer_jax.fitting.config import FitConfig, FitError  # noqa: E402
 from cinfer_jax.fitting.results import FitResult  # noqa: E402
-from cinfer_jax.inference.segmentation import Inference, InferenceConfig, infer  # noqa: E402
-from cinfer_jax.inference.selection import Selection, SelectionConfig, select  # noqa: E402
+from cinfer_jax.inference.segmentation import Inference, InferenceConfig, infer, infer_many  # noqa: E402
+from cinfer_jax.inference.selection import Selection, SelectionConfig, select, select_many  # noqa: E402
 from cinfer_jax.models import ConstraintModel, Param, UnknownModelError, get_model, list_models, register_model  # noqa: E402
 
 __all__ = ["friction", "Demonstration", "DemonstrationError", "FitConfig", "FitError", "FitResult", "fit", "load", "load_csv", "load_bag", "list_topics",
            "save_csv", "ConstraintModel", "Param", "UnknownModelError", "get_model", "list_models",
-           "register_model", "Inference", "InferenceConfig", "infer", "Selection", "SelectionConfig", "select",
+           "register_model", "Inference", "InferenceConfig", "infer", "infer_many", "Selection", "SelectionConfig", "select",
+           "select_many",
            "__version__"]

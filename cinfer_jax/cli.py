@@ -17,7 +17,8 @@ automatically).  ``--models-from FILE.py|module`` imports user-registered models
 
 stdout carries only the result (JSON; a table for ``demo`` and ``recovery``); logs,
 warnings and figure paths go to stderr (``--quiet`` silences logs and progress, not
-warnings).  Bad input is one line on stderr and exit status 2, never a traceback.
+warnings).  Bad input is one line on stderr and exit status 2, never a traceback; a
+reader that leaves before the output is written (``| head``) ends it quietly, status 141.
 ``select`` and ``infer`` exit with status 3 when no candidate explains the recording
 (the JSON's ``verdict`` / ``explained`` say so and why; ``--best-anyway`` answers with
 the best, exit 0); before that they try the recording's other readings (the wrench in
@@ -46,7 +47,7 @@ from cinfer_jax.core import progress
 from cinfer_jax.data import bags, noise, sensor, streams
 from cinfer_jax.data.demonstration import GAP_FACTOR
 from cinfer_jax.data.io import save_streams_csv
-from cinfer_jax.data.load import BAG_ONLY, LoadOptionError, load
+from cinfer_jax.data.load import BAG_ONLY, LoadOptionError, expand_recordings, load
 from cinfer_jax.fitting.config import FitConfig
 from cinfer_jax.fitting.objectives import METHODS  # the names of objectives.Method, checked once there
 from cinfer_jax.inference.evaluation import summarize_errors
@@ -266,6 +267,53 @@ def _unexplained_lines(message: str, readings: dict | None) -> list:
 
 
 # --- commands ------------------------------------------------------------------------------
+
+def _each_recording(command):
+    """``command`` over every recording the ``RECORDING`` arguments name
+    (:func:`cinfer_jax.data.load.expand_recordings`), one JSON line each, in this process:
+    the programs the first builds or loads serve the rest.  One recording: ``command``
+    as it is.  Several: a recording that fails prints ``{"recording": {"path": ...},
+    "error": ...}`` and the others go on; the exit status is the largest."""
+
+    def run(args) -> int:
+        paths = []
+        for text in args.demo:
+            try:
+                paths += expand_recordings([text])
+            except FileNotFoundError as exc:
+                if len(args.demo) == 1:
+                    raise CliError(str(exc)) from None
+                paths.append(Path(text))  # its own error line, in its place
+        if len(paths) == 1:
+            return command(_with_demo(args, paths[0]))
+        wrench_csv = getattr(args, "wrench_csv", None)
+        for option in ("figure", "urdf", "task_frame", "html"):
+            if getattr(args, option, None):
+                raise CliError(f"--{option.replace('_', '-')} takes one recording; {len(paths)} were given")
+        if wrench_csv:
+            raise CliError(f"--wrench-csv takes one pose recording; {len(paths)} were given")
+        status = 0
+        for k, path in enumerate(paths):
+            progress.step(f"recording {k + 1}/{len(paths)}: {path}")
+            try:
+                code = command(_with_demo(args, path))
+            except (CliError, ValueError, OSError) as exc:
+                print(f"cinfer: error: {path}: {' '.join(str(exc).split())}", file=sys.stderr)
+                print(json.dumps({"recording": {"path": str(path)}, "error": " ".join(str(exc).split())}))
+                code = 2
+            sys.stdout.flush()
+            status = max(status, code)
+        return status
+
+    run.__doc__ = command.__doc__
+    return run
+
+
+def _with_demo(args, path):
+    one = copy.copy(args)
+    one.demo = str(path)
+    return one
+
 
 def cmd_fit(args) -> int:
     model = _model_name(args.model)
@@ -507,10 +555,6 @@ def _finite_float(text: str) -> float:
     return value
 
 
-def _choices(values) -> str:
-    return "{" + ",".join(values) + "}"
-
-
 def _common(parser: argparse.ArgumentParser, top: bool) -> None:
     """Options accepted before and after the command (after: they override)."""
     default = None if top else argparse.SUPPRESS
@@ -522,9 +566,11 @@ def _common(parser: argparse.ArgumentParser, top: bool) -> None:
 
 
 def _input_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("demo", metavar="RECORDING",
+    p.add_argument("demo", metavar="RECORDING", nargs="+",
                    help="a CSV file (t,px,py,pz,qw,qx,qy,qz,fx,fy,fz,mx,my,mz), a pose CSV (t,px,py,pz,qw,qx,qy,qz) "
-                        "with --wrench-csv, a ROS 1 .bag, a ROS 2 bag directory (sqlite3 or MCAP) or an .mcap file")
+                        "with --wrench-csv, a ROS 1 .bag, a ROS 2 bag directory (sqlite3 or MCAP) or an .mcap file; "
+                        "several, a directory of them or a quoted glob: one JSON line each, in one process (the "
+                        "programs load once)")
     p.add_argument("--wrench-frame", choices=(*WRENCH_FRAMES, AUTO), default=None,
                    help="axes of the recorded wrench: world, or body (the sensor's, as an F/T sensor reports; its "
                         "origin is the pose's body origin), or auto (the default's, and if the result explains the "
@@ -598,7 +644,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the restarts (default 0)")
     p.add_argument("--figure", default=None, metavar="FIG.png",
                    help="write a figure of the fit here (trajectory, constraint, 95%% error cones of its directions)")
-    p.set_defaults(func=cmd_fit)
+    p.set_defaults(func=_each_recording(cmd_fit))
 
     for name, func, text in [("select", cmd_select, "select the best model for a recording (one segment)"),
                              ("infer", cmd_infer, "segment a recording and infer its constraints")]:
@@ -623,7 +669,7 @@ def build_parser() -> argparse.ArgumentParser:
                            help="contact where the smoothed force norm exceeds this many newtons (default: twice "
                                 "the noise the force's own second differences suggest; give one above your "
                                 "sensor's noise when the contact force varies from sample to sample)")
-        p.set_defaults(func=func)
+        p.set_defaults(func=_each_recording(func))
 
     p = sub.add_parser("topics", parents=[common], help="list the pose and wrench topics of a bag or MCAP file (JSON)")
     p.add_argument("bag", metavar="BAG", help="a ROS 1 .bag, a ROS 2 bag directory or an .mcap file")
@@ -726,6 +772,9 @@ def main(argv: list[str] | None = None) -> int:
     except CliError as exc:
         print(f"cinfer: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # stdout's reader left (``| head``): stop quietly, as a tool killed by SIGPIPE
+        _drop_stdout()
+        return SIGPIPE_EXIT
     except (ValueError, OSError) as exc:  # DemonstrationError, FitError, UnknownModelError; unreadable files
         text = " ".join(str(exc).split()) if not isinstance(exc, OSError) or not exc.filename else \
             f"{exc.filename}: {exc.strerror or exc}"
@@ -735,6 +784,17 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     finally:
         warnings.showwarning = old_showwarning
+
+
+SIGPIPE_EXIT = 141  # 128 + SIGPIPE: the status a shell reports for a writer whose reader left
+
+
+def _drop_stdout() -> None:
+    """Point stdout at /dev/null, so flushing what is still buffered cannot fail again."""
+    try:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    except (OSError, ValueError, AttributeError):  # no real file descriptor (a test's captured stdout)
+        pass
 
 
 def run() -> None:
@@ -747,7 +807,9 @@ def run() -> None:
     try:
         sys.stdout.flush()
         sys.stderr.flush()
-    except (BrokenPipeError, ValueError):  # stdout closed by its reader (``| head``): nothing to flush to
+    except BrokenPipeError:  # stdout closed by its reader (``| head``): nothing to flush to
+        code = code or SIGPIPE_EXIT
+    except ValueError:  # stdout already closed
         pass
     os._exit(code)
 

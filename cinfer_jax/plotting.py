@@ -58,6 +58,15 @@ def display_time(time, gap_samples: float = 5.0) -> tuple[np.ndarray, list[tuple
     return display, [(0.5 * (display[g - 1] + display[g]), float(step[g - 1])) for g in gaps]
 
 
+def _rejected_labels(rejected) -> list:
+    """One legend entry per kind of rejection ("rejected (null hypothesis)"), not per piece."""
+    seen, labels = set(), []
+    for rej in rejected:
+        labels.append(None if rej.kind in seen else f"rejected ({rej.kind.replace('_', ' ')})")
+        seen.add(rej.kind)
+    return labels
+
+
 def plot_inference(demo, inference, path, title: str = "") -> Path:
     """Save a 3D trajectory figure with segments and fitted constraints to ``path``.
 
@@ -76,8 +85,9 @@ def plot_inference(demo, inference, path, title: str = "") -> Path:
         pts = demo.position[seg.start_index:seg.end_index]
         ax.plot(*pts.T, color=colors(i), lw=2.0, label=f"{seg.model} {seg.start_time:.1f}-{seg.end_time:.1f} s")
         draw_constraint(ax, seg.model, seg.geometry, pts, colors(i))
-    for rej in inference.rejected:
-        ax.plot(*demo.position[rej.start_index:rej.end_index].T, color="k", lw=1.5, ls=":")
+    rejected_labels = _rejected_labels(inference.rejected)
+    for rej, label in zip(inference.rejected, rejected_labels):
+        ax.plot(*demo.position[rej.start_index:rej.end_index].T, color="k", lw=1.5, ls=":", label=label)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_zlabel("z (m)")
@@ -90,8 +100,8 @@ def plot_inference(demo, inference, path, title: str = "") -> Path:
     ax2.axhline(inference.force_threshold, color="r", lw=0.8, ls="--", label="force threshold")
     for i, seg in enumerate(inference.segments):
         ax2.axvspan(shown[seg.start_index], shown[seg.end_index - 1], color=colors(i), alpha=0.25, label=seg.model)
-    for rej in inference.rejected:
-        ax2.axvspan(shown[rej.start_index], shown[rej.end_index - 1], color="k", alpha=0.1, label="rejected")
+    for rej, label in zip(inference.rejected, rejected_labels):
+        ax2.axvspan(shown[rej.start_index], shown[rej.end_index - 1], color="k", alpha=0.1, label=label)
     for k, b in enumerate(getattr(inference, "boundaries", [])):
         ax2.axvline(shown[b.index], color="b", lw=1.0, ls="-.", label="changepoint" if k == 0 else None)
     for at, length in gaps:

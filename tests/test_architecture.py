@@ -1,5 +1,6 @@
-"""The package's layers hold (the import-linter contract in pyproject.toml), and the
-registry, not a list, knows the built-in models."""
+"""The package's layers hold and each third-party package stays in its one home (the
+import-linter contracts in pyproject.toml), and the registry, not a list, knows the
+built-in models."""
 
 import ast
 import pathlib
@@ -13,12 +14,14 @@ PACKAGE = pathlib.Path(cinfer_jax.__file__).parent
 ROOT = PACKAGE.parent
 
 
-def test_the_layers_contract_is_kept():
+def test_the_import_contracts_are_kept():
+    """The layers, and the forbidden contracts: no hydra in the library, matplotlib only in
+    plotting, jaxopt/optax only in the solvers."""
     exe = shutil.which("lint-imports") or str(pathlib.Path(sys.executable).parent / "lint-imports")
-    run = subprocess.run([exe, "--config", str(ROOT / "pyproject.toml")], cwd=ROOT, capture_output=True, text=True,
+    run = subprocess.run([exe, str(ROOT / "pyproject.toml")], cwd=ROOT, capture_output=True, text=True,
                          timeout=300)
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-2000:]
-    assert "1 kept, 0 broken" in run.stdout
+    assert "4 kept, 0 broken" in run.stdout
 
 
 def test_the_library_imports_its_own_modules_at_module_level():

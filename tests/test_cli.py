@@ -56,7 +56,8 @@ def test_fit_with_data_sheet_noise(demo_csv, capsys, monkeypatch):
     (["fit", "{csv}", "--model", "planar", "--restarts", "0"], "--restarts: must be at least 1"),
     (["fit", "{csv}", "--model", "planar", "--quat-order", "zyxw"], "argument --quat-order: invalid choice"),
     (["fit", "/no/such.csv", "--model", "planar"], "no such file"),
-    (["fit", "{dir}", "--model", "planar"], "is a directory"),
+    (["fit", "{empty}", "--model", "planar"], "a directory with no recording"),
+    (["fit", "{dir}/*.nothing", "--model", "planar"], "no file matches"),
     (["fit", "{csv}", "--model", "planar", "--pose-topic", "/pose"], "--pose-topic: only for bag / MCAP input"),
     (["fit", "{csv}", "--model", "planar", "--time-offset", "0.1"], "--time-offset and --rate: need two clocks"),
     (["fit", "{csv}", "--model", "planar", "--models-from", "/no/such_models.py"], "--models-from /no/such_models.py: no such file"),
@@ -68,14 +69,34 @@ def test_fit_with_data_sheet_noise(demo_csv, capsys, monkeypatch):
     (["fit", "{csv}", "--model", "planar", "--noise", "speed=1"], "--noise: unknown noise figures speed"),
     ([], "missing command"),
 ])
-def test_bad_input_one_line_exit_2(demo_csv, capsys, argv, message):
+def test_bad_input_one_line_exit_2(demo_csv, capsys, tmp_path, argv, message):
     path, _ = demo_csv
-    argv = [a.replace("{csv}", str(path)).replace("{dir}", str(path.parent)) for a in argv]
+    argv = [a.replace("{csv}", str(path)).replace("{dir}", str(path.parent)).replace("{empty}", str(tmp_path))
+            for a in argv]
     assert cli.main(argv) == 2
     captured = capsys.readouterr()
     assert captured.out == ""
     lines = captured.err.strip().splitlines()
     assert len(lines) == 1 and message in lines[0] and "Traceback" not in captured.err
+
+
+def test_several_recordings_one_json_line_each(demo_csv, capsys, tmp_path, monkeypatch):
+    """Several RECORDING arguments: one JSON line per recording, in order, in one process;
+    a recording that fails gets an error line and the others go on (exit status 2)."""
+    monkeypatch.setenv("CINFER_CACHE_DIR", "off")
+    path, truth = demo_csv
+    copy = tmp_path / "copy.csv"
+    copy.write_bytes(path.read_bytes())
+    missing = tmp_path / "missing.csv"
+    argv = ["fit", str(path), str(missing), str(copy), "--model", "planar_relaxed", "-q"]
+    assert cli.main(argv) == 2
+    captured = capsys.readouterr()
+    lines = [json.loads(line) for line in captured.out.strip().splitlines()]
+    assert [line["recording"]["path"] for line in lines] == [str(path), str(missing), str(copy)]
+    assert "no such file" in lines[1]["error"] and "geometry" not in lines[1]
+    assert lines[0]["geometry"] == lines[2]["geometry"]  # the same recording, the same answer
+    assert cli.main(["fit", str(path), str(copy), "--model", "planar_relaxed", "--figure", "x.png"]) == 2
+    assert "--figure takes one recording" in capsys.readouterr().err
 
 
 @pytest.mark.slow(expected_s=15)

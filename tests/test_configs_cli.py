@@ -28,6 +28,8 @@ def test_readme_multirun_command_runs_at_a_tiny_size(tmp_path):
     assert res.returncode == 0, res.stderr[-2000:]
     jobs = sorted(sweep.glob("*/fit_vs_samples.csv"))
     assert len(jobs) == 2
+    logs = res.stdout + "".join(p.read_text() for p in sweep.glob("*/*.log"))
+    assert "backend 'tpu'" not in logs, logs[-2000:]  # jax's INFO probe, quieted in configs/hydra/default.yaml
     rows = [r for job in jobs for r in csv.DictReader(job.open())]
     assert {r["method"] for r in rows} == {"wrench"} and {r["n_samples"] for r in rows} == {"12", "40"}
 

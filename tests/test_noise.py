@@ -14,8 +14,7 @@ import cinfer_jax as cj
 from cinfer_jax.inference import evaluation
 from cinfer_jax.data import noise
 from cinfer_jax.synthetic import generator as synthetic
-from cinfer_jax.data.demonstration import root_of
-from cinfer_jax.data.noise import estimate_noise, residual_noise, set_noise, wrench_bound
+from cinfer_jax.data.noise import estimate_noise, residual_noise, wrench_bound, with_given_noise
 
 WHITE = synthetic.SyntheticConfig(duration=4.0, contact_force="white")
 SENSOR = synthetic.NoiseConfig()  # the generator's per-axis figures: 0.05 N, 0.005 N m
@@ -129,32 +128,43 @@ def test_white_contact_force_noise_comes_from_the_fit_residual(white_planar_rela
         bound_f, _ = wrench_bound(demo)
         assert bound_f > 10 * SENSOR.force  # the raw wrench's fourth differences: the chatter, not the sensor
         fit = cj.fit(demo, "planar_relaxed", restarts=4, irls_iterations=5)
-        after = estimate_noise(demo)
+        assert estimate_noise(demo) == before  # the recording is a value: the fit changed nothing in it
+        after = fit.noise_model
         assert after.wrench_source == noise.WRENCH_SOURCES["residual"]
         assert abs(after.force / SENSOR.force - 1) < 0.3 and abs(after.moment / SENSOR.moment - 1) < 0.3, after
         err = evaluation.geometry_errors(truth.geometry, fit.geometry, "planar_relaxed")
         assert err["normal"] < 0.5 and err["offset"] < 1e-3, err
-        assert fit.noise["estimate"]["wrench_source"] == noise.WRENCH_SOURCES["residual"] or \
-            fit.noise["estimate"]["force"] == 0.0  # a refit is only needed when the scales change
+        assert fit.noise["estimate"]["wrench_source"] == noise.WRENCH_SOURCES["residual"]
+        assert fit.noise["estimate"]["force"] == pytest.approx(after.force)
 
 
 def test_a_slice_keeps_its_recordings_noise_model(white_planar_relaxed):
     demo, _ = white_planar_relaxed[0]
     window = demo[100:112]
-    assert root_of(window) is demo and root_of(window[2:5]) is demo
+    assert window.noise is demo.noise and window[2:5].noise is demo.noise
     assert estimate_noise(window) == estimate_noise(demo)
 
 
 def test_given_noise_is_used_as_given():
     demo, _ = synthetic.generate("point_on_plane", seed=44, config=WHITE)
-    set_noise(demo, force=0.2, moment=0.01)
-    model = estimate_noise(demo[0:50])
+    given = with_given_noise(demo, force=0.2, moment=0.01)
+    model = estimate_noise(given[0:50])
     assert (model.force, model.moment, model.wrench_source) == (0.2, 0.01, "given")
+    assert estimate_noise(demo).wrench_source == noise.WRENCH_SOURCES["unknown"]  # the original is unchanged
     with pytest.raises(ValueError, match="unknown noise figures speed"):
-        set_noise(demo, speed=1.0)
+        with_given_noise(demo, speed=1.0)
     with pytest.raises(ValueError, match="noise figures are name=value pairs"):
         noise.parse_noise("force:0.1")
     assert noise.parse_noise("force=0.05, moment=0.003") == {"force": 0.05, "moment": 0.003}
+    refined, changed = noise.refine_wrench_noise([given], [[{"force": 0.04, "moment": 0.004, "force_info": 80.0,
+                                                              "moment_info": 80.0}]])
+    assert not changed and refined[0].noise == given.noise  # given figures are never re-estimated
+
+
+def test_a_not_estimated_wrench_figure_is_null_in_json():
+    demo, _ = synthetic.generate("point_on_plane", seed=48, config=synthetic.SyntheticConfig(duration=1.0))
+    assert demo.noise.to_dict()["force"] is None and demo.noise.to_dict()["moment"] is None
+    assert with_given_noise(demo, force=0.1).noise.to_dict()["force"] == 0.1
 
 
 def test_white_contact_forces_are_generated_as_asked():
@@ -165,21 +175,35 @@ def test_white_contact_forces_are_generated_as_asked():
         synthetic.SyntheticConfig(contact_force="pink")
 
 
-def test_update_never_stores_a_non_finite_figure():
+def test_refinement_never_stores_a_non_finite_figure():
     demo, _ = synthetic.generate("point_on_plane", seed=46, config=synthetic.SyntheticConfig(duration=1.0))
     nan = float("nan")
-    assert not noise.update_wrench_noise([demo], [[{"force": nan, "moment": 0.01, "force_info": 0.0,
-                                                     "moment_info": 0.0}]])  # no information: nothing to say
-    noise.update_wrench_noise([demo], [[{"force": 0.2, "moment": nan, "force_info": 80.0, "moment_info": 0.0}]])
-    model = estimate_noise(demo)
+    same, changed = noise.refine_wrench_noise([demo], [[{"force": nan, "moment": 0.01, "force_info": 0.0,
+                                                         "moment_info": 0.0}]])  # no information: nothing to say
+    assert not changed and same[0].noise == demo.noise
+    (refined,), _ = noise.refine_wrench_noise([demo], [[{"force": 0.2, "moment": nan, "force_info": 80.0,
+                                                         "moment_info": 0.0}]])
+    model = estimate_noise(refined)
     assert np.isfinite(model.vector()).all() and model.force > 0.0 and model.moment == 0.0
+    assert model.to_dict()["moment"] is None and model.to_dict()["force"] == pytest.approx(model.force)
 
 
-def test_a_later_fit_that_cannot_tell_keeps_the_earlier_figure():
+def test_a_later_stage_that_cannot_tell_keeps_the_earlier_figure():
     demo, _ = synthetic.generate("point_on_plane", seed=47, config=synthetic.SyntheticConfig(duration=1.0))
-    noise.update_wrench_noise([demo], [[{"force": 0.04, "moment": 0.004, "force_info": 80.0, "moment_info": 80.0}]])
-    first = estimate_noise(demo)
+    (first,), _ = noise.refine_wrench_noise([demo], [[{"force": 0.04, "moment": 0.004, "force_info": 80.0,
+                                                       "moment_info": 80.0}]])
     nan = float("nan")
-    noise.update_wrench_noise([demo], [[{"force": 0.03, "moment": nan, "force_info": 80.0, "moment_info": 0.0}]])
-    later = estimate_noise(demo)
-    assert later.moment == first.moment > 0.0 and later.force <= first.force
+    (later,), _ = noise.refine_wrench_noise([first], [[{"force": 0.03, "moment": nan, "force_info": 80.0,
+                                                        "moment_info": 0.0}]])
+    assert later.noise.moment == first.noise.moment > 0.0 and later.noise.force <= first.noise.force
+    assert demo.noise.force == 0.0  # refinement returns new values; its input is unchanged
+
+
+def test_slices_of_one_recording_pool_and_other_recordings_do_not():
+    one, _ = synthetic.generate("point_on_plane", seed=49, config=synthetic.SyntheticConfig(duration=1.0))
+    other, _ = synthetic.generate("point_on_plane", seed=50, config=synthetic.SyntheticConfig(duration=1.0))
+    est = lambda f: {"force": f, "moment": float("nan"), "force_info": 80.0, "moment_info": 0.0}  # noqa: E731
+    out, _ = noise.refine_wrench_noise([one[0:50], one[50:100], other[0:50]], [[est(0.03)], [est(0.04)], [est(0.2)]])
+    pooled = float(np.sqrt((0.03**2 + 0.04**2) / 2))
+    assert out[0].noise == out[1].noise and out[0].noise.force == pytest.approx(min(pooled, one.noise.force_bound))
+    assert out[2].noise.force == pytest.approx(min(0.2, other.noise.force_bound))

@@ -91,11 +91,6 @@ def quat_conjugate(q: jnp.ndarray) -> jnp.ndarray:
     return q * jnp.array([1.0, -1.0, -1.0, -1.0], dtype=q.dtype)
 
 
-def quat_rotate(q: jnp.ndarray, v: jnp.ndarray) -> jnp.ndarray:
-    """Rotate a body vector into the world frame: ``A(q) v``."""
-    return rotation_matrix(q) @ v
-
-
 def quat_angle(q: jnp.ndarray) -> jnp.ndarray:
     """Rotation angle of a (unit) quaternion in ``[0, pi]``; ``q`` and ``-q`` give the same angle.
 

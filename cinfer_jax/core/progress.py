@@ -1,11 +1,12 @@
 """Progress reports on stderr for anything that takes more than a moment, drawn by tqdm.
 
-Library code calls :func:`step` (one line: "fitting planar (3/8)") and :func:`done`, or
-wraps a loop in :func:`track`; stdout is never touched, so a CLI's JSON output stays
-clean.  On a terminal a step is a tqdm status line (the message and the time elapsed,
-overwritten by the next step) and a loop a tqdm bar; in logs and pipes each report is a
-plain line, because a bar's carriage returns make a log unreadable.  ``quiet(True)`` (the
-CLI's ``--quiet``) or the environment variable ``CINFER_QUIET=1`` silences everything.
+Library code calls :func:`step` (one line: "fitting planar (3/8)") and :func:`done`,
+wraps a loop in :func:`track`, or calls :func:`note` for a line that must stay; stdout is
+never touched, so a CLI's JSON output stays clean.  On a terminal a step is a tqdm
+status line (the message and the time elapsed, overwritten by the next step) and a loop a
+tqdm bar; in logs and pipes each report is a plain line, because a bar's carriage
+returns make a log unreadable.  ``quiet(True)`` (the CLI's ``--quiet``) or the
+environment variable ``CINFER_QUIET=1`` silences everything.
 
 Call :func:`step` per unit of work that takes at least ~0.1 s (a model, a segment, a
 chunk of windows), not per sample.
@@ -46,6 +47,12 @@ def step(message: str) -> None:
     if _state["bar"] is None:
         _state["bar"] = tqdm(bar_format="{desc} [{elapsed}]", file=sys.stderr, leave=False, dynamic_ncols=True)
     _state["bar"].set_description_str(message[:200])
+
+
+def note(message: str) -> None:
+    """Report one line that stays (a step's status line is overwritten by the next)."""
+    if not _state["quiet"]:
+        tqdm.write(message, file=sys.stderr)
 
 
 def done(message: str | None = None) -> None:

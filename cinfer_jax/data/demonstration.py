@@ -14,20 +14,25 @@ A :class:`Demonstration` holds N samples, all **world frame**, SI units:
 ``smooth_quat``    (N, 4)    and orientations, for the wrench term's Jacobians
 =================  ========  ====================================================
 
-Velocities and smoothed poses are estimated once, on the whole recording, so a slice
-``demo[i0:i1]`` keeps the well-estimated values of its samples instead of re-estimating
-at new edges.
+``noise``, a :class:`~cinfer_jax.data.noise.NoiseModel` value, is the recording's noise
+model, estimated once from the whole recording when it is built.
+
+Velocities, smoothed poses and the noise model are estimated once, on the whole
+recording, so a slice ``demo[i0:i1]`` keeps the well-estimated values of its samples
+instead of re-estimating at new edges (a 12-sample window holds too few samples to
+estimate any noise).  A demonstration is a value: nothing that a fit, a selection or an
+inference does changes it or anything kept about it.
 """
 
 from __future__ import annotations
 
 import warnings
-import weakref
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
 from cinfer_jax.core.geometry import rotation_matrix
+from cinfer_jax.data.noise import NoiseModel, recording_noise
 from cinfer_jax.data.velocity import DEFAULT_WINDOW_S, continuous_quaternions, estimate_velocities, smooth_poses
 
 QUAT_NORM_TOLERANCE = 1e-3  # |q| within this of 1 is renormalised; beyond, refused
@@ -97,6 +102,13 @@ class Demonstration:
     angular_velocity: np.ndarray
     smooth_position: np.ndarray  # (N, 3) local-quadratic pose fits (cinfer_jax.data.velocity.smooth_poses)
     smooth_quat: np.ndarray  # (N, 4)
+    # The whole recording's noise model (cinfer_jax.data.noise); None: estimated here.
+    noise: NoiseModel = field(default=None, repr=False)
+
+    def __post_init__(self):
+        if self.noise is None:
+            object.__setattr__(self, "noise", recording_noise(self.time, self.position, self.quat, self.force,
+                                                              self.moment))
 
     @classmethod
     def from_arrays(cls, time, position, quat, force, moment, *, wrench_frame: str = "world",
@@ -140,9 +152,8 @@ class Demonstration:
         """Slice (or index with an array/mask) the samples: ``demo[i0:i1]``."""
         if isinstance(index, (int, np.integer)):
             index = slice(int(index), int(index) + 1 if int(index) != -1 else None)
-        piece = Demonstration(**{f.name: getattr(self, f.name)[index] for f in fields(self)})
-        _ROOTS[piece] = root_of(self)
-        return piece
+        return Demonstration(**{f.name: getattr(self, f.name)[index] for f in fields(self) if f.name != "noise"},
+                             noise=self.noise)
 
     @property
     def duration(self) -> float:
@@ -155,18 +166,6 @@ class Demonstration:
 
     def __repr__(self) -> str:
         return f"Demonstration({len(self)} samples, {self.duration:.2f} s)"
-
-
-_ROOTS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()  # slice -> the recording it was cut from
-
-
-def root_of(demo: "Demonstration") -> "Demonstration":
-    """The recording ``demo`` was sliced from (``demo`` itself if it was not): what a
-    slice shares with its recording, such as the noise model (:mod:`cinfer_jax.data.noise`)."""
-    try:
-        return _ROOTS.get(demo, demo)
-    except TypeError:
-        return demo
 
 
 # --- gaps: a recording may be split where samples are missing --------------------------
@@ -213,7 +212,8 @@ def concatenate(demos) -> "Demonstration":
         sign = -1.0 if last is not None and float(np.dot(d.quat[0], last)) < 0.0 else 1.0
         signs.append(sign)
         last = sign * d.quat[-1]
-    parts = {f.name: np.concatenate([getattr(d, f.name) for d in demos]) for f in fields(Demonstration)}
+    parts = {f.name: np.concatenate([getattr(d, f.name) for d in demos]) for f in fields(Demonstration)
+             if f.name != "noise"}
     for name in ("quat", "smooth_quat"):
         parts[name] = np.concatenate([s * getattr(d, name) for s, d in zip(signs, demos)])
     if (np.diff(parts["time"]) <= 0).any():

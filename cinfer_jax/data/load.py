@@ -10,6 +10,7 @@ JSON-ready ``info``.  Options that do not apply to the file are an error naming 
 
 from __future__ import annotations
 
+import glob
 from pathlib import Path
 
 from cinfer_jax.data import bags
@@ -84,7 +85,37 @@ def load(path, *, wrench_frame: str | None = None, wrench_csv=None, quat_order: 
         demo, report = compensate(demo, sensor)
         info |= {"compensation": report}
     if noise:
-        noise_model.set_noise(demo, **noise)
+        demo = noise_model.with_given_noise(demo, **noise)
         info |= {"noise_given": dict(noise)}
     gaps = gap_spans(demo.time, gap_factor)
     return demo, info | {"samples": len(demo), "duration_s": demo.duration, "gaps": [list(g) for g in gaps]}
+
+
+RECORDING_SUFFIXES = (".csv", ".bag", ".mcap")
+
+
+def expand_recordings(paths) -> list[Path]:
+    """The recordings that ``paths`` name, in order: a file itself; a directory's CSV,
+    ``.bag`` and ``.mcap`` files and ROS 2 bag directories (sorted; a ROS 2 bag
+    directory given itself is one recording); a glob pattern (``data/*.csv``, quoted so
+    the shell leaves it) its sorted matches.  Raises ``FileNotFoundError`` naming a path
+    that names none."""
+    out: list[Path] = []
+    for text in map(str, paths):
+        path = Path(text)
+        if path.is_dir() and not bags.is_bag(path):
+            found = sorted(p for p in path.iterdir()
+                           if (p.is_file() and p.suffix.lower() in RECORDING_SUFFIXES) or (p.is_dir() and bags.is_bag(p)))
+            if not found:
+                raise FileNotFoundError(f"{path}: a directory with no recording (.csv, .bag, .mcap, ROS 2 bag)")
+            out += found
+        elif path.exists():
+            out.append(path)
+        elif any(ch in text for ch in "*?["):
+            matches = sorted(Path(p) for p in glob.glob(text))
+            if not matches:
+                raise FileNotFoundError(f"{text}: no file matches")
+            out += matches
+        else:
+            raise FileNotFoundError(f"{path}: no such file or directory")
+    return out

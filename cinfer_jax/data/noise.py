@@ -23,8 +23,15 @@ upper bound: they also hold any fast variation of the contact force).  Until a r
 has been fitted, or when no fit leaves enough residual rank to tell (a prismatic joint
 explains all six components), its wrench noise is *not estimated* and the objective uses
 the paper's scales (0.3 N, 0.03 N m).  A data sheet's figures can be given instead
-(:func:`set_noise`).  Which source each figure came from travels with it
+(:func:`with_given_noise`).  Which source each figure came from travels with it
 (``NoiseModel.pose_source``, ``wrench_source``).
+
+**Values, not state.**  A :class:`NoiseModel` is a value carried by the demonstration
+(``demo.noise``, computed when it is built) and by the results made under it
+(``FitResult.noise_model``, ``Selection.noise_model``).  A fit's refinement of the wrench
+noise (:func:`refine_wrench_noise`) returns new demonstrations and changes nothing, so a
+call's answer depends on its arguments alone: ``fit`` then ``select`` gives what
+``select`` alone gives, and the same call twice gives the same numbers.
 
 **Slices** (``demo[a:b]``) keep their recording's noise model: a 12-sample window holds
 too few samples to estimate any noise (its fourth differences scatter widely between
@@ -48,14 +55,12 @@ refined wrench noise, reuses the program.
 
 from __future__ import annotations
 
-import weakref
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field, replace
 
 import jax.numpy as jnp
 import numpy as np
 
 from cinfer_jax.core.friction import ANGULAR_SPEED_FLOOR, LINEAR_SPEED_FLOOR
-from cinfer_jax.data.demonstration import root_of
 from cinfer_jax.data.velocity import DEFAULT_WINDOW_S, _savgol_at, continuous_quaternions, window_samples
 
 _D4 = np.array([1.0, -4.0, 6.0, -4.0, 1.0])
@@ -110,7 +115,12 @@ WRENCH_SOURCES = {
 @dataclass(frozen=True)
 class NoiseModel:
     """Estimated per-axis noise standard deviations of one recording (SI units), and
-    where the pose and the wrench figures came from (:data:`WRENCH_SOURCES`)."""
+    where the pose and the wrench figures came from (:data:`WRENCH_SOURCES`).
+
+    A value: it travels with the :class:`~cinfer_jax.data.demonstration.Demonstration`
+    (``demo.noise``; a slice keeps its recording's) and with the results made under it
+    (``FitResult.noise_model``, ``Selection.noise_model``).  Nothing about a recording's
+    noise is kept anywhere else, so a call's answer depends only on its arguments."""
 
     position: float = 0.0  # m
     orientation: float = 0.0  # rad
@@ -121,14 +131,31 @@ class NoiseModel:
     wrench: bool = True  # False: the recording has no wrench (pose only)
     pose_source: str = POSE_SOURCE
     wrench_source: str = WRENCH_SOURCES["unknown"]
+    # The recording's own facts the refinements need (not noise figures, not reported):
+    # the raw wrench's fourth-difference figures (an upper bound of the sensor noise,
+    # :func:`wrench_bound`), the velocity filter's gain, and which figures were given.
+    force_bound: float = field(default=0.0, repr=False)
+    moment_bound: float = field(default=0.0, repr=False)
+    speed_gain: float = field(default=0.0, repr=False)
+    given: tuple = field(default=(), repr=False)
 
     def vector(self) -> np.ndarray:
         return np.array([getattr(self, c) for c in COLUMNS], dtype=float)
 
     def to_dict(self) -> dict:
-        return {k: (float(v) if not isinstance(v, (bool, str)) else v) for k, v in asdict(self).items()}
+        """JSON-ready figures; a wrench figure not estimated is ``None`` (not 0)."""
+        out = {k: (float(v) if not isinstance(v, (bool, str)) else v) for k, v in asdict(self).items()
+               if k not in _PRIVATE}
+        if self.wrench_source in (WRENCH_SOURCES["unknown"], WRENCH_SOURCES["none"]):
+            out["force"] = out["moment"] = None
+        elif "force: " in self.wrench_source:  # one figure known, the other not
+            for key in ("force", "moment"):
+                if f"{key}: {WRENCH_SOURCES['unknown']}" in self.wrench_source:
+                    out[key] = None
+        return out
 
 
+_PRIVATE = ("force_bound", "moment_bound", "speed_gain", "given")
 PAPER = NoiseModel()  # zeros: every derived constant is the paper's
 
 
@@ -159,71 +186,68 @@ def has_wrench(demo) -> bool:
     return bool(np.any(demo.force != 0.0) or np.any(demo.moment != 0.0))
 
 
-_POSE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()  # root -> (pose part, velocity gain)
-_WRENCH: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()  # root -> (force, moment, source)
-_GIVEN: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()  # root -> {field: value}
-_PINNED: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()  # demo -> NoiseModel (inherit_noise)
-
-
-def _pose_part(root) -> tuple[NoiseModel, float]:
-    """The pose figures of a recording and its velocity gain (cached per recording)."""
-    try:
-        return _POSE[root]
-    except KeyError:
-        pass
-    quat = continuous_quaternions(root.quat)
-    position = _robust_sigma(root.position)
+def recording_noise(time, position, quat, force, moment) -> NoiseModel:
+    """The :class:`NoiseModel` of a whole recording from its samples: the pose figures
+    from fourth differences, the wrench not estimated yet (the fits estimate it: see the
+    module docstring), its fourth-difference bound kept for them.  What
+    :class:`~cinfer_jax.data.demonstration.Demonstration` computes once when it is built."""
+    quat = continuous_quaternions(np.asarray(quat, dtype=float))
+    position_sigma = _robust_sigma(position)
     # Quaternion components carry half the rotation-vector noise; 4 components share 3 DOF.
     orientation = float(2.0 * _robust_sigma(quat) * np.sqrt(4.0 / 3.0))
-    _POSE[root] = NoiseModel(position=position, orientation=orientation, wrench=has_wrench(root)), \
-        velocity_gain(root.time)
-    return _POSE[root]
+    gain = velocity_gain(np.asarray(time, dtype=float))
+    wrench = bool(np.any(np.asarray(force) != 0.0) or np.any(np.asarray(moment) != 0.0))
+    return NoiseModel(position=position_sigma, orientation=orientation, linear_speed=position_sigma * gain,
+                      angular_speed=orientation * gain, wrench=wrench,
+                      wrench_source=WRENCH_SOURCES["unknown"] if wrench else WRENCH_SOURCES["none"],
+                      force_bound=_robust_sigma(force), moment_bound=_robust_sigma(moment), speed_gain=gain)
 
 
 def wrench_bound(demo) -> tuple[float, float]:
-    """Per-axis ``(force N, moment N m)`` from the raw wrench's fourth differences: the
-    noise *plus* any fast variation of the contact force, so an upper bound of the
-    sensor noise, and equal to it only where the contact force is smooth."""
-    root = root_of(demo)
-    return _robust_sigma(root.force), _robust_sigma(root.moment)
+    """Per-axis ``(force N, moment N m)`` from the raw wrench's fourth differences of
+    ``demo``'s whole recording: the noise *plus* any fast variation of the contact force,
+    so an upper bound of the sensor noise, and equal to it only where the contact force
+    is smooth."""
+    return demo.noise.force_bound, demo.noise.moment_bound
 
 
 def estimate_noise(demo) -> NoiseModel:
-    """The :class:`NoiseModel` of a demonstration: that of the recording it was sliced
-    from (:func:`cinfer_jax.data.demonstration.root_of`), with the wrench noise the fits have found so
-    far (:func:`update_wrench_noise`) or was given (:func:`set_noise`)."""
-    try:
-        return _PINNED[demo]
-    except (KeyError, TypeError):
-        pass
-    root = root_of(demo)
-    pose, gain = _pose_part(root)
-    given = dict(_GIVEN.get(root, {}))
-    position, orientation = given.get("position", pose.position), given.get("orientation", pose.orientation)
-    pose_source = "given" if {"position", "orientation"} & set(given) else POSE_SOURCE
-    if not pose.wrench:
-        force, moment, source = 0.0, 0.0, WRENCH_SOURCES["none"]
-    elif {"force", "moment"} & set(given):
-        force, moment, source = given.get("force", 0.0), given.get("moment", 0.0), WRENCH_SOURCES["given"]
-    else:
-        force, moment, source = _WRENCH.get(root, (0.0, 0.0, WRENCH_SOURCES["unknown"]))
-    return NoiseModel(position=position, orientation=orientation, force=force, moment=moment,
-                      linear_speed=position * gain, angular_speed=orientation * gain, wrench=pose.wrench,
-                      pose_source=pose_source, wrench_source=source)
+    """The :class:`NoiseModel` of a demonstration (``demo.noise``: that of the recording it
+    was sliced from, with any figures given by :func:`with_given_noise`)."""
+    return demo.noise
 
 
-def set_noise(demo, **figures: float):
-    """Give a recording's noise by hand, e.g. from the sensor's data sheet:
-    ``set_noise(demo, force=0.05, moment=0.003)`` (per-axis standard deviations, N and
-    N m; ``position`` m and ``orientation`` rad too).  Given figures are used as they are
-    (slices of ``demo`` included) and never re-estimated; returns ``demo``."""
+def given_noise(noise: NoiseModel, **figures: float) -> NoiseModel:
+    """``noise`` with figures given by hand (per-axis standard deviations: ``force`` N,
+    ``moment`` N m, ``position`` m, ``orientation`` rad), used as they are and never
+    re-estimated."""
     check_figures(figures)
-    _GIVEN[root_of(demo)] = {k: float(v) for k, v in figures.items()}
-    return demo
+    figures = {k: float(v) for k, v in figures.items()}
+    position = figures.get("position", noise.position)
+    orientation = figures.get("orientation", noise.orientation)
+    out = replace(noise, position=position, orientation=orientation, linear_speed=position * noise.speed_gain,
+                  angular_speed=orientation * noise.speed_gain, given=tuple(sorted(set(noise.given) | set(figures))),
+                  pose_source="given" if {"position", "orientation"} & set(figures) else noise.pose_source)
+    if noise.wrench and {"force", "moment"} & set(figures):
+        out = replace(out, force=figures.get("force", 0.0), moment=figures.get("moment", 0.0),
+                      wrench_source=WRENCH_SOURCES["given"])
+    return out
+
+
+def with_given_noise(demo, **figures: float):
+    """A copy of ``demo`` whose noise figures are given by hand, e.g. from the sensor's
+    data sheet: ``demo = with_given_noise(demo, force=0.05, moment=0.003)`` (see
+    :func:`given_noise`); its slices keep them.  ``demo`` itself is unchanged."""
+    return with_noise_model(demo, given_noise(demo.noise, **figures))
+
+
+def with_noise_model(demo, noise: NoiseModel):
+    """A copy of ``demo`` (or of a slice of a recording) under the noise model ``noise``."""
+    return replace(demo, noise=noise)
 
 
 def check_figures(figures: dict) -> dict:
-    """``figures`` if they are noise figures :func:`set_noise` takes; a one-line
+    """``figures`` if they are noise figures :func:`given_noise` takes; a one-line
     ``ValueError`` naming the wrong one otherwise."""
     allowed = ("position", "orientation", "force", "moment")
     bad = [k for k in figures if k not in allowed]
@@ -251,10 +275,8 @@ def parse_noise(text: str) -> dict:
 
 
 def inherit_noise(piece, noise: NoiseModel):
-    """Pin a piece of a recording to a given noise model; returns ``piece``.  (A slice
-    keeps its recording's model by itself; this fixes it, later refinements aside.)"""
-    _PINNED[piece] = noise
-    return piece
+    """``piece`` under the noise model ``noise`` (a copy; see :func:`with_noise_model`)."""
+    return with_noise_model(piece, noise)
 
 
 def _gamma_weights(expected: np.ndarray, live: np.ndarray) -> np.ndarray:
@@ -470,60 +492,67 @@ def _nonnegative_wls(rows, values, w, cols) -> np.ndarray:
     return best
 
 
-def update_wrench_noise(demos, estimates) -> bool:
-    """Set each recording's wrench noise from its fits' residual estimates and say
-    whether any scale the fits use changed (then they are to be refitted).
+def refine_wrench_noise(demos, estimates) -> tuple[list, bool]:
+    """``(demos', changed)``: the demonstrations under the wrench noise their fits'
+    residuals found, and whether any scale the fits use changed (then they are to be
+    refitted).  A pure function: nothing is kept between calls.
 
     ``estimates``: per demonstration, the ``FitResult.residual_noise`` of the fits whose
     model is taken to hold (a selection's chosen model; a fit's own: a wrong model's
-    residual holds the reaction it does not model, many times the sensor's noise; figures:
-    benchmarks/README.md, cinfer_jax.data.noise), the smallest identified
-    figure where there are several.  Per recording (slices pool into the one they were
-    cut from) the information-weighted mean over its demonstrations, capped by
-    :func:`wrench_bound`, and never above what an earlier fit of the recording found.
-    A figure no fit identifies stays not estimated (the paper's scales).  Recordings
-    whose noise was given keep it."""
+    residual holds the reaction it does not model, many times the sensor's noise), the
+    smallest identified figure where there are several.  Demonstrations under one noise
+    model (the slices of one recording: they share its sensor) pool: the
+    information-weighted mean over them, capped by :func:`wrench_bound`, and not above a
+    residual figure the noise model already holds (an earlier stage of the same
+    inference, whose fit of the recording found it; a demonstration built from samples
+    holds none).  A figure no fit identifies keeps what the model held.  Given figures
+    (:func:`with_given_noise`) are kept."""
+    demos = list(demos)
     pooled: dict = {}
     for demo, candidates in zip(demos, estimates):
-        root = root_of(demo)
-        if root in _GIVEN or not has_wrench(root):
+        noise = demo.noise
+        if noise.given or not noise.wrench:
             continue
-        entry = pooled.setdefault(root, [[], []])
+        entry = pooled.setdefault(noise, [[], []])
         for j, (value_key, info_key) in enumerate((("force", "force_info"), ("moment", "moment_info"))):
             found = [(e[value_key], e[info_key]) for e in candidates
                      if e and np.isfinite(e[value_key]) and np.isfinite(e[info_key]) and e[info_key] > 0.0]
             if found:
                 entry[j].append(min(found))
+    refined: dict = {}
     changed = False
-    for root, (forces, moments) in pooled.items():
+    for noise, (forces, moments) in pooled.items():
         if not forces and not moments:
             continue
-        before = derived(estimate_noise(root))
-        bound = wrench_bound(root)
+        held = _held_residual(noise)
         figures, sources = [], []
         for j, found in enumerate((forces, moments)):
-            if not found:  # this fit cannot tell: what an earlier fit found stands
-                kept = _WRENCH.get(root, (0.0, 0.0, ""))[j]
-                figures.append(kept)
-                sources.append("residual" if kept > 0.0 else "unknown")
+            if not found:  # these fits cannot tell: what the model held stands
+                figures.append(held[j] if np.isfinite(held[j]) else 0.0)
+                sources.append("residual" if np.isfinite(held[j]) else "unknown")
                 continue
             values, infos = np.array(found).T
             value = float(np.sqrt(np.sum(infos * values**2) / np.sum(infos)))
-            previous = _WRENCH.get(root, (np.inf, np.inf, ""))[j] or np.inf  # the best fit so far
-            value = min(value, previous)
-            figures.append(min(value, bound[j]))
-            sources.append("residual" if value <= bound[j] else "bound")
+            value = min(value, held[j]) if np.isfinite(held[j]) else value
+            bound = (noise.force_bound, noise.moment_bound)[j]
+            figures.append(min(value, bound))
+            sources.append("residual" if value <= bound else "bound")
         source = WRENCH_SOURCES[sources[0]] if sources[0] == sources[1] else \
             f"force: {WRENCH_SOURCES[sources[0]]}; moment: {WRENCH_SOURCES[sources[1]]}"
-        _WRENCH[root] = (figures[0], figures[1], source)
-        changed = changed or derived(estimate_noise(root)) != before
-    return changed
+        refined[noise] = replace(noise, force=figures[0], moment=figures[1], wrench_source=source)
+        changed = changed or derived(refined[noise]) != derived(noise)
+    return [with_noise_model(d, refined[d.noise]) if d.noise in refined else d for d in demos], changed
 
 
-def forget_wrench_noise(demo) -> None:
-    """Drop the fitted wrench-noise estimate of ``demo``'s recording (the next fit
-    estimates it anew)."""
-    _WRENCH.pop(root_of(demo), None)
+def _held_residual(noise: NoiseModel) -> tuple[float, float]:
+    """The residual figures (force, moment) a noise model already holds; inf where none."""
+    source = noise.wrench_source
+    out = []
+    for key in ("force", "moment"):
+        mine = source.split(f"{key}: ", 1)[1].split(";")[0] if f"{key}: " in source else source
+        value = getattr(noise, key)
+        out.append(value if mine in (WRENCH_SOURCES["residual"], WRENCH_SOURCES["bound"]) and value > 0.0 else np.inf)
+    return out[0], out[1]
 
 
 def derived(noise: NoiseModel, scales=None, metric_floors=(0.15, 0.015), thresholds=(2e-3, 2.0)) -> dict:

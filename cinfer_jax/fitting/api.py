@@ -38,7 +38,7 @@ import numpy as np
 from cinfer_jax.data import noise as noise_mod
 from cinfer_jax.data.batch import SampleBatch, stack_batches, take
 from cinfer_jax.data.demonstration import Demonstration
-from cinfer_jax.data.noise import has_wrench, update_wrench_noise
+from cinfer_jax.data.noise import has_wrench, refine_wrench_noise
 from cinfer_jax.fitting.assembly import fit_many_program
 from cinfer_jax.fitting.config import FitConfig, FitError, configured
 from cinfer_jax.fitting.irls import IRLSResult
@@ -92,7 +92,10 @@ def fit(demo: Demonstration, model: str | ConstraintModel = "planar", method: st
     for attempt in range(2):  # the second pass only when the fit changed the wrench noise (see fit_many)
         batch = stack_batches([demo])
         out = make_results(model, config, batch, program(seed_key(seed)[None], batch), [len(demo)])[0]
-        if attempt or not (config.scales.adaptive and update_wrench_noise([demo], [[out.residual_noise]])):
+        if attempt or not config.scales.adaptive:
+            break
+        (demo,), changed = refine_wrench_noise([demo], [[out.residual_noise]])
+        if not changed:
             break
     return with_noise([out], [demo], config.scales)[0]
 
@@ -168,7 +171,10 @@ def fit_many(demos, model: str | ConstraintModel, config: FitConfig | None = Non
         # The wrench noise is what the fit leaves unexplained (cinfer_jax.data.noise): a
         # recording whose fits change the scales the objective uses is fitted again under
         # them (the same program: the noise is an array in the batch).
-        if attempt or not (config.scales.adaptive and update_wrench_noise(demos, [[f.residual_noise] for f in out])):
+        if attempt or not config.scales.adaptive:
+            break
+        demos, changed = refine_wrench_noise(demos, [[f.residual_noise] for f in out])
+        if not changed:
             break
     return with_noise(out, demos, config.scales)
 
@@ -178,7 +184,7 @@ def with_noise(fits: list[FitResult], demos, scales: ObjectiveScales) -> list[Fi
     figure with its source, :mod:`cinfer_jax.data.noise`); the scales in it are those the fits
     used (a refit follows any change of them)."""
 
-    return [replace(f, noise=noise_mod.report(noise_mod.estimate_noise(d), adaptive=scales.adaptive, scales=scales))
+    return [replace(f, noise=noise_mod.report(d.noise, adaptive=scales.adaptive, scales=scales), noise_model=d.noise)
             for f, d in zip(fits, demos)]
 
 
@@ -193,5 +199,17 @@ def prepare_many(demos, model: str | ConstraintModel, config: FitConfig | None =
         check_fittable(demo, model)
     config = _pose_only(config, demos)
     batch = stack_batches(demos, pad_to)
-    keys = jax.random.split(jax.random.PRNGKey(seed), len(demos))
-    return model, config, batch, keys
+    return model, config, batch, recording_keys(seed, len(demos))
+
+
+def recording_keys(seed, count: int) -> jax.Array:
+    """``(count, 2)`` restart keys: split from ``seed`` (an int), or one per recording
+    (``seed`` a sequence of ints), each the key its recording's own call with that seed
+    draws, so a recording's restarts do not depend on what it is batched with."""
+    if isinstance(seed, (int, np.integer)):
+        return jax.random.split(jax.random.PRNGKey(int(seed)), count)
+    seeds = [int(s) for s in seed]
+    if len(seeds) != count:
+        raise FitError(f"seed: {len(seeds)} seeds for {count} recordings")
+    firsts = {s: np.asarray(jax.random.split(jax.random.PRNGKey(s), 1))[0] for s in set(seeds)}
+    return np.stack([firsts[s] for s in seeds])

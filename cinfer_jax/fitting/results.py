@@ -89,6 +89,9 @@ class FitResult:
     residual_stats: np.ndarray | None = field(default=None, repr=False)
     uncertainty: dict = field(default_factory=dict)
     covariance: dict = field(default_factory=dict)
+    # The noise model the fit was made under (its recording's, with the wrench noise the
+    # fit's residual found): a value, so a later call starts from its own data.
+    noise_model: noise_mod.NoiseModel | None = field(default=None, repr=False)
 
     @property
     def poor(self) -> bool:

@@ -374,11 +374,3 @@ class LBFGS:
 
 
 SOLVERS: dict[str, Callable[..., object]] = {"bfgs": BFGS, "lm": LevenbergMarquardt, "lbfgs": LBFGS}
-
-
-def make_solver(name: str = "bfgs", **options):
-    """A minimiser by name; unknown names are a clear error."""
-    try:
-        return SOLVERS[name](**options)
-    except KeyError:
-        raise ValueError(f"unknown solver {name!r}; known solvers: {', '.join(SOLVERS)}") from None

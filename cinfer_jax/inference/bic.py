@@ -31,7 +31,7 @@ def bic_units(scales: ObjectiveScales, noise: NoiseModel | None) -> tuple[float,
     Pose: the recording's estimated per-axis noise (:func:`cinfer_jax.data.noise.estimate_noise`;
     :func:`cinfer_jax.fitting.objectives.pose_sigmas`, the same figures the pose residual's
     Mahalanobis distance is computed with).  Wrench: the sensor noise as the fits' residuals
-    found it (:func:`cinfer_jax.data.noise.update_wrench_noise`: what the best-explaining
+    found it (:func:`cinfer_jax.data.noise.refine_wrench_noise`: what the best-explaining
     candidate leaves, friction-direction error included) or as given; where no fit could
     tell (``"not estimated"``), the fit's effective scales (:func:`residual_scales`,
     0.3 N and 0.03 N m: the sensor noise plus the error of removing friction along an

@@ -43,7 +43,7 @@ import numpy as np
 from cinfer_jax.core import progress
 from cinfer_jax.data.batch import stack_batches
 from cinfer_jax.data.demonstration import Demonstration, RecordingWarning, find_gaps, split_runs
-from cinfer_jax.data.noise import MULTIPLES, SCALES, WRENCH_SOURCES, estimate_noise, has_wrench
+from cinfer_jax.data.noise import MULTIPLES, SCALES, WRENCH_SOURCES, has_wrench, with_noise_model
 from cinfer_jax.data.noise import report as noise_report
 from cinfer_jax.fitting.objectives import Method
 from cinfer_jax.fitting.results import with_uncertainty
@@ -279,6 +279,21 @@ def _one_explains_both(joined: Selection, models, split: int, config: InferenceC
 
 def merge_unearned_boundaries(demo: Demonstration, pieces, selections, config: InferenceConfig, seed: int = 0,
                               lapse_samples: int = 0):
+    """``(pieces, selections)`` with the unearned boundaries joined (:func:`_merge_unearned`)."""
+    return _merge_unearned(demo, pieces, selections, config, seed, lapse_samples)[:2]
+
+
+def under_noise_of(demo: Demonstration, selections) -> Demonstration:
+    """``demo`` under the noise model its pieces' latest selection was scored under (one
+    :func:`select_many` over slices of one recording pools them into one model); ``demo``
+    itself where there is none.  How an inference carries the wrench noise its fits
+    found from one stage to the next, as a value."""
+    selections = [s for s in selections if s is not None and s.noise_model is not None]
+    return with_noise_model(demo, selections[0].noise_model) if selections else demo
+
+
+def _merge_unearned(demo: Demonstration, pieces, selections, config: InferenceConfig, seed: int = 0,
+                    lapse_samples: int = 0):
     """Join neighbouring pieces whose boundary the selection's own likelihood does not
     support: where the best model of the two joined has at least the BIC evidence of the
     two apart, less a changepoint's own cost (half a log sample count: one parameter),
@@ -305,7 +320,9 @@ def merge_unearned_boundaries(demo: Demonstration, pieces, selections, config: I
     windows on subsamples with its own penalty, and pieces it cut at a constraint's end
     were kept as constraints of their own (on an outside long recording; figures:
     benchmarks/README.md, cinfer_jax.inference.segmentation).  Repeated until no
-    neighbours join; every pair of a round in one :func:`select_many`.
+    neighbours join; every pair of a round in one :func:`select_many`.  Returns
+    ``(pieces, selections, demo)``, ``demo`` under the noise model the last round's
+    fits found (:func:`under_noise_of`).
 
     Pieces of two force runs separated by a **lapse** shorter than ``lapse_samples`` (a
     drop of the force below the threshold, no gap in the recording) are joined by the
@@ -335,6 +352,7 @@ def merge_unearned_boundaries(demo: Demonstration, pieces, selections, config: I
             break
         joined = select_many([demo[pieces[k][0]:pieces[k + 1][1]] for k in pairs], selector=selections[0].selector,
                              config=config.selection, seed=seed)
+        demo = under_noise_of(demo, joined)
         gains = []
         for k, sel in zip(pairs, joined):
             (a, b), (b2, c) = pieces[k], pieces[k + 1]
@@ -363,7 +381,7 @@ def merge_unearned_boundaries(demo: Demonstration, pieces, selections, config: I
         selections = [s for s in selections if s is not None]
         if not merged:
             break
-    return pieces, selections
+    return pieces, selections, demo
 
 
 def infer(demo: Demonstration, models=None, config: InferenceConfig | None = None, seed: int = 0,
@@ -373,6 +391,13 @@ def infer(demo: Demonstration, models=None, config: InferenceConfig | None = Non
     ``segmentation`` (``"changepoint"`` or ``"force"``) overrides ``config.segmentation``."""
     config = config or InferenceConfig()
     return infer_selectors(demo, models, config, seed, (config.selector,), segmentation)[config.selector]
+
+
+def infer_many(demos, models=None, config: InferenceConfig | None = None, seed: int = 0,
+               segmentation: str | None = None) -> list[Inference]:
+    """:func:`infer` of each recording, in one process: the programs are built or loaded
+    by the first and reused by the others, which pay run time only."""
+    return [infer(d, models, config, seed, segmentation) for d in demos]
 
 
 def infer_selectors(demo: Demonstration, models=None, config: InferenceConfig | None = None, seed: int = 0,
@@ -389,14 +414,14 @@ def infer_selectors(demo: Demonstration, models=None, config: InferenceConfig | 
     if segmentation is not None:
         config = replace(config, segmentation=segmentation)
     candidates = config.selection.candidates()  # unknown model names fail before any work
-    runs, threshold, source, provisional = contact_runs(demo, config, selectors[0], seed)
-    whole = estimate_noise(demo)
+    runs, threshold, source, provisional, demo = _contact_runs(demo, config, selectors[0], seed)
+    whole = demo.noise
     noise = noise_report(whole, adaptive=config.selection.thresholds.adaptive)
     if not runs:
         _warn_no_contact(demo, threshold, source, config)
         return {name: Inference([], [], threshold, noise, segmentation=config.segmentation,
                                 force_threshold_source=source) for name in selectors}
-    progress.step(f"infer: {len(runs)} force-contact segments in {demo.duration:.1f} s")
+    progress.step(f"infer: {len(runs)} force-contact segment{'s' * (len(runs) != 1)} in {demo.duration:.1f} s")
     boundaries: list[Boundary] = []
     joined: list[Boundary] = []
     pieces = runs
@@ -410,15 +435,16 @@ def infer_selectors(demo: Demonstration, models=None, config: InferenceConfig | 
     fresh = dict(zip(todo, select_many([demo[a:b] for a, b in todo], selector=selectors[0],
                                        config=config.selection, seed=seed))) if todo else {}
     selections = [fresh[p] if p in fresh else provisional[p] for p in pieces]
+    demo = under_noise_of(demo, list(fresh.values()))
     if config.segmentation == "changepoint":
         lapse = int(round(config.changepoint.min_piece_s * demo.sample_rate))
-        pieces, selections = merge_unearned_boundaries(demo, pieces, selections, config, seed, lapse)
+        pieces, selections, demo = _merge_unearned(demo, pieces, selections, config, seed, lapse)
         starts = {a for a, _ in pieces}
         joined = [b for b in boundaries if b.index not in starts]
         boundaries = [b for b in boundaries if b.index in starts]
     identified = piece_identification(demo, pieces, selections, config, selectors)
     # The wrench noise as the segments' fits found it (cinfer_jax.data.noise).
-    noise = noise_report(estimate_noise(demo), adaptive=config.selection.thresholds.adaptive)
+    noise = noise_report(demo.noise, adaptive=config.selection.thresholds.adaptive)
     out = {}
     for name in selectors:
         segments, rejected = [], []
@@ -463,12 +489,17 @@ ASSUMED_FORCE_NOISE = SCALES["force"] / MULTIPLES["force_scale"]
 
 
 def contact_runs(demo: Demonstration, config: InferenceConfig, selector: str = DEFAULT_SELECTOR, seed: int = 0):
-    """``(runs, threshold, source, provisional)``: the force runs, the threshold (N), where
+    """``(runs, threshold, source, provisional)`` of :func:`_contact_runs`."""
+    return _contact_runs(demo, config, selector, seed)[:4]
+
+
+def _contact_runs(demo: Demonstration, config: InferenceConfig, selector: str = DEFAULT_SELECTOR, seed: int = 0):
+    """``(runs, threshold, source, provisional, demo)``: the force runs, the threshold (N), where
     it came from (a key of :data:`THRESHOLD_SOURCES`) and ``{(a, b): Selection}`` of the
     provisional fits whose span is a run (not selected again).
 
     The paper's threshold is "twice the measurement noise of the system": the sensor's.
-    Given (``force_threshold``, or a force figure by :func:`cinfer_jax.data.noise.set_noise`)
+    Given (``force_threshold``, or a force figure by :func:`cinfer_jax.data.noise.with_given_noise`)
     it is used.  Otherwise the force's second differences estimate it, which is right
     only where the contact force is smooth.  A contact force that varies from sample to
     sample (chatter, stick-slip, a joint with play) inflates them: on the outside
@@ -488,44 +519,48 @@ def contact_runs(demo: Demonstration, config: InferenceConfig, selector: str = D
     rank), the second differences of the force outside the spans (free motion, where the
     force is the noise) give the figure; where the spans leave too little outside, the
     figure the fits assume, :data:`ASSUMED_FORCE_NOISE`, if the chosen model explains the
-    recording (:attr:`Selection.explained`: a hand moving freely is explained by none)."""
+    recording (:attr:`Selection.explained`: a hand moving freely is explained by none).
+    ``demo``: the recording under the noise model those fits found (the input's where
+    none ran)."""
     if config.force_threshold is not None:
         runs, threshold = force_segments(demo, config.force_threshold, config.min_segment_samples)
-        return runs, threshold, "given", {}
-    noise = estimate_noise(demo)
+        return runs, threshold, "given", {}, demo
+    noise = demo.noise
     if noise.wrench_source == WRENCH_SOURCES["given"] and noise.force > 0.0:
         runs, threshold = force_segments(demo, 2.0 * np.sqrt(3.0) * noise.force, config.min_segment_samples)
-        return runs, threshold, "sensor", {}
+        return runs, threshold, "sensor", {}, demo
     runs, threshold = force_segments(demo, None, config.min_segment_samples)
     if not has_wrench(demo):
-        return runs, threshold, "differences", {}
+        return runs, threshold, "differences", {}, demo
     for spans in _doubtful_spans(demo, runs, threshold, config.min_segment_samples):
-        found = _sensor_noise(demo, spans, bool(runs), config, selector, seed)
+        found, demo = _sensor_noise(demo, spans, bool(runs), config, selector, seed)
         if found is None:
             continue
         sigma, source, selections = found
         lowered = 2.0 * np.sqrt(3.0) * sigma
         if 0.0 < lowered < 0.5 * threshold:
             lowered_runs, lowered = force_segments(demo, lowered, config.min_segment_samples)
-            return lowered_runs, lowered, source, dict(zip(spans, selections))
-    return runs, threshold, "differences", {}
+            return lowered_runs, lowered, source, dict(zip(spans, selections)), demo
+    return runs, threshold, "differences", {}, demo
 
 
 def _sensor_noise(demo: Demonstration, spans, fragments: bool, config: InferenceConfig, selector: str, seed: int):
-    """``(sigma N per axis, source, selections)`` from a fit of the candidates to
-    ``spans`` (:func:`contact_runs`), or None where nothing tells."""
+    """``((sigma N per axis, source, selections) or None where nothing tells, demo)``
+    from a fit of the candidates to ``spans`` (:func:`_contact_runs`); ``demo`` under the
+    noise model the fits found."""
     what = "force runs in fragments" if fragments else "no force run"
     progress.step(f"infer: {what}; fitting {len(spans)} span(s) for the sensor noise")
     selections = select_many([demo[a:b] for a, b in spans], selector=selector, config=config.selection, seed=seed)
+    demo = under_noise_of(demo, selections)
     residual = [sel.fits[sel.model].residual_noise.get("force", float("nan")) for sel in selections]
     outside = _noise_outside(demo.force, spans, config.min_segment_samples)
     if any(np.isfinite(r) for r in residual):
-        return estimate_noise(demo).force, "residual", selections  # pooled over the spans that tell
+        return (demo.noise.force, "residual", selections), demo  # pooled over the spans that tell
     if outside is not None:
-        return outside, "outside", selections
+        return (outside, "outside", selections), demo
     if all(sel.explained for sel in selections):
-        return ASSUMED_FORCE_NOISE, "assumed", selections
-    return None
+        return (ASSUMED_FORCE_NOISE, "assumed", selections), demo
+    return None, demo
 
 
 def _noise_outside(force: np.ndarray, spans, min_samples: int) -> float | None:

@@ -26,8 +26,10 @@ and turn the CEs into likelihoods ``L_m = CE_m^-1 / sum_m CE_m^-1``.  Five selec
 The default is ``"bic"`` (:data:`DEFAULT_SELECTOR`); the paper's experiments name
 ``"combined"``.  Every candidate is scored under one noise model per recording: the
 candidates are fitted, the wrench noise is taken from what the chosen one leaves
-unexplained (:func:`cinfer_jax.data.noise.update_wrench_noise`), and if that changes the
-scales the fits used, all of them are fitted again under it.
+unexplained (:func:`cinfer_jax.data.noise.refine_wrench_noise`), and if that changes the
+scales the fits used, all of them are fitted again under it.  The noise model they were
+scored under is returned with the selection (``Selection.noise_model``); the
+demonstrations given are not changed, so a selection depends on its arguments alone.
 
 **Ties** (equal likelihoods, e.g. equal tallies) are reported (``Selection.ties``, and
 ``"tie"`` in :meth:`Selection.to_dict`) and broken, with ``tie_break="parsimony"``
@@ -49,7 +51,7 @@ import numpy as np
 
 from cinfer_jax.core import progress
 from cinfer_jax.data.demonstration import Demonstration
-from cinfer_jax.data.noise import NoiseModel, estimate_noise, has_wrench, update_wrench_noise
+from cinfer_jax.data.noise import NoiseModel, estimate_noise, has_wrench, refine_wrench_noise
 from cinfer_jax.data.noise import report as noise_report
 from cinfer_jax.fitting.api import prepare_many, run_many, with_noise
 from cinfer_jax.fitting.config import FitConfig
@@ -157,6 +159,9 @@ class Selection:
     ties: dict = field(default_factory=dict)
     bic: dict = field(default_factory=dict)
     bic_kinematic: dict = field(default_factory=dict)
+    # The noise model every candidate was scored under (the recording's, with the wrench
+    # noise the chosen fit's residual found): a value, so a later call starts afresh.
+    noise_model: NoiseModel | None = field(default=None, repr=False)
 
     def as_selector(self, selector: str) -> "Selection":
         """The same fits and scores, chosen by another selector."""
@@ -326,7 +331,10 @@ def _all_guesses(demos, fit_configs: Mapping[str, FitConfig], seed: int) -> dict
 def select_many(demos: Sequence[Demonstration], models: Sequence[str] | None = None, selector: str = DEFAULT_SELECTOR,
                 config: SelectionConfig | None = None, seed: int = 0) -> list[Selection]:
     """Select a model for each demonstration; each candidate model is fitted to all of
-    them in one batched call."""
+    them in one batched call.  ``seed``: an int (the restart keys split from it), or
+    one per demonstration (each then gets the restarts its own :func:`select` with that
+    seed draws, so a recording's answer does not depend on what it is batched with).
+    Demonstrations of different recordings keep their own noise models."""
     if selector not in SELECTORS:
         raise ValueError(f"unknown selector {selector!r}; expected one of {', '.join(SELECTORS)}")
     config = config or SelectionConfig()
@@ -346,8 +354,9 @@ def select_many(demos: Sequence[Demonstration], models: Sequence[str] | None = N
 
     def score(outcomes):
         fits = {m: with_noise(outcomes[m][0], demos, fit_configs[m].scales) for m in candidates}
-        return [_selection({m: fits[m][i] for m in candidates}, {m: outcomes[m][1][i] for m in candidates},
-                           selector, config, estimate_noise(demos[i]), notes, demos[i], wrench and has_wrench(demos[i]))
+        return [replace(_selection({m: fits[m][i] for m in candidates}, {m: outcomes[m][1][i] for m in candidates},
+                                   selector, config, demos[i].noise, notes, demos[i], wrench and has_wrench(demos[i])),
+                        noise_model=demos[i].noise)
                 for i in range(len(demos))]
 
     outcomes = _fit_candidates(demos, candidates, fit_configs, config.metrics, seed, "select")
@@ -358,7 +367,8 @@ def select_many(demos: Sequence[Demonstration], models: Sequence[str] | None = N
         # residual holds reaction it does not model).  If that changes the scales the fits
         # used, every candidate is fitted again under it (the same programs: the noise is
         # an array in the batch); either way the scores are taken under it.
-        if update_wrench_noise(demos, [[sel.fits[sel.model].residual_noise] for sel in selections]):
+        demos, changed = refine_wrench_noise(demos, [[sel.fits[sel.model].residual_noise] for sel in selections])
+        if changed:
             outcomes = _fit_candidates(demos, candidates, fit_configs, config.metrics, seed,
                                        "select (refit under the residual noise)")
         selections = score(outcomes)
@@ -374,14 +384,18 @@ def _fit_candidates(demos, candidates, fit_configs, metric_config, seed, what) -
         fitted, scored = fit_and_score(demos, name, fit_configs[name], metric_config, seed=seed,
                                        guesses=guesses.get(name))
         done.append(name)
-        progress.step(f"{what}: fitted {name} ({len(done)}/{len(candidates)} models, {len(demos)} segments)")
+        progress.step(f"{what}: fitted {name} ({len(done)}/{len(candidates)} models, {_count(len(demos), 'segment')})")
         return fitted, scored
 
-    progress.step(f"{what}: fitting {len(candidates)} models to {len(demos)} segments")
+    progress.step(f"{what}: fitting {_count(len(candidates), 'model')} to {_count(len(demos), 'segment')}")
     # Threads: one compiles or runs while the others trace (programs.map_threads).
     outcomes = dict(zip(candidates, programs.map_threads(candidate, candidates)))
     progress.done()
     return outcomes
+
+
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}{'s' * (n != 1)}"
 
 
 def select(demo: Demonstration, models: Sequence[str] | None = None, selector: str = DEFAULT_SELECTOR,

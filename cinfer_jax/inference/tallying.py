@@ -101,8 +101,3 @@ def pick(scores: Mapping[str, float], tie_break: str = "parsimony") -> tuple[str
     if tie_break == "parsimony":
         tied.sort(key=lambda m: (get_model(m).dof, get_model(m).num_effective_params, names.index(m)))
     return tied[0], (tied if len(tied) > 1 else [])
-
-
-def _argmax(lik: Mapping[str, float], tie_break: str = "parsimony") -> str:
-    """Most likely model (ties: :func:`pick`)."""
-    return pick(lik, tie_break)[0]

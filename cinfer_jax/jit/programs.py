@@ -57,6 +57,7 @@ import jax
 import numpy as np
 
 from cinfer_jax._version import __version__
+from cinfer_jax.core import progress
 
 MAX_PROGRAMS = 48
 MAP_BUDGET = 0.5  # fraction of vm.max_map_count the process may map before a clear()
@@ -71,6 +72,7 @@ _PERSIST = {"dir": None, "configured": False}  # configured: a caller chose (els
 # and exporting, the Python half of a new program, stay outside the lock, so one thread
 # still traces while the other compiles.
 _COMPILE_LOCK = threading.RLock()  # re-entrant: a program built while building another
+_NOTE = {"shown": False, "lock": threading.Lock()}  # the first-compile note, once per process
 # The cache's look-up-then-update steps, from several threads (map_threads): without it
 # one thread's LRU eviction could drop a key between another's look-up and move_to_end.
 _CACHE_LOCK = threading.RLock()
@@ -164,6 +166,7 @@ class Program:
                 return jax.jit(exported.call), None
             except Exception:  # noqa: BLE001  (stale or corrupt: rebuild below)
                 _STATS["load_failed"] += 1
+        _note_first_compile(directory)
         try:
             exported = jax.export.export(self.jitted)(*args)
             data = exported.serialize()
@@ -182,6 +185,18 @@ class Program:
                 pass  # a read-only cache still works in memory
 
         return jax.jit(exported.call), save
+
+
+def _note_first_compile(directory: Path) -> None:
+    """Say once per process that programs are being built, not loaded: a first run
+    compiles for a minute or so, which looked like a hang."""
+    with _NOTE["lock"]:
+        if _NOTE["shown"]:
+            return
+        _NOTE["shown"] = True
+    home, where = os.path.expanduser("~"), str(directory)
+    shown = "~" + where[len(home):] if home not in ("", "/") and where.startswith(home + os.sep) else where
+    progress.note(f"compiling programs (first run; later runs load them from {shown})")
 
 
 # Threads of :func:`map_threads`.  With two, each thread traced its next program while

@@ -54,15 +54,6 @@ LINE_GEOMETRY = {"point": Point(line_point, along="direction"), "direction": Dir
 CONTACT_GEOMETRY = {"contact_point_body": Point("contact_body", frame="body")}
 
 
-def plane_geometry(alpha: dict) -> dict:
-    return {"normal": plane_normal(alpha), "offset": alpha["offset"]}
-
-
-def line_geometry(alpha: dict) -> dict:
-    """The line's direction and its point closest to the world origin."""
-    return {"point": line_point(alpha), "direction": line_direction(alpha)}
-
-
 def true_plane(normal, point) -> tuple[dict, np.ndarray]:
     """For samplers: ``({normal_rotvec, offset}, unit normal as parameterised)`` (NumPy)."""
     p = plane_params(jnp.asarray(normal), jnp.asarray(point))

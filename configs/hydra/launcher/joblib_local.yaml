@@ -1,5 +1,5 @@
-# Local parallel jobs:  pip install hydra-joblib-launcher  (or ".[cluster]"), then
-#   python experiments/fit_vs_samples.py -m hydra/launcher=joblib_local model=planar,axial ...
+# Local parallel jobs:  pip install ".[cluster]"  (or hydra-joblib-launcher), then
+#   python experiments/fit_vs_samples.py -m hydra/launcher=joblib_local model.name=planar,axial ...
 # Each job is a process; on a small machine prefer the single-run fast path, which already
 # batches every window and restart.  Not needed for CI.
 _target_: hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher

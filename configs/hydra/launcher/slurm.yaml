@@ -1,7 +1,9 @@
-# A Slurm cluster:  pip install hydra-submitit-launcher  (or ".[cluster]"), then
-#   python experiments/fit_vs_samples.py -m hydra/launcher=submitit_slurm \
-#       hydra.launcher.partition=<yours> model=point_on_plane,planar 'n_samples=range(5,600,25)'
+# A Slurm cluster:  pip install ".[cluster]"  (or hydra-submitit-launcher), then
+#   python experiments/fit_vs_samples.py -m hydra/launcher=slurm \
+#       hydra.launcher.partition=<yours> model.name=point_on_plane,planar 'n_samples=range(5,600,25)'
 # One Slurm job per Hydra job; GPU jobs: set gpus_per_node=1 (the batched fit uses it).
+# Not named submitit_slurm: that is the plugin's own config, which this one would shadow
+# (Hydra then warns of deprecated automatic schema matching).  Every field is the plugin's.
 _target_: hydra_plugins.hydra_submitit_launcher.submitit_launcher.SlurmLauncher
 submitit_folder: ${hydra.sweep.dir}/.submitit/%j
 timeout_min: 60
