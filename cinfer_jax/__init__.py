@@ -22,7 +22,7 @@ Quaternions are scalar-first ``(w, x, y, z)``, world-from-body, everywhere.
 ``pyproject.toml``, run by ``tests/test_architecture.py``)::
 
     cli                                  the ``cinfer`` command
-    plotting | testing | studies         figures, check_model, the paper's experiments
+    plotting | testing | studies | export figures, check_model, the paper's experiments, URDF / task frames
     inference                            metrics, selection, segmentation (Section VII)
     fitting                              objectives, solvers, IRLS, uncertainty (V-VI)
     synthetic                            the project's generator
@@ -53,9 +53,10 @@ from cinfer_jax.fitting.results import FitResult  # noqa: E402
 from cinfer_jax.inference.segmentation import Inference, InferenceConfig, infer, infer_many  # noqa: E402
 from cinfer_jax.inference.selection import Selection, SelectionConfig, select, select_many  # noqa: E402
 from cinfer_jax.models import ConstraintModel, Param, UnknownModelError, get_model, list_models, register_model  # noqa: E402
+from cinfer_jax.export import task_frame, to_urdf, write_task_frame, write_urdf  # noqa: E402
 
 __all__ = ["friction", "Demonstration", "DemonstrationError", "FitConfig", "FitError", "FitResult", "fit", "load", "load_csv", "load_bag", "list_topics",
            "save_csv", "ConstraintModel", "Param", "UnknownModelError", "get_model", "list_models",
            "register_model", "Inference", "InferenceConfig", "infer", "infer_many", "Selection", "SelectionConfig", "select",
-           "select_many",
+           "select_many", "to_urdf", "write_urdf", "task_frame", "write_task_frame",
            "__version__"]

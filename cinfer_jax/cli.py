@@ -3,6 +3,7 @@
     cinfer fit RECORDING --model NAME [--method wrench|kinematic] [--restarts N] [--wrench-frame world|body]
     cinfer select RECORDING [--models a,b] [--selector combined|kinematic|penalized|bic|bic_kinematic]
     cinfer infer RECORDING [--models a,b] [--selector NAME] [--segmentation force|changepoint] [--figure FIG.png]
+    cinfer fit|infer ... [--urdf OUT.urdf] [--task-frame OUT.yaml]   (cinfer_jax.export, docs/exports.md)
     cinfer topics BAG                     (pose and wrench topics of a ROS bag / MCAP file)
     cinfer generate --model NAME --out DEMO.csv|DEMO.bag|DEMO.mcap|DIR [--seed S] [--duration T]
     cinfer demo [--seed S] [--figure FIG.png]
@@ -48,6 +49,8 @@ from cinfer_jax.data import bags, noise, sensor, streams
 from cinfer_jax.data.demonstration import GAP_FACTOR
 from cinfer_jax.data.io import save_streams_csv
 from cinfer_jax.data.load import BAG_ONLY, LoadOptionError, expand_recordings, load
+from cinfer_jax.inference.contact import wrench_at_noise_level
+from cinfer_jax.export import write_task_frame, write_urdf
 from cinfer_jax.fitting.config import FitConfig
 from cinfer_jax.fitting.objectives import METHODS  # the names of objectives.Method, checked once there
 from cinfer_jax.inference.evaluation import summarize_errors
@@ -228,7 +231,12 @@ def _answer(args, run, explained, poor_of):
         return result, info, None
     progress.step("the result explains the data poorly: trying the other readings of the recording")
     tried, best = [], None
+    # A force at its noise level reads the same in any axes: only the quaternion order
+    # can then change the answer (a cheap check first, so a refusal comes sooner).
+    quiet = noise.has_wrench(demo) and wrench_at_noise_level(demo)
     for flags, other, changes in _other_readings(args):
+        if quiet and changes["wrench_frame"]:
+            continue
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             try:
@@ -344,7 +352,23 @@ def cmd_fit(args) -> int:
                      | ({"readings": readings} if readings else {})))
     if args.figure:
         _log(f"figure: {plot_fit(demo_of[id(result)], result, args.figure)}")
+    _write_exports(args, result, demo_of[id(result)])
     return 0
+
+
+def _write_exports(args, result, demo) -> None:
+    """``--urdf`` and ``--task-frame`` (:mod:`cinfer_jax.export`) of a fit or an inference,
+    with the recording it was made on (the joint limits, the reaction force); an
+    inference that kept no segment writes neither (said on stderr)."""
+    if not (getattr(args, "urdf", None) or getattr(args, "task_frame", None)):
+        return
+    if hasattr(result, "segments") and not result.segments:
+        print("warning: no segment was kept: --urdf / --task-frame not written", file=sys.stderr)
+        return
+    if args.urdf:
+        _log(f"urdf: {write_urdf(result, args.urdf, demo=demo)}")
+    if args.task_frame:
+        _log(f"task frame: {write_task_frame(result, args.task_frame, demo=demo)}")
 
 
 def cmd_select(args) -> int:
@@ -352,6 +376,8 @@ def cmd_select(args) -> int:
     sel, info, readings = _answer(args, lambda demo: cj.select(demo, models, selector=args.selector),
                                   lambda s: s.explained, lambda s: s.fits[s.model].quality["poor_fraction"])
     out = sel.to_dict() | {"recording": info}
+    for note in sel.notes:
+        _log(f"note: {note}")
     if readings:
         out["verdict"]["readings"] = readings
     if sel.explained:
@@ -383,6 +409,7 @@ def cmd_infer(args) -> int:
         _log(f"figure: {plot_inference(demos[id(inference)], inference, args.figure)}")
     out = inference.to_dict() | {"recording": info} | ({"readings": readings} if readings else {})
     print(json.dumps(out))
+    _write_exports(args, inference, demos[id(inference)])
     if inference.explained:
         return 0
     worst = max((r for r in inference.rejected if r.kind == "unexplained"), key=lambda r: r.end_index - r.start_index)
@@ -622,6 +649,14 @@ def _input_options(p: argparse.ArgumentParser) -> None:
                         f"(default {GAP_FACTOR:g})")
 
 
+def _export_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--urdf", default=None, metavar="OUT.urdf",
+                   help="write the constraint(s) as URDF joints here (children of a 'world' link; docs/exports.md)")
+    p.add_argument("--task-frame", dest="task_frame", default=None, metavar="OUT.yaml",
+                   help="write the task frame(s) here: origin, axes, which directions are position- or "
+                        "force-controlled, reaction force, friction (YAML; docs/exports.md)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     models = list_models()
     parser = _Parser(prog="cinfer", description="Infer geometric constraints from pose and wrench recordings. "
@@ -644,6 +679,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the restarts (default 0)")
     p.add_argument("--figure", default=None, metavar="FIG.png",
                    help="write a figure of the fit here (trajectory, constraint, 95%% error cones of its directions)")
+    _export_options(p)
     p.set_defaults(func=_each_recording(cmd_fit))
 
     for name, func, text in [("select", cmd_select, "select the best model for a recording (one segment)"),
@@ -662,6 +698,7 @@ def build_parser() -> argparse.ArgumentParser:
                             f"otherwise the JSON's model is null and the exit status {EXIT_UNEXPLAINED})")
         if name != "select":
             p.add_argument("--figure", default=None, metavar="FIG.png", help="write a figure of the inference here")
+            _export_options(p)
             p.add_argument("--segmentation", default=_INFER.segmentation, choices=SEGMENTATIONS,
                            help="force (cut only where the force drops, the paper's) or changepoint "
                                 "(force runs also cut where the constraint changes); default %(default)s")

@@ -104,6 +104,10 @@ def plot_inference(demo, inference, path, title: str = "") -> Path:
         ax2.axvspan(shown[rej.start_index], shown[rej.end_index - 1], color="k", alpha=0.1, label=label)
     for k, b in enumerate(getattr(inference, "boundaries", [])):
         ax2.axvline(shown[b.index], color="b", lw=1.0, ls="-.", label="changepoint" if k == 0 else None)
+        if getattr(b, "interval", None) is not None:  # its support interval (changepoint._refine)
+            lo, hi = (int(np.searchsorted(demo.time, t)) for t in b.interval)
+            ax2.axvspan(shown[min(lo, len(shown) - 1)], shown[min(hi, len(shown) - 1)], color="b", alpha=0.15,
+                        label="changepoint interval" if k == 0 else None)
     for at, length in gaps:
         ax2.axvline(at, color="k", lw=0.8, ls=":")
         ax2.annotate(f"gap {length:.3g} s", (at, 1.0), xycoords=("data", "axes fraction"), rotation=90,

@@ -88,8 +88,9 @@ def _pen_ruler_pen(seed: int, ruler_s: float = 1.0, paper_s: float = 3.0):
     return rec.finish(rng)
 
 
-@pytest.mark.slow(expected_s=20)
-def test_a_short_stretch_between_two_pieces_of_one_constraint_is_not_masked():
+@pytest.mark.slow(expected_s=10)
+@pytest.mark.parametrize("seed", [11, 12])  # held out: not used while developing (below)
+def test_a_short_stretch_between_two_pieces_of_one_constraint_is_not_masked(seed):
     """Issue 29, item 1 (a search that cannot mask short pieces): 1 s along a ruler edge
     between two stretches on the same paper, one force run.  Either half of any single
     split keeps the ruler's whole misfit, so no single split pays for itself: binary
@@ -103,16 +104,18 @@ def test_a_short_stretch_between_two_pieces_of_one_constraint_is_not_masked():
     from cinfer_jax.data.noise import estimate_noise  # noqa: PLC0415
 
     models = ["point_on_plane", "point_on_line", "planar_relaxed"]
-    for seed in (11, 12):
-        demo, spans = _pen_ruler_pen(seed)
-        runs, _ = segmentation.force_segments(demo)
-        assert len(runs) == 1
-        (found,) = changepoint.run_changepoints(demo, runs, estimate_noise(demo), models, lambda m: "wrench")
-        edges = np.array([b.index for b in found])
-        truth = [s.start_index for s in spans if s.kind == "constraint"][1:]
-        assert len(edges) == 2, (seed, [b.to_dict() for b in found])
-        for index in truth:
-            assert np.min(np.abs(demo.time[edges] - demo.time[index])) <= 0.1, (seed, edges, truth)
+    demo, spans = _pen_ruler_pen(seed)
+    runs, _ = segmentation.force_segments(demo)
+    assert len(runs) == 1
+    (found,) = changepoint.run_changepoints(demo, runs, estimate_noise(demo), models, lambda m: "wrench")
+    edges = np.array([b.index for b in found])
+    truth = [s.start_index for s in spans if s.kind == "constraint"][1:]
+    assert len(edges) == 2, (seed, [b.to_dict() for b in found])
+    for index in truth:
+        assert np.min(np.abs(demo.time[edges] - demo.time[index])) <= 0.1, (seed, edges, truth)
+    for b in found:  # each boundary's support interval holds it (coverage: benchmarks/boundary_intervals.py)
+        lo, hi = b.interval
+        assert lo <= b.time <= hi and hi - lo < 1.0, b.to_dict()
 
 
 def test_options_fail_with_one_line_errors(tmp_path, capsys):

@@ -4,12 +4,14 @@ calls, in one process.
 
 The one module-level store that does change is the compiled-program cache
 (``cinfer_jax.jit``): it holds executables, never data, and a cached program computes
-what a fresh one does (tests/test_programs.py checks that).  Seeds: 1001 (held out; no
-part of the method was tuned on it).
+what a fresh one does (tests/test_programs.py checks that).  Also what a new user's
+readings get: a wrench at noise level is said, millimetres read as metres are warned.
+Seeds: 1001-1003 (held out; no part of the method was tuned on them).
 """
 
 import sys
 import types
+import warnings
 import weakref
 
 import numpy as np
@@ -56,5 +58,39 @@ def test_fit_then_select_equals_select_alone_and_nothing_is_kept(recording):
     assert first.model == again.model
     assert first.bic == again.bic  # identical numbers, not approximately equal
     assert first.noise_model == again.noise_model
+    assert not any("noise level" in note for note in first.notes)  # it pushed: no quiet-wrench note
     for m in CANDIDATES:
         np.testing.assert_array_equal(first.fits[m].weights, again.fits[m].weights)
+
+
+def test_a_wrench_at_noise_level_is_said_and_its_other_axes_are_not_tried():
+    """A planar recording whose wrench is the sensor's noise only (nothing pushed): the
+    selection still answers from the poses, and says that the wrench told nothing."""
+    from cinfer_jax.data.demonstration import Demonstration
+    from cinfer_jax.inference.contact import wrench_at_noise_level
+    from cinfer_jax.inference.selection import QUIET_WRENCH_NOTE
+
+    demo, _ = synthetic.generate("planar", seed=1002, config=synthetic.SyntheticConfig(duration=4.0))
+    rng = np.random.default_rng(1002)
+    quiet = Demonstration.from_arrays(demo.time, demo.position, demo.quat, rng.normal(0, 0.05, (len(demo), 3)),
+                                      rng.normal(0, 0.005, (len(demo), 3)))
+    assert wrench_at_noise_level(quiet) and not wrench_at_noise_level(demo)
+    sel = cj.select(quiet, models=CANDIDATES)
+    assert QUIET_WRENCH_NOTE in sel.notes
+
+
+def test_millimetres_read_as_metres_are_warned(tmp_path):
+    from cinfer_jax.data.demonstration import RecordingWarning
+
+    demo, _ = synthetic.generate("planar", seed=1003, config=synthetic.SyntheticConfig(duration=1.0))
+    path = tmp_path / "mm.csv"
+    cj.save_csv(demo, path)
+    text = path.read_text().splitlines()
+    rows = [",".join(f"{float(v) * (1000.0 if 1 <= j <= 3 else 1.0):.9g}" for j, v in enumerate(line.split(",")))
+            for line in text[1:]]
+    path.write_text("\n".join([text[0], *rows]) + "\n")
+    with pytest.warns(RecordingWarning, match="if they are millimetres, pass --units mm"):
+        cj.load_csv(path)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        cj.load_csv(path, units="mm")  # read right: no warning

@@ -163,6 +163,25 @@ def _scale(units: str) -> float:
     return UNITS[units]
 
 
+# A hand-held tool or a robot's end effector moves within a few metres of the tracking
+# origin; positions spread over more than this (m) read as millimetres in metres.
+PLAUSIBLE_SPREAD_M = 20.0
+
+
+def _check_units(path, position: np.ndarray, units: str) -> None:
+    """Warn (one line) where the positions spread over more than
+    :data:`PLAUSIBLE_SPREAD_M` metres: read as metres, millimetres put a plane hundreds
+    of metres away, and the fit converges there without knowing why."""
+    if len(position) < 2:
+        return
+    spread = float(np.linalg.norm(np.ptp(position, axis=0)))
+    if spread > PLAUSIBLE_SPREAD_M:
+        hint = "pass --units mm (units='mm')" if units == "m" else "check the position columns' units"
+        warnings.warn(RecordingWarning(
+            f"{path}: the positions spread over {spread:.4g} m, more than a tool moves "
+            f"({PLAUSIBLE_SPREAD_M:g} m); if they are millimetres, {hint}"), stacklevel=3)
+
+
 def load_csv(path, wrench_frame: str = "world", *, wrench_csv=None, quat_order: str | None = None,
              units: str = "m", time_offset: float = 0.0, rate: float | None = None,
              gap_factor: float = GAP_FACTOR, **kwargs) -> Demonstration:
@@ -184,6 +203,7 @@ def load_csv(path, wrench_frame: str = "world", *, wrench_csv=None, quat_order: 
         quat = _quaternion(path, header, data, columns, quat_order)
         if columns is POSE_COLUMNS:  # no sensor: an all-zero wrench, which every fit reads as pose only
             data = np.concatenate([data, np.zeros((len(data), 6))], axis=1)
+        _check_units(path, data[:, 1:4] * scale, units)
         try:
             return from_arrays_split(data[:, 0], data[:, 1:4] * scale, quat, data[:, 8:11], data[:, 11:14],
                                      wrench_frame=wrench_frame, gap_factor=gap_factor, source=str(path), **kwargs)
@@ -193,6 +213,7 @@ def load_csv(path, wrench_frame: str = "world", *, wrench_csv=None, quat_order: 
     wrench_path = Path(wrench_csv)
     header, pose = read_table(path, POSE_COLUMNS, "pose CSV")
     quat = _quaternion(path, header, pose, POSE_COLUMNS, quat_order)
+    _check_units(path, pose[:, 1:4] * scale, units)
     _, wrench = read_table(wrench_path, WRENCH_COLUMNS, "wrench CSV")
     try:
         demo, _ = align(pose[:, 0], pose[:, 1:4] * scale, quat, wrench[:, 0], wrench[:, 1:4], wrench[:, 4:7],

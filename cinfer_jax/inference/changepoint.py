@@ -123,14 +123,21 @@ class ChangepointConfig:
 @dataclass(frozen=True)
 class Boundary:
     """A changepoint: sample ``index`` (first sample of the later piece), its ``time``
-    (s), and the ``cost_drop`` of splitting there (see the module docstring)."""
+    (s), the ``cost_drop`` of splitting there (see the module docstring), and its
+    support ``interval`` (first and last time, s, :func:`_refine`), ``None`` where it
+    was not refined; ``clipped``: the interval reaches the edge of the refinement's
+    search (it may extend further)."""
 
     index: int
     time: float
     cost_drop: float
+    interval: tuple | None = None
+    clipped: bool = False
 
     def to_dict(self) -> dict:
-        return {"time": self.time, "index": self.index, "cost_drop": self.cost_drop}
+        return {"time": self.time, "index": self.index, "cost_drop": self.cost_drop,
+                "interval": None if self.interval is None else [float(x) for x in self.interval],
+                "interval_clipped": self.clipped}
 
 
 class WindowCosts:
@@ -337,8 +344,9 @@ def run_changepoints(demo: Demonstration, runs, noise: NoiseModel, models, metho
                 nxt += [(r, x, t), (r, t, u), (r, u, y)]
         level = nxt
     chosen = _relocate([[a] + sorted(c) + [b] for (a, b), c in zip(runs, cuts)], grids, cost, min_len, betas)
+    support: dict = {}
     if config.refine_step > 0:
-        chosen = _refine(chosen, grids, cost, config, min_len)
+        chosen, support = _refine(chosen, grids, cost, config, min_len)
     while True:  # merge boundaries that no longer pay for themselves
         triples = [(c[k - 1], c[k], c[k + 1]) for c in chosen for k in range(1, len(c) - 1)]
         cost.full([w for x, y, z in triples for w in ((x, z), (x, y), (y, z))])
@@ -350,8 +358,18 @@ def run_changepoints(demo: Demonstration, runs, noise: NoiseModel, models, metho
         _, r, k = min(weak)
         del chosen[r][k + 1]
     progress.done()
-    return [[Boundary(int(c[k]), float(demo.time[c[k]]), float(d[k - 1])) for k in range(1, len(c) - 1)]
-            for c, d in zip(chosen, drops)]
+    def boundary(r, index, drop):
+        lo, hi, clipped = support.get((r, index), (None, None, False))
+        interval = None if lo is None else (float(demo.time[lo]), float(demo.time[hi]))
+        return Boundary(int(index), float(demo.time[index]), float(drop), interval, bool(clipped))
+
+    return [[boundary(r, c[k], d[k - 1]) for k in range(1, len(c) - 1)] for r, (c, d) in enumerate(zip(chosen, drops))]
+
+
+# A boundary's support interval: the locations whose profile cost is within this of the
+# least (Royall's 1/20 likelihood interval, with the Cauchy loss read as the negative
+# log-likelihood).  A convention fixed before it was measured, not tuned.
+SUPPORT_LOG_RATIO = float(np.log(20.0))
 
 
 class CachedCosts:
@@ -497,8 +515,17 @@ def _refine(chosen, grids, cost, config, min_len):
     best: ``argmin_t sum_{i<t} rho_left(i) + sum_{i>=t} rho_right(i)`` over ``t`` within
     two grid steps.  The fits are those already made for the pieces, so this costs one
     evaluation (no fit) per boundary and resolves single samples, where refitting
-    windows on a subsample would be limited by the fits' own scatter."""
+    windows on a subsample would be limited by the fits' own scatter.
+
+    Also returns each refined boundary's **support interval** ``{(run, index): (first,
+    last, clipped)}``: the samples ``t`` whose profile ``total(t)`` is within
+    :data:`SUPPORT_LOG_RATIO` of the least, from the same profile (a CHAMP-like reading
+    of the two fits' per-sample losses).  The Cauchy loss understates ``-log p`` for
+    small residuals (module docstring), which widens it; samples' serial correlation
+    narrows it; its coverage is measured, not assumed (benchmarks/boundary_intervals.py).
+    ``clipped``: it reaches the search's edge (two grid steps)."""
     out = [list(c) for c in chosen]
+    support = {}
     for r, c in enumerate(chosen):
         step = int(grids[r][1] - grids[r][0]) if len(grids[r]) > 1 else 1
         for k in range(1, len(c) - 1):
@@ -511,7 +538,12 @@ def _refine(chosen, grids, cost, config, min_len):
             rho_r = cost.costs.sample_losses(right, lo, hi)
             total = np.concatenate([[0.0], np.cumsum(rho_l)]) + np.concatenate([np.cumsum(rho_r[::-1])[::-1], [0.0]])
             out[r][k] = lo + int(np.argmin(total))
-    return out
+            inside = np.flatnonzero(total <= np.nanmin(total) + SUPPORT_LOG_RATIO) if np.isfinite(total).any() else []
+            if len(inside) == 0:
+                continue
+            first, last = lo + int(inside[0]), lo + int(inside[-1])
+            support[(r, out[r][k])] = (first, last, bool(inside[0] == 0 or inside[-1] == len(total) - 1))
+    return out, support
 
 
 def split_runs_at(runs, boundaries) -> list[tuple[int, int]]:

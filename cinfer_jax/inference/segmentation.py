@@ -46,8 +46,10 @@ from cinfer_jax.data.demonstration import Demonstration, RecordingWarning, find_
 from cinfer_jax.data.noise import MULTIPLES, SCALES, WRENCH_SOURCES, has_wrench, with_noise_model
 from cinfer_jax.data.noise import report as noise_report
 from cinfer_jax.fitting.objectives import Method
-from cinfer_jax.fitting.results import with_uncertainty
+from cinfer_jax.fitting.results import FitResult, with_uncertainty
 from cinfer_jax.inference.changepoint import Boundary, ChangepointConfig, run_changepoints, split_runs_at
+from cinfer_jax.inference.contact import _second_difference_sigma, estimate_force_noise, force_segments  # noqa: F401
+from cinfer_jax.inference.grouping import group_constraints
 from cinfer_jax.inference.metrics import SampleMetrics
 from cinfer_jax.inference.selection import DEFAULT_SELECTOR, LIKELIHOOD_KINDS, SELECTORS, Selection, SelectionConfig, evidence, select_many, unexplained_message, widths_of
 from cinfer_jax.inference.tallying import tallies
@@ -55,44 +57,6 @@ from cinfer_jax.models.base import get_model
 
 METRIC_NAMES = ("position", "orientation", "force", "moment")
 SEGMENTATIONS = ("force", "changepoint")
-
-
-def estimate_force_noise(force: np.ndarray) -> float:
-    """Per-axis standard deviation of the force noise (N), from second differences."""
-    if len(force) < 3:
-        return 0.0
-    return _second_difference_sigma(force[2:] - 2.0 * force[1:-1] + force[:-2])
-
-
-def _second_difference_sigma(d2: np.ndarray) -> float:
-    """Per-axis sigma from second differences ``(n, 3)``: 1.4826 MAD / sqrt 6."""
-    return float(1.4826 * np.median(np.abs(d2 - np.median(d2, axis=0))) / np.sqrt(6.0))
-
-
-def force_segments(demo: Demonstration, threshold: float | None = None, min_samples: int = 6,
-                   smoothing: int = 5) -> tuple[list[tuple[int, int]], float]:
-    """Contiguous ``[start, end)`` runs where the smoothed force norm exceeds the threshold,
-    of at least ``min_samples`` samples, and the threshold used.  A drop below it shorter
-    than ``min_samples`` does not end a run: a dip shorter than the shortest segment
-    separates nothing (a smooth contact force passing near zero: outside `fit_10s/`
-    screw and cylindrical recordings in contact throughout were cut in two and three;
-    a change of constraint inside a run is the changepoint search's to find)."""
-    if threshold is None:
-        threshold = 2.0 * np.sqrt(3.0) * estimate_force_noise(demo.force)
-    norm = np.linalg.norm(demo.force, axis=1)
-    if smoothing > 1 and len(norm) >= smoothing:
-        norm = np.convolve(norm, np.ones(smoothing) / smoothing, mode="same")
-    above = np.concatenate([[False], norm > threshold, [False]])
-    edges = np.flatnonzero(np.diff(above.astype(int)))
-    closed: list[list[int]] = []
-    for a, b in zip(edges[::2].tolist(), edges[1::2].tolist()):
-        if closed and a - closed[-1][1] < min_samples:
-            closed[-1][1] = b
-        else:
-            closed.append([a, b])
-    gaps = find_gaps(demo.time)  # a segment never spans a gap in the recording
-    runs = [(a, b) for a0, b0 in closed for a, b in split_runs(a0, b0, gaps) if b - a >= min_samples]
-    return runs, float(threshold)
 
 
 @dataclass(frozen=True)
@@ -128,6 +92,14 @@ class Segment:
     likelihoods: dict
     geometry: dict
     selection: Selection
+    # The chosen fit with its standard errors and covariance (at the selection's
+    # parameters, :func:`piece_identification`); None where they were not computed.
+    fit: FitResult | None = field(default=None, repr=False)
+
+    @property
+    def uncertainty(self) -> dict:
+        """The chosen fit's standard errors (``normal_deg``, ``offset_mm``, ...)."""
+        return dict(self.fit.uncertainty) if self.fit is not None else {}
 
     def to_dict(self) -> dict:
         return {"start_index": self.start_index, "end_index": self.end_index, "start_time": self.start_time,
@@ -135,7 +107,8 @@ class Segment:
                 "selector": self.selection.selector, "likelihoods": self.likelihoods,
                 "likelihood_kind": LIKELIHOOD_KINDS[self.selection.selector],
                 "quality": dict(self.selection.fits[self.model].quality),
-                "geometry": {k: np.asarray(v).tolist() for k, v in self.geometry.items()}}
+                "geometry": {k: np.asarray(v).tolist() for k, v in self.geometry.items()},
+                "uncertainty": self.uncertainty}
 
 
 @dataclass(frozen=True)
@@ -160,9 +133,11 @@ class Inference:
     boundaries: list = field(default_factory=list)  # changepoint Boundary s between the final pieces
     segmentation: str = "changepoint"
     force_threshold_source: str = "differences"  # a key of THRESHOLD_SOURCES
-    # the search's boundaries that merge_unearned_boundaries joined away (until 2026-12-24
-    # they were reported in ``boundaries``, beside segments that spanned them)
+    # the search's boundaries that merge_unearned_boundaries joined away
     joined_boundaries: list = field(default_factory=list)
+    # The segments' constraints with repeats recognised (cinfer_jax.inference.grouping):
+    # one Constraint per distinct constraint, its occurrences and pooled geometry.
+    constraints: list = field(default_factory=list)
 
     @property
     def explained(self) -> bool:
@@ -183,7 +158,8 @@ class Inference:
         return {"explained": self.explained,
                 "segments": [s.to_dict() for s in self.segments], "rejected": [r.to_dict() for r in self.rejected],
                 "boundaries": [b.to_dict() for b in self.boundaries],
-                "joined_boundaries": [b.to_dict() for b in self.joined_boundaries], "segmentation": self.segmentation,
+                "joined_boundaries": [b.to_dict() for b in self.joined_boundaries],
+                "constraints": [c.to_dict() for c in self.constraints], "segmentation": self.segmentation,
                 "force_threshold": self.force_threshold,
                 "force_threshold_source": THRESHOLD_SOURCES[self.force_threshold_source], "noise": self.noise}
 
@@ -224,12 +200,18 @@ def _selector_choosing(selection: Selection, model: str, selectors) -> str:
 
 def piece_identification(demo: Demonstration, pieces, selections, config: InferenceConfig,
                          selectors=(DEFAULT_SELECTOR,)) -> dict:
+    """``{(start, end, model): reason}`` of :func:`_identification`."""
+    return _identification(demo, pieces, selections, config, selectors)[0]
+
+
+def _identification(demo: Demonstration, pieces, selections, config: InferenceConfig,
+                    selectors=(DEFAULT_SELECTOR,)) -> tuple[dict, dict]:
     """``{(start, end, model): reason}`` for the pieces whose chosen fit does not identify
     its constraint: an item the data do not determine (the fit's ``unidentified``), or a
     standard error over :data:`PIECE_LIMITS`.  The standard errors are those of the
     selection's own fits (which skip them), computed at their parameters for all pieces
-    that chose a model in one summary program (:func:`cinfer_jax.fitting.results.with_uncertainty`;
-    until 2026-12-23 each model was refitted to its pieces for them)."""
+    that chose a model in one summary program (:func:`cinfer_jax.fitting.results.with_uncertainty`).
+    Also returns ``{(start, end, model): the fit with its uncertainty}``."""
 
     groups: dict = {}
     for (a, b), sel in zip(pieces, selections):
@@ -238,12 +220,13 @@ def piece_identification(demo: Demonstration, pieces, selections, config: Infere
             if null_hypothesis(sel.as_selector(_selector_choosing(sel, name, selectors)), config) is None \
                     and not sel.fits[name].poor:
                 groups.setdefault(name, []).append(((a, b), sel.fits[name]))
-    out = {}
+    out, fitted = {}, {}
     for name, entries in groups.items():
         spans, chosen = [s for s, _ in entries], [f for _, f in entries]
         fit_config = replace(config.selection.fit, method=Method.parse(chosen[0].method))
         fits = with_uncertainty(get_model(name), fit_config, stack_batches([demo[a:b] for a, b in spans]), chosen)
         for (a, b), fit in zip(spans, fits):
+            fitted[(a, b, name)] = fit
             unc = fit.uncertainty
             over = [f"{k} {v:.3g}" for k, v in unc.items() if k != "unidentified" and np.isfinite(v)
                     and v > PIECE_LIMITS[k.rsplit("_", 1)[-1] if k.rsplit("_", 1)[-1] in PIECE_LIMITS else ""]]
@@ -254,7 +237,7 @@ def piece_identification(demo: Demonstration, pieces, selections, config: Infere
                 limits = ", ".join(f"{v:g} {u or 'm/rad'}" for u, v in PIECE_LIMITS.items())
                 out[(a, b, name)] = (f"not identified: standard errors {', '.join(over)} over the limits ({limits}) "
                                      f"for the best model ({name})")
-    return out
+    return out, fitted
 
 
 def _one_explains_both(joined: Selection, models, split: int, config: InferenceConfig, lapse: int = 0) -> str | None:
@@ -442,7 +425,7 @@ def infer_selectors(demo: Demonstration, models=None, config: InferenceConfig | 
         starts = {a for a, _ in pieces}
         joined = [b for b in boundaries if b.index not in starts]
         boundaries = [b for b in boundaries if b.index in starts]
-    identified = piece_identification(demo, pieces, selections, config, selectors)
+    identified, fitted = _identification(demo, pieces, selections, config, selectors)
     # The wrench noise as the segments' fits found it (cinfer_jax.data.noise).
     noise = noise_report(demo.noise, adaptive=config.selection.thresholds.adaptive)
     out = {}
@@ -466,8 +449,12 @@ def infer_selectors(demo: Demonstration, models=None, config: InferenceConfig | 
                     rejected.append(Rejected(a, b, reason, sel.model, kind))
             else:
                 segments.append(Segment(a, b, float(demo.time[a]), float(demo.time[b - 1]), sel.model,
-                                        sel.likelihoods, sel.fits[sel.model].geometry, sel))
-        out[name] = Inference(segments, rejected, threshold, noise, boundaries, config.segmentation, source, joined)
+                                        sel.likelihoods, sel.fits[sel.model].geometry, sel,
+                                        fitted.get((a, b, sel.model))))
+        constraints = group_constraints([s.model for s in segments], [s.geometry for s in segments],
+                                        [s.fit.covariance.get("geometry") if s.fit else None for s in segments])
+        out[name] = Inference(segments, rejected, threshold, noise, boundaries, config.segmentation, source, joined,
+                              constraints)
     return out
 
 

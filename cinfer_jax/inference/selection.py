@@ -59,6 +59,7 @@ from cinfer_jax.fitting.objectives import ObjectiveScales, check_method
 from cinfer_jax.fitting.results import (
     FitResult, best_restarts, chosen_restarts, make_results, summaries, summary_static)
 from cinfer_jax.fitting.starts import starts_many_lanes
+from cinfer_jax.inference.contact import wrench_at_noise_level
 from cinfer_jax.inference.bic import bic_scores, bic_units, log_widths, moving_samples, posterior
 from cinfer_jax.inference.metrics import MetricConfig, SampleMetrics, batch_metrics
 from cinfer_jax.inference.tallying import (
@@ -281,6 +282,9 @@ def widths_of(demo: Demonstration, config: SelectionConfig) -> tuple[float, floa
 
 POSE_ONLY_NOTE = ("pose-only recording (no wrench, or an all-zero wrench): fitted kinematically and selected with "
                   "the penalized kinematic selector")
+QUIET_WRENCH_NOTE = ("the force stays at the sensor's noise level throughout (no run above twice its noise): "
+                     "nothing pushed, so the wrench cannot tell the candidates apart and the choice rests on the "
+                     "poses alone")
 POSE_ONLY_BIC_NOTE = ("pose-only recording (no wrench, or an all-zero wrench): fitted kinematically and selected with "
                       "the kinematic-only BIC")
 
@@ -352,10 +356,13 @@ def select_many(demos: Sequence[Demonstration], models: Sequence[str] | None = N
         config = replace(config, default_method="kinematic", methods={})
     fit_configs = {name: replace(config.fit, method=config.method_for(name)) for name in candidates}
 
+    quiet = [wrench and has_wrench(d) and wrench_at_noise_level(d) for d in demos]
+
     def score(outcomes):
         fits = {m: with_noise(outcomes[m][0], demos, fit_configs[m].scales) for m in candidates}
         return [replace(_selection({m: fits[m][i] for m in candidates}, {m: outcomes[m][1][i] for m in candidates},
-                                   selector, config, demos[i].noise, notes, demos[i], wrench and has_wrench(demos[i])),
+                                   selector, config, demos[i].noise, notes + ((QUIET_WRENCH_NOTE,) if quiet[i] else ()),
+                                   demos[i], wrench and has_wrench(demos[i])),
                         noise_model=demos[i].noise)
                 for i in range(len(demos))]
 

@@ -319,11 +319,13 @@ def contiguous_study(config: ContiguousStudyConfig | None = None, progress: Prog
     has its model; a carry piece when a rejected span overlaps it that well (or no
     segment does: nothing was claimed).  Reports the median and largest boundary error
     (s, over matched boundaries), missed and spurious boundary counts, accuracy, and the
-    inference time per recording."""
+    inference time per recording; and how often the support interval of the changepoint
+    nearest a true boundary (within ``match_s``) holds it (``interval_coverage``, with the
+    intervals' median width)."""
 
 
     config = config or ContiguousStudyConfig()
-    errors, rows = [], []
+    errors, rows, intervals = [], [], []
     missed = spurious = right = pieces = 0
     for task in config.tasks:
         inference_config = config.inference
@@ -347,6 +349,13 @@ def contiguous_study(config: ContiguousStudyConfig | None = None, progress: Prog
                     errs.append(err)
                 else:
                     missed += 1
+                # The nearest changepoint's support interval: does it hold the true time?
+                near = min(inference.boundaries, key=lambda b: abs(b.time - demo.time[index]), default=None)
+                if near is not None and near.interval is not None and abs(near.time - demo.time[index]) <= config.match_s:
+                    lo, hi = near.interval
+                    intervals.append({"covered": bool(lo - 0.5 / demo.sample_rate <= demo.time[index]
+                                                      <= hi + 0.5 / demo.sample_rate),
+                                      "width_s": hi - lo, "clipped": near.clipped})
             errors += errs
             t_true = demo.time[truth]
             spurious_here = sum(1 for b in inference.boundaries
@@ -377,4 +386,7 @@ def contiguous_study(config: ContiguousStudyConfig | None = None, progress: Prog
             "median_boundary_error_s": float(np.median(errors)) if errors else None,
             "max_boundary_error_s": float(np.max(errors)) if errors else None,
             "boundaries": len(errors) + missed, "missed": missed, "spurious": spurious,
-            "accuracy": right / pieces if pieces else None, "pieces": pieces, "recordings": rows}
+            "accuracy": right / pieces if pieces else None, "pieces": pieces,
+            "interval_coverage": float(np.mean([i["covered"] for i in intervals])) if intervals else None,
+            "interval_median_width_s": float(np.median([i["width_s"] for i in intervals])) if intervals else None,
+            "intervals": intervals, "recordings": rows}

@@ -203,3 +203,39 @@ CONTIGUOUS_TASKS = {
     "slide_carry_drawer": (("planar_relaxed", 3.0), ("carry", 2.0), ("prismatic_relaxed", 3.0)),
     "drawer_turn": (("prismatic", 3.0), ("axial", 3.0)),
 }
+
+
+def recurring_composite(models=ESPRESSO_MODELS, repeats: int = 5, seed: int = 0, config: SyntheticConfig | None = None,
+                        durations=(2.5, 4.0), free_duration: float = 1.0,
+                        lead_duration: float = 0.5) -> tuple[Demonstration, list[Span]]:
+    """A recording where each of ``models`` recurs ``repeats`` times with the **same
+    geometry and other motions** (the same drawer opened again), interleaved
+    (``A B C A B C ...``), joined by free motion; each occurrence lasts a duration drawn
+    from ``durations`` (s).
+
+    How: each model's sampler is run with the same seed every time (so it draws the same
+    geometry) over times of another length (so the motion along the constraint and the
+    contact force differ).  A sampler whose geometry depends on the duration cannot make
+    repeats this way: a ``ValueError`` names it."""
+    cfg = config or SyntheticConfig()
+    rng = np.random.default_rng(seed)
+    geometry_seeds = {m: int(rng.integers(2**31)) for m in models}
+    rec = _Recording(cfg)
+    first: dict = {}
+    for k in range(repeats):
+        for kind in models:
+            t = rec.times(float(rng.uniform(*durations)))
+            position, quat, force, moment, truth = constrained_piece(kind, np.random.default_rng(geometry_seeds[kind]),
+                                                                     t, cfg)
+            if kind in first and any(not np.allclose(first[kind][key], value) for key, value in truth.geometry.items()):
+                raise ValueError(f"model {kind!r}: its sampler's geometry depends on the duration; it cannot recur")
+            first.setdefault(kind, truth.geometry)
+            if rec.parts:
+                prev = rec.parts[-1]
+                rec.add(free_transition(rec.times(free_duration), prev[0][-1], prev[1][-1], position[0], quat[0]),
+                        "free")
+            else:
+                rec.hold(position[0], quat[0], lead_duration)
+            rec.add((position, quat, force, moment), "constraint", kind, truth.geometry)
+    rec.hold(rec.parts[-1][0][-1], rec.parts[-1][1][-1], lead_duration)
+    return rec.finish(rng)
