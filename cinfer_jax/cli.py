@@ -404,18 +404,36 @@ def cmd_infer(args) -> int:
         demos[id(inference)] = demo
         return inference
 
-    inference, info, readings = _answer(args, run, lambda i: i.explained, lambda i: i.unexplained_fraction)
+    # Every contact piece rejected and none kept is doubtful too (a sensor-frame wrench
+    # read as world fails the moment tally everywhere): the other readings are tried, and
+    # one that keeps constraints where this reading kept none is named.
+    inference, info, readings = _answer(args, run, lambda i: i.explained and (bool(i.segments) or not i.rejected),
+                                        _unkept_share)
     if args.figure:
         _log(f"figure: {plot_inference(demos[id(inference)], inference, args.figure)}")
     out = inference.to_dict() | {"recording": info} | ({"readings": readings} if readings else {})
     print(json.dumps(out))
     _write_exports(args, inference, demos[id(inference)])
-    if inference.explained:
+    if inference.explained and not (readings and readings.get("explains") and not readings.get("used")):
         return 0
+    if inference.explained:  # as stated nothing was kept; another reading keeps constraints
+        for line in _unexplained_lines("no constraint kept in this recording (every contact piece was rejected)",
+                                       readings):
+            print(f"cinfer: {line}", file=sys.stderr)
+        return 0 if args.best_anyway else EXIT_UNEXPLAINED
     worst = max((r for r in inference.rejected if r.kind == "unexplained"), key=lambda r: r.end_index - r.start_index)
     for line in _unexplained_lines(f"no candidate explains any contact in this recording ({worst.reason})", readings):
         print(f"cinfer: {line}", file=sys.stderr)
     return 0 if args.best_anyway else EXIT_UNEXPLAINED
+
+
+def _unkept_share(inference) -> float:
+    """The share of the contact pieces' samples not kept as a constraint (rejected for
+    any reason): what a better reading of the recording lowers."""
+    spans = [(p.start_index, p.end_index) for p in (*inference.segments, *inference.rejected)]
+    total = sum(b - a for a, b in spans)
+    kept = sum(s.end_index - s.start_index for s in inference.segments)
+    return 1.0 - kept / total if total else 0.0
 
 
 def cmd_topics(args) -> int:

@@ -15,6 +15,9 @@ and warm processes set up caches of their own.
 
 import functools
 import hashlib
+import sys
+import types
+import weakref
 import os
 import shutil
 import signal
@@ -246,3 +249,20 @@ def steady_programs(monkeypatch):
     count (it can, in a worker that has already compiled many programs).  The budget is
     raised for the test; a test adds a few thousand maps, far from the kernel's limit."""
     monkeypatch.setattr(programs, "MAP_BUDGET", 0.9)
+
+
+def module_state() -> dict:
+    """``{module.attr: a fingerprint}`` of every mutable module-level container of the
+    library (dicts, lists, sets, weak dictionaries), the program cache aside."""
+    out = {}
+    for name, module in list(sys.modules.items()):
+        if not name.startswith("cinfer_jax") or name.startswith("cinfer_jax.jit") or module is None:
+            continue
+        for attr, value in vars(module).items():
+            if isinstance(value, (types.ModuleType, type, types.FunctionType)):
+                continue
+            if isinstance(value, (weakref.WeakKeyDictionary, weakref.WeakValueDictionary)):
+                out[f"{name}.{attr}"] = ("weak", len(value))
+            elif isinstance(value, (dict, list, set)):
+                out[f"{name}.{attr}"] = (type(value).__name__, len(value), repr(sorted(map(repr, value)))[:2000])
+    return out

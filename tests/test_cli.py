@@ -223,3 +223,20 @@ def test_warmup_builds_what_a_later_select_only_loads(tmp_path):
     bad = subprocess.run(["cinfer", "warmup", "--commands", "infer"], capture_output=True, text=True, timeout=300,
                          env=env)
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "select, fit" in bad.stderr
+
+
+@pytest.mark.slow(expected_s=240)
+def test_infer_names_the_reading_that_keeps_constraints(tmp_path, capsys):
+    """The espresso task with its wrench in sensor axes, read as world: every contact
+    piece fails the moment tally, so nothing is kept; the other readings are tried and
+    the one that keeps the constraints is named (exit 3), never "explained" silently.
+    Seed 5 (held out)."""
+    from cinfer_jax.synthetic.composite import espresso_task  # noqa: PLC0415
+
+    demo, _ = espresso_task(seed=5)
+    path = save_csv(demo, tmp_path / "espresso_body.csv", wrench_frame="body")
+    code = cli.main(["infer", str(path), "--models", "planar_relaxed,prismatic_relaxed,axial_relaxed", "-q"])
+    captured = capsys.readouterr()
+    assert code == cli.EXIT_UNEXPLAINED
+    assert "rerun with --wrench-frame body" in captured.err
+    assert json.loads(captured.out)["readings"]["explains"] == "--wrench-frame body"

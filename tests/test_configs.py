@@ -328,7 +328,12 @@ def test_model_selection_tiny(tmp_path):
     assert (tmp_path / "results.json").exists() and (tmp_path / "choices.csv").exists()
     assert result["figure"].stat().st_size > 10_000
     assert len(result["labels"]) == 6 and result["split"].count("train") == 2
-    assert all(0.0 <= a <= 1.0 for a in result["accuracy"].values())
+    # Measured (2026-12-25): every selector 1.0 on the 4 test items (planar-relaxed vs
+    # prismatic-relaxed are far apart); the default (bic) must stay perfect, none may
+    # miss more than one.
+    assert result["accuracy"]["bic"] == 1.0, result["accuracy"]
+    assert set(result["accuracy"]) == {"kinematic", "penalized", "combined", "bic", "bic_kinematic"}
+    assert all(a >= 0.75 for a in result["accuracy"].values()), result["accuracy"]
     assert np.isfinite(result["beta"]) and np.isfinite(result["gamma"])
     assert sum(map(sum, result["confusion"]["combined"])) == 4  # the test split
 

@@ -51,8 +51,9 @@ def _raw_vectors(name, batch, truth):
 
 @pytest.mark.parametrize("name, method", slow_beyond(
     [(name, method) for name in ("point_on_plane", "planar_relaxed", "prismatic") for method in ("kinematic", "wrench")],
-    keep=[("point_on_plane", "wrench"), ("planar_relaxed", "kinematic"), ("planar_relaxed", "wrench"),
-          ("prismatic", "kinematic"), ("prismatic", "wrench")], expected_s=9))
+    # Two representatives by default (a point contact's wrench objective, a rigid joint's
+    # angular rows kinematically); the other cases check the same formulas again, in CI.
+    keep=[("point_on_plane", "wrench"), ("prismatic", "kinematic")], expected_s=9))
 def test_numpy_objective_matches_jax(name, method):
     ref = _reference()
     batch, truth = _demo(name)

@@ -46,7 +46,10 @@ class _Static:
 jax.tree_util.register_static(_Static)
 
 
-@pytest.mark.parametrize("name", slow_beyond(cj.list_models(), keep=["point_on_line", "planar_relaxed"], expected_s=8))
+# Every case slow: tests/test_model_invariants.py checks the same gradient (2 J^T r
+# against central differences, with friction, both methods) for every model in the
+# default run on a few samples; this one keeps the 0.5 s recordings for CI.
+@pytest.mark.parametrize("name", slow_beyond(cj.list_models(), keep=[], expected_s=8))
 def test_gradient_matches_finite_differences_with_friction(name):
     """The friction rule reads the twist projected onto the admissible motions, which
     depends on the parameters through ``Phi_r``, ``Phi_pi``: held fixed for

@@ -1,6 +1,7 @@
 """Figures of recordings with gaps: the time axis collapses a gap instead of squeezing
 the data, and the gap is marked with its length."""
 
+import matplotlib.image
 import numpy as np
 
 from cinfer_jax import plotting
@@ -19,7 +20,10 @@ def test_a_long_gap_is_collapsed_on_the_time_axis(tmp_path):
     np.testing.assert_allclose(np.diff(shown[:120]), np.diff(time[:120]))
     gapped = type(demo)(**{**demo.__dict__, "time": time})
     path = plotting.plot_inference(gapped, Inference([], [], 0.2), tmp_path / "gap.png")
-    assert path.stat().st_size > 0
+    image = matplotlib.image.imread(path)  # a PNG that opens, of a figure's size, with something drawn
+    assert image.ndim == 3 and image.shape[0] >= 200 and image.shape[1] >= 300, image.shape
+    rgb = image[..., :3]
+    assert np.mean(np.any(np.abs(rgb - rgb[0, 0]) > 0.1, axis=-1)) > 0.01  # over 1 % of pixels not background
 
 
 def test_no_gap_leaves_time_unchanged():

@@ -32,8 +32,7 @@ def test_noise_estimate_follows_the_generator(scale):
     demo, _ = synthetic.generate("point_on_plane", seed=3, config=replace(BASE, noise_scale=scale))
     before = noise.estimate_noise(demo)
     assert before.force == before.moment == 0.0 and before.wrench_source == noise.WRENCH_SOURCES["unknown"]
-    cj.fit(demo, "point_on_plane", **FAST)
-    est = noise.estimate_noise(demo)
+    est = cj.fit(demo, "point_on_plane", **FAST).noise_model  # the fit's noise model (the demo is unchanged)
     truth = synthetic.NoiseConfig()
     for got, want in [(est.position, truth.position), (est.orientation, np.deg2rad(truth.orientation_deg)),
                       (est.force, truth.force), (est.moment, truth.moment)]:

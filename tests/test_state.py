@@ -9,35 +9,16 @@ readings get: a wrench at noise level is said, millimetres read as metres are wa
 Seeds: 1001-1003 (held out; no part of the method was tuned on them).
 """
 
-import sys
-import types
 import warnings
-import weakref
 
 import numpy as np
 import pytest
 
 import cinfer_jax as cj
+from conftest import module_state
 from cinfer_jax.synthetic import generator as synthetic
 
 CANDIDATES = ("planar", "planar_relaxed", "point_on_plane")
-
-
-def _snapshot() -> dict:
-    """``{module.attr: a fingerprint}`` of every mutable module-level container of the
-    library (dicts, lists, sets, weak dictionaries), the program cache aside."""
-    out = {}
-    for name, module in list(sys.modules.items()):
-        if not name.startswith("cinfer_jax") or name.startswith("cinfer_jax.jit") or module is None:
-            continue
-        for attr, value in vars(module).items():
-            if isinstance(value, (types.ModuleType, type, types.FunctionType)):
-                continue
-            if isinstance(value, (weakref.WeakKeyDictionary, weakref.WeakValueDictionary)):
-                out[f"{name}.{attr}"] = ("weak", len(value))
-            elif isinstance(value, (dict, list, set)):
-                out[f"{name}.{attr}"] = (type(value).__name__, len(value), repr(sorted(map(repr, value)))[:2000])
-    return out
 
 
 @pytest.fixture(scope="module")
@@ -49,10 +30,10 @@ def recording():
 def test_fit_then_select_equals_select_alone_and_nothing_is_kept(recording):
     before_demo = recording.noise
     first = cj.select(recording, models=CANDIDATES)
-    state = _snapshot()
+    state = module_state()
     fit = cj.fit(recording, "planar", restarts=4, irls_iterations=5)
     again = cj.select(recording, models=CANDIDATES)
-    assert _snapshot() == state, "a fit or a select changed module-level state"
+    assert module_state() == state, "a fit or a select changed module-level state"
     assert recording.noise == before_demo  # the demonstration is a value
     assert fit.noise_model is not None and fit.noise_model != before_demo  # the refinement travels in the result
     assert first.model == again.model
