@@ -86,7 +86,7 @@ def part_noise(root, truth):
         demo = load(root, e)
         for method in ("wrench",):
             fitted = cj.fit(demo, e["model"], method=method) if "model" in e else None
-        n = estimate_noise(demo)
+        n = fitted.noise_model if fitted is not None else estimate_noise(demo)  # the fit's, as it reports it
         s = e["noise_scale"]
         rows.append({"file": e["file"], "contact_force": e.get("contact_force"),
                      **{k: getattr(n, k) / (NOISE[k] * s) for k in NOISE},
