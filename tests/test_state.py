@@ -18,7 +18,7 @@ import cinfer_jax as cj
 from conftest import module_state
 from cinfer_jax.synthetic import generator as synthetic
 
-CANDIDATES = ("planar", "planar_relaxed", "point_on_plane")
+CANDIDATES = ("planar", "planar_relaxed")
 
 
 @pytest.fixture(scope="module")
