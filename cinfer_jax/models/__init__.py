@@ -17,7 +17,8 @@ from cinfer_jax.models._common import (  # noqa: F401
     CONTACT_BODY, CONTACT_GEOMETRY, LINE_GEOMETRY, LINE_OFFSET, LINE_ROTVEC, NORMAL_ROTVEC, PLANE_GEOMETRY,
     PLANE_OFFSET, across_to_axis, body_vector, line_params, plane_params, true_line, true_plane)
 from cinfer_jax.models.base import (
-    ConstraintModel, DataStats, Param, UnknownModelError, default_candidates, direction_starts, get_model,
+    ConstraintModel, DataStats, ModelDefinitionError, Param, UnknownModelError, default_candidates, direction_starts,
+    get_model,
     import_models, list_models, random_direction, register_model, row_scaling, unregister_model)
 from cinfer_jax.models.geometry_types import Direction, Length, Pitch, PlaneOffset, Point, Quantity, Radius, Scalar
 

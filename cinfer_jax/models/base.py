@@ -347,6 +347,57 @@ def default_init(params: Mapping[str, Param], key: jax.Array, stats: DataStats) 
 _REGISTRY: dict[str, ConstraintModel] = {}
 
 
+INIT_FAMILIES = ("direction", "rotvec_xy", "position", "body_vector", "length", "scalar")
+
+
+class ModelDefinitionError(TypeError, ValueError):
+    """A model definition that breaks the contract of :func:`register_model`, found when
+    the model is defined (not when it is first fitted); one line naming what is wrong."""
+
+
+def _check_definition(name: str, params, friction, geometry, hooks: dict) -> None:
+    """The parts of the contract :func:`register_model` can check before ``phi``:
+    parameters are :class:`Param` s with a known ``init`` family, the friction law is a
+    :class:`~cinfer_jax.core.friction.Friction` or a rule function, each geometry entry is
+    a type and reads a parameter that exists, the hooks are callables."""
+    if not isinstance(params, Mapping):
+        raise ModelDefinitionError(f"model {name!r}: params must be a {{name: Param}} dict, got {params!r}")
+    for pname, spec in params.items():
+        if not isinstance(spec, Param):
+            raise ModelDefinitionError(f"model {name!r}: params[{pname!r}] must be a Param, got {spec!r}")
+        if spec.init not in INIT_FAMILIES:
+            raise ModelDefinitionError(f"model {name!r}: params[{pname!r}].init {spec.init!r} is none of "
+                                       f"{', '.join(INIT_FAMILIES)}")
+    if not (isinstance(friction, Friction) or callable(friction)):
+        raise ModelDefinitionError(f"model {name!r}: friction must be a Friction (e.g. cinfer_jax.friction."
+                                   f"point_contact) or a rule function, got {friction!r}")
+    if not callable(geometry):
+        if not isinstance(geometry, Mapping):
+            raise ModelDefinitionError(f"model {name!r}: geometry must be {{key: type}} or a function, got {geometry!r}")
+        for key, kind in geometry.items():
+            if isinstance(kind, Quantity) and not callable(kind.source) and (kind.source or key) not in params:
+                raise ModelDefinitionError(f"model {name!r}: geometry[{key!r}] reads parameter "
+                                           f"{kind.source or key!r}, which params does not define")
+    for hook, fn in hooks.items():
+        if fn is not None and not callable(fn):
+            raise ModelDefinitionError(f"model {name!r}: {hook} must be a function or None, got {fn!r}")
+
+
+def _check_phi(name: str, phi) -> None:
+    """``phi(r, q, alpha)`` or ``phi(r, q, alpha, turned)``: a function of three or four
+    positional arguments."""
+    if not callable(phi):
+        raise ModelDefinitionError(f"model {name!r}: register_model decorates phi(r, q, alpha), got {phi!r}")
+    try:
+        positional = [p for p in inspect.signature(phi).parameters.values()
+                      if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD) and p.default is p.empty]
+    except (TypeError, ValueError):  # a builtin or a callable without a signature: fitting will tell
+        return
+    if len(positional) not in (3, 4):
+        raise ModelDefinitionError(f"model {name!r}: phi takes (r, q, alpha) or (r, q, alpha, turned), "
+                                   f"not ({', '.join(p.name for p in positional)})")
+
+
 def register_model(
     name: str,
     *,
@@ -391,6 +442,8 @@ def register_model(
     """
     if not name.isidentifier():
         raise ValueError(f"model name must be an identifier, got {name!r}")
+    _check_definition(name, params, friction, geometry,
+                      {"sampler": sampler, "continuation": continuation, "init": init, "guess": guess})
     names = list(params)
     for i, (pname, spec) in enumerate(params.items()):
         if spec.orthogonal_to is not None and spec.orthogonal_to not in names[:i]:
@@ -407,6 +460,7 @@ def register_model(
             return {key: kind.value(key, alpha) for key, kind in _spec.items()}
 
     def decorator(phi):
+        _check_phi(name, phi)
         if name in _REGISTRY and not overwrite:
             raise ValueError(f"a model named {name!r} is already registered (pass overwrite=True to replace it)")
         model = ConstraintModel(
