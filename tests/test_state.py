@@ -75,3 +75,15 @@ def test_millimetres_read_as_metres_are_warned(tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         cj.load_csv(path, units="mm")  # read right: no warning
+
+
+def test_a_recording_answers_the_same_alone_or_in_a_batch(recording):
+    """``select_many(..., seed=[s, s])``: each recording gets the restarts its own
+    ``select`` with seed ``s`` draws, and its own noise model (seed 1004, held out)."""
+    other, _ = synthetic.generate("planar", seed=1004, config=synthetic.SyntheticConfig(duration=4.0))
+    batch = cj.select_many([recording, other], models=CANDIDATES, seed=[0, 0])
+    for demo, sel in zip((recording, other), batch):
+        alone = cj.select(demo, models=CANDIDATES)
+        assert sel.model == alone.model and sel.noise_model == alone.noise_model
+        for m in CANDIDATES:
+            assert sel.bic[m] == pytest.approx(alone.bic[m], rel=1e-9, abs=1e-6)
