@@ -51,7 +51,8 @@ def test_slide_carry_drawer_found_inside_one_force_run():
                        for r in inference.rejected)
     out = json.loads(json.dumps(inference.to_dict()))
     assert out["segmentation"] == "changepoint"
-    assert all(set(b) == {"time", "index", "cost_drop"} and b["cost_drop"] > 0 for b in out["boundaries"])
+    assert all(set(b) == {"time", "index", "cost_drop", "interval", "interval_clipped"} and b["cost_drop"] > 0
+               and b["interval"][0] <= b["time"] <= b["interval"][1] for b in out["boundaries"])
 
 
 def _pen_ruler_pen(seed: int, ruler_s: float = 1.0, paper_s: float = 3.0):

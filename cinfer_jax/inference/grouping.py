@@ -2,20 +2,26 @@ r"""The same constraint recognised when it comes back: segments whose constraint
 within their uncertainty are one constraint with several occurrences (the same drawer
 opened again, the same table slid on twice), its parameters pooled over them.
 
-**Agreement.**  Two fits of one model agree when every *world-frame* item of their
-geometry does, each by the Mahalanobis distance of their difference under the sum of
-their covariances (the items' own metrics: a direction sign-aligned and read in its
-tangent plane, a line's point across the line, a plane offset after aligning the
-normals; :mod:`cinfer_jax.models.geometry_types`),
+**Agreement.**  Two fits of one model agree when their *world-frame* geometry does,
+by one chi-square test over its items: each item's Mahalanobis distance of the
+difference under the sum of the two covariances (the items' own metrics: a direction
+sign-aligned and read in its tangent plane, a line's point across the line, a plane
+offset after aligning the normals; :mod:`cinfer_jax.models.geometry_types`, the
+distance the coverage of the 95 % regions is measured with,
+:func:`cinfer_jax.fitting.uncertainty.covers`), summed over the items,
 
-    d^2 = delta^T (C_a + C_b)^+ delta <= chi2_99(rank),
+    sum_k delta_k^T (C_a,k + C_b,k)^+ delta_k <= chi2_99(sum_k rank_k),
 
-the test the coverage of the 95 % regions is measured with
-(:func:`cinfer_jax.fitting.uncertainty.covers`), at 99 % per item so that a true repeat
-of a model with three world items is split with a chance of about 3 % when the standard
-errors are calibrated.  The level is a convention fixed before any measurement, not a
-tuned constant.  Body-frame items (a contact point on the tool) are not compared: the
-same drawer may be pulled with another grip.
+so a true repeat is split with a chance of 1 % per join when the standard errors are
+calibrated (the items' cross-covariances are not kept, so they are taken as
+independent): a recording with a dozen joins splits one about one time in ten.  On the
+pilot seed 2004 of :func:`cinfer_jax.synthetic.composite.recurring_composite` one hinge
+occurrence sat at 1.03 of the joint bound against the other four's pool (its centre at
+1.08 of the per-item bound) and stayed apart.  One test rather than the largest of
+per-item tests: its level is exact under the stated independence, where the largest of
+three 99 % tests has a family-wise level near 97 %.  The 99 % level is a convention fixed before any measurement.  Body-frame items
+(a contact point on the tool) are not compared: the same drawer may be pulled with
+another grip.
 
 **Pooling.**  The occurrences are independent measurements of one geometry, so their
 information adds: each item's pooled value is the precision-weighted mean
@@ -29,8 +35,8 @@ then shrink like ``1 / sqrt(occurrences)``.  An occurrence without a covariance 
 fit's uncertainty was not computed) stays a constraint of its own.
 
 **Search.**  Segments are taken in time order; each joins the agreeing group of its
-model with the smallest largest ``d^2 / chi2_99`` (the group's pooled estimate and
-covariance against the segment's), or starts a group.  Linear in the segments times the
+model with the smallest test statistic (the group's pooled estimate and covariance
+against the segment's), or starts a group.  Linear in the segments times the
 groups.
 """
 
@@ -44,8 +50,10 @@ from cinfer_jax.fitting.uncertainty import item_covariance, key_name
 from cinfer_jax.models.base import get_model
 from cinfer_jax.models.geometry_types import Direction, PlaneOffset
 
-# chi-square 99 % quantiles for 1-3 degrees of freedom.
-CHI2_99 = {1: 6.634896601021214, 2: 9.210340371976182, 3: 11.344866730144373}
+# chi-square 99 % quantiles by degrees of freedom.
+CHI2_99 = {1: 6.634896601021214, 2: 9.210340371976182, 3: 11.344866730144373, 4: 13.276704135987622,
+           5: 15.08627246938899, 6: 16.811893829770927, 7: 18.475306906582357, 8: 20.090235029663233,
+           9: 21.665994333461924, 10: 23.209251158954356, 11: 24.724970311318277, 12: 26.216967305535853}
 
 
 @dataclass(frozen=True)
@@ -78,8 +86,21 @@ def _reported(key, kind, cov, geometry) -> np.ndarray:
     return item_covariance(key, kind, cov, geometry)
 
 
+def agreement(model: str, a: dict, cov_a: dict, b: dict, cov_b: dict) -> float:
+    """The joint test statistic of two fits' world geometry over its 99 % bound (module
+    docstring): they agree where it is at most 1."""
+    terms = _terms(model, a, cov_a, b, cov_b)
+    rank = sum(r for _, r in terms.values())
+    return sum(d2 for d2, _ in terms.values()) / CHI2_99[min(max(rank, 1), max(CHI2_99))] if terms else 0.0
+
+
 def distances(model: str, a: dict, cov_a: dict, b: dict, cov_b: dict) -> dict:
-    """``{key: d^2 / chi2_99(rank)}`` of two fits' world items (agreement: all <= 1)."""
+    """``{key: d^2 / chi2_99(rank)}`` per world item (a diagnostic: which item differs)."""
+    return {k: d2 / CHI2_99[min(r, 3)] for k, (d2, r) in _terms(model, a, cov_a, b, cov_b).items()}
+
+
+def _terms(model: str, a: dict, cov_a: dict, b: dict, cov_b: dict) -> dict:
+    """``{key: (d^2, rank)}`` of each world item's difference under the summed covariance."""
     out = {}
     for key, kind in _world_items(model).items():
         delta = kind.truth_delta(key, a, b)
@@ -92,7 +113,7 @@ def distances(model: str, a: dict, cov_a: dict, b: dict, cov_b: dict) -> dict:
         rank = int(max(1, keep.sum()))
         z = (v.T @ np.atleast_1d(delta))[keep]
         d2 = float(np.sum(z * z / w[keep])) if keep.any() else (0.0 if np.allclose(delta, 0) else np.inf)
-        out[key] = d2 / CHI2_99[min(rank, 3)]
+        out[key] = (d2, rank)
     return out
 
 
@@ -155,7 +176,7 @@ def group_constraints(models, geometries, covariances) -> list[Constraint]:
             for g, members in enumerate(groups):
                 if models[members[0]] != model or pooled[g][1] is None:
                     continue
-                d = max(distances(model, pooled[g][0], pooled[g][1], geometry, cov).values(), default=0.0)
+                d = agreement(model, pooled[g][0], pooled[g][1], geometry, cov)
                 if d <= 1.0 and d < best_d:
                     best, best_d = g, d
         if best is None:
