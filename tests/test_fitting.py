@@ -30,7 +30,7 @@ from conftest import FAST_FIT, demo_and_truth, slow_beyond
 
 @pytest.mark.parametrize("name, method", slow_beyond(
     [(name, method) for name in PAPER_MODELS for method in ("wrench", "kinematic")],
-    keep=[("planar", "wrench"), ("planar_relaxed", "kinematic")], expected_s=11))
+    keep=[("planar_relaxed", "kinematic")], expected_s=11))  # the wrench method: test_independent_recordings
 def test_recovers_every_model(name, method):
     """Clean 10 s at 120 Hz, noise 0.3 mm / 0.3 deg / 0.05 N: directions within 1 deg,
     offsets and points within 2 mm."""

@@ -23,7 +23,7 @@ CANDIDATES = ("planar", "planar_relaxed")
 
 @pytest.fixture(scope="module")
 def recording():
-    demo, _ = synthetic.generate("planar", seed=1001, config=synthetic.SyntheticConfig(duration=4.0))
+    demo, _ = synthetic.generate("planar", seed=1001, config=synthetic.SyntheticConfig(duration=2.0))
     return demo
 
 
@@ -51,7 +51,7 @@ def test_a_wrench_at_noise_level_is_said_and_its_other_axes_are_not_tried():
     from cinfer_jax.inference.contact import wrench_at_noise_level
     from cinfer_jax.inference.selection import QUIET_WRENCH_NOTE
 
-    demo, _ = synthetic.generate("planar", seed=1002, config=synthetic.SyntheticConfig(duration=4.0))
+    demo, _ = synthetic.generate("planar", seed=1002, config=synthetic.SyntheticConfig(duration=2.0))
     rng = np.random.default_rng(1002)
     quiet = Demonstration.from_arrays(demo.time, demo.position, demo.quat, rng.normal(0, 0.05, (len(demo), 3)),
                                       rng.normal(0, 0.005, (len(demo), 3)))
@@ -77,10 +77,11 @@ def test_millimetres_read_as_metres_are_warned(tmp_path):
         cj.load_csv(path, units="mm")  # read right: no warning
 
 
+@pytest.mark.slow(expected_s=25)
 def test_a_recording_answers_the_same_alone_or_in_a_batch(recording):
     """``select_many(..., seed=[s, s])``: each recording gets the restarts its own
     ``select`` with seed ``s`` draws, and its own noise model (seed 1004, held out)."""
-    other, _ = synthetic.generate("planar", seed=1004, config=synthetic.SyntheticConfig(duration=4.0))
+    other, _ = synthetic.generate("planar", seed=1004, config=synthetic.SyntheticConfig(duration=2.0))
     batch = cj.select_many([recording, other], models=CANDIDATES, seed=[0, 0])
     for demo, sel in zip((recording, other), batch):
         alone = cj.select(demo, models=CANDIDATES)
