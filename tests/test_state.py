@@ -27,6 +27,7 @@ def recording():
     return demo
 
 
+@pytest.mark.slow(expected_s=25)  # the default run compares module state around a whole infer (test_whole_infer)
 def test_fit_then_select_equals_select_alone_and_nothing_is_kept(recording):
     before_demo = recording.noise
     first = cj.select(recording, models=CANDIDATES)
@@ -44,6 +45,7 @@ def test_fit_then_select_equals_select_alone_and_nothing_is_kept(recording):
         np.testing.assert_array_equal(first.fits[m].weights, again.fits[m].weights)
 
 
+@pytest.mark.slow(expected_s=10)
 def test_a_wrench_at_noise_level_is_said_and_its_other_axes_are_not_tried():
     """A planar recording whose wrench is the sensor's noise only (nothing pushed): the
     selection still answers from the poses, and says that the wrench told nothing."""
