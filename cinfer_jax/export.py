@@ -174,6 +174,12 @@ def _entries(result, demo=None) -> list[_Entry]:
                    getattr(result, "method", None), demo, *times)]
 
 
+def _contact_text(entry) -> str:
+    """The contact point on the tool as a comment writes it: ``body frame x y z m``."""
+    contact = entry.geometry.get("contact_point_body")
+    return "body frame " + ("" if contact is None else " ".join(f"{c:.6g}" for c in contact)) + " m"
+
+
 def _numpy(tree) -> dict:
     return {k: np.asarray(v, float) for k, v in dict(tree).items()}
 
@@ -338,11 +344,8 @@ def _joints_of(entry: _Entry, prefix: str) -> list[_Joint]:
             comments.append("prismatic_relaxed: the body origin slides along this line while the orientation is "
                             "free; the joint carries the slide only")
         if model == "point_on_line":
-            contact = entry.geometry.get("contact_point_body")
-            comments.append("point_on_line: the contact point (body frame "
-                            + ("" if contact is None else " ".join(f"{c:.6g}" for c in contact))
-                            + " m) slides along this line and the body turns freely about it; the joint carries "
-                              "the slide only")
+            comments.append(f"point_on_line: the contact point ({_contact_text(entry)}) slides along this line and "
+                            "the body turns freely about it; the joint carries the slide only")
         if model == "cylindrical":
             comments.append("cylindrical: not representable by one URDF joint (no cylindrical joint); written as "
                             "the nearest joint, a prismatic along the axis; the turn about the axis is not carried")
@@ -351,11 +354,9 @@ def _joints_of(entry: _Entry, prefix: str) -> list[_Joint]:
     elif model in _PLANES:
         kind, limit = "planar", None
         if model == "point_on_plane":
-            contact = entry.geometry.get("contact_point_body")
-            comments.append("point_on_plane: the contact point (body frame "
-                            + ("" if contact is None else " ".join(f"{c:.6g}" for c in contact))
-                            + " m) rides the plane and the body tilts freely about it; the planar joint carries "
-                              "the slide in the plane and the turn about its normal")
+            comments.append(f"point_on_plane: the contact point ({_contact_text(entry)}) rides the plane and the "
+                            "body tilts freely about it; the planar joint carries the slide in the plane and the "
+                            "turn about its normal")
         elif model == "planar_relaxed":
             comments.append("planar_relaxed: the body origin slides on the plane while the orientation is free; the "
                             "planar joint carries the slide and the turn about the normal")
