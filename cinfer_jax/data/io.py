@@ -164,7 +164,8 @@ def _scale(units: str) -> float:
 
 
 # A hand-held tool or a robot's end effector moves within a few metres of the tracking
-# origin; positions spread over more than this (m) read as millimetres in metres.
+# origin; positions spread over more than this (m) read as millimetres in metres.  A
+# physical bound for a warning that changes no answer, not chosen on any data.
 PLAUSIBLE_SPREAD_M = 20.0
 
 

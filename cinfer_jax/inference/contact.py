@@ -48,7 +48,8 @@ def force_segments(demo: Demonstration, threshold: float | None = None, min_samp
     return runs, float(threshold)
 
 
-# Below this share of samples in a force run, nothing pushed (selection's note).
+# Below this share of samples in a force run, nothing pushed (selection's note).  A
+# convention for a note that changes no answer, not chosen on any data.
 QUIET_SHARE = 0.05
 
 
