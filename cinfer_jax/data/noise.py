@@ -142,16 +142,20 @@ class NoiseModel:
     def vector(self) -> np.ndarray:
         return np.array([getattr(self, c) for c in COLUMNS], dtype=float)
 
+    def source_of(self, key: str) -> str:
+        """Where the ``"force"`` or ``"moment"`` figure came from (a value of
+        :data:`WRENCH_SOURCES`; ``wrench_source`` names the two apart when they differ)."""
+        if f"{key}: " in self.wrench_source:
+            return self.wrench_source.split(f"{key}: ", 1)[1].split(";")[0]
+        return self.wrench_source
+
     def to_dict(self) -> dict:
         """JSON-ready figures; a wrench figure not estimated is ``None`` (not 0)."""
         out = {k: (float(v) if not isinstance(v, (bool, str)) else v) for k, v in asdict(self).items()
                if k not in _PRIVATE}
-        if self.wrench_source in (WRENCH_SOURCES["unknown"], WRENCH_SOURCES["none"]):
-            out["force"] = out["moment"] = None
-        elif "force: " in self.wrench_source:  # one figure known, the other not
-            for key in ("force", "moment"):
-                if f"{key}: {WRENCH_SOURCES['unknown']}" in self.wrench_source:
-                    out[key] = None
+        for key in ("force", "moment"):
+            if self.source_of(key) in (WRENCH_SOURCES["unknown"], WRENCH_SOURCES["none"]):
+                out[key] = None
         return out
 
 
@@ -546,13 +550,9 @@ def refine_wrench_noise(demos, estimates) -> tuple[list, bool]:
 
 def _held_residual(noise: NoiseModel) -> tuple[float, float]:
     """The residual figures (force, moment) a noise model already holds; inf where none."""
-    source = noise.wrench_source
-    out = []
-    for key in ("force", "moment"):
-        mine = source.split(f"{key}: ", 1)[1].split(";")[0] if f"{key}: " in source else source
-        value = getattr(noise, key)
-        out.append(value if mine in (WRENCH_SOURCES["residual"], WRENCH_SOURCES["bound"]) and value > 0.0 else np.inf)
-    return out[0], out[1]
+    held = (WRENCH_SOURCES["residual"], WRENCH_SOURCES["bound"])
+    return tuple(getattr(noise, key) if noise.source_of(key) in held and getattr(noise, key) > 0.0 else np.inf
+                 for key in ("force", "moment"))
 
 
 def derived(noise: NoiseModel, scales=None, metric_floors=(0.15, 0.015), thresholds=(2e-3, 2.0)) -> dict:
